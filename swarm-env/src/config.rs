@@ -1,0 +1,405 @@
+//! The scenario configuration (SPEC §1): every constant of the model is a field here, with the
+//! paper's Table 1 as the default.
+//!
+//! A `Config` comes from TOML ([`Config::from_toml_str`], [`Config::from_file`]); fields left out
+//! keep their defaults and unknown fields are an error, so a typo never passes silently.
+//! [`Config::validate`] checks every field and names the offending one in its error.
+
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+
+use crate::channel::FadingModel;
+use crate::energy::Airframe;
+
+/// The lowest UAV altitude for which the 3GPP TR 36.777 UMi-AV model is defined (m).
+pub const UMI_AV_MIN_ALTITUDE_M: f64 = 22.5;
+/// The highest UAV altitude for which the 3GPP TR 36.777 UMi-AV model is defined (m).
+pub const UMI_AV_MAX_ALTITUDE_M: f64 = 300.0;
+/// The largest number of GUs a scenario may have; assignments are carried as `u16` on the wire
+/// with `u16::MAX` reserved for "idle".
+pub const MAX_USERS: usize = u16::MAX as usize - 1;
+
+/// Obstructed areas (SPEC §1–3).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ObstructionConfig {
+    /// Number of obstructed squares placed at every reset; default 2 (0 disables obstruction).
+    pub count: usize,
+    /// Side of each square (m); default 150 **[reading]**.
+    pub side_m: f64,
+    /// Extra path loss of an obstructed GU over the NLoS loss (dB); default 20 **[reading]**.
+    pub extra_loss_db: f64,
+}
+
+impl Default for ObstructionConfig {
+    fn default() -> Self {
+        Self {
+            count: 2,
+            side_m: 150.0,
+            extra_loss_db: 20.0,
+        }
+    }
+}
+
+/// The whole scenario. `Default` is the paper's Table 1 as settled in SPEC §1.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+#[non_exhaustive]
+pub struct Config {
+    /// Number of UAVs, M; default 3.
+    pub num_uavs: usize,
+    /// Number of ground users (GUs), K; default 9.
+    pub num_users: usize,
+    /// Subcarriers per UAV, N; default 3.
+    pub num_subcarriers: usize,
+    /// Slots per episode, T; default 60.
+    pub slots_per_episode: usize,
+    /// Slot length, T_s (s); default 1.
+    pub slot_s: f64,
+    /// Area side along x, X (m); default 1500.
+    pub area_x_m: f64,
+    /// Area side along y, Y (m); default 1500.
+    pub area_y_m: f64,
+    /// Ceiling, Z (m); default 100. Altitudes are normalised by it in the observation.
+    pub ceiling_m: f64,
+    /// Lowest UAV altitude, h_min (m); default 40.
+    pub h_min_m: f64,
+    /// Highest UAV altitude, h_max (m); default 100.
+    pub h_max_m: f64,
+    /// Maximum UAV speed, v_max (m/s); default 20.
+    pub v_max_mps: f64,
+    /// Maximum UAV acceleration, a_max (m/s²); default 5.
+    pub a_max_mps2: f64,
+    /// Minimum separation between two UAVs, d_min (m); default 25.
+    pub d_min_m: f64,
+    /// Largest step of a GU in one slot, d_max (m); default 10.
+    pub gu_max_step_m: f64,
+    /// Maximum transmit power of one UAV over all its subcarriers, p_max (W); default 1 (30 dBm).
+    pub p_max_w: f64,
+    /// Carrier frequency, f_c (GHz); default 2.
+    pub carrier_ghz: f64,
+    /// Noise power of one subcarrier, σ² (dBm); default −107 **[reading]**.
+    pub noise_dbm: f64,
+    /// Small-scale fading of |h|²: `"none"`, `"rayleigh"` (default) or `"rician"`.
+    pub fading: FadingModel,
+    /// Rician K-factor (linear power ratio), used when `fading = "rician"`; default 10.
+    pub rician_k_factor: f64,
+    /// Obstructed areas.
+    pub obstruction: ObstructionConfig,
+    /// Airframe of every UAV (ρ, A, δ, c_S, S_FP, c_T, c_f, m', g).
+    pub airframe: Airframe,
+    /// Fixed initial UAV positions q_m(0) as `[x, y, h]` (m), one per UAV **[reading]**.
+    pub uav_initial_positions_m: Vec<[f64; 3]>,
+    /// `true` keeps eq. 15 as printed (descent recovers m'g·v_z); default `false` counts
+    /// max(v_z, 0) (SPEC §5 **[reading]**).
+    pub descent_recovers_energy: bool,
+    /// Factor on the reward η(t) (SPEC §6); default 1.
+    pub reward_scale: f64,
+}
+
+impl Default for Config {
+    fn default() -> Self {
+        Self {
+            num_uavs: 3,
+            num_users: 9,
+            num_subcarriers: 3,
+            slots_per_episode: 60,
+            slot_s: 1.0,
+            area_x_m: 1500.0,
+            area_y_m: 1500.0,
+            ceiling_m: 100.0,
+            h_min_m: 40.0,
+            h_max_m: 100.0,
+            v_max_mps: 20.0,
+            a_max_mps2: 5.0,
+            d_min_m: 25.0,
+            gu_max_step_m: 10.0,
+            p_max_w: 1.0,
+            carrier_ghz: 2.0,
+            noise_dbm: -107.0,
+            fading: FadingModel::Rayleigh,
+            rician_k_factor: 10.0,
+            obstruction: ObstructionConfig::default(),
+            airframe: Airframe::default(),
+            uav_initial_positions_m: vec![
+                [375.0, 375.0, 60.0],
+                [1125.0, 375.0, 60.0],
+                [750.0, 1125.0, 60.0],
+            ],
+            descent_recovers_energy: false,
+            reward_scale: 1.0,
+        }
+    }
+}
+
+/// Why a configuration could not be loaded or is not valid.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum ConfigError {
+    /// A field holds a value the model cannot use.
+    #[error("config field `{field}`: {message}")]
+    Invalid {
+        /// The offending field, with an index for list entries (`uav_initial_positions_m[2]`).
+        field: String,
+        /// What is wrong and what was found.
+        message: String,
+    },
+    /// The TOML text does not parse into a `Config` (unknown field, wrong type, syntax).
+    #[error("config {origin}: {source}")]
+    Parse {
+        /// The file it came from, or `<string>`.
+        origin: String,
+        /// The parser's error, which names the line and field.
+        source: Box<toml::de::Error>,
+    },
+    /// The config file could not be read.
+    #[error("config file {path}: {source}")]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// The I/O error.
+        source: std::io::Error,
+    },
+}
+
+fn invalid(field: impl Into<String>, message: impl Into<String>) -> ConfigError {
+    ConfigError::Invalid {
+        field: field.into(),
+        message: message.into(),
+    }
+}
+
+/// `value` must be finite and strictly greater than `min`.
+pub(crate) fn check_above(
+    field: &str,
+    value: f64,
+    min: f64,
+    unit: &str,
+) -> Result<(), ConfigError> {
+    if value.is_finite() && value > min {
+        Ok(())
+    } else {
+        Err(invalid(
+            field,
+            format!("must be finite and > {min} {unit}, got {value}"),
+        ))
+    }
+}
+
+/// `value` must be finite and at least `min`.
+pub(crate) fn check_at_least(
+    field: &str,
+    value: f64,
+    min: f64,
+    unit: &str,
+) -> Result<(), ConfigError> {
+    if value.is_finite() && value >= min {
+        Ok(())
+    } else {
+        Err(invalid(
+            field,
+            format!("must be finite and >= {min} {unit}, got {value}"),
+        ))
+    }
+}
+
+fn check_count(field: &str, value: usize) -> Result<(), ConfigError> {
+    if value >= 1 {
+        Ok(())
+    } else {
+        Err(invalid(field, "must be at least 1, got 0"))
+    }
+}
+
+impl Config {
+    /// Parses TOML text (fields left out keep their defaults) and validates it.
+    pub fn from_toml_str(text: &str) -> Result<Self, ConfigError> {
+        Self::parse(text, "<string>")
+    }
+
+    /// Reads, parses and validates a TOML file.
+    pub fn from_file(path: impl AsRef<Path>) -> Result<Self, ConfigError> {
+        let path = path.as_ref();
+        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        Self::parse(&text, &path.display().to_string())
+    }
+
+    fn parse(text: &str, origin: &str) -> Result<Self, ConfigError> {
+        let config: Config = toml::from_str(text).map_err(|source| ConfigError::Parse {
+            origin: origin.to_string(),
+            source: Box::new(source),
+        })?;
+        config.validate()?;
+        Ok(config)
+    }
+
+    /// The config as TOML text (every field, so a run records exactly what it used).
+    pub fn to_toml_string(&self) -> String {
+        toml::to_string(self).expect("a Config always serialises to TOML")
+    }
+
+    /// The default scenario resized to `num_uavs` UAVs, `num_users` GUs and `num_subcarriers`
+    /// subcarriers, with the UAVs' initial positions on a regular grid at 60 m (used for the
+    /// scaling benchmarks and tests).
+    pub fn with_counts(num_uavs: usize, num_users: usize, num_subcarriers: usize) -> Self {
+        let mut config = Self {
+            num_uavs,
+            num_users,
+            num_subcarriers,
+            ..Self::default()
+        };
+        let cols = (num_uavs as f64).sqrt().ceil().max(1.0) as usize;
+        let rows = num_uavs.div_ceil(cols).max(1);
+        let dx = config.area_x_m / cols as f64;
+        let dy = config.area_y_m / rows as f64;
+        config.uav_initial_positions_m = (0..num_uavs)
+            .map(|m| {
+                let (r, c) = (m / cols, m % cols);
+                [(c as f64 + 0.5) * dx, (r as f64 + 0.5) * dy, 60.0]
+            })
+            .collect();
+        config
+    }
+
+    /// Noise power of one subcarrier σ² (W).
+    pub fn noise_w(&self) -> f64 {
+        crate::channel::dbm_to_w(self.noise_dbm)
+    }
+
+    /// Length of the observation vector, 2K + 6M + 1 (SPEC §6).
+    pub fn observation_len(&self) -> usize {
+        crate::observation::ObservationLayout::new(self).len()
+    }
+
+    /// Checks every field; the error names the first offending one.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        check_count("num_uavs", self.num_uavs)?;
+        check_count("num_users", self.num_users)?;
+        check_count("num_subcarriers", self.num_subcarriers)?;
+        check_count("slots_per_episode", self.slots_per_episode)?;
+        if self.num_users > MAX_USERS {
+            return Err(invalid(
+                "num_users",
+                format!("must be at most {MAX_USERS}, got {}", self.num_users),
+            ));
+        }
+        check_above("slot_s", self.slot_s, 0.0, "s")?;
+        check_above("area_x_m", self.area_x_m, 0.0, "m")?;
+        check_above("area_y_m", self.area_y_m, 0.0, "m")?;
+        check_above("ceiling_m", self.ceiling_m, 0.0, "m")?;
+        check_above(
+            "h_min_m",
+            self.h_min_m,
+            UMI_AV_MIN_ALTITUDE_M,
+            "m (UMi-AV model range)",
+        )?;
+        check_above("h_max_m", self.h_max_m, self.h_min_m, "m (h_min_m)")?;
+        if self.h_max_m > self.ceiling_m {
+            return Err(invalid(
+                "h_max_m",
+                format!(
+                    "must not exceed ceiling_m = {} m, got {}",
+                    self.ceiling_m, self.h_max_m
+                ),
+            ));
+        }
+        if self.h_max_m > UMI_AV_MAX_ALTITUDE_M {
+            return Err(invalid(
+                "h_max_m",
+                format!(
+                    "must be <= {UMI_AV_MAX_ALTITUDE_M} m (UMi-AV model range), got {}",
+                    self.h_max_m
+                ),
+            ));
+        }
+        check_above("v_max_mps", self.v_max_mps, 0.0, "m/s")?;
+        check_above("a_max_mps2", self.a_max_mps2, 0.0, "m/s²")?;
+        check_at_least("d_min_m", self.d_min_m, 0.0, "m")?;
+        check_at_least("gu_max_step_m", self.gu_max_step_m, 0.0, "m")?;
+        let min_side = self.area_x_m.min(self.area_y_m);
+        if self.gu_max_step_m > min_side {
+            return Err(invalid(
+                "gu_max_step_m",
+                format!(
+                    "must not exceed the area's shorter side {min_side} m, got {}",
+                    self.gu_max_step_m
+                ),
+            ));
+        }
+        check_above("p_max_w", self.p_max_w, 0.0, "W")?;
+        check_above("carrier_ghz", self.carrier_ghz, 0.0, "GHz")?;
+        if !self.noise_dbm.is_finite() {
+            return Err(invalid(
+                "noise_dbm",
+                format!("must be finite, got {}", self.noise_dbm),
+            ));
+        }
+        check_at_least("rician_k_factor", self.rician_k_factor, 0.0, "")?;
+        check_above("obstruction.side_m", self.obstruction.side_m, 0.0, "m")?;
+        if self.obstruction.count > 0 && self.obstruction.side_m > min_side {
+            return Err(invalid(
+                "obstruction.side_m",
+                format!(
+                    "must fit inside the area (<= {min_side} m), got {}",
+                    self.obstruction.side_m
+                ),
+            ));
+        }
+        check_at_least(
+            "obstruction.extra_loss_db",
+            self.obstruction.extra_loss_db,
+            0.0,
+            "dB",
+        )?;
+        self.airframe.validate()?;
+        check_above("reward_scale", self.reward_scale, 0.0, "")?;
+        self.validate_initial_positions()
+    }
+
+    fn validate_initial_positions(&self) -> Result<(), ConfigError> {
+        let positions = &self.uav_initial_positions_m;
+        if positions.len() != self.num_uavs {
+            return Err(invalid(
+                "uav_initial_positions_m",
+                format!(
+                    "needs one [x, y, h] per UAV (num_uavs = {}), got {}",
+                    self.num_uavs,
+                    positions.len()
+                ),
+            ));
+        }
+        for (m, &[x, y, h]) in positions.iter().enumerate() {
+            let field = format!("uav_initial_positions_m[{m}]");
+            let inside = (0.0..=self.area_x_m).contains(&x)
+                && (0.0..=self.area_y_m).contains(&y)
+                && (self.h_min_m..=self.h_max_m).contains(&h);
+            if !inside {
+                return Err(invalid(
+                    field,
+                    format!(
+                        "[{x}, {y}, {h}] is outside [0, {}] × [0, {}] × [{}, {}] m",
+                        self.area_x_m, self.area_y_m, self.h_min_m, self.h_max_m
+                    ),
+                ));
+            }
+            for (j, other) in positions.iter().enumerate().take(m) {
+                let d = ((x - other[0]).powi(2) + (y - other[1]).powi(2) + (h - other[2]).powi(2))
+                    .sqrt();
+                if d < self.d_min_m {
+                    return Err(invalid(
+                        field,
+                        format!(
+                            "is {d:.3} m from UAV {j}, closer than d_min_m = {} m",
+                            self.d_min_m
+                        ),
+                    ));
+                }
+            }
+        }
+        Ok(())
+    }
+}

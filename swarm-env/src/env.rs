@@ -1,0 +1,461 @@
+//! [`SwarmEnv`]: one episode of the UAV swarm MDP (SPEC §6).
+//!
+//! Order within a slot: GUs move, then UAVs move, then the channel, rates, fairness and energy
+//! are computed at the new positions; the reward η(t) = f̂(t) R_c(t) / E(t) (eq. 32) belongs to
+//! that slot. `step` allocates nothing: every buffer is sized at construction.
+
+use nalgebra::Vector3;
+use rand::{Rng, SeedableRng};
+use rand_xoshiro::Xoshiro256PlusPlus;
+use serde::{Deserialize, Serialize};
+
+use crate::action::{self, ActionError, JointAction};
+use crate::channel::{AltitudeTerms, Fading};
+use crate::config::{Config, ConfigError};
+use crate::energy::propulsion_energy_j;
+use crate::fairness::jain_index;
+use crate::mask::AssignmentMask;
+use crate::mobility::{self, Interventions, MotionCommand, MotionLimits};
+use crate::observation::{write_observation, ObservedState};
+use crate::obstruction::{is_obstructed, ObstructedArea};
+use crate::rate::{user_rates, Allocation};
+
+/// What happened in the slot just simulated.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SlotInfo {
+    /// Which slot this was, 1-based (t in the paper).
+    pub slot: usize,
+    /// R_k(t) of every GU (bit/s/Hz).
+    pub user_rates: Vec<f64>,
+    /// R_c(t) (bit/s/Hz).
+    pub sum_rate: f64,
+    /// Jain's fairness f̂(t) on the cumulative rates.
+    pub fairness: f64,
+    /// E_m(t) of every UAV (J).
+    pub uav_energy_j: Vec<f64>,
+    /// E(t) = Σ_m E_m(t) (J).
+    pub energy_j: f64,
+    /// η(t) = f̂ R_c / E (bit/s/Hz per J).
+    pub eta: f64,
+    /// The reward, `reward_scale` · η(t).
+    pub reward: f64,
+    /// What the motion constraints overruled, per UAV.
+    pub interventions: Vec<Interventions>,
+    /// Whether each GU was inside an obstructed area.
+    pub obstructed: Vec<bool>,
+}
+
+/// The metrics of one finished episode (SPEC §6).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct EpisodeMetrics {
+    /// Slots simulated (T).
+    pub slots: usize,
+    /// Σ_t r(t).
+    pub episode_return: f64,
+    /// f̂(T).
+    pub final_fairness: f64,
+    /// Mean of f̂(t) over the episode.
+    pub mean_fairness: f64,
+    /// Σ_t E(t) of the swarm (kJ).
+    pub energy_kj: f64,
+    /// Σ_t R_c(t) (bit/s/Hz summed over slots).
+    pub sum_rate: f64,
+    /// Σ_t f̂(t) R_c(t) / Σ_t E(t) (bit/Hz/J).
+    pub energy_efficiency: f64,
+    /// Motion interventions over the episode, by kind, all UAVs.
+    pub interventions: Interventions,
+}
+
+impl EpisodeMetrics {
+    /// The scalar metrics by name, for summaries and CSV.
+    pub fn named_values(&self) -> [(&'static str, f64); 12] {
+        let i = &self.interventions;
+        [
+            ("return", self.episode_return),
+            ("final_fairness", self.final_fairness),
+            ("mean_fairness", self.mean_fairness),
+            ("energy_kj", self.energy_kj),
+            ("sum_rate", self.sum_rate),
+            ("energy_efficiency", self.energy_efficiency),
+            ("interventions_total", i.total() as f64),
+            ("speed_clipped", i.speed_clipped as f64),
+            ("accel_clipped", i.accel_clipped as f64),
+            ("box_clipped", i.box_clipped as f64),
+            ("separation_halved", i.separation_halved as f64),
+            ("separation_stopped", i.separation_stopped as f64),
+        ]
+    }
+}
+
+/// The result of one `step`.
+#[derive(Debug)]
+pub struct Transition<'a> {
+    /// The observation after the slot (SPEC §6 layout).
+    pub observation: &'a [f64],
+    /// r(t).
+    pub reward: f64,
+    /// Whether this was slot T (the episode is over; call `reset`).
+    pub done: bool,
+    /// Details of the slot.
+    pub info: &'a SlotInfo,
+}
+
+/// Why a step could not be taken. Nothing in the environment changed.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum StepError {
+    /// The action is invalid.
+    #[error("invalid action: {0}")]
+    Action(#[from] ActionError),
+    /// All T slots of the episode are done; `reset` first.
+    #[error("the episode is over after {slots} slots; call reset")]
+    EpisodeOver {
+        /// T.
+        slots: usize,
+    },
+}
+
+/// Running sums over the current episode.
+#[derive(Debug, Clone, Copy, Default)]
+struct EpisodeSums {
+    episode_return: f64,
+    fairness: f64,
+    energy_j: f64,
+    sum_rate: f64,
+    fair_rate: f64,
+    interventions: Interventions,
+}
+
+/// One UAV swarm serving moving GUs, stepped one slot at a time.
+#[derive(Debug, Clone)]
+pub struct SwarmEnv {
+    config: Config,
+    limits: MotionLimits,
+    fading: Fading,
+    noise_w: f64,
+    rng: Xoshiro256PlusPlus,
+    slot: usize,
+    user_positions_m: Vec<[f64; 2]>,
+    uav_positions_m: Vec<Vector3<f64>>,
+    uav_velocities_mps: Vec<Vector3<f64>>,
+    prev_velocities_mps: Vec<Vector3<f64>>,
+    areas: Vec<ObstructedArea>,
+    /// Row-major M × K linear power gains G_k^m of the current slot.
+    gains: Vec<f64>,
+    /// R̄_k(t), cumulative rates since the episode start.
+    cumulative_rates: Vec<f64>,
+    assignment: Vec<Option<usize>>,
+    power_w: Vec<f64>,
+    mask: AssignmentMask,
+    observation: Vec<f64>,
+    info: SlotInfo,
+    sums: EpisodeSums,
+}
+
+impl SwarmEnv {
+    /// An environment for `config` (validated here), reset with seed 0.
+    pub fn new(config: Config) -> Result<Self, ConfigError> {
+        config.validate()?;
+        let (m, k, n) = (config.num_uavs, config.num_users, config.num_subcarriers);
+        let mut env = Self {
+            limits: MotionLimits::from_config(&config),
+            fading: Fading::new(config.fading, config.rician_k_factor),
+            noise_w: config.noise_w(),
+            rng: Xoshiro256PlusPlus::seed_from_u64(0),
+            slot: 0,
+            user_positions_m: vec![[0.0; 2]; k],
+            uav_positions_m: vec![Vector3::zeros(); m],
+            uav_velocities_mps: vec![Vector3::zeros(); m],
+            prev_velocities_mps: vec![Vector3::zeros(); m],
+            areas: Vec::with_capacity(config.obstruction.count),
+            gains: vec![0.0; m * k],
+            cumulative_rates: vec![0.0; k],
+            assignment: vec![None; m * n],
+            power_w: vec![0.0; m * n],
+            mask: AssignmentMask::new(k),
+            observation: vec![0.0; config.observation_len()],
+            info: SlotInfo {
+                slot: 0,
+                user_rates: vec![0.0; k],
+                sum_rate: 0.0,
+                fairness: 0.0,
+                uav_energy_j: vec![0.0; m],
+                energy_j: 0.0,
+                eta: 0.0,
+                reward: 0.0,
+                interventions: vec![Interventions::default(); m],
+                obstructed: vec![false; k],
+            },
+            sums: EpisodeSums::default(),
+            config,
+        };
+        env.reset(0);
+        Ok(env)
+    }
+
+    /// Starts a new episode: GUs uniform on the area, new obstructed areas, UAVs at q(0) at
+    /// rest. The same seed always gives the same episode for the same actions.
+    pub fn reset(&mut self, seed: u64) -> &[f64] {
+        self.rng = Xoshiro256PlusPlus::seed_from_u64(seed);
+        let c = &self.config;
+        self.slot = 0;
+        for p in &mut self.user_positions_m {
+            *p = [
+                self.rng.random::<f64>() * c.area_x_m,
+                self.rng.random::<f64>() * c.area_y_m,
+            ];
+        }
+        self.areas.clear();
+        for _ in 0..c.obstruction.count {
+            let area =
+                ObstructedArea::random(&mut self.rng, c.obstruction.side_m, c.area_x_m, c.area_y_m);
+            self.areas.push(area);
+        }
+        for (p, q0) in self
+            .uav_positions_m
+            .iter_mut()
+            .zip(&c.uav_initial_positions_m)
+        {
+            *p = Vector3::new(q0[0], q0[1], q0[2]);
+        }
+        self.uav_velocities_mps.fill(Vector3::zeros());
+        self.cumulative_rates.fill(0.0);
+        self.sums = EpisodeSums::default();
+        update_obstructed(
+            &self.areas,
+            &self.user_positions_m,
+            &mut self.info.obstructed,
+        );
+        self.info.slot = 0;
+        self.info.user_rates.fill(0.0);
+        self.info.uav_energy_j.fill(0.0);
+        self.info.interventions.fill(Interventions::default());
+        (self.info.sum_rate, self.info.fairness, self.info.energy_j) = (0.0, 0.0, 0.0);
+        (self.info.eta, self.info.reward) = (0.0, 0.0);
+        self.write_observation();
+        &self.observation
+    }
+
+    /// Simulates one slot under `action` (SPEC §6 order). An invalid action is an error and
+    /// changes nothing.
+    pub fn step(&mut self, action: &JointAction) -> Result<Transition<'_>, StepError> {
+        self.check(action)?;
+        self.advance(action);
+        Ok(self.transition())
+    }
+
+    /// Checks `action` as `step` would, without stepping.
+    pub fn check(&mut self, action: &JointAction) -> Result<(), StepError> {
+        if self.slot >= self.config.slots_per_episode {
+            return Err(StepError::EpisodeOver {
+                slots: self.config.slots_per_episode,
+            });
+        }
+        action::validate(action, &self.config, &mut self.mask)?;
+        Ok(())
+    }
+
+    /// The transition of the last slot simulated.
+    pub(crate) fn transition(&self) -> Transition<'_> {
+        Transition {
+            observation: &self.observation,
+            reward: self.info.reward,
+            done: self.is_done(),
+            info: &self.info,
+        }
+    }
+
+    /// Steps a checked action.
+    pub(crate) fn advance(&mut self, action: &JointAction) {
+        let c = &self.config;
+        self.slot += 1;
+
+        // 1. GUs move (uniform step, reflected at the edges).
+        for p in &mut self.user_positions_m {
+            let step_m = self.rng.random::<f64>() * c.gu_max_step_m;
+            let heading = self.rng.random::<f64>() * std::f64::consts::TAU;
+            *p = mobility::gu_step(*p, step_m, heading, c.area_x_m, c.area_y_m);
+        }
+        update_obstructed(
+            &self.areas,
+            &self.user_positions_m,
+            &mut self.info.obstructed,
+        );
+
+        // 2. UAVs move under the hard constraints.
+        self.prev_velocities_mps
+            .copy_from_slice(&self.uav_velocities_mps);
+        let commands = action.uavs.iter().map(|u| MotionCommand {
+            speed_mps: u.speed_mps,
+            azimuth_rad: u.azimuth_rad,
+            polar_rad: u.polar_rad,
+        });
+        mobility::move_swarm(
+            &mut self.uav_positions_m,
+            &mut self.uav_velocities_mps,
+            commands,
+            &self.limits,
+            &mut self.info.interventions,
+        );
+
+        // 3. Channel gains at the new positions, fading drawn per pair (SPEC §3).
+        let k_users = c.num_users;
+        let extra_db = c.obstruction.extra_loss_db;
+        for (m, q) in self.uav_positions_m.iter().enumerate() {
+            let terms = AltitudeTerms::new(q.z, c.carrier_ghz);
+            let row = &mut self.gains[m * k_users..(m + 1) * k_users];
+            for (k, gain) in row.iter_mut().enumerate() {
+                let [x, y] = self.user_positions_m[k];
+                let d2d_m = ((q.x - x).powi(2) + (q.y - y).powi(2)).sqrt();
+                let loss_db = terms.mean_path_loss_db(d2d_m, self.info.obstructed[k], extra_db);
+                let fading = self.fading.sample_power_gain(&mut self.rng);
+                *gain = fading * 10f64.powf(-0.1 * loss_db);
+            }
+        }
+
+        // 4. Rates, cumulative fairness, energy, reward (SPEC §4–6).
+        for (m, uav) in action.uavs.iter().enumerate() {
+            let n = c.num_subcarriers;
+            self.assignment[m * n..(m + 1) * n].copy_from_slice(&uav.assignment);
+            self.power_w[m * n..(m + 1) * n].copy_from_slice(&uav.power_w);
+        }
+        let allocation = Allocation {
+            assignment: &self.assignment,
+            power_w: &self.power_w,
+            num_subcarriers: c.num_subcarriers,
+        };
+        let sum_rate = user_rates(
+            &allocation,
+            &self.gains,
+            self.noise_w,
+            &mut self.info.user_rates,
+        );
+        for (total, r) in self.cumulative_rates.iter_mut().zip(&self.info.user_rates) {
+            *total += r;
+        }
+        let fairness = jain_index(&self.cumulative_rates);
+        let mut energy_j = 0.0;
+        for m in 0..c.num_uavs {
+            let e = propulsion_energy_j(
+                &self.uav_velocities_mps[m],
+                &self.prev_velocities_mps[m],
+                c.slot_s,
+                &c.airframe,
+                c.descent_recovers_energy,
+            );
+            self.info.uav_energy_j[m] = e;
+            energy_j += e;
+        }
+        let eta = fairness * sum_rate / energy_j;
+        let reward = c.reward_scale * eta;
+
+        let info = &mut self.info;
+        info.slot = self.slot;
+        info.sum_rate = sum_rate;
+        info.fairness = fairness;
+        info.energy_j = energy_j;
+        info.eta = eta;
+        info.reward = reward;
+
+        let sums = &mut self.sums;
+        sums.episode_return += reward;
+        sums.fairness += fairness;
+        sums.energy_j += energy_j;
+        sums.sum_rate += sum_rate;
+        sums.fair_rate += fairness * sum_rate;
+        for i in &info.interventions {
+            sums.interventions.add(i);
+        }
+        self.write_observation();
+    }
+
+    fn write_observation(&mut self) {
+        let state = ObservedState {
+            user_positions_m: &self.user_positions_m,
+            uav_positions_m: &self.uav_positions_m,
+            uav_velocities_mps: &self.uav_velocities_mps,
+            slot: self.slot,
+        };
+        write_observation(&self.config, &state, &mut self.observation);
+    }
+
+    /// Whether all T slots are done.
+    pub fn is_done(&self) -> bool {
+        self.slot >= self.config.slots_per_episode
+    }
+
+    /// The metrics of the episode so far (of the whole episode once it is done).
+    pub fn episode_metrics(&self) -> EpisodeMetrics {
+        let s = &self.sums;
+        let slots = self.slot;
+        EpisodeMetrics {
+            slots,
+            episode_return: s.episode_return,
+            final_fairness: self.info.fairness,
+            mean_fairness: if slots > 0 {
+                s.fairness / slots as f64
+            } else {
+                0.0
+            },
+            energy_kj: s.energy_j / 1000.0,
+            sum_rate: s.sum_rate,
+            energy_efficiency: if s.energy_j != 0.0 {
+                s.fair_rate / s.energy_j
+            } else {
+                0.0
+            },
+            interventions: s.interventions,
+        }
+    }
+
+    /// The scenario.
+    pub fn config(&self) -> &Config {
+        &self.config
+    }
+
+    /// Slots done in this episode.
+    pub fn slot(&self) -> usize {
+        self.slot
+    }
+
+    /// The current observation.
+    pub fn observation(&self) -> &[f64] {
+        &self.observation
+    }
+
+    /// The last slot's details.
+    pub fn info(&self) -> &SlotInfo {
+        &self.info
+    }
+
+    /// GU positions (m).
+    pub fn user_positions_m(&self) -> &[[f64; 2]] {
+        &self.user_positions_m
+    }
+
+    /// UAV positions (m).
+    pub fn uav_positions_m(&self) -> &[Vector3<f64>] {
+        &self.uav_positions_m
+    }
+
+    /// UAV realised velocities of the last slot (m/s).
+    pub fn uav_velocities_mps(&self) -> &[Vector3<f64>] {
+        &self.uav_velocities_mps
+    }
+
+    /// This episode's obstructed areas.
+    pub fn obstructed_areas(&self) -> &[ObstructedArea] {
+        &self.areas
+    }
+
+    /// Row-major M × K power gains G_k^m of the last slot.
+    pub fn gains(&self) -> &[f64] {
+        &self.gains
+    }
+}
+
+/// Marks each GU inside any obstructed area.
+fn update_obstructed(areas: &[ObstructedArea], users_m: &[[f64; 2]], obstructed: &mut [bool]) {
+    for (flag, p) in obstructed.iter_mut().zip(users_m) {
+        *flag = is_obstructed(areas, p[0], p[1]);
+    }
+}

@@ -1,0 +1,63 @@
+//! The UAV swarm environment of MAHPPO-AM: M UAVs serve K moving ground users (GUs) over N
+//! shared subcarriers, trading fair throughput against propulsion energy (SPEC.md §1–6).
+//!
+//! # Overview
+//! * [`Config`] — the scenario (Table 1 defaults), loaded from TOML and validated.
+//! * Physics as pure functions by domain: [`channel`] (UMi-AV path loss, fading), [`rate`]
+//!   (SINR with co-channel interference), [`fairness`] (Jain), [`energy`] (rotary-wing
+//!   propulsion), [`mobility`] (GU random walk, UAV kinematics and hard constraints),
+//!   [`obstruction`].
+//! * [`mask`] — the action mask of eq. 33, shared by the policies and the environment.
+//! * [`SwarmEnv`] — one episode, `reset(seed)` / `step(&JointAction)`; [`VecEnv`] — an actor's
+//!   shard of E envs with derived seeds and auto-reset.
+//! * [`policy`] — the non-learning [`RandomPolicy`] and [`HeuristicPolicy`]; [`evaluate()`].
+//! * [`reference`] — recomputes the values of `shared/reference/golden.json`.
+//!
+//! # Example
+//! ```
+//! use swarm_env::{Config, HeuristicPolicy, JointAction, Policy, SwarmEnv};
+//!
+//! let config = Config::default();
+//! let mut env = SwarmEnv::new(config.clone()).unwrap();
+//! let mut policy = HeuristicPolicy::new(&config);
+//! let mut action = JointAction::idle(&config);
+//! let mut observation = env.reset(7).to_vec();
+//! let mut episode_return = 0.0;
+//! loop {
+//!     policy.act(&observation, &mut action);
+//!     let t = env.step(&action).unwrap();
+//!     episode_return += t.reward;
+//!     if t.done {
+//!         break;
+//!     }
+//!     observation.copy_from_slice(t.observation);
+//! }
+//! assert_eq!(env.episode_metrics().slots, 60);
+//! assert!(episode_return > 0.0);
+//! ```
+#![deny(missing_docs)]
+
+pub mod action;
+pub mod channel;
+pub mod config;
+pub mod energy;
+pub mod env;
+pub mod evaluate;
+pub mod fairness;
+pub mod mask;
+pub mod mobility;
+pub mod observation;
+pub mod obstruction;
+pub mod policy;
+pub mod rate;
+pub mod reference;
+pub mod vec_env;
+
+pub use action::{ActionError, JointAction, UavAction};
+pub use config::{Config, ConfigError};
+pub use env::{EpisodeMetrics, SlotInfo, StepError, SwarmEnv, Transition};
+pub use evaluate::{evaluate, Evaluation, MetricSummary};
+pub use mask::AssignmentMask;
+pub use mobility::Interventions;
+pub use policy::{HeuristicPolicy, Policy, RandomPolicy};
+pub use vec_env::{episode_seed, FinishedEpisode, VecEnv, VecStep};

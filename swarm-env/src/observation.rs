@@ -1,0 +1,129 @@
+//! The observation vector (SPEC §6), global and shared by every actor and the critic.
+//!
+//! Layout, length 2K + 6M + 1, every entry normalised:
+//!
+//! | offset          | entries | meaning                                   | range   |
+//! |-----------------|---------|-------------------------------------------|---------|
+//! | 0               | 2K      | GU k: x/X, y/Y                            | [0, 1]  |
+//! | 2K              | 3M      | UAV m: x/X, y/Y, h/Z                      | [0, 1]  |
+//! | 2K + 3M         | 3M      | UAV m: v_x, v_y, v_z over v_max           | [−1, 1] |
+//! | 2K + 6M         | 1       | t/T, slots elapsed over slots per episode | [0, 1]  |
+
+use nalgebra::Vector3;
+
+use crate::Config;
+
+/// Offsets of the observation's blocks for one scenario size.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ObservationLayout {
+    /// K.
+    pub num_users: usize,
+    /// M.
+    pub num_uavs: usize,
+}
+
+impl ObservationLayout {
+    /// The layout of `config`'s scenario.
+    pub fn new(config: &Config) -> Self {
+        Self {
+            num_users: config.num_users,
+            num_uavs: config.num_uavs,
+        }
+    }
+
+    /// 2K + 6M + 1.
+    pub fn len(&self) -> usize {
+        2 * self.num_users + 6 * self.num_uavs + 1
+    }
+
+    /// Never empty (there is always the time entry); for clippy's `len_without_is_empty`.
+    pub fn is_empty(&self) -> bool {
+        false
+    }
+
+    /// Offset of GU k's (x/X, y/Y).
+    pub fn user(&self, k: usize) -> usize {
+        2 * k
+    }
+
+    /// Offset of UAV m's (x/X, y/Y, h/Z).
+    pub fn uav_position(&self, m: usize) -> usize {
+        2 * self.num_users + 3 * m
+    }
+
+    /// Offset of UAV m's velocity over v_max.
+    pub fn uav_velocity(&self, m: usize) -> usize {
+        2 * self.num_users + 3 * self.num_uavs + 3 * m
+    }
+
+    /// Offset of t/T.
+    pub fn time(&self) -> usize {
+        2 * self.num_users + 6 * self.num_uavs
+    }
+}
+
+/// The physical state an observation is made from.
+pub struct ObservedState<'a> {
+    /// GU positions (m).
+    pub user_positions_m: &'a [[f64; 2]],
+    /// UAV positions (m).
+    pub uav_positions_m: &'a [Vector3<f64>],
+    /// UAV realised velocities (m/s).
+    pub uav_velocities_mps: &'a [Vector3<f64>],
+    /// Slots elapsed in the episode.
+    pub slot: usize,
+}
+
+/// Writes the normalised observation of `state` into `out` (length 2K + 6M + 1).
+pub fn write_observation(config: &Config, state: &ObservedState<'_>, out: &mut [f64]) {
+    let layout = ObservationLayout::new(config);
+    debug_assert_eq!(out.len(), layout.len());
+    let (inv_x, inv_y, inv_z) = (
+        1.0 / config.area_x_m,
+        1.0 / config.area_y_m,
+        1.0 / config.ceiling_m,
+    );
+    for (k, p) in state.user_positions_m.iter().enumerate() {
+        let o = layout.user(k);
+        out[o] = p[0] * inv_x;
+        out[o + 1] = p[1] * inv_y;
+    }
+    let inv_v = 1.0 / config.v_max_mps;
+    for m in 0..layout.num_uavs {
+        let (p, v) = (state.uav_positions_m[m], state.uav_velocities_mps[m]);
+        let o = layout.uav_position(m);
+        out[o] = p.x * inv_x;
+        out[o + 1] = p.y * inv_y;
+        out[o + 2] = p.z * inv_z;
+        let o = layout.uav_velocity(m);
+        out[o] = v.x * inv_v;
+        out[o + 1] = v.y * inv_v;
+        out[o + 2] = v.z * inv_v;
+    }
+    out[layout.time()] = state.slot as f64 / config.slots_per_episode as f64;
+}
+
+/// Reads GU k's position (m) back from an observation.
+pub fn user_position_m(config: &Config, observation: &[f64], k: usize) -> [f64; 2] {
+    let o = ObservationLayout::new(config).user(k);
+    [
+        observation[o] * config.area_x_m,
+        observation[o + 1] * config.area_y_m,
+    ]
+}
+
+/// Reads UAV m's position (m) back from an observation.
+pub fn uav_position_m(config: &Config, observation: &[f64], m: usize) -> Vector3<f64> {
+    let o = ObservationLayout::new(config).uav_position(m);
+    Vector3::new(
+        observation[o] * config.area_x_m,
+        observation[o + 1] * config.area_y_m,
+        observation[o + 2] * config.ceiling_m,
+    )
+}
+
+/// Reads UAV m's velocity (m/s) back from an observation.
+pub fn uav_velocity_mps(config: &Config, observation: &[f64], m: usize) -> Vector3<f64> {
+    let o = ObservationLayout::new(config).uav_velocity(m);
+    Vector3::new(observation[o], observation[o + 1], observation[o + 2]) * config.v_max_mps
+}

@@ -1,0 +1,225 @@
+//! A hand-made reference policy: cover the GUs' k-means clusters, serve the best links.
+
+use std::f64::consts::{FRAC_PI_2, FRAC_PI_3, TAU};
+
+use nalgebra::Vector3;
+
+use super::Policy;
+use crate::action::JointAction;
+use crate::channel::{loss_db_to_gain, AltitudeTerms};
+use crate::mask::AssignmentMask;
+use crate::observation::{uav_position_m, user_position_m, ObservationLayout};
+use crate::Config;
+
+/// Speed at which the default airframe flies a metre for the least energy, about 10 m/s
+/// (the bottom of the rotary-wing U-curve: 28.9 J/s at 10 m/s against 70.6 J/s hovering).
+pub const ENERGY_OPTIMAL_CRUISE_MPS: f64 = 10.0;
+
+/// Lloyd iterations per slot; the clusters are warm-started from the previous slot's.
+const LLOYD_ITERATIONS: usize = 8;
+
+/// Spacing of the altitudes tried by the altitude search (m).
+const ALTITUDE_STEP_M: f64 = 10.0;
+
+/// UAV m flies at the energy-optimal cruise speed towards the centroid of its k-means cluster of
+/// GUs (clusters seeded at the UAVs' initial positions, so cluster m stays UAV m's), at the
+/// altitude that maximises the expected rate of its cluster under the mean path loss; each slot
+/// it serves, over (m, n) in index order, the still-available GU with the best expected SINR,
+/// with p_max split equally over its N subcarriers. It sees only the observation, so it knows
+/// neither the fading nor the obstructed areas.
+#[derive(Debug, Clone)]
+pub struct HeuristicPolicy {
+    config: Config,
+    layout: ObservationLayout,
+    noise_w: f64,
+    cruise_speed_mps: f64,
+    altitudes_m: Vec<f64>,
+    users_m: Vec<[f64; 2]>,
+    uavs_m: Vec<Vector3<f64>>,
+    centroids_m: Vec<[f64; 2]>,
+    cluster_of_user: Vec<usize>,
+    expected_gains: Vec<f64>,
+    mask: AssignmentMask,
+    initialised: bool,
+}
+
+impl HeuristicPolicy {
+    /// The heuristic for `config`'s scenario at the energy-optimal cruise speed.
+    pub fn new(config: &Config) -> Self {
+        let mut altitudes_m = Vec::new();
+        let mut h = config.h_min_m;
+        while h < config.h_max_m {
+            altitudes_m.push(h);
+            h += ALTITUDE_STEP_M;
+        }
+        altitudes_m.push(config.h_max_m);
+        Self {
+            layout: ObservationLayout::new(config),
+            noise_w: config.noise_w(),
+            cruise_speed_mps: ENERGY_OPTIMAL_CRUISE_MPS.min(config.v_max_mps),
+            altitudes_m,
+            users_m: vec![[0.0; 2]; config.num_users],
+            uavs_m: vec![Vector3::zeros(); config.num_uavs],
+            centroids_m: vec![[0.0; 2]; config.num_uavs],
+            cluster_of_user: vec![0; config.num_users],
+            expected_gains: vec![0.0; config.num_uavs * config.num_users],
+            mask: AssignmentMask::new(config.num_users),
+            initialised: false,
+            config: config.clone(),
+        }
+    }
+
+    fn per_subcarrier_power_w(&self) -> f64 {
+        self.config.p_max_w / self.config.num_subcarriers as f64
+    }
+
+    /// Lloyd's k-means on the GU positions, warm-started from the current centroids.
+    fn update_clusters(&mut self) {
+        for _ in 0..LLOYD_ITERATIONS {
+            for (k, u) in self.users_m.iter().enumerate() {
+                let dist_sq = |c: &[f64; 2]| (c[0] - u[0]).powi(2) + (c[1] - u[1]).powi(2);
+                let mut best = 0;
+                for (m, c) in self.centroids_m.iter().enumerate() {
+                    if dist_sq(c) < dist_sq(&self.centroids_m[best]) {
+                        best = m;
+                    }
+                }
+                self.cluster_of_user[k] = best;
+            }
+            for (m, c) in self.centroids_m.iter_mut().enumerate() {
+                let (mut sx, mut sy, mut count) = (0.0, 0.0, 0usize);
+                for (u, _) in self
+                    .users_m
+                    .iter()
+                    .zip(&self.cluster_of_user)
+                    .filter(|(_, &cl)| cl == m)
+                {
+                    sx += u[0];
+                    sy += u[1];
+                    count += 1;
+                }
+                // An empty cluster keeps its centroid, so its UAV holds position.
+                if count > 0 {
+                    *c = [sx / count as f64, sy / count as f64];
+                }
+            }
+        }
+    }
+
+    /// The altitude from which a UAV at `centroid` best serves cluster `m` on average.
+    fn best_altitude_m(&self, m: usize, centroid: [f64; 2], current_m: f64) -> f64 {
+        let c = &self.config;
+        let p = self.per_subcarrier_power_w();
+        let mut best = (current_m, f64::NEG_INFINITY);
+        for &h in &self.altitudes_m {
+            let terms = AltitudeTerms::new(h, c.carrier_ghz);
+            let mut expected_rate = 0.0;
+            let mut members = 0;
+            for (u, _) in self
+                .users_m
+                .iter()
+                .zip(&self.cluster_of_user)
+                .filter(|(_, &cl)| cl == m)
+            {
+                let d2d = ((u[0] - centroid[0]).powi(2) + (u[1] - centroid[1]).powi(2)).sqrt();
+                let gain = loss_db_to_gain(terms.mean_path_loss_db(d2d, false, 0.0));
+                expected_rate += (p * gain / self.noise_w).ln_1p();
+                members += 1;
+            }
+            if members > 0 && expected_rate > best.1 {
+                best = (h, expected_rate);
+            }
+        }
+        best.0
+    }
+}
+
+impl Policy for HeuristicPolicy {
+    fn name(&self) -> &str {
+        "heuristic"
+    }
+
+    fn reset(&mut self, _seed: u64) {
+        self.initialised = false;
+    }
+
+    fn act(&mut self, observation: &[f64], action: &mut JointAction) {
+        let c = &self.config;
+        for k in 0..c.num_users {
+            self.users_m[k] = user_position_m(c, observation, k);
+        }
+        for m in 0..c.num_uavs {
+            self.uavs_m[m] = uav_position_m(c, observation, m);
+        }
+        if !self.initialised || observation[self.layout.time()] == 0.0 {
+            for (centroid, q) in self.centroids_m.iter_mut().zip(&self.uavs_m) {
+                *centroid = [q.x, q.y];
+            }
+            self.initialised = true;
+        }
+        self.update_clusters();
+
+        // Motion: towards (centroid, best altitude) at the cruise speed.
+        for m in 0..self.config.num_uavs {
+            let q = self.uavs_m[m];
+            let centroid = self.centroids_m[m];
+            let h = self.best_altitude_m(m, centroid, q.z);
+            let delta = Vector3::new(centroid[0], centroid[1], h) - q;
+            let distance_m = delta.norm();
+            let uav = &mut action.uavs[m];
+            if distance_m < 1e-6 {
+                (uav.speed_mps, uav.azimuth_rad, uav.polar_rad) = (0.0, 0.0, FRAC_PI_2);
+            } else {
+                uav.speed_mps = self.cruise_speed_mps.min(distance_m / self.config.slot_s);
+                let mut azimuth = delta.y.atan2(delta.x);
+                if azimuth < 0.0 {
+                    azimuth += TAU;
+                }
+                uav.azimuth_rad = if azimuth < TAU { azimuth } else { 0.0 };
+                // The UAV cannot fly steeper than 30° from the horizontal (φ ∈ [π/3, 2π/3]).
+                uav.polar_rad = (delta.z / distance_m)
+                    .acos()
+                    .clamp(FRAC_PI_3, 2.0 * FRAC_PI_3);
+            }
+        }
+
+        // Assignment: greedy best expected SINR, (m, n) in index order, under the mask.
+        let c = &self.config;
+        let (k_users, n_sub) = (c.num_users, c.num_subcarriers);
+        for (m, q) in self.uavs_m.iter().enumerate() {
+            let terms = AltitudeTerms::new(q.z, c.carrier_ghz);
+            for (k, u) in self.users_m.iter().enumerate() {
+                let d2d = ((q.x - u[0]).powi(2) + (q.y - u[1]).powi(2)).sqrt();
+                self.expected_gains[m * k_users + k] =
+                    loss_db_to_gain(terms.mean_path_loss_db(d2d, false, 0.0));
+            }
+        }
+        let p = c.p_max_w / n_sub as f64;
+        self.mask.clear();
+        for m in 0..c.num_uavs {
+            for n in 0..n_sub {
+                let mut best: Option<(usize, f64)> = None;
+                for k in self.mask.available() {
+                    let interference_w: f64 = (0..m)
+                        .filter_map(|j| {
+                            action.uavs[j].assignment[n]
+                                .map(|_| p * self.expected_gains[j * k_users + k])
+                        })
+                        .sum();
+                    let sinr =
+                        p * self.expected_gains[m * k_users + k] / (interference_w + self.noise_w);
+                    if best.is_none_or(|(_, s)| sinr > s) {
+                        best = Some((k, sinr));
+                    }
+                }
+                let choice = best.map(|(k, _)| k);
+                self.mask
+                    .choose(choice)
+                    .expect("chosen among available GUs");
+                let uav = &mut action.uavs[m];
+                uav.assignment[n] = choice;
+                uav.power_w[n] = if choice.is_some() { p } else { 0.0 };
+            }
+        }
+    }
+}

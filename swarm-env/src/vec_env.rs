@@ -1,0 +1,176 @@
+//! [`VecEnv`]: E independent environments stepped together — an actor's environment shard.
+//!
+//! Each env's episodes get their own seed, derived from the shard's seed, the env's index and
+//! the episode's index ([`episode_seed`]), so a shard is reproducible as a whole and no two
+//! episodes share random numbers. A finished env is reset at once; its episode's metrics are
+//! reported in that step's [`VecStep::finished`].
+
+use crate::action::JointAction;
+use crate::config::{Config, ConfigError};
+use crate::env::{EpisodeMetrics, StepError, SwarmEnv};
+
+/// SplitMix64's finaliser: a bijective mix of 64 bits.
+fn mix64(mut z: u64) -> u64 {
+    z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+    z ^ (z >> 31)
+}
+
+/// The seed of episode `episode` of env `env_index` in a shard seeded with `base_seed`.
+pub fn episode_seed(base_seed: u64, env_index: u64, episode: u64) -> u64 {
+    let golden = 0x9e37_79b9_7f4a_7c15_u64;
+    mix64(
+        mix64(mix64(base_seed).wrapping_add(env_index.wrapping_mul(golden))).wrapping_add(episode),
+    )
+}
+
+/// An episode that ended during a `VecEnv::step`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FinishedEpisode {
+    /// Which env of the shard.
+    pub env_index: usize,
+    /// That env's episode counter (0-based).
+    pub episode: u64,
+    /// The seed the episode was reset with.
+    pub seed: u64,
+    /// Its metrics.
+    pub metrics: EpisodeMetrics,
+}
+
+/// A step of the whole shard failed; no env was stepped.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum VecStepError {
+    /// Not one action per env.
+    #[error("got {got} joint actions for {expected} envs")]
+    WrongActionCount {
+        /// E.
+        expected: usize,
+        /// Actions given.
+        got: usize,
+    },
+    /// One env's action was invalid.
+    #[error("env {env_index}: {source}")]
+    Env {
+        /// Which env.
+        env_index: usize,
+        /// Why.
+        source: StepError,
+    },
+}
+
+/// The result of stepping every env once.
+#[derive(Debug)]
+pub struct VecStep<'a> {
+    /// Row-major E × D observations after the step; a finished env shows its reset observation.
+    pub observations: &'a [f64],
+    /// r(t) of each env.
+    pub rewards: &'a [f64],
+    /// Whether each env's episode ended in this step (it has been reset since).
+    pub dones: &'a [bool],
+    /// The episodes that ended in this step.
+    pub finished: &'a [FinishedEpisode],
+}
+
+/// E environments of one scenario with derived seeds and auto-reset.
+#[derive(Debug, Clone)]
+pub struct VecEnv {
+    envs: Vec<SwarmEnv>,
+    base_seed: u64,
+    episodes: Vec<u64>,
+    observation_len: usize,
+    observations: Vec<f64>,
+    rewards: Vec<f64>,
+    dones: Vec<bool>,
+    finished: Vec<FinishedEpisode>,
+}
+
+impl VecEnv {
+    /// `num_envs` environments of `config`, each reset with its first episode seed.
+    pub fn new(config: &Config, num_envs: usize, seed: u64) -> Result<Self, ConfigError> {
+        let template = SwarmEnv::new(config.clone())?;
+        let observation_len = config.observation_len();
+        let mut vec_env = Self {
+            envs: vec![template; num_envs],
+            base_seed: seed,
+            episodes: vec![0; num_envs],
+            observation_len,
+            observations: vec![0.0; num_envs * observation_len],
+            rewards: vec![0.0; num_envs],
+            dones: vec![false; num_envs],
+            finished: Vec::with_capacity(num_envs),
+        };
+        for i in 0..num_envs {
+            vec_env.reset_env(i);
+        }
+        Ok(vec_env)
+    }
+
+    fn reset_env(&mut self, i: usize) {
+        let seed = episode_seed(self.base_seed, i as u64, self.episodes[i]);
+        let obs = self.envs[i].reset(seed);
+        self.observations[i * self.observation_len..(i + 1) * self.observation_len]
+            .copy_from_slice(obs);
+    }
+
+    /// E.
+    pub fn num_envs(&self) -> usize {
+        self.envs.len()
+    }
+
+    /// D, the length of one observation.
+    pub fn observation_len(&self) -> usize {
+        self.observation_len
+    }
+
+    /// Row-major E × D current observations.
+    pub fn observations(&self) -> &[f64] {
+        &self.observations
+    }
+
+    /// The envs, for inspection.
+    pub fn envs(&self) -> &[SwarmEnv] {
+        &self.envs
+    }
+
+    /// Steps every env with its action; finished envs are reset and reported. All actions are
+    /// checked first, so an invalid one steps nothing.
+    pub fn step(&mut self, actions: &[JointAction]) -> Result<VecStep<'_>, VecStepError> {
+        if actions.len() != self.envs.len() {
+            return Err(VecStepError::WrongActionCount {
+                expected: self.envs.len(),
+                got: actions.len(),
+            });
+        }
+        for (env_index, (env, action)) in self.envs.iter_mut().zip(actions).enumerate() {
+            env.check(action)
+                .map_err(|source| VecStepError::Env { env_index, source })?;
+        }
+        self.finished.clear();
+        for i in 0..self.envs.len() {
+            let env = &mut self.envs[i];
+            env.advance(&actions[i]);
+            let t = env.transition();
+            self.rewards[i] = t.reward;
+            self.dones[i] = t.done;
+            if t.done {
+                self.finished.push(FinishedEpisode {
+                    env_index: i,
+                    episode: self.episodes[i],
+                    seed: episode_seed(self.base_seed, i as u64, self.episodes[i]),
+                    metrics: env.episode_metrics(),
+                });
+                self.episodes[i] += 1;
+                self.reset_env(i);
+            } else {
+                let d = self.observation_len;
+                self.observations[i * d..(i + 1) * d].copy_from_slice(t.observation);
+            }
+        }
+        Ok(VecStep {
+            observations: &self.observations,
+            rewards: &self.rewards,
+            dones: &self.dones,
+            finished: &self.finished,
+        })
+    }
+}
