@@ -15,8 +15,10 @@ pub fn dbm_to_w(power_dbm: f64) -> f64 {
 }
 
 /// Converts a loss in dB to the linear power gain 10^(−L/10).
+#[inline]
 pub fn loss_db_to_gain(loss_db: f64) -> f64 {
-    10f64.powf(-loss_db / 10.0)
+    // exp is several times cheaper than powf and this runs M·K times per slot.
+    (-loss_db * (std::f64::consts::LN_10 / 10.0)).exp()
 }
 
 /// The three path losses of one link (dB).
@@ -39,6 +41,8 @@ pub struct AltitudeTerms {
     d0_m: f64,
     /// p1 = 233.98 log10 h − 0.95 (m).
     p1_m: f64,
+    /// 1 / p1.
+    inv_p1: f64,
     /// 20 log10(40π f_c / 3), so PL_FS = this + 20 log10 d3D.
     free_space_const_db: f64,
     /// Slope of the LoS term in log10 d3D: 22.25 − 0.5 log10 h.
@@ -56,11 +60,13 @@ impl AltitudeTerms {
     pub fn new(h_m: f64, carrier_ghz: f64) -> Self {
         let log10_h = h_m.log10();
         let log10_fc = carrier_ghz.log10();
+        let p1_m = 233.98 * log10_h - 0.95;
         Self {
             h_m,
             h_sq_m2: h_m * h_m,
             d0_m: (294.05 * log10_h - 432.94).max(18.0),
-            p1_m: 233.98 * log10_h - 0.95,
+            p1_m,
+            inv_p1: 1.0 / p1_m,
             free_space_const_db: 20.0 * (40.0 * std::f64::consts::PI * carrier_ghz / 3.0).log10(),
             los_slope: 22.25 - 0.5 * log10_h,
             los_const_db: 30.9 + 20.0 * log10_fc,
@@ -81,7 +87,7 @@ impl AltitudeTerms {
             1.0
         } else {
             let ratio = self.d0_m / d2d_m;
-            ratio + (-d2d_m / self.p1_m).exp() * (1.0 - ratio)
+            ratio + (-d2d_m * self.inv_p1).exp() * (1.0 - ratio)
         }
     }
 
@@ -89,7 +95,7 @@ impl AltitudeTerms {
     #[inline]
     pub fn path_losses(&self, d2d_m: f64) -> PathLosses {
         // log10 d3D = ½ log10(d2D² + h²): one logarithm, no square root.
-        let log10_d3d = 0.5 * (d2d_m * d2d_m + self.h_sq_m2).log10();
+        let log10_d3d = (0.5 * std::f64::consts::LOG10_E) * (d2d_m * d2d_m + self.h_sq_m2).ln();
         let free_space_db = self.free_space_const_db + 20.0 * log10_d3d;
         let los_db = free_space_db.max(self.los_const_db + self.los_slope * log10_d3d);
         let nlos_db = los_db.max(self.nlos_const_db + self.nlos_slope * log10_d3d);

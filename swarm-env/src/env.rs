@@ -10,7 +10,7 @@ use rand_xoshiro::Xoshiro256PlusPlus;
 use serde::{Deserialize, Serialize};
 
 use crate::action::{self, ActionError, JointAction};
-use crate::channel::{AltitudeTerms, Fading};
+use crate::channel::{loss_db_to_gain, AltitudeTerms, Fading};
 use crate::config::{Config, ConfigError};
 use crate::energy::propulsion_energy_j;
 use crate::fairness::jain_index;
@@ -308,7 +308,7 @@ impl SwarmEnv {
                 let d2d_m = ((q.x - x).powi(2) + (q.y - y).powi(2)).sqrt();
                 let loss_db = terms.mean_path_loss_db(d2d_m, self.info.obstructed[k], extra_db);
                 let fading = self.fading.sample_power_gain(&mut self.rng);
-                *gain = fading * 10f64.powf(-0.1 * loss_db);
+                *gain = fading * loss_db_to_gain(loss_db);
             }
         }
 

@@ -219,3 +219,113 @@ pub fn move_swarm(
         };
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use std::f64::consts::{FRAC_PI_2, PI};
+
+    use super::*;
+
+    fn limits() -> MotionLimits {
+        MotionLimits::from_config(&crate::Config::default())
+    }
+
+    fn level(speed_mps: f64, azimuth_rad: f64) -> MotionCommand {
+        MotionCommand {
+            speed_mps,
+            azimuth_rad,
+            polar_rad: FRAC_PI_2,
+        }
+    }
+
+    #[test]
+    fn gu_reflects_off_every_edge() {
+        // 8 m west from x = 3 reflects to x = 5; 8 m north from y = 1497 reflects to 1495.
+        let [x, y] = gu_step([3.0, 700.0], 8.0, PI, 1500.0, 1500.0);
+        assert!((x - 5.0).abs() < 1e-12 && (y - 700.0).abs() < 1e-9);
+        let [x, y] = gu_step([700.0, 1497.0], 8.0, FRAC_PI_2, 1500.0, 1500.0);
+        assert!((x - 700.0).abs() < 1e-9 && (y - 1495.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn speed_and_acceleration_limits() {
+        let l = limits();
+        let mut i = Interventions::default();
+        assert_eq!(limited_speed_mps(12.0, 10.0, &l, &mut i), 12.0);
+        assert_eq!(i.total(), 0);
+        assert_eq!(limited_speed_mps(25.0, 18.0, &l, &mut i), 20.0);
+        assert_eq!((i.speed_clipped, i.accel_clipped), (1, 0));
+        assert_eq!(limited_speed_mps(0.0, 18.0, &l, &mut i), 13.0);
+        assert_eq!((i.speed_clipped, i.accel_clipped), (1, 1));
+        assert_eq!(limited_speed_mps(-4.0, 2.0, &l, &mut i), 0.0);
+        assert_eq!((i.speed_clipped, i.accel_clipped), (2, 1));
+    }
+
+    #[test]
+    fn the_box_clips_and_the_realised_velocity_follows() {
+        let l = limits();
+        let mut q = [Vector3::new(1498.0, 700.0, 99.0)];
+        let mut v = [Vector3::new(5.0, 0.0, 0.0)];
+        let mut i = [Interventions::default()];
+        move_swarm(&mut q, &mut v, [level(10.0, 0.0)].into_iter(), &l, &mut i);
+        assert_eq!(q[0], Vector3::new(1500.0, 700.0, 99.0));
+        assert!((v[0] - Vector3::new(2.0, 0.0, 0.0)).norm() < 1e-12);
+        assert_eq!(i[0].box_clipped, 1);
+    }
+
+    #[test]
+    fn separation_halves_then_stops() {
+        let l = limits();
+        // UAV 1 is 40 m east of UAV 0; UAV 0 flies 5 m/s east from rest... then 20 m/s.
+        let mut q = [
+            Vector3::new(100.0, 100.0, 60.0),
+            Vector3::new(140.0, 100.0, 60.0),
+        ];
+        let mut v = [Vector3::new(14.0, 0.0, 0.0), Vector3::zeros()];
+        let mut i = [Interventions::default(); 2];
+        // 19 m would leave 21 m < 25 m; halved once: 9.5 m leaves 30.5 m.
+        move_swarm(
+            &mut q,
+            &mut v,
+            [level(19.0, 0.0), level(0.0, 0.0)].into_iter(),
+            &l,
+            &mut i,
+        );
+        assert!((q[0].x - 109.5).abs() < 1e-12);
+        assert_eq!((i[0].separation_halved, i[0].separation_stopped), (1, 0));
+        assert!((v[0].x - 9.5).abs() < 1e-12);
+        // Now 30.5 m apart with UAV 1 flying west at 5 m/s: UAV 0 is checked against UAV 1's
+        // old place, UAV 1 against UAV 0's new one.
+        let mut v = [Vector3::new(9.5, 0.0, 0.0), Vector3::new(-5.0, 0.0, 0.0)];
+        move_swarm(
+            &mut q,
+            &mut v,
+            [level(14.5, 0.0), level(10.0, PI)].into_iter(),
+            &l,
+            &mut i,
+        );
+        // UAV 0: 14.5 → 7.25 → 3.625 leaves 26.875 m from x = 140: halved twice.
+        assert!((q[0].x - 113.125).abs() < 1e-12);
+        assert_eq!(i[0].separation_halved, 1);
+        // UAV 1 wants 10 m west (to 130): 16.875 m from 113.125; 5 m → 21.875; 2.5 → 24.375;
+        // 1.25 → 25.625 ✓ (three halvings).
+        assert!((q[1].x - 138.75).abs() < 1e-12);
+        assert!(((q[1] - q[0]).norm() - 25.625).abs() < 1e-12);
+        // Head-on with no room: stays, velocity 0.
+        let mut q = [
+            Vector3::new(100.0, 100.0, 60.0),
+            Vector3::new(125.0, 100.0, 60.0),
+        ];
+        let mut v = [Vector3::new(5.0, 0.0, 0.0), Vector3::zeros()];
+        move_swarm(
+            &mut q,
+            &mut v,
+            [level(10.0, 0.0), level(0.0, 0.0)].into_iter(),
+            &l,
+            &mut i,
+        );
+        assert_eq!(q[0], Vector3::new(100.0, 100.0, 60.0));
+        assert_eq!(v[0], Vector3::zeros());
+        assert_eq!(i[0].separation_stopped, 1);
+    }
+}

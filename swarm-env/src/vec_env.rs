@@ -146,9 +146,9 @@ impl VecEnv {
                 .map_err(|source| VecStepError::Env { env_index, source })?;
         }
         self.finished.clear();
-        for i in 0..self.envs.len() {
+        for (i, action) in actions.iter().enumerate() {
             let env = &mut self.envs[i];
-            env.advance(&actions[i]);
+            env.advance(action);
             let t = env.transition();
             self.rewards[i] = t.reward;
             self.dones[i] = t.done;

@@ -1,0 +1,21 @@
+#!/usr/bin/env bash
+# Sets up what the tests need and runs every test of the workspace (the README's test command;
+# .ci/run calls exactly this). One build profile (dev, dependencies optimised) for all tests.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+
+if ! command -v cargo >/dev/null 2>&1; then
+  echo "error: cargo not found; install the Rust toolchain (https://rustup.rs)" >&2
+  exit 1
+fi
+
+# shared/ (SPEC.md, golden.json) sits beside the repository; the golden tests read it.
+if [ ! -f ../shared/reference/golden.json ]; then
+  echo "error: ../shared/reference/golden.json not found beside the repository" >&2
+  exit 1
+fi
+
+# Unit, integration and doc tests; this also builds the examples, which tests run.
+cargo test --workspace --locked "$@"
+# Every benchmark once, as a smoke test (criterion's test mode; no timing).
+cargo test --workspace --benches --locked

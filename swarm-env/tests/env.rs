@@ -1,0 +1,551 @@
+//! `SwarmEnv`, `VecEnv` and `evaluate` behaviour: determinism, errors, hand-derived slots.
+
+use std::f64::consts::{FRAC_PI_2, FRAC_PI_3, PI};
+
+use swarm_env::action::ActionError;
+use swarm_env::channel::FadingModel;
+use swarm_env::mask::MaskError;
+use swarm_env::{
+    episode_seed, evaluate, Config, HeuristicPolicy, JointAction, Policy, RandomPolicy, StepError,
+    SwarmEnv, VecEnv,
+};
+
+/// Runs one episode with a seeded random policy, recording every observation and info.
+fn record_episode(
+    config: &Config,
+    env_seed: u64,
+    policy_seed: u64,
+) -> (Vec<Vec<f64>>, Vec<swarm_env::SlotInfo>) {
+    let mut env = SwarmEnv::new(config.clone()).unwrap();
+    let mut policy = RandomPolicy::new(config, policy_seed);
+    let mut action = JointAction::idle(config);
+    let mut observations = vec![env.reset(env_seed).to_vec()];
+    let mut infos = Vec::new();
+    loop {
+        policy.act(observations.last().unwrap(), &mut action);
+        let t = env.step(&action).unwrap();
+        observations.push(t.observation.to_vec());
+        infos.push(t.info.clone());
+        if t.done {
+            return (observations, infos);
+        }
+    }
+}
+
+#[test]
+fn same_config_and_seed_give_bit_identical_episodes() {
+    let config = Config::default();
+    let a = record_episode(&config, 42, 7);
+    let b = record_episode(&config, 42, 7);
+    assert_eq!(a.0.len(), 61);
+    // Compare bit patterns, so even −0.0 vs 0.0 or NaN would count.
+    let bits = |v: &Vec<Vec<f64>>| v.iter().flatten().map(|x| x.to_bits()).collect::<Vec<_>>();
+    assert_eq!(bits(&a.0), bits(&b.0));
+    assert_eq!(a.1, b.1);
+    let c = record_episode(&config, 43, 7);
+    assert_ne!(bits(&a.0), bits(&c.0));
+}
+
+#[test]
+fn reset_reuses_nothing_from_the_previous_episode() {
+    let config = Config::default();
+    let fresh = record_episode(&config, 5, 1);
+    let mut env = SwarmEnv::new(config.clone()).unwrap();
+    let mut policy = RandomPolicy::new(&config, 99);
+    let mut action = JointAction::idle(&config);
+    env.reset(11);
+    for _ in 0..17 {
+        policy.act(env.observation(), &mut action);
+        env.step(&action).unwrap();
+    }
+    // Same env object, reset mid-episode, must replay the fresh episode exactly.
+    let mut policy = RandomPolicy::new(&config, 1);
+    let mut obs = env.reset(5).to_vec();
+    assert_eq!(obs, fresh.0[0]);
+    for (t, expected) in fresh.1.iter().enumerate() {
+        policy.act(&obs, &mut action);
+        let tr = env.step(&action).unwrap();
+        assert_eq!(tr.info, expected, "slot {}", t + 1);
+        obs = tr.observation.to_vec();
+    }
+}
+
+#[test]
+fn observation_layout_and_reset_state() {
+    let config = Config::default();
+    let mut env = SwarmEnv::new(config.clone()).unwrap();
+    let obs = env.reset(3).to_vec();
+    assert_eq!(obs.len(), 2 * 9 + 6 * 3 + 1);
+    // UAVs at q(0) = (375, 375, 60): normalised by X, Y, Z.
+    assert_eq!(&obs[18..21], &[0.25, 0.25, 0.6]);
+    assert_eq!(&obs[21..24], &[0.75, 0.25, 0.6]);
+    assert_eq!(&obs[24..27], &[0.5, 0.75, 0.6]);
+    assert!(obs[27..36].iter().all(|&v| v == 0.0), "at rest");
+    assert_eq!(obs[36], 0.0);
+    for (k, p) in env.user_positions_m().iter().enumerate() {
+        assert!((obs[2 * k] - p[0] / 1500.0).abs() < 1e-15);
+        assert!((obs[2 * k + 1] - p[1] / 1500.0).abs() < 1e-15);
+    }
+    assert_eq!(env.obstructed_areas().len(), 2);
+    for a in env.obstructed_areas() {
+        assert_eq!(a.side_m, 150.0);
+        assert!(a.x_min_m >= 0.0 && a.x_min_m + a.side_m <= 1500.0);
+        assert!(a.y_min_m >= 0.0 && a.y_min_m + a.side_m <= 1500.0);
+    }
+    let t = env.step(&JointAction::idle(&config)).unwrap();
+    assert_eq!(t.observation[36], 1.0 / 60.0);
+    assert_eq!(t.info.slot, 1);
+}
+
+#[test]
+fn a_hovering_silent_swarm_gets_zero_reward_and_hover_energy() {
+    let config = Config::default();
+    let mut env = SwarmEnv::new(config.clone()).unwrap();
+    env.reset(0);
+    let action = JointAction::idle(&config);
+    for _ in 0..60 {
+        let t = env.step(&action).unwrap();
+        assert_eq!(t.reward, 0.0);
+        assert_eq!(t.info.fairness, 0.0, "no GU served yet: f̂ = 0");
+        for &e in &t.info.uav_energy_j {
+            assert!((e - 70.560532426638).abs() < 1e-9, "hover energy {e}");
+        }
+    }
+    assert!(env.is_done());
+    let m = env.episode_metrics();
+    assert!((m.energy_kj - 3.0 * 60.0 * 70.560532426638 / 1000.0).abs() < 1e-9);
+    assert_eq!(m.sum_rate, 0.0);
+    assert_eq!(m.interventions.total(), 0);
+    assert_eq!(
+        env.step(&action).unwrap_err(),
+        StepError::EpisodeOver { slots: 60 },
+        "stepping past T is an error"
+    );
+}
+
+#[test]
+fn one_slot_matches_a_hand_computation() {
+    // One UAV, one GU, no fading, no obstruction, no GU motion: the slot is fully determined.
+    let mut config = Config::with_counts(1, 1, 1);
+    config.fading = FadingModel::None;
+    config.obstruction.count = 0;
+    config.gu_max_step_m = 0.0;
+    config.uav_initial_positions_m = vec![[750.0, 750.0, 60.0]];
+    let mut env = SwarmEnv::new(config.clone()).unwrap();
+    env.reset(1);
+    let gu = env.user_positions_m()[0];
+    let mut action = JointAction::idle(&config);
+    action.uavs[0].assignment[0] = Some(0);
+    action.uavs[0].power_w[0] = 0.5;
+    // From rest, commanded 20 m/s east: the acceleration limit gives 5 m/s.
+    action.uavs[0].speed_mps = 20.0;
+    action.uavs[0].azimuth_rad = 0.0;
+    action.uavs[0].polar_rad = FRAC_PI_2;
+    let (info, reward) = {
+        let t = env.step(&action).unwrap();
+        (t.info.clone(), t.reward)
+    };
+    let q = env.uav_positions_m()[0];
+    assert!((q.x - 755.0).abs() < 1e-12 && q.y == 750.0 && (q.z - 60.0).abs() < 1e-12);
+    assert_eq!(info.interventions[0].accel_clipped, 1);
+    assert_eq!(info.interventions[0].speed_clipped, 0);
+
+    // Channel by hand (SPEC §3) at the new position.
+    let d2d = ((755.0 - gu[0]).powi(2) + (750.0 - gu[1]).powi(2)).sqrt();
+    let h: f64 = 60.0;
+    let d3d = (d2d * d2d + h * h).sqrt();
+    let fs = 20.0 * (40.0 * PI * d3d * 2.0 / 3.0).log10();
+    let los = fs.max(30.9 + (22.25 - 0.5 * h.log10()) * d3d.log10() + 20.0 * 2f64.log10());
+    let nlos = los.max(32.4 + (43.2 - 7.6 * h.log10()) * d3d.log10() + 20.0 * 2f64.log10());
+    let d0 = (294.05 * h.log10() - 432.94).max(18.0);
+    let p1 = 233.98 * h.log10() - 0.95;
+    let p_los = if d2d <= d0 {
+        1.0
+    } else {
+        d0 / d2d + (-d2d / p1).exp() * (1.0 - d0 / d2d)
+    };
+    let loss = p_los * los + (1.0 - p_los) * nlos;
+    let snr = 0.5 * 10f64.powf(-loss / 10.0) / 10f64.powf((-107.0 - 30.0) / 10.0);
+    let rate = (1.0 + snr).log2();
+    assert!((info.user_rates[0] / rate - 1.0).abs() < 1e-12);
+    assert_eq!(info.fairness, 1.0, "one GU is always fair");
+    // Energy: accelerating from rest to 5 m/s level.
+    let e = swarm_env::energy::propulsion_energy_j(
+        &nalgebra::Vector3::new(5.0, 0.0, 0.0),
+        &nalgebra::Vector3::zeros(),
+        1.0,
+        &config.airframe,
+        false,
+    );
+    assert!((info.energy_j - e).abs() < 1e-12);
+    assert!((reward - rate / e).abs() < 1e-12 * reward);
+}
+
+#[test]
+fn co_channel_interference_by_hand() {
+    use swarm_env::rate::{sinr, user_rates, Allocation};
+    // 2 UAVs × 2 subcarriers, 3 GUs; UAV 0 serves GU 0 on n=0 and GU 1 on n=1; UAV 1 serves
+    // GU 2 on n=0 and is idle on n=1 (its power there must not interfere).
+    let gains = [1e-9, 2e-9, 3e-9, /* UAV 1: */ 4e-9, 5e-9, 6e-9];
+    let assignment = [Some(0), Some(1), Some(2), None];
+    let power_w = [0.4, 0.6, 0.5, 0.5];
+    let noise = 1e-12;
+    let a = Allocation {
+        assignment: &assignment,
+        power_w: &power_w,
+        num_subcarriers: 2,
+    };
+    let g00 = 0.4 * 1e-9 / (0.5 * 4e-9 + noise);
+    let g01 = 0.6 * 2e-9 / noise;
+    let g10 = 0.5 * 6e-9 / (0.4 * 3e-9 + noise);
+    assert!((sinr(&a, &gains, 3, noise, 0, 0).unwrap() / g00 - 1.0).abs() < 1e-14);
+    assert!((sinr(&a, &gains, 3, noise, 0, 1).unwrap() / g01 - 1.0).abs() < 1e-14);
+    assert!((sinr(&a, &gains, 3, noise, 1, 0).unwrap() / g10 - 1.0).abs() < 1e-14);
+    assert_eq!(sinr(&a, &gains, 3, noise, 1, 1), None);
+    let mut rates = [0.0; 3];
+    let sum = user_rates(&a, &gains, noise, &mut rates);
+    let expected = [(1.0 + g00).log2(), (1.0 + g01).log2(), (1.0 + g10).log2()];
+    for k in 0..3 {
+        assert!((rates[k] / expected[k] - 1.0).abs() < 1e-12);
+    }
+    assert!((sum / expected.iter().sum::<f64>() - 1.0).abs() < 1e-12);
+}
+
+#[test]
+fn invalid_actions_are_errors_that_change_nothing() {
+    let config = Config::default();
+    let mut env = SwarmEnv::new(config.clone()).unwrap();
+    env.reset(9);
+    let valid = {
+        let mut a = JointAction::idle(&config);
+        a.uavs[0].assignment = vec![Some(0), Some(1), None];
+        a.uavs[0].power_w = vec![0.5, 0.5, 0.0];
+        a
+    };
+    env.step(&valid).unwrap();
+    let before = (env.observation().to_vec(), env.info().clone(), env.slot());
+
+    type Breaker = fn(&mut JointAction);
+    type Expect = fn(&ActionError) -> bool;
+    let cases: Vec<(Breaker, Expect)> = vec![
+        (
+            |a| {
+                a.uavs.pop();
+            },
+            |e| {
+                matches!(
+                    e,
+                    ActionError::WrongUavCount {
+                        expected: 3,
+                        got: 2
+                    }
+                )
+            },
+        ),
+        (
+            |a| a.uavs[1].assignment.push(None),
+            |e| {
+                matches!(
+                    e,
+                    ActionError::WrongSubcarrierCount {
+                        uav: 1,
+                        field: "assignment",
+                        ..
+                    }
+                )
+            },
+        ),
+        (
+            |a| {
+                a.uavs[2].power_w.pop();
+            },
+            |e| {
+                matches!(
+                    e,
+                    ActionError::WrongSubcarrierCount {
+                        uav: 2,
+                        field: "power_w",
+                        ..
+                    }
+                )
+            },
+        ),
+        (
+            |a| a.uavs[1].assignment[2] = Some(0),
+            |e| {
+                matches!(
+                    e,
+                    ActionError::Assignment {
+                        uav: 1,
+                        subcarrier: 2,
+                        source: MaskError::AlreadyTaken { user: 0 }
+                    }
+                )
+            },
+        ),
+        (
+            |a| a.uavs[0].assignment[2] = Some(1),
+            |e| {
+                matches!(
+                    e,
+                    ActionError::Assignment {
+                        uav: 0,
+                        subcarrier: 2,
+                        ..
+                    }
+                )
+            },
+        ),
+        (
+            |a| a.uavs[2].assignment[0] = Some(9),
+            |e| {
+                matches!(
+                    e,
+                    ActionError::Assignment {
+                        source: MaskError::NoSuchUser {
+                            user: 9,
+                            num_users: 9
+                        },
+                        ..
+                    }
+                )
+            },
+        ),
+        (
+            |a| a.uavs[0].power_w[1] = 0.6,
+            |e| matches!(e, ActionError::PowerOverBudget { uav: 0, .. }),
+        ),
+        (
+            |a| a.uavs[1].power_w[0] = -0.1,
+            |e| {
+                matches!(
+                    e,
+                    ActionError::NegativePower {
+                        uav: 1,
+                        subcarrier: 0,
+                        ..
+                    }
+                )
+            },
+        ),
+        (
+            |a| a.uavs[1].power_w[2] = f64::NAN,
+            |e| matches!(e, ActionError::NotFinite { uav: 1, .. }),
+        ),
+        (
+            |a| a.uavs[2].speed_mps = f64::NAN,
+            |e| matches!(e, ActionError::NotFinite { uav: 2, .. }),
+        ),
+        (
+            |a| a.uavs[2].speed_mps = f64::INFINITY,
+            |e| matches!(e, ActionError::NotFinite { uav: 2, .. }),
+        ),
+        (
+            |a| a.uavs[0].azimuth_rad = std::f64::consts::TAU,
+            |e| matches!(e, ActionError::AzimuthOutOfRange { uav: 0, .. }),
+        ),
+        (
+            |a| a.uavs[0].azimuth_rad = -0.1,
+            |e| matches!(e, ActionError::AzimuthOutOfRange { uav: 0, .. }),
+        ),
+        (
+            |a| a.uavs[1].polar_rad = FRAC_PI_3 - 1e-6,
+            |e| matches!(e, ActionError::PolarOutOfRange { uav: 1, .. }),
+        ),
+        (
+            |a| a.uavs[1].polar_rad = f64::NAN,
+            |e| matches!(e, ActionError::NotFinite { uav: 1, .. }),
+        ),
+    ];
+    for (i, (breaker, expected)) in cases.into_iter().enumerate() {
+        let mut action = valid.clone();
+        breaker(&mut action);
+        match env.step(&action) {
+            Err(StepError::Action(e)) => {
+                assert!(expected(&e), "case {i}: unexpected error {e:?}");
+                assert!(
+                    e.to_string().contains("UAV") || e.to_string().contains("joint action"),
+                    "{e}"
+                );
+            }
+            other => panic!("case {i}: expected an action error, got {other:?}"),
+        }
+        assert_eq!(
+            before,
+            (env.observation().to_vec(), env.info().clone(), env.slot()),
+            "case {i} changed the env"
+        );
+    }
+    // Speeds outside [0, v_max] are constraints, not errors: enforced and counted.
+    let mut fast = valid.clone();
+    fast.uavs[0].speed_mps = 100.0;
+    fast.uavs[1].speed_mps = -3.0;
+    let t = env.step(&fast).unwrap();
+    assert_eq!(t.info.interventions[0].speed_clipped, 1);
+    assert_eq!(t.info.interventions[1].speed_clipped, 1);
+}
+
+#[test]
+fn crowded_skies_trigger_every_kind_of_intervention() {
+    let mut config = Config::with_counts(4, 4, 1);
+    config.area_x_m = 120.0;
+    config.area_y_m = 120.0;
+    config.obstruction.side_m = 20.0;
+    config.uav_initial_positions_m = vec![
+        [30.0, 60.0, 60.0],
+        [60.0, 60.0, 60.0],
+        [90.0, 60.0, 60.0],
+        [60.0, 90.0, 60.0],
+    ];
+    let mut env = SwarmEnv::new(config.clone()).unwrap();
+    env.reset(2);
+    let mut action = JointAction::idle(&config);
+    // Everyone flies towards the middle at full throttle, then outwards into the walls.
+    for t in 0..config.slots_per_episode {
+        for (m, uav) in action.uavs.iter_mut().enumerate() {
+            let q = env.uav_positions_m()[m];
+            let inward = (60.0 - q.y)
+                .atan2(60.0 - q.x)
+                .rem_euclid(std::f64::consts::TAU);
+            let outward = (inward + PI).rem_euclid(std::f64::consts::TAU);
+            uav.azimuth_rad = if t < 30 { inward } else { outward };
+            uav.speed_mps = 40.0;
+            uav.polar_rad = if t % 2 == 0 {
+                FRAC_PI_3
+            } else {
+                2.0 * FRAC_PI_3
+            };
+        }
+        env.step(&action).unwrap();
+    }
+    let i = env.episode_metrics().interventions;
+    assert!(
+        i.speed_clipped > 0 && i.accel_clipped > 0 && i.box_clipped > 0,
+        "{i:?}"
+    );
+    assert!(i.separation_halved + i.separation_stopped > 0, "{i:?}");
+}
+
+#[test]
+fn vec_env_matches_single_envs_and_auto_resets() {
+    let mut config = Config::default();
+    config.slots_per_episode = 5;
+    let num_envs = 3;
+    let mut vec_env = VecEnv::new(&config, num_envs, 77).unwrap();
+    let mut singles: Vec<SwarmEnv> = (0..num_envs)
+        .map(|_| SwarmEnv::new(config.clone()).unwrap())
+        .collect();
+    for (i, env) in singles.iter_mut().enumerate() {
+        env.reset(episode_seed(77, i as u64, 0));
+    }
+    let d = config.observation_len();
+    let mut policy = RandomPolicy::new(&config, 3);
+    let mut actions = vec![JointAction::idle(&config); num_envs];
+    for step in 1..=12 {
+        for (i, a) in actions.iter_mut().enumerate() {
+            policy.act(&vec_env.observations()[i * d..(i + 1) * d], a);
+        }
+        let finished: Vec<_>;
+        let (obs, rewards, dones) = {
+            let s = vec_env.step(&actions).unwrap();
+            finished = s.finished.to_vec();
+            (
+                s.observations.to_vec(),
+                s.rewards.to_vec(),
+                s.dones.to_vec(),
+            )
+        };
+        for (i, env) in singles.iter_mut().enumerate() {
+            let t = env.step(&actions[i]).unwrap();
+            assert_eq!(rewards[i].to_bits(), t.reward.to_bits());
+            assert_eq!(dones[i], t.done);
+            assert_eq!(dones[i], step % 5 == 0);
+            if t.done {
+                let episode = (step / 5 - 1) as u64;
+                let f = finished
+                    .iter()
+                    .find(|f| f.env_index == i)
+                    .expect("reported");
+                assert_eq!(f.episode, episode);
+                assert_eq!(f.seed, episode_seed(77, i as u64, episode));
+                assert_eq!(f.metrics, env.episode_metrics());
+                assert_eq!(f.metrics.slots, 5);
+                env.reset(episode_seed(77, i as u64, episode + 1));
+            }
+            assert_eq!(
+                &obs[i * d..(i + 1) * d],
+                env.observation(),
+                "env {i} step {step}"
+            );
+        }
+        assert_eq!(finished.len(), if step % 5 == 0 { num_envs } else { 0 });
+    }
+    // A bad action anywhere steps nothing.
+    let before = vec_env.observations().to_vec();
+    actions[1].uavs[0].polar_rad = 0.0;
+    let err = vec_env.step(&actions).unwrap_err();
+    assert!(err.to_string().starts_with("env 1:"), "{err}");
+    assert_eq!(before, vec_env.observations());
+    assert!(vec_env.step(&actions[..2]).is_err());
+}
+
+#[test]
+fn episode_seeds_do_not_collide() {
+    let mut seen = std::collections::HashSet::new();
+    for base in 0..4 {
+        for env in 0..16 {
+            for episode in 0..64 {
+                assert!(seen.insert(episode_seed(base, env, episode)));
+            }
+        }
+    }
+}
+
+#[test]
+fn evaluation_is_reproducible_and_the_heuristic_beats_random() {
+    let config = Config::default();
+    let run = |policy: &mut dyn Policy| evaluate(policy, &config, 12, 5).unwrap();
+    let h1 = run(&mut HeuristicPolicy::new(&config));
+    let h2 = run(&mut HeuristicPolicy::new(&config));
+    assert_eq!(h1, h2);
+    let r = run(&mut RandomPolicy::new(&config, 0));
+    assert_eq!(h1.episodes.len(), 12);
+    let mean = |e: &swarm_env::Evaluation, name| e.metric(name).unwrap().mean;
+    assert!(
+        mean(&h1, "return") > 1.5 * mean(&r, "return"),
+        "heuristic {} vs random {}",
+        mean(&h1, "return"),
+        mean(&r, "return")
+    );
+    // Cruising near 10 m/s costs less than hovering (70.6 J/s): below 3 × 60 × 70.6 J.
+    assert!(mean(&h1, "energy_kj") < 12.7);
+    let ret = h1.metric("return").unwrap();
+    assert!(ret.min <= ret.mean && ret.mean <= ret.max && ret.std > 0.0);
+    let by_hand = h1.episodes.iter().map(|e| e.episode_return).sum::<f64>() / 12.0;
+    assert!((ret.mean - by_hand).abs() < 1e-12);
+    assert!(evaluate(&mut HeuristicPolicy::new(&config), &config, 0, 0).is_err());
+}
+
+#[test]
+fn fading_draws_have_unit_mean() {
+    use rand::SeedableRng;
+    use swarm_env::channel::Fading;
+    let mut rng = rand_xoshiro::Xoshiro256PlusPlus::seed_from_u64(1);
+    let n = 200_000;
+    for (fading, expected_var) in [
+        (Fading::new(FadingModel::Rayleigh, 0.0), 1.0),
+        // |h|² of Rician K has variance (2K + 1) / (K + 1)².
+        (Fading::new(FadingModel::Rician, 4.0), 9.0 / 25.0),
+    ] {
+        let draws: Vec<f64> = (0..n).map(|_| fading.sample_power_gain(&mut rng)).collect();
+        let mean = draws.iter().sum::<f64>() / n as f64;
+        let var = draws.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / n as f64;
+        assert!((mean - 1.0).abs() < 0.01, "{fading:?} mean {mean}");
+        assert!((var - expected_var).abs() < 0.03, "{fading:?} var {var}");
+        assert!(draws.iter().all(|&x| x >= 0.0));
+    }
+    assert_eq!(
+        Fading::new(FadingModel::None, 0.0).sample_power_gain(&mut rng),
+        1.0
+    );
+}
