@@ -1,7 +1,9 @@
 //! `step` allocates nothing (issue requirement), checked with a counting global allocator.
-//! Its own test binary, so no other test's allocations are counted.
+//! Only allocations made on this test's own thread are counted (the test harness allocates on
+//! its own threads whenever it likes).
 
 use std::alloc::{GlobalAlloc, Layout, System};
+use std::cell::Cell;
 use std::sync::atomic::{AtomicUsize, Ordering};
 
 use swarm_env::{Config, JointAction, Policy, RandomPolicy, SwarmEnv, VecEnv};
@@ -10,10 +12,16 @@ struct Counting;
 
 static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
 
+thread_local! {
+    static COUNTING: Cell<bool> = const { Cell::new(false) };
+}
+
 // SAFETY: forwards every call to the system allocator unchanged; only counts.
 unsafe impl GlobalAlloc for Counting {
     unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        if COUNTING.with(Cell::get) {
+            ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        }
         // SAFETY: same contract as our caller's.
         unsafe { System.alloc(layout) }
     }
@@ -28,6 +36,7 @@ static GLOBAL: Counting = Counting;
 
 #[test]
 fn stepping_and_resetting_allocate_nothing() {
+    COUNTING.with(|c| c.set(true));
     for config in [Config::default(), Config::with_counts(10, 100, 10)] {
         let mut env = SwarmEnv::new(config.clone()).unwrap();
         let mut policy = RandomPolicy::new(&config, 0);
