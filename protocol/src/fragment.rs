@@ -1,0 +1,564 @@
+//! Trajectory fragments, actor → learner.
+//!
+//! A fragment holds `num_steps` consecutive steps of an actor's `num_envs` environments, so
+//! `rows = num_steps × num_envs` transitions, row `s · num_envs + e`. Payload layout, all
+//! little-endian, no padding:
+//!
+//! | field | type | count |
+//! |---|---|---|
+//! | actor id, E, S, D, M, N, K, C, W, episodes | u32 | 10 |
+//! | learner epoch, policy version, sequence, config hash | u64 | 4 |
+//! | env ids | u32 | E |
+//! | observations (at decision time) | f32 | rows × D |
+//! | assignment choices, K = idle | u16 | rows × M × N |
+//! | raw continuous samples (pre-squash) | f32 | rows × M × C |
+//! | per-agent log-prob of the whole action | f32 | rows × M |
+//! | masks: taken-GU bitsets before each (m, n) choice | u64 | rows × M × N × W |
+//! | rewards | f32 | rows |
+//! | dones | u8 | rows |
+//! | observations after the last step (bootstrap) | f32 | E × D |
+//! | finished episodes | [`EpisodeRecord`] | episodes |
+//!
+//! D = observation length, M agents (UAVs), N subcarriers, K GUs, C continuous values per
+//! agent, W = ⌈K / 64⌉ mask words.
+
+use swarm_env::{EpisodeMetrics, Interventions};
+
+use crate::error::DecodeError;
+use crate::wire::{all_finite_f32, copy_f32s, PayloadWriter, Reader};
+
+/// Bytes of the fixed part of a fragment payload.
+pub const FRAGMENT_META_LEN: usize = 10 * 4 + 4 * 8;
+/// Bytes of one [`EpisodeRecord`] on the wire.
+pub const EPISODE_RECORD_LEN: usize = 4 + 4 + 8 + 6 * 8 + 5 * 8;
+
+/// The dimensions of a fragment.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub struct FragmentShape {
+    /// E, environments of the actor's shard.
+    pub num_envs: u32,
+    /// S, consecutive steps of every env.
+    pub num_steps: u32,
+    /// D, observation length.
+    pub observation_len: u32,
+    /// M, agents (UAVs).
+    pub num_agents: u32,
+    /// N, subcarriers per UAV (assignment heads per agent).
+    pub num_subcarriers: u32,
+    /// K, GUs; an assignment choice of K means idle.
+    pub num_users: u32,
+    /// C, raw continuous samples per agent.
+    pub continuous_len: u32,
+}
+
+impl FragmentShape {
+    /// S × E, the transitions in the fragment.
+    pub fn rows(&self) -> usize {
+        self.num_steps as usize * self.num_envs as usize
+    }
+
+    /// W = ⌈K / 64⌉, u64 words of one mask.
+    pub fn mask_words(&self) -> usize {
+        (self.num_users as usize).div_ceil(64)
+    }
+
+    /// Payload bytes for a fragment of this shape with `episodes` finished episodes, or `None`
+    /// if that overflows (a hostile header).
+    pub fn payload_len(&self, episodes: usize) -> Option<usize> {
+        let c = self.column_lens()?;
+        let bytes = [
+            FRAGMENT_META_LEN,
+            c.env_ids.checked_mul(4)?,
+            c.observations.checked_mul(4)?,
+            c.assignments.checked_mul(2)?,
+            c.continuous.checked_mul(4)?,
+            c.log_probs.checked_mul(4)?,
+            c.masks.checked_mul(8)?,
+            c.rewards.checked_mul(4)?,
+            c.dones,
+            c.bootstrap.checked_mul(4)?,
+            episodes.checked_mul(EPISODE_RECORD_LEN)?,
+        ];
+        bytes.iter().try_fold(0usize, |acc, &b| acc.checked_add(b))
+    }
+
+    /// Element counts of every column, checked for overflow.
+    fn column_lens(&self) -> Option<ColumnLens> {
+        let rows = (self.num_steps as usize).checked_mul(self.num_envs as usize)?;
+        let agents = self.num_agents as usize;
+        let heads = agents.checked_mul(self.num_subcarriers as usize)?;
+        Some(ColumnLens {
+            env_ids: self.num_envs as usize,
+            observations: rows.checked_mul(self.observation_len as usize)?,
+            assignments: rows.checked_mul(heads)?,
+            continuous: rows
+                .checked_mul(agents)?
+                .checked_mul(self.continuous_len as usize)?,
+            log_probs: rows.checked_mul(agents)?,
+            masks: rows.checked_mul(heads)?.checked_mul(self.mask_words())?,
+            rewards: rows,
+            dones: rows,
+            bootstrap: (self.num_envs as usize).checked_mul(self.observation_len as usize)?,
+        })
+    }
+}
+
+struct ColumnLens {
+    env_ids: usize,
+    observations: usize,
+    assignments: usize,
+    continuous: usize,
+    log_probs: usize,
+    masks: usize,
+    rewards: usize,
+    dones: usize,
+    bootstrap: usize,
+}
+
+/// Who collected a fragment, with which policy, in which order.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
+pub struct FragmentInfo {
+    /// The actor's id.
+    pub actor_id: u32,
+    /// The learner epoch of the weights it was collected with.
+    pub learner_epoch: u64,
+    /// The policy version of those weights.
+    pub policy_version: u64,
+    /// The actor's fragment counter (0, 1, 2, ... per actor process).
+    pub sequence: u64,
+    /// Hash of the run configuration the actor uses.
+    pub config_hash: u64,
+}
+
+/// An episode that finished inside a fragment.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct EpisodeRecord {
+    /// Which env of the shard.
+    pub env_id: u32,
+    /// That env's episode counter.
+    pub episode: u64,
+    /// Its metrics.
+    pub metrics: EpisodeMetrics,
+}
+
+/// A fragment with owned columns: what an actor fills and a learner gets from
+/// [`FragmentView::to_fragment`]. Column layouts are those of the module docs.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Fragment {
+    /// Provenance.
+    pub info: FragmentInfo,
+    /// Dimensions.
+    pub shape: FragmentShape,
+    /// E env ids.
+    pub env_ids: Vec<u32>,
+    /// rows × D observations.
+    pub observations: Vec<f32>,
+    /// rows × M × N assignment choices (K = idle).
+    pub assignments: Vec<u16>,
+    /// rows × M × C raw continuous samples.
+    pub continuous: Vec<f32>,
+    /// rows × M log-probs.
+    pub log_probs: Vec<f32>,
+    /// rows × M × N × W taken-GU bitsets.
+    pub masks: Vec<u64>,
+    /// rows rewards.
+    pub rewards: Vec<f32>,
+    /// rows done flags (0 or 1).
+    pub dones: Vec<u8>,
+    /// E × D observations after the last step.
+    pub bootstrap_observations: Vec<f32>,
+    /// Episodes that finished in the fragment.
+    pub episodes: Vec<EpisodeRecord>,
+}
+
+/// An owned fragment's columns do not match its shape.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("fragment column `{column}` has {actual} entries, its shape needs {expected}")]
+pub struct ColumnLengthError {
+    /// The column.
+    pub column: &'static str,
+    /// Entries the shape needs.
+    pub expected: usize,
+    /// Entries present.
+    pub actual: usize,
+}
+
+impl Fragment {
+    /// An empty fragment (all columns empty) with capacity for `shape`.
+    pub fn with_capacity(info: FragmentInfo, shape: FragmentShape) -> Self {
+        let c = shape.column_lens().expect("fragment shape fits in memory");
+        Self {
+            info,
+            shape,
+            env_ids: Vec::with_capacity(c.env_ids),
+            observations: Vec::with_capacity(c.observations),
+            assignments: Vec::with_capacity(c.assignments),
+            continuous: Vec::with_capacity(c.continuous),
+            log_probs: Vec::with_capacity(c.log_probs),
+            masks: Vec::with_capacity(c.masks),
+            rewards: Vec::with_capacity(c.rewards),
+            dones: Vec::with_capacity(c.dones),
+            bootstrap_observations: Vec::with_capacity(c.bootstrap),
+            episodes: Vec::new(),
+        }
+    }
+
+    /// Empties every column, keeping the capacity.
+    pub fn clear(&mut self) {
+        self.env_ids.clear();
+        self.observations.clear();
+        self.assignments.clear();
+        self.continuous.clear();
+        self.log_probs.clear();
+        self.masks.clear();
+        self.rewards.clear();
+        self.dones.clear();
+        self.bootstrap_observations.clear();
+        self.episodes.clear();
+    }
+
+    /// Checks every column's length against the shape.
+    pub fn check_lengths(&self) -> Result<(), ColumnLengthError> {
+        let c = self.shape.column_lens().ok_or(ColumnLengthError {
+            column: "shape",
+            expected: usize::MAX,
+            actual: 0,
+        })?;
+        let columns = [
+            ("env_ids", c.env_ids, self.env_ids.len()),
+            ("observations", c.observations, self.observations.len()),
+            ("assignments", c.assignments, self.assignments.len()),
+            ("continuous", c.continuous, self.continuous.len()),
+            ("log_probs", c.log_probs, self.log_probs.len()),
+            ("masks", c.masks, self.masks.len()),
+            ("rewards", c.rewards, self.rewards.len()),
+            ("dones", c.dones, self.dones.len()),
+            (
+                "bootstrap_observations",
+                c.bootstrap,
+                self.bootstrap_observations.len(),
+            ),
+        ];
+        for (column, expected, actual) in columns {
+            if expected != actual {
+                return Err(ColumnLengthError {
+                    column,
+                    expected,
+                    actual,
+                });
+            }
+        }
+        Ok(())
+    }
+
+    /// Payload bytes of this fragment (after [`Fragment::check_lengths`]).
+    pub fn payload_len(&self) -> usize {
+        self.shape
+            .payload_len(self.episodes.len())
+            .expect("a fragment that exists in memory has a representable size")
+    }
+
+    /// Writes the payload; `w` must be exactly [`Fragment::payload_len`] bytes and the columns
+    /// must pass [`Fragment::check_lengths`].
+    pub fn encode(&self, w: &mut PayloadWriter<'_>) {
+        let s = &self.shape;
+        let i = &self.info;
+        for v in [
+            i.actor_id,
+            s.num_envs,
+            s.num_steps,
+            s.observation_len,
+            s.num_agents,
+            s.num_subcarriers,
+            s.num_users,
+            s.continuous_len,
+            s.mask_words() as u32,
+            self.episodes.len() as u32,
+        ] {
+            w.put_u32(v);
+        }
+        for v in [i.learner_epoch, i.policy_version, i.sequence, i.config_hash] {
+            w.put_u64(v);
+        }
+        for &id in &self.env_ids {
+            w.put_u32(id);
+        }
+        w.put_f32s(&self.observations);
+        w.put_u16s(&self.assignments);
+        w.put_f32s(&self.continuous);
+        w.put_f32s(&self.log_probs);
+        w.put_u64s(&self.masks);
+        w.put_f32s(&self.rewards);
+        w.put_bytes(&self.dones);
+        w.put_f32s(&self.bootstrap_observations);
+        for e in &self.episodes {
+            encode_episode(e, w);
+        }
+    }
+}
+
+fn encode_episode(e: &EpisodeRecord, w: &mut PayloadWriter<'_>) {
+    let m = &e.metrics;
+    w.put_u32(e.env_id);
+    w.put_u32(m.slots as u32);
+    w.put_u64(e.episode);
+    for v in [
+        m.episode_return,
+        m.final_fairness,
+        m.mean_fairness,
+        m.energy_kj,
+        m.sum_rate,
+        m.energy_efficiency,
+    ] {
+        w.put_f64(v);
+    }
+    let i = &m.interventions;
+    for v in [
+        i.speed_clipped,
+        i.accel_clipped,
+        i.box_clipped,
+        i.separation_halved,
+        i.separation_stopped,
+    ] {
+        w.put_u64(v);
+    }
+}
+
+/// A validated fragment payload, borrowed from the transport's buffer.
+#[derive(Debug, Clone, Copy)]
+pub struct FragmentView<'a> {
+    /// Provenance.
+    pub info: FragmentInfo,
+    /// Dimensions.
+    pub shape: FragmentShape,
+    num_episodes: usize,
+    env_ids: &'a [u8],
+    observations: &'a [u8],
+    assignments: &'a [u8],
+    continuous: &'a [u8],
+    log_probs: &'a [u8],
+    masks: &'a [u8],
+    rewards: &'a [u8],
+    dones: &'a [u8],
+    bootstrap: &'a [u8],
+    episodes: &'a [u8],
+}
+
+fn truncated(_: crate::wire::Truncated) -> DecodeError {
+    DecodeError::Truncated { what: "fragment" }
+}
+
+impl<'a> FragmentView<'a> {
+    /// Parses and validates a fragment payload: sizes consistent with the declared shape, all
+    /// floats finite, choices and flags in range, the config hash equal to `config_hash`.
+    pub fn parse(payload: &'a [u8], config_hash: u64) -> Result<Self, DecodeError> {
+        let mut r = Reader::new(payload);
+        let mut u = [0u32; 10];
+        for v in &mut u {
+            *v = r.u32().map_err(truncated)?;
+        }
+        let [actor_id, num_envs, num_steps, observation_len, num_agents, num_subcarriers, num_users, continuous_len, mask_words, num_episodes] =
+            u;
+        let info = FragmentInfo {
+            actor_id,
+            learner_epoch: r.u64().map_err(truncated)?,
+            policy_version: r.u64().map_err(truncated)?,
+            sequence: r.u64().map_err(truncated)?,
+            config_hash: r.u64().map_err(truncated)?,
+        };
+        if info.config_hash != config_hash {
+            return Err(DecodeError::ConfigMismatch {
+                expected: config_hash,
+                actual: info.config_hash,
+            });
+        }
+        let shape = FragmentShape {
+            num_envs,
+            num_steps,
+            observation_len,
+            num_agents,
+            num_subcarriers,
+            num_users,
+            continuous_len,
+        };
+        if mask_words as usize != shape.mask_words() {
+            return Err(DecodeError::Layout(format!(
+                "fragment declares {mask_words} mask words for K = {num_users}, expected {}",
+                shape.mask_words()
+            )));
+        }
+        let num_episodes = num_episodes as usize;
+        let expected = shape
+            .payload_len(num_episodes)
+            .ok_or_else(|| DecodeError::Layout("fragment dimensions overflow".into()))?;
+        if expected != payload.len() {
+            return Err(DecodeError::Layout(format!(
+                "fragment of shape {shape:?} with {num_episodes} episodes needs {expected} bytes, payload has {}",
+                payload.len()
+            )));
+        }
+        let c = shape.column_lens().expect("payload_len succeeded");
+        let mut take = |n: usize| r.take(n).map_err(truncated);
+        let view = Self {
+            info,
+            shape,
+            num_episodes,
+            env_ids: take(c.env_ids * 4)?,
+            observations: take(c.observations * 4)?,
+            assignments: take(c.assignments * 2)?,
+            continuous: take(c.continuous * 4)?,
+            log_probs: take(c.log_probs * 4)?,
+            masks: take(c.masks * 8)?,
+            rewards: take(c.rewards * 4)?,
+            dones: take(c.dones)?,
+            bootstrap: take(c.bootstrap * 4)?,
+            episodes: take(num_episodes * EPISODE_RECORD_LEN)?,
+        };
+        view.validate()?;
+        Ok(view)
+    }
+
+    fn validate(&self) -> Result<(), DecodeError> {
+        for (column, bytes) in [
+            ("observations", self.observations),
+            ("continuous", self.continuous),
+            ("log_probs", self.log_probs),
+            ("rewards", self.rewards),
+            ("bootstrap_observations", self.bootstrap),
+        ] {
+            if !all_finite_f32(bytes) {
+                return Err(DecodeError::NonFinite { column });
+            }
+        }
+        let k = self.shape.num_users;
+        if let Some(bad) = self
+            .assignments
+            .chunks_exact(2)
+            .map(|c| u16::from_le_bytes([c[0], c[1]]))
+            .find(|&a| u32::from(a) > k)
+        {
+            return Err(DecodeError::OutOfRange {
+                column: "assignments",
+                detail: format!("choice {bad} with K = {k} (K = idle)"),
+            });
+        }
+        if let Some(&bad) = self.dones.iter().find(|&&d| d > 1) {
+            return Err(DecodeError::OutOfRange {
+                column: "dones",
+                detail: format!("flag {bad}"),
+            });
+        }
+        // Mask bits above K would name GUs that do not exist.
+        let tail_bits = k % 64;
+        if tail_bits != 0 {
+            let words = self.shape.mask_words();
+            for (i, word) in self.masks.chunks_exact(8).enumerate() {
+                let word = u64::from_le_bytes(word.try_into().expect("8 bytes"));
+                if i % words == words - 1 && word >> tail_bits != 0 {
+                    return Err(DecodeError::OutOfRange {
+                        column: "masks",
+                        detail: format!("bits above K = {k} set"),
+                    });
+                }
+            }
+        }
+        for e in 0..self.num_episodes {
+            let record = self.episode(e);
+            let m = &record.metrics;
+            let floats = [
+                m.episode_return,
+                m.final_fairness,
+                m.mean_fairness,
+                m.energy_kj,
+                m.sum_rate,
+                m.energy_efficiency,
+            ];
+            if floats.iter().any(|v| !v.is_finite()) {
+                return Err(DecodeError::NonFinite { column: "episodes" });
+            }
+        }
+        Ok(())
+    }
+
+    /// The number of finished episodes.
+    pub fn num_episodes(&self) -> usize {
+        self.num_episodes
+    }
+
+    /// Finished episode `i` (< [`FragmentView::num_episodes`]).
+    pub fn episode(&self, i: usize) -> EpisodeRecord {
+        let bytes = &self.episodes[i * EPISODE_RECORD_LEN..(i + 1) * EPISODE_RECORD_LEN];
+        read_episode(&mut Reader::new(bytes)).expect("record length checked in parse")
+    }
+
+    /// Copies the rows × D observations into `out`.
+    pub fn copy_observations(&self, out: &mut [f32]) {
+        copy_f32s(self.observations, out);
+    }
+
+    /// Copies everything into an owned [`Fragment`].
+    pub fn to_fragment(&self) -> Fragment {
+        let f32_col = |bytes: &[u8]| {
+            let mut v = vec![0.0f32; bytes.len() / 4];
+            copy_f32s(bytes, &mut v);
+            v
+        };
+        Fragment {
+            info: self.info,
+            shape: self.shape,
+            env_ids: self
+                .env_ids
+                .chunks_exact(4)
+                .map(|c| u32::from_le_bytes(c.try_into().expect("4")))
+                .collect(),
+            observations: f32_col(self.observations),
+            assignments: self
+                .assignments
+                .chunks_exact(2)
+                .map(|c| u16::from_le_bytes([c[0], c[1]]))
+                .collect(),
+            continuous: f32_col(self.continuous),
+            log_probs: f32_col(self.log_probs),
+            masks: self
+                .masks
+                .chunks_exact(8)
+                .map(|c| u64::from_le_bytes(c.try_into().expect("8")))
+                .collect(),
+            rewards: f32_col(self.rewards),
+            dones: self.dones.to_vec(),
+            bootstrap_observations: f32_col(self.bootstrap),
+            episodes: (0..self.num_episodes).map(|i| self.episode(i)).collect(),
+        }
+    }
+}
+
+fn read_episode(r: &mut Reader<'_>) -> Result<EpisodeRecord, crate::wire::Truncated> {
+    let env_id = r.u32()?;
+    let slots = r.u32()? as usize;
+    let episode = r.u64()?;
+    let mut f = [0.0; 6];
+    for v in &mut f {
+        *v = f64::from_bits(r.u64()?);
+    }
+    let interventions = Interventions {
+        speed_clipped: r.u64()?,
+        accel_clipped: r.u64()?,
+        box_clipped: r.u64()?,
+        separation_halved: r.u64()?,
+        separation_stopped: r.u64()?,
+    };
+    Ok(EpisodeRecord {
+        env_id,
+        episode,
+        metrics: EpisodeMetrics {
+            slots,
+            episode_return: f[0],
+            final_fairness: f[1],
+            mean_fairness: f[2],
+            energy_kj: f[3],
+            sum_rate: f[4],
+            energy_efficiency: f[5],
+            interventions,
+        },
+    })
+}

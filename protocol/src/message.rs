@@ -1,0 +1,142 @@
+//! Encoding outgoing messages and decoding received ones.
+
+use std::mem::MaybeUninit;
+
+use crate::control::Control;
+use crate::error::DecodeError;
+use crate::fragment::{Fragment, FragmentView};
+use crate::header::{checksum, MessageHeader, MessageKind, MAGIC, PROTOCOL_VERSION};
+use crate::weights::{encode_weights, weights_payload_len, WeightsInfo, WeightsView};
+use crate::wire::PayloadWriter;
+
+/// A message to send, borrowed from its owner; transports write it straight into their buffer.
+#[derive(Debug, Clone)]
+pub enum Outgoing<'a> {
+    /// A trajectory fragment (its columns must match its shape).
+    Fragment(&'a Fragment),
+    /// Policy weights.
+    Weights {
+        /// Which policy.
+        info: WeightsInfo,
+        /// The flat parameters.
+        params: &'a [f32],
+    },
+    /// A control message, already encoded (control messages are small).
+    Control(Vec<u8>),
+}
+
+impl<'a> Outgoing<'a> {
+    /// A control message.
+    pub fn control(control: &Control) -> Outgoing<'static> {
+        Outgoing::Control(control.to_bytes())
+    }
+
+    /// The header's kind.
+    pub fn kind(&self) -> MessageKind {
+        match self {
+            Self::Fragment(_) => MessageKind::Fragment,
+            Self::Weights { .. } => MessageKind::Weights,
+            Self::Control(_) => MessageKind::Control,
+        }
+    }
+
+    /// Payload bytes.
+    pub fn payload_len(&self) -> usize {
+        match self {
+            Self::Fragment(f) => f.payload_len(),
+            Self::Weights { params, .. } => weights_payload_len(params.len()),
+            Self::Control(bytes) => bytes.len(),
+        }
+    }
+
+    /// Writes the payload into `buf` (exactly [`Outgoing::payload_len`] bytes) and returns the
+    /// header for it (with the checksum of what was written).
+    pub fn write<'b>(&self, buf: &'b mut [MaybeUninit<u8>]) -> (MessageHeader, &'b mut [u8]) {
+        let mut w = PayloadWriter::new(buf);
+        match self {
+            Self::Fragment(f) => f.encode(&mut w),
+            Self::Weights { info, params } => encode_weights(info, params, &mut w),
+            Self::Control(bytes) => w.put_bytes(bytes),
+        }
+        let payload = w.finish();
+        (MessageHeader::for_payload(self.kind(), payload), payload)
+    }
+
+    /// The message as a header and an owned payload (for copying transports).
+    pub fn to_vec(&self) -> (MessageHeader, Vec<u8>) {
+        let mut payload = Vec::with_capacity(self.payload_len());
+        let (header, _) = self.write(&mut payload.spare_capacity_mut()[..self.payload_len()]);
+        // SAFETY: `write` initialised exactly `payload_len` bytes of the spare capacity
+        // (PayloadWriter::finish asserts the buffer was filled).
+        unsafe { payload.set_len(self.payload_len()) };
+        (header, payload)
+    }
+}
+
+/// A received message that passed validation.
+#[derive(Debug, Clone)]
+pub enum Message<'a> {
+    /// A trajectory fragment.
+    Fragment(FragmentView<'a>),
+    /// Policy weights.
+    Weights(WeightsView<'a>),
+    /// A control message.
+    Control(Control),
+}
+
+/// Validates a received header and payload against this process's protocol version and the
+/// run's `config_hash`, and parses it. Never panics on any input.
+pub fn decode<'a>(
+    header: &MessageHeader,
+    payload: &'a [u8],
+    config_hash: u64,
+) -> Result<Message<'a>, DecodeError> {
+    if header.magic != MAGIC {
+        return Err(DecodeError::BadMagic {
+            actual: header.magic,
+        });
+    }
+    if header.protocol_version != PROTOCOL_VERSION {
+        return Err(DecodeError::VersionMismatch {
+            expected: PROTOCOL_VERSION,
+            actual: header.protocol_version,
+        });
+    }
+    let kind = MessageKind::from_wire(header.kind).ok_or(DecodeError::UnknownKind {
+        actual: header.kind,
+    })?;
+    if header.reserved != 0 {
+        return Err(DecodeError::Reserved {
+            actual: header.reserved,
+        });
+    }
+    if header.payload_len != payload.len() as u64 {
+        return Err(DecodeError::LengthMismatch {
+            declared: header.payload_len,
+            actual: payload.len() as u64,
+        });
+    }
+    let actual = checksum(payload);
+    if actual != header.checksum {
+        return Err(DecodeError::ChecksumMismatch {
+            expected: header.checksum,
+            actual,
+        });
+    }
+    Ok(match kind {
+        MessageKind::Fragment => Message::Fragment(FragmentView::parse(payload, config_hash)?),
+        MessageKind::Weights => Message::Weights(WeightsView::parse(payload, config_hash)?),
+        MessageKind::Control => Message::Control(Control::parse(payload, config_hash)?),
+    })
+}
+
+/// A 64-bit FNV-1a hash of `bytes`, stable across processes, builds and platforms: the config
+/// and layout hashes are made with it.
+pub fn stable_hash(bytes: &[u8]) -> u64 {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for &b in bytes {
+        h ^= u64::from(b);
+        h = h.wrapping_mul(0x0000_0100_0000_01b3);
+    }
+    h
+}

@@ -1,0 +1,452 @@
+//! The iceoryx2 transport (service variant `ipc`): zero-copy shared memory between processes.
+//!
+//! Every process opens the same five services through [`open_services`], so they agree on
+//! every setting (iceoryx2 rejects a mismatch as incompatible):
+//!
+//! | service | pattern | publishers → subscribers | buffer / history | payload |
+//! |---|---|---|---|---|
+//! | `{prefix}/up` | pub/sub `[u8]` | actors → learner | [`IpcSettings::up_buffer`] / 0, no overflow | fragments, control |
+//! | `{prefix}/up-event` | event | actors → learner | | "something was sent" |
+//! | `{prefix}/weights` | pub/sub `[u8]` | learner → actors | 1 / 1, latest wins | weights |
+//! | `{prefix}/down` | pub/sub `[u8]` | learner → actors | [`DOWN_BUFFER`] / 0 | control |
+//! | `{prefix}/down-event` | event | learner → actors | | "something was sent" |
+//!
+//! Each sample carries a [`MessageHeader`] as its user header. Receivers block on the event
+//! service's listener rather than polling (polling collapses on two cores). A publisher whose
+//! subscriber's buffer stays full (a dead or stuck learner) gives up after
+//! [`IpcSettings::send_timeout`] instead of blocking forever. iceoryx2 ports are `!Send`: create
+//! each endpoint in the thread that uses it. No signal handlers are installed
+//! ([`SignalHandlingMode::Disabled`]); binaries handle SIGINT/SIGTERM themselves.
+
+use std::fmt::Display;
+use std::time::{Duration, Instant};
+
+use iceoryx2::port::listener::Listener;
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::port::update_connections::UpdateConnections;
+use iceoryx2::port::{BackpressureAction, BackpressureInfo};
+use iceoryx2::prelude::*;
+use iceoryx2::sample::Sample;
+use iceoryx2::service::port_factory::{event, publish_subscribe};
+
+use super::{ActorPort, Delivery, LearnerPort, Received, TransportError};
+use crate::control::Control;
+use crate::header::MessageHeader;
+use crate::message::Outgoing;
+use crate::weights::WeightsInfo;
+
+/// Suffix of the actors → learner pub/sub service.
+pub const UP_SERVICE: &str = "up";
+/// Suffix of the actors → learner event service.
+pub const UP_EVENT_SERVICE: &str = "up-event";
+/// Suffix of the weights service.
+pub const WEIGHTS_SERVICE: &str = "weights";
+/// Suffix of the learner → actors control service.
+pub const DOWN_SERVICE: &str = "down";
+/// Suffix of the learner → actors event service.
+pub const DOWN_EVENT_SERVICE: &str = "down-event";
+/// Buffer of each actor's control subscriber.
+pub const DOWN_BUFFER: usize = 8;
+/// Learner processes that may be attached at once (a restarted learner may overlap its dead
+/// predecessor until that one is cleaned up).
+pub const MAX_LEARNERS: usize = 2;
+/// Event id the senders notify with.
+const SENT_EVENT: usize = 1;
+
+type Service = ipc::Service;
+type PubSub = publish_subscribe::PortFactory<Service, [u8], MessageHeader>;
+type Pub = Publisher<Service, [u8], MessageHeader>;
+type Sub = Subscriber<Service, [u8], MessageHeader>;
+
+/// Sizing of the services. Every process of a run must use the same values.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct IpcSettings {
+    /// Service name prefix, e.g. `swarmrl/run-1`; runs (and tests) with different prefixes
+    /// never see each other.
+    pub prefix: String,
+    /// Actor processes that may be attached at once, spares for restarts included.
+    pub max_actors: usize,
+    /// Initial largest fragment (bytes); larger ones grow the actor's segment (power of two).
+    pub fragment_bytes: usize,
+    /// Initial largest weights message (bytes); larger ones grow the segment.
+    pub weights_bytes: usize,
+    /// Messages the learner's subscriber holds before actors are held back.
+    pub up_buffer: usize,
+    /// How long a send waits for room in a full subscriber before giving up on it.
+    pub send_timeout: Duration,
+}
+
+impl IpcSettings {
+    /// Default sizing under `prefix`: 16 actors, 1 MiB fragments, 2 MiB weights, 32 queued
+    /// messages, 2 s send timeout.
+    pub fn new(prefix: impl Into<String>) -> Self {
+        Self {
+            prefix: prefix.into(),
+            max_actors: 16,
+            fragment_bytes: 1 << 20,
+            weights_bytes: 2 << 20,
+            up_buffer: 32,
+            send_timeout: Duration::from_secs(2),
+        }
+    }
+}
+
+fn setup_error(what: impl Display, detail: impl Display) -> TransportError {
+    TransportError::Setup {
+        what: what.to_string(),
+        detail: detail.to_string(),
+    }
+}
+
+/// The five services of a run.
+pub struct Services {
+    up: PubSub,
+    up_event: event::PortFactory<Service>,
+    weights: PubSub,
+    down: PubSub,
+    down_event: event::PortFactory<Service>,
+}
+
+fn service_name(settings: &IpcSettings, suffix: &str) -> Result<ServiceName, TransportError> {
+    let name = format!("{}/{suffix}", settings.prefix);
+    name.as_str()
+        .try_into()
+        .map_err(|e| setup_error(format!("service name {name:?}"), format!("{e:?}")))
+}
+
+/// Opens (or creates) every service of the run with the settings all processes share.
+pub fn open_services(
+    node: &Node<Service>,
+    settings: &IpcSettings,
+) -> Result<Services, TransportError> {
+    let publishers = settings.max_actors + MAX_LEARNERS;
+    let pub_sub = |suffix: &str,
+                   max_publishers: usize,
+                   max_subscribers: usize,
+                   buffer: usize,
+                   history: usize,
+                   overflow: bool| {
+        let name = service_name(settings, suffix)?;
+        node.service_builder(&name)
+            .publish_subscribe::<[u8]>()
+            .user_header::<MessageHeader>()
+            .max_publishers(max_publishers)
+            .max_subscribers(max_subscribers)
+            .max_nodes(publishers + 2)
+            .subscriber_max_buffer_size(buffer)
+            .history_size(history)
+            .enable_safe_overflow(overflow)
+            .open_or_create()
+            .map_err(|e| setup_error(format!("service {name}"), e))
+    };
+    let event = |suffix: &str, max_notifiers: usize, max_listeners: usize| {
+        let name = service_name(settings, suffix)?;
+        node.service_builder(&name)
+            .event()
+            .max_notifiers(max_notifiers)
+            .max_listeners(max_listeners)
+            .max_nodes(publishers + 2)
+            .open_or_create()
+            .map_err(|e| setup_error(format!("service {name}"), e))
+    };
+    Ok(Services {
+        // Lossless towards the learner: a full buffer holds the actor back, never overwrites.
+        up: pub_sub(
+            UP_SERVICE,
+            publishers,
+            MAX_LEARNERS,
+            settings.up_buffer,
+            0,
+            false,
+        )?,
+        up_event: event(UP_EVENT_SERVICE, publishers, MAX_LEARNERS)?,
+        // Latest wins, and a late subscriber gets the last sample as history.
+        weights: pub_sub(WEIGHTS_SERVICE, MAX_LEARNERS, publishers, 1, 1, true)?,
+        down: pub_sub(DOWN_SERVICE, MAX_LEARNERS, publishers, DOWN_BUFFER, 0, true)?,
+        down_event: event(DOWN_EVENT_SERVICE, MAX_LEARNERS, publishers)?,
+    })
+}
+
+fn create_node(name: &str) -> Result<Node<Service>, TransportError> {
+    let node_name: NodeName = name
+        .try_into()
+        .map_err(|e| setup_error(format!("node name {name:?}"), format!("{e:?}")))?;
+    NodeBuilder::new()
+        .name(&node_name)
+        .signal_handling_mode(SignalHandlingMode::Disabled)
+        .create::<Service>()
+        .map_err(|e| setup_error("iceoryx2 node", e))
+}
+
+fn publisher(
+    factory: &PubSub,
+    initial_bytes: usize,
+    send_timeout: Duration,
+    what: &str,
+) -> Result<Pub, TransportError> {
+    factory
+        .publisher_builder()
+        .initial_max_slice_len(initial_bytes)
+        .allocation_strategy(AllocationStrategy::PowerOfTwo)
+        .backpressure_strategy(BackpressureStrategy::RetryUntilDelivered)
+        .set_backpressure_handler(move |info: &BackpressureInfo| {
+            if info.elapsed_time >= send_timeout {
+                BackpressureAction::DiscardData
+            } else {
+                // Yield the core to the receiver instead of spinning (two cores).
+                std::thread::sleep(Duration::from_micros(200));
+                BackpressureAction::Retry
+            }
+        })
+        .create()
+        .map_err(|e| setup_error(what, e))
+}
+
+fn subscriber(factory: &PubSub, buffer: usize, what: &str) -> Result<Sub, TransportError> {
+    factory
+        .subscriber_builder()
+        .buffer_size(buffer)
+        .create()
+        .map_err(|e| setup_error(what, e))
+}
+
+fn notifier(
+    factory: &event::PortFactory<Service>,
+    what: &str,
+) -> Result<Notifier<Service>, TransportError> {
+    factory
+        .notifier_builder()
+        .default_event_id(EventId::new(SENT_EVENT))
+        .create()
+        .map_err(|e| setup_error(what, e))
+}
+
+fn listener(
+    factory: &event::PortFactory<Service>,
+    what: &str,
+) -> Result<Listener<Service>, TransportError> {
+    factory
+        .listener_builder()
+        .create()
+        .map_err(|e| setup_error(what, e))
+}
+
+/// Writes `message` into a loaned sample and sends it (no intermediate copy of the payload).
+fn send_message(
+    publisher: &Pub,
+    notifier: &Notifier<Service>,
+    message: &Outgoing<'_>,
+) -> Result<Delivery, TransportError> {
+    let len = message.payload_len();
+    let mut sample = publisher
+        .loan_slice_uninit(len)
+        .map_err(|e| TransportError::Send(format!("loan of {len} bytes: {e}")))?;
+    let (header, _) = message.write(sample.payload_mut());
+    *sample.user_header_mut() = header;
+    // SAFETY: `Outgoing::write` filled every byte of the payload (`PayloadWriter::finish`
+    // asserts it), and the user header was written just above.
+    let sample = unsafe { sample.assume_init() };
+    let receivers = sample
+        .send()
+        .map_err(|e| TransportError::Send(e.to_string()))?;
+    if receivers > 0 {
+        notifier
+            .notify()
+            .map_err(|e| TransportError::Send(format!("notify: {e}")))?;
+    }
+    Ok(Delivery::from_count(receivers))
+}
+
+/// A received sample, read in place from shared memory.
+pub struct IpcReceived(Sample<Service, [u8], MessageHeader>);
+
+impl Received for IpcReceived {
+    fn header(&self) -> &MessageHeader {
+        self.0.user_header()
+    }
+
+    fn payload(&self) -> &[u8] {
+        self.0.payload()
+    }
+}
+
+fn receive(subscriber: &Sub) -> Result<Option<IpcReceived>, TransportError> {
+    subscriber
+        .receive()
+        .map(|s| s.map(IpcReceived))
+        .map_err(|e| TransportError::Receive(e.to_string()))
+}
+
+/// Waits on `listener` for up to `timeout`, checking `try_receive` before each wait.
+fn receive_blocking(
+    listener: &Listener<Service>,
+    timeout: Duration,
+    mut try_receive: impl FnMut() -> Result<Option<IpcReceived>, TransportError>,
+) -> Result<Option<IpcReceived>, TransportError> {
+    let deadline = Instant::now() + timeout;
+    loop {
+        if let Some(received) = try_receive()? {
+            return Ok(Some(received));
+        }
+        let now = Instant::now();
+        if now >= deadline {
+            return Ok(None);
+        }
+        listener
+            .timed_wait(|_| {}, deadline - now)
+            .map_err(|e| TransportError::Receive(format!("wait: {e}")))?;
+    }
+}
+
+/// The learner's end over iceoryx2.
+pub struct IpcLearner {
+    node: Node<Service>,
+    // Ports before services: they must be dropped first.
+    up: Sub,
+    up_listener: Listener<Service>,
+    weights: Pub,
+    down: Pub,
+    down_notifier: Notifier<Service>,
+    _services: Services,
+}
+
+impl IpcLearner {
+    /// Opens the run's services under `settings.prefix` as the learner.
+    pub fn new(settings: &IpcSettings) -> Result<Self, TransportError> {
+        let node = create_node("swarmrl-learner")?;
+        let services = open_services(&node, settings)?;
+        Ok(Self {
+            up: subscriber(&services.up, settings.up_buffer, "learner subscriber")?,
+            up_listener: listener(&services.up_event, "learner listener")?,
+            weights: publisher(
+                &services.weights,
+                settings.weights_bytes,
+                settings.send_timeout,
+                "weights publisher",
+            )?,
+            down: publisher(
+                &services.down,
+                4096,
+                settings.send_timeout,
+                "control publisher",
+            )?,
+            down_notifier: notifier(&services.down_event, "control notifier")?,
+            _services: services,
+            node,
+        })
+    }
+}
+
+impl LearnerPort for IpcLearner {
+    type Received = IpcReceived;
+
+    fn publish_weights(
+        &mut self,
+        info: WeightsInfo,
+        params: &[f32],
+    ) -> Result<Delivery, TransportError> {
+        // Connect subscribers that appeared since the last tick before sending.
+        self.weights
+            .update_connections()
+            .map_err(|e| TransportError::Send(format!("{e:?}")))?;
+        send_message(
+            &self.weights,
+            &self.down_notifier,
+            &Outgoing::Weights { info, params },
+        )
+    }
+
+    fn broadcast(&mut self, control: &Control) -> Result<Delivery, TransportError> {
+        self.down
+            .update_connections()
+            .map_err(|e| TransportError::Send(format!("{e:?}")))?;
+        send_message(&self.down, &self.down_notifier, &Outgoing::control(control))
+    }
+
+    fn recv(&mut self, timeout: Duration) -> Result<Option<IpcReceived>, TransportError> {
+        receive_blocking(&self.up_listener, timeout, || receive(&self.up))
+    }
+
+    fn maintain(&mut self) -> Result<(), TransportError> {
+        let cleanup = self.node.try_cleanup_dead_nodes();
+        if cleanup.cleanups > 0 {
+            tracing::info!(
+                cleanups = cleanup.cleanups,
+                "reclaimed the resources of dead processes"
+            );
+        }
+        // A late-joining actor only gets the weights history once the publisher has seen it.
+        self.weights
+            .update_connections()
+            .map_err(|e| TransportError::Send(format!("{e:?}")))?;
+        self.down
+            .update_connections()
+            .map_err(|e| TransportError::Send(format!("{e:?}")))?;
+        Ok(())
+    }
+}
+
+/// An actor's end over iceoryx2.
+pub struct IpcActor {
+    node: Node<Service>,
+    up: Pub,
+    up_notifier: Notifier<Service>,
+    weights: Sub,
+    down: Sub,
+    down_listener: Listener<Service>,
+    _services: Services,
+}
+
+impl IpcActor {
+    /// Opens the run's services under `settings.prefix` as actor `actor_id`.
+    pub fn new(settings: &IpcSettings, actor_id: u32) -> Result<Self, TransportError> {
+        let node = create_node(&format!("swarmrl-actor-{actor_id}"))?;
+        let services = open_services(&node, settings)?;
+        Ok(Self {
+            up: publisher(
+                &services.up,
+                settings.fragment_bytes,
+                settings.send_timeout,
+                "actor publisher",
+            )?,
+            up_notifier: notifier(&services.up_event, "actor notifier")?,
+            weights: subscriber(&services.weights, 1, "weights subscriber")?,
+            down: subscriber(&services.down, DOWN_BUFFER, "control subscriber")?,
+            down_listener: listener(&services.down_event, "actor listener")?,
+            _services: services,
+            node,
+        })
+    }
+}
+
+impl ActorPort for IpcActor {
+    type Received = IpcReceived;
+
+    fn send(&mut self, message: &Outgoing<'_>) -> Result<Delivery, TransportError> {
+        self.up
+            .update_connections()
+            .map_err(|e| TransportError::Send(format!("{e:?}")))?;
+        send_message(&self.up, &self.up_notifier, message)
+    }
+
+    fn recv(&mut self, timeout: Duration) -> Result<Option<IpcReceived>, TransportError> {
+        let (down, weights) = (&self.down, &self.weights);
+        receive_blocking(&self.down_listener, timeout, || match receive(down)? {
+            Some(control) => Ok(Some(control)),
+            None => receive(weights),
+        })
+    }
+
+    fn maintain(&mut self) -> Result<(), TransportError> {
+        let cleanup = self.node.try_cleanup_dead_nodes();
+        if cleanup.cleanups > 0 {
+            tracing::info!(
+                cleanups = cleanup.cleanups,
+                "reclaimed the resources of dead processes"
+            );
+        }
+        Ok(())
+    }
+}

@@ -1,0 +1,120 @@
+//! The transport seam: how a learner and its actors exchange messages.
+//!
+//! Two implementations with the same semantics:
+//! * [`ipc`] — iceoryx2 shared memory between processes (zero-copy: messages are written into
+//!   and read from loaned shared-memory samples);
+//! * [`inproc`] — channels in one process, deterministic and lossless, for tests and
+//!   single-process runs.
+//!
+//! Semantics both keep: messages from one actor arrive at the learner in the order sent;
+//! weights are "latest wins" and an actor that joins late gets the latest weights; control
+//! messages from the learner reach every actor; a send that nobody received says so
+//! ([`Delivery::NoReceiver`]) instead of vanishing.
+
+use std::time::Duration;
+
+use crate::control::Control;
+use crate::error::DecodeError;
+use crate::header::MessageHeader;
+use crate::message::{decode, Message, Outgoing};
+use crate::weights::WeightsInfo;
+
+pub mod inproc;
+pub mod ipc;
+
+/// A received, not yet validated message.
+pub trait Received {
+    /// Its header.
+    fn header(&self) -> &MessageHeader;
+    /// Its payload.
+    fn payload(&self) -> &[u8];
+    /// Validates and parses it (see [`decode`]).
+    fn decode(&self, config_hash: u64) -> Result<Message<'_>, DecodeError> {
+        decode(self.header(), self.payload(), config_hash)
+    }
+}
+
+/// What became of a sent message.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Delivery {
+    /// It reached this many receivers.
+    Delivered {
+        /// Receivers that got it.
+        receivers: usize,
+    },
+    /// Nobody received it (no learner, no actors, or a full receiver past the send timeout).
+    NoReceiver,
+}
+
+impl Delivery {
+    fn from_count(receivers: usize) -> Self {
+        if receivers == 0 {
+            Self::NoReceiver
+        } else {
+            Self::Delivered { receivers }
+        }
+    }
+
+    /// Whether anybody received it.
+    pub fn delivered(&self) -> bool {
+        matches!(self, Self::Delivered { .. })
+    }
+}
+
+/// The transport failed (not a bad message: those are [`DecodeError`]s).
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum TransportError {
+    /// A node, service or port could not be created or opened.
+    #[error("cannot set up {what}: {detail}")]
+    Setup {
+        /// Which part (`service swarmrl/x/up`, `publisher`, ...).
+        what: String,
+        /// The underlying error.
+        detail: String,
+    },
+    /// Sending failed.
+    #[error("send failed: {0}")]
+    Send(String),
+    /// Receiving or waiting failed.
+    #[error("receive failed: {0}")]
+    Receive(String),
+}
+
+/// The learner's end.
+pub trait LearnerPort {
+    /// A received message.
+    type Received: Received;
+
+    /// Publishes weights; only the latest are kept, and actors that join later get them.
+    fn publish_weights(
+        &mut self,
+        info: WeightsInfo,
+        params: &[f32],
+    ) -> Result<Delivery, TransportError>;
+
+    /// Sends a control message (shutdown) to every actor connected now.
+    fn broadcast(&mut self, control: &Control) -> Result<Delivery, TransportError>;
+
+    /// The next message from any actor, waiting up to `timeout` (blocking, not polling).
+    fn recv(&mut self, timeout: Duration) -> Result<Option<Self::Received>, TransportError>;
+
+    /// Housekeeping, to be called about once a second: lets late joiners see the latest
+    /// weights and reclaims the resources of dead processes.
+    fn maintain(&mut self) -> Result<(), TransportError>;
+}
+
+/// An actor's end.
+pub trait ActorPort {
+    /// A received message.
+    type Received: Received;
+
+    /// Sends a fragment or control message to the learner.
+    fn send(&mut self, message: &Outgoing<'_>) -> Result<Delivery, TransportError>;
+
+    /// The next message from the learner, waiting up to `timeout`: pending control messages
+    /// first, then the latest weights not yet received.
+    fn recv(&mut self, timeout: Duration) -> Result<Option<Self::Received>, TransportError>;
+
+    /// Housekeeping after a failed send (reclaims the resources of a dead learner).
+    fn maintain(&mut self) -> Result<(), TransportError>;
+}

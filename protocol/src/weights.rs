@@ -1,0 +1,108 @@
+//! Policy weights, learner → actors: one flat `f32` buffer with the identity of the policy.
+//!
+//! Payload, little-endian: learner epoch, policy version, layout hash, config hash, parameter
+//! count (u64 each), then the parameters (f32).
+
+use crate::error::DecodeError;
+use crate::wire::{all_finite_f32, copy_f32s, PayloadWriter, Reader};
+
+/// Bytes before the parameters.
+pub const WEIGHTS_META_LEN: usize = 5 * 8;
+
+/// Which policy a weights message holds.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
+pub struct WeightsInfo {
+    /// Changes on every learner start, so a restarted learner's version 0 is never mistaken
+    /// for an old one.
+    pub learner_epoch: u64,
+    /// Policy version within the epoch (0 = initial weights, +1 per update).
+    pub policy_version: u64,
+    /// Hash of the parameter layout (names and shapes); a mismatch means another network.
+    pub layout_hash: u64,
+    /// Hash of the run configuration.
+    pub config_hash: u64,
+}
+
+/// Payload bytes of a weights message with `num_params` parameters.
+pub fn weights_payload_len(num_params: usize) -> usize {
+    WEIGHTS_META_LEN + 4 * num_params
+}
+
+/// Writes a weights payload; `w` must be exactly [`weights_payload_len`] bytes.
+pub fn encode_weights(info: &WeightsInfo, params: &[f32], w: &mut PayloadWriter<'_>) {
+    for v in [
+        info.learner_epoch,
+        info.policy_version,
+        info.layout_hash,
+        info.config_hash,
+        params.len() as u64,
+    ] {
+        w.put_u64(v);
+    }
+    w.put_f32s(params);
+}
+
+/// A validated weights payload, borrowed from the transport's buffer.
+#[derive(Debug, Clone, Copy)]
+pub struct WeightsView<'a> {
+    /// Which policy.
+    pub info: WeightsInfo,
+    params: &'a [u8],
+}
+
+impl<'a> WeightsView<'a> {
+    /// Parses and validates a weights payload (length, finite parameters, config hash).
+    pub fn parse(payload: &'a [u8], config_hash: u64) -> Result<Self, DecodeError> {
+        let truncated = |_| DecodeError::Truncated { what: "weights" };
+        let mut r = Reader::new(payload);
+        let info = WeightsInfo {
+            learner_epoch: r.u64().map_err(truncated)?,
+            policy_version: r.u64().map_err(truncated)?,
+            layout_hash: r.u64().map_err(truncated)?,
+            config_hash: r.u64().map_err(truncated)?,
+        };
+        let count = r.u64().map_err(truncated)?;
+        if info.config_hash != config_hash {
+            return Err(DecodeError::ConfigMismatch {
+                expected: config_hash,
+                actual: info.config_hash,
+            });
+        }
+        let expected = count
+            .checked_mul(4)
+            .and_then(|b| b.checked_add(WEIGHTS_META_LEN as u64));
+        if expected != Some(payload.len() as u64) {
+            return Err(DecodeError::Layout(format!(
+                "weights declare {count} parameters, payload has {} bytes",
+                payload.len()
+            )));
+        }
+        let params = r.take(r.remaining()).map_err(truncated)?;
+        if !all_finite_f32(params) {
+            return Err(DecodeError::NonFinite { column: "weights" });
+        }
+        Ok(Self { info, params })
+    }
+
+    /// Number of parameters.
+    pub fn len(&self) -> usize {
+        self.params.len() / 4
+    }
+
+    /// Whether there are no parameters.
+    pub fn is_empty(&self) -> bool {
+        self.params.is_empty()
+    }
+
+    /// Copies the parameters into `out` (length [`WeightsView::len`]).
+    pub fn copy_into(&self, out: &mut [f32]) {
+        copy_f32s(self.params, out);
+    }
+
+    /// The parameters as a new vector.
+    pub fn to_vec(&self) -> Vec<f32> {
+        let mut v = vec![0.0; self.len()];
+        self.copy_into(&mut v);
+        v
+    }
+}

@@ -1,0 +1,229 @@
+//! Little-endian writing into (possibly uninitialised) buffers and bounds-checked reading.
+//!
+//! The send path writes columns straight into the transport's loaned buffer through
+//! [`PayloadWriter`]; nothing is serialised into an intermediate buffer first.
+
+use std::mem::MaybeUninit;
+
+/// Sequential little-endian writer over a buffer of exactly the payload's size.
+///
+/// Every byte must be written once; [`PayloadWriter::finish`] checks that the whole buffer was
+/// filled, which is what makes the buffer initialised.
+pub struct PayloadWriter<'a> {
+    buf: &'a mut [MaybeUninit<u8>],
+    pos: usize,
+}
+
+impl<'a> PayloadWriter<'a> {
+    /// A writer at the start of `buf`.
+    pub fn new(buf: &'a mut [MaybeUninit<u8>]) -> Self {
+        Self { buf, pos: 0 }
+    }
+
+    /// A writer over an initialised buffer.
+    pub fn over_init(buf: &'a mut [u8]) -> Self {
+        // SAFETY: `u8` and `MaybeUninit<u8>` have the same layout, and the writer only ever
+        // stores initialised bytes, so the slice stays initialised.
+        let buf = unsafe { &mut *(buf as *mut [u8] as *mut [MaybeUninit<u8>]) };
+        Self { buf, pos: 0 }
+    }
+
+    /// Bytes written so far.
+    pub fn position(&self) -> usize {
+        self.pos
+    }
+
+    /// Appends raw bytes. Panics past the end: the caller sized the buffer from the same
+    /// layout, so overrunning it is a bug in this crate, not bad input.
+    #[inline]
+    pub fn put_bytes(&mut self, bytes: &[u8]) {
+        let end = self.pos + bytes.len();
+        assert!(
+            end <= self.buf.len(),
+            "payload writer overrun: {end} > {}",
+            self.buf.len()
+        );
+        // SAFETY: the range is in bounds (checked above), source and destination do not
+        // overlap (the source is borrowed immutably while `self.buf` is borrowed mutably), and
+        // `MaybeUninit<u8>` has the layout of `u8`.
+        unsafe {
+            std::ptr::copy_nonoverlapping(
+                bytes.as_ptr(),
+                self.buf.as_mut_ptr().add(self.pos).cast::<u8>(),
+                bytes.len(),
+            );
+        }
+        self.pos = end;
+    }
+
+    /// Appends a `u8`.
+    pub fn put_u8(&mut self, v: u8) {
+        self.put_bytes(&[v]);
+    }
+
+    /// Appends a `u16`.
+    pub fn put_u16(&mut self, v: u16) {
+        self.put_bytes(&v.to_le_bytes());
+    }
+
+    /// Appends a `u32`.
+    pub fn put_u32(&mut self, v: u32) {
+        self.put_bytes(&v.to_le_bytes());
+    }
+
+    /// Appends a `u64`.
+    pub fn put_u64(&mut self, v: u64) {
+        self.put_bytes(&v.to_le_bytes());
+    }
+
+    /// Appends an `f64`.
+    pub fn put_f64(&mut self, v: f64) {
+        self.put_bytes(&v.to_le_bytes());
+    }
+
+    /// Appends a column of `f32` as little-endian (one memcpy on little-endian hosts).
+    pub fn put_f32s(&mut self, values: &[f32]) {
+        #[cfg(target_endian = "little")]
+        {
+            // SAFETY: `f32` has no padding and no invalid bit patterns as bytes; the byte view
+            // covers exactly the slice.
+            let bytes = unsafe {
+                std::slice::from_raw_parts(
+                    values.as_ptr().cast::<u8>(),
+                    std::mem::size_of_val(values),
+                )
+            };
+            self.put_bytes(bytes);
+        }
+        #[cfg(not(target_endian = "little"))]
+        for v in values {
+            self.put_bytes(&v.to_le_bytes());
+        }
+    }
+
+    /// Appends a column of `u16`.
+    pub fn put_u16s(&mut self, values: &[u16]) {
+        #[cfg(target_endian = "little")]
+        {
+            // SAFETY: as for `put_f32s`.
+            let bytes = unsafe {
+                std::slice::from_raw_parts(
+                    values.as_ptr().cast::<u8>(),
+                    std::mem::size_of_val(values),
+                )
+            };
+            self.put_bytes(bytes);
+        }
+        #[cfg(not(target_endian = "little"))]
+        for v in values {
+            self.put_bytes(&v.to_le_bytes());
+        }
+    }
+
+    /// Appends a column of `u64`.
+    pub fn put_u64s(&mut self, values: &[u64]) {
+        #[cfg(target_endian = "little")]
+        {
+            // SAFETY: as for `put_f32s`.
+            let bytes = unsafe {
+                std::slice::from_raw_parts(
+                    values.as_ptr().cast::<u8>(),
+                    std::mem::size_of_val(values),
+                )
+            };
+            self.put_bytes(bytes);
+        }
+        #[cfg(not(target_endian = "little"))]
+        for v in values {
+            self.put_bytes(&v.to_le_bytes());
+        }
+    }
+
+    /// Checks that the buffer is full and returns it as initialised bytes.
+    pub fn finish(self) -> &'a mut [u8] {
+        assert_eq!(
+            self.pos,
+            self.buf.len(),
+            "payload writer left {} bytes unwritten",
+            self.buf.len() - self.pos
+        );
+        // SAFETY: every byte in `0..len` was written exactly once by `put_bytes` (positions
+        // advance monotonically from 0 and `pos == len`), so the whole slice is initialised.
+        unsafe { &mut *(self.buf as *mut [MaybeUninit<u8>] as *mut [u8]) }
+    }
+}
+
+/// The payload ended before a field did.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Truncated;
+
+/// Sequential little-endian reader with bounds checks.
+pub struct Reader<'a> {
+    bytes: &'a [u8],
+}
+
+impl<'a> Reader<'a> {
+    /// A reader over `bytes`.
+    pub fn new(bytes: &'a [u8]) -> Self {
+        Self { bytes }
+    }
+
+    /// Bytes not yet read.
+    pub fn remaining(&self) -> usize {
+        self.bytes.len()
+    }
+
+    /// The next `n` bytes.
+    pub fn take(&mut self, n: usize) -> Result<&'a [u8], Truncated> {
+        if n > self.bytes.len() {
+            return Err(Truncated);
+        }
+        let (head, tail) = self.bytes.split_at(n);
+        self.bytes = tail;
+        Ok(head)
+    }
+
+    /// The next `u32`.
+    pub fn u32(&mut self) -> Result<u32, Truncated> {
+        Ok(u32::from_le_bytes(
+            self.take(4)?.try_into().expect("4 bytes"),
+        ))
+    }
+
+    /// The next `u64`.
+    pub fn u64(&mut self) -> Result<u64, Truncated> {
+        Ok(u64::from_le_bytes(
+            self.take(8)?.try_into().expect("8 bytes"),
+        ))
+    }
+}
+
+/// Iterates the little-endian `f32`s of `bytes` (length a multiple of 4).
+pub fn f32s(bytes: &[u8]) -> impl ExactSizeIterator<Item = f32> + '_ {
+    bytes
+        .chunks_exact(4)
+        .map(|c| f32::from_le_bytes(c.try_into().expect("4 bytes")))
+}
+
+/// Copies the little-endian `f32`s of `bytes` into `out` (one memcpy on little-endian hosts).
+pub fn copy_f32s(bytes: &[u8], out: &mut [f32]) {
+    assert_eq!(bytes.len(), out.len() * 4, "f32 column length");
+    #[cfg(target_endian = "little")]
+    // SAFETY: `out` is exactly `bytes.len()` bytes long, every bit pattern is a valid `f32`,
+    // and the regions cannot overlap (one is borrowed shared, the other exclusively).
+    unsafe {
+        std::ptr::copy_nonoverlapping(bytes.as_ptr(), out.as_mut_ptr().cast::<u8>(), bytes.len());
+    }
+    #[cfg(not(target_endian = "little"))]
+    for (o, v) in out.iter_mut().zip(f32s(bytes)) {
+        *o = v;
+    }
+}
+
+/// Whether every little-endian `f32` of `bytes` is finite (neither NaN nor ±∞).
+pub fn all_finite_f32(bytes: &[u8]) -> bool {
+    // An f32 is not finite exactly when its exponent bits are all ones.
+    bytes
+        .chunks_exact(4)
+        .all(|c| u32::from_le_bytes(c.try_into().expect("4 bytes")) & 0x7f80_0000 != 0x7f80_0000)
+}

@@ -1,0 +1,360 @@
+//! One behavioural suite, run against both transports: ordering per actor, late joiners get
+//! the latest weights, several actors, shutdown, no-receiver reporting, fragment round trip.
+
+use std::sync::atomic::{AtomicU32, Ordering};
+use std::sync::mpsc;
+use std::thread;
+use std::time::{Duration, Instant};
+
+use protocol::transport::inproc::InProcessHub;
+use protocol::transport::ipc::{IpcActor, IpcLearner, IpcSettings};
+use protocol::transport::{ActorPort, Delivery, LearnerPort, Received};
+use protocol::{Control, Fragment, FragmentInfo, FragmentShape, Message, Outgoing, WeightsInfo};
+
+const CONFIG_HASH: u64 = 0x5eed_cafe;
+const WAIT: Duration = Duration::from_secs(5);
+
+/// Makes the two ends of one transport. Actor ports are made in the thread that uses them
+/// (iceoryx2 ports are `!Send`).
+trait Harness: Clone + Send + 'static {
+    type Learner: LearnerPort;
+    type Actor: ActorPort;
+    fn learner(&self) -> Self::Learner;
+    fn actor(&self, id: u32) -> Self::Actor;
+}
+
+#[derive(Clone)]
+struct InProc(InProcessHub);
+
+impl Harness for InProc {
+    type Learner = protocol::transport::inproc::InProcessLearner;
+    type Actor = protocol::transport::inproc::InProcessActor;
+    fn learner(&self) -> Self::Learner {
+        self.0.learner()
+    }
+    fn actor(&self, _id: u32) -> Self::Actor {
+        self.0.actor()
+    }
+}
+
+#[derive(Clone)]
+struct Ipc(IpcSettings);
+
+impl Harness for Ipc {
+    type Learner = IpcLearner;
+    type Actor = IpcActor;
+    fn learner(&self) -> Self::Learner {
+        IpcLearner::new(&self.0).expect("learner port")
+    }
+    fn actor(&self, id: u32) -> Self::Actor {
+        IpcActor::new(&self.0, id).expect("actor port")
+    }
+}
+
+fn ipc() -> Ipc {
+    // Tests run in parallel and share the iceoryx2 namespace: a unique prefix each.
+    static NEXT: AtomicU32 = AtomicU32::new(0);
+    let n = NEXT.fetch_add(1, Ordering::Relaxed);
+    Ipc(IpcSettings::new(format!(
+        "swarmrl-test/suite-{}-{n}",
+        std::process::id()
+    )))
+}
+
+fn inproc() -> InProc {
+    InProc(InProcessHub::new())
+}
+
+fn heartbeat(actor_id: u32, n: u64) -> Control {
+    Control::Heartbeat {
+        actor_id,
+        learner_epoch: 0,
+        policy_version: 0,
+        fragments_sent: n,
+    }
+}
+
+/// Receives on the learner until `want` messages arrived or the deadline passed.
+fn collect<L: LearnerPort>(learner: &mut L, want: usize) -> Vec<Control> {
+    let deadline = Instant::now() + WAIT;
+    let mut got = Vec::new();
+    while got.len() < want && Instant::now() < deadline {
+        if let Some(m) = learner.recv(Duration::from_millis(100)).unwrap() {
+            match m.decode(CONFIG_HASH).unwrap() {
+                Message::Control(c) => got.push(c),
+                other => panic!("unexpected {other:?}"),
+            }
+        }
+    }
+    got
+}
+
+fn ordering_per_actor<H: Harness>(h: H) {
+    let mut learner = h.learner();
+    let per_actor = 40u64;
+    let actors: Vec<_> = (0..3u32)
+        .map(|id| {
+            let h = h.clone();
+            thread::spawn(move || {
+                let mut port = h.actor(id);
+                for n in 0..per_actor {
+                    // Retry while the learner's subscriber is not yet connected.
+                    let deadline = Instant::now() + WAIT;
+                    while !port
+                        .send(&Outgoing::control(&heartbeat(id, n)))
+                        .unwrap()
+                        .delivered()
+                    {
+                        assert!(
+                            Instant::now() < deadline,
+                            "actor {id} never reached the learner"
+                        );
+                        thread::sleep(Duration::from_millis(5));
+                    }
+                }
+            })
+        })
+        .collect();
+    let got = collect(&mut learner, 3 * per_actor as usize);
+    for a in actors {
+        a.join().unwrap();
+    }
+    assert_eq!(got.len(), 3 * per_actor as usize, "lossless");
+    let mut next = [0u64; 3];
+    for c in got {
+        let Control::Heartbeat {
+            actor_id,
+            fragments_sent,
+            ..
+        } = c
+        else {
+            panic!("{c:?}")
+        };
+        assert_eq!(
+            fragments_sent, next[actor_id as usize],
+            "actor {actor_id} out of order"
+        );
+        next[actor_id as usize] += 1;
+    }
+}
+
+/// Waits for weights on an actor port; returns their version and parameters.
+fn recv_weights<A: ActorPort>(port: &mut A) -> Option<(u64, Vec<f32>)> {
+    let deadline = Instant::now() + WAIT;
+    while Instant::now() < deadline {
+        if let Some(m) = port.recv(Duration::from_millis(100)).unwrap() {
+            if let Message::Weights(w) = m.decode(CONFIG_HASH).unwrap() {
+                return Some((w.info.policy_version, w.to_vec()));
+            }
+        }
+    }
+    None
+}
+
+fn weights(version: u64) -> (WeightsInfo, Vec<f32>) {
+    let info = WeightsInfo {
+        learner_epoch: 7,
+        policy_version: version,
+        layout_hash: 11,
+        config_hash: CONFIG_HASH,
+    };
+    (
+        info,
+        (0..1000).map(|i| i as f32 * 0.5 + version as f32).collect(),
+    )
+}
+
+fn late_joiner_gets_latest_weights_and_every_actor_gets_shutdown<H: Harness>(h: H) {
+    let mut learner = h.learner();
+    for v in 1..=3 {
+        let (info, params) = weights(v);
+        learner.publish_weights(info, &params).unwrap();
+    }
+    let (to_main, from_actors) = mpsc::channel();
+    let (go_tx, go_rx) = mpsc::channel::<()>();
+    let go_rx = std::sync::Arc::new(std::sync::Mutex::new(go_rx));
+    let actors: Vec<_> = (0..2u32)
+        .map(|id| {
+            let (h, to_main, go_rx) = (h.clone(), to_main.clone(), go_rx.clone());
+            thread::spawn(move || {
+                let mut port = h.actor(id);
+                to_main.send(("joined", id, 0)).unwrap();
+                let (v, params) =
+                    recv_weights(&mut port).expect("latest weights for a late joiner");
+                assert_eq!(params, weights(v).1);
+                to_main.send(("weights", id, v)).unwrap();
+                go_rx.lock().unwrap().recv().unwrap();
+                let (v, _) = recv_weights(&mut port).expect("new weights");
+                to_main.send(("weights", id, v)).unwrap();
+                // Then the shutdown.
+                let deadline = Instant::now() + WAIT;
+                loop {
+                    assert!(Instant::now() < deadline, "no shutdown");
+                    if let Some(m) = port.recv(Duration::from_millis(100)).unwrap() {
+                        if let Message::Control(Control::Shutdown { reason, .. }) =
+                            m.decode(CONFIG_HASH).unwrap()
+                        {
+                            to_main.send(("shutdown", id, reason.len() as u64)).unwrap();
+                            return;
+                        }
+                    }
+                }
+            })
+        })
+        .collect();
+    let pump = |learner: &mut H::Learner, want: &str, n: usize| {
+        let mut got = Vec::new();
+        let deadline = Instant::now() + WAIT;
+        while got.len() < n {
+            assert!(Instant::now() < deadline, "waiting for {want}");
+            learner.maintain().unwrap();
+            while let Ok(event) = from_actors.recv_timeout(Duration::from_millis(20)) {
+                assert!(
+                    want.is_empty() || event.0 == want,
+                    "{event:?} while waiting for {want}"
+                );
+                got.push(event);
+            }
+        }
+        got
+    };
+    let got = pump(&mut learner, "", 4);
+    assert_eq!(got.iter().filter(|e| e.0 == "joined").count(), 2, "{got:?}");
+    let first: Vec<_> = got.iter().filter(|e| e.0 == "weights").collect();
+    assert_eq!(first.len(), 2);
+    assert!(
+        first.iter().all(|e| e.2 == 3),
+        "late joiners get the latest: {got:?}"
+    );
+    let (info, params) = weights(4);
+    assert_eq!(
+        learner.publish_weights(info, &params).unwrap(),
+        Delivery::Delivered { receivers: 2 }
+    );
+    go_tx.send(()).unwrap();
+    go_tx.send(()).unwrap();
+    let got = pump(&mut learner, "weights", 2);
+    assert!(got.iter().all(|e| e.2 == 4), "{got:?}");
+    let shutdown = Control::Shutdown {
+        learner_epoch: 7,
+        reason: "done".into(),
+    };
+    assert!(learner.broadcast(&shutdown).unwrap().delivered());
+    pump(&mut learner, "shutdown", 2);
+    for a in actors {
+        a.join().unwrap();
+    }
+}
+
+fn nobody_listening_is_reported<H: Harness>(h: H) {
+    let mut actor = h.actor(0);
+    assert_eq!(
+        actor.send(&Outgoing::control(&heartbeat(0, 0))).unwrap(),
+        Delivery::NoReceiver
+    );
+    assert!(
+        actor.recv(Duration::from_millis(50)).unwrap().is_none(),
+        "nothing to receive"
+    );
+    drop(actor);
+    let mut learner = h.learner();
+    let (info, params) = weights(1);
+    assert_eq!(
+        learner.publish_weights(info, &params).unwrap(),
+        Delivery::NoReceiver
+    );
+    assert!(learner.recv(Duration::from_millis(50)).unwrap().is_none());
+}
+
+fn sample_fragment(actor_id: u32, sequence: u64) -> Fragment {
+    let shape = FragmentShape {
+        num_envs: 2,
+        num_steps: 3,
+        observation_len: 5,
+        num_agents: 2,
+        num_subcarriers: 2,
+        num_users: 4,
+        continuous_len: 3,
+    };
+    let info = FragmentInfo {
+        actor_id,
+        learner_epoch: 7,
+        policy_version: 1,
+        sequence,
+        config_hash: CONFIG_HASH,
+    };
+    let rows = shape.rows();
+    let mut f = Fragment::with_capacity(info, shape);
+    f.env_ids = vec![0, 1];
+    f.observations = (0..rows * 5).map(|i| i as f32 / 7.0).collect();
+    f.assignments = (0..rows * 4).map(|i| (i % 5) as u16).collect();
+    f.continuous = (0..rows * 6).map(|i| -(i as f32)).collect();
+    f.log_probs = (0..rows * 2).map(|i| -0.1 * i as f32).collect();
+    f.masks = (0..rows * 4).map(|i| (i % 16) as u64).collect();
+    f.rewards = (0..rows).map(|i| i as f32).collect();
+    f.dones = (0..rows).map(|i| u8::from(i == rows - 1)).collect();
+    f.bootstrap_observations = vec![0.25; 10];
+    f.check_lengths().unwrap();
+    f
+}
+
+fn fragments_arrive_intact<H: Harness>(h: H) {
+    let mut learner = h.learner();
+    let h2 = h.clone();
+    let (done_tx, done_rx) = mpsc::channel::<()>();
+    let actor = thread::spawn(move || {
+        let mut port = h2.actor(5);
+        for seq in 0..4 {
+            let f = sample_fragment(5, seq);
+            let deadline = Instant::now() + WAIT;
+            while !port.send(&Outgoing::Fragment(&f)).unwrap().delivered() {
+                assert!(Instant::now() < deadline);
+                thread::sleep(Duration::from_millis(5));
+            }
+        }
+        // Stay connected until the learner has read everything: over iceoryx2, samples of a
+        // publisher that is gone before the subscriber ever connected to it are lost.
+        done_rx.recv_timeout(WAIT).ok();
+    });
+    let mut seen = 0;
+    let deadline = Instant::now() + WAIT;
+    while seen < 4 && Instant::now() < deadline {
+        if let Some(m) = learner.recv(Duration::from_millis(100)).unwrap() {
+            let Message::Fragment(view) = m.decode(CONFIG_HASH).unwrap() else {
+                panic!()
+            };
+            assert_eq!(view.to_fragment(), sample_fragment(5, seen));
+            seen += 1;
+        }
+    }
+    done_tx.send(()).unwrap();
+    actor.join().unwrap();
+    assert_eq!(seen, 4);
+}
+
+macro_rules! suite {
+    ($module:ident, $make:expr) => {
+        mod $module {
+            use super::*;
+            #[test]
+            fn ordering_per_actor_is_kept() {
+                ordering_per_actor($make);
+            }
+            #[test]
+            fn late_joiners_get_latest_weights_and_all_get_shutdown() {
+                late_joiner_gets_latest_weights_and_every_actor_gets_shutdown($make);
+            }
+            #[test]
+            fn no_receiver_is_reported() {
+                nobody_listening_is_reported($make);
+            }
+            #[test]
+            fn fragments_round_trip() {
+                fragments_arrive_intact($make);
+            }
+        }
+    };
+}
+
+suite!(in_process, inproc());
+suite!(iceoryx2, ipc());
