@@ -1,0 +1,369 @@
+//! Round trips of every message and rejection of every kind of corruption.
+
+use std::time::{Duration, Instant};
+
+use proptest::prelude::*;
+use protocol::membership::{Membership, MembershipEvent};
+use protocol::{
+    decode, Control, DecodeError, EpisodeRecord, Fragment, FragmentInfo, FragmentShape, Message, MessageHeader,
+    Outgoing, RejectCounts, RejectReason, WeightsInfo, MAGIC, PROTOCOL_VERSION,
+};
+use swarm_env::{EpisodeMetrics, Interventions};
+
+const HASH: u64 = 0xabcdef;
+
+fn fragment() -> Fragment {
+    // K = 70 users, so masks have two words and the tail-bit check is exercised.
+    let shape = FragmentShape {
+        num_envs: 3,
+        num_steps: 4,
+        observation_len: 6,
+        num_agents: 2,
+        num_subcarriers: 3,
+        num_users: 70,
+        continuous_len: 7,
+    };
+    let info = FragmentInfo {
+        actor_id: 9,
+        learner_epoch: 0x1234_5678_9abc,
+        policy_version: 42,
+        sequence: 17,
+        config_hash: HASH,
+    };
+    let rows = shape.rows();
+    let mut f = Fragment::with_capacity(info, shape);
+    f.env_ids = vec![0, 1, 2];
+    f.observations = (0..rows * 6).map(|i| (i as f32).sin()).collect();
+    f.assignments = (0..rows * 6).map(|i| (i % 71) as u16).collect();
+    f.continuous = (0..rows * 2 * 7).map(|i| i as f32 * -0.25).collect();
+    f.log_probs = (0..rows * 2).map(|i| -(i as f32) / 3.0).collect();
+    f.masks = (0..rows * 6 * 2).map(|i| if i % 2 == 0 { u64::MAX } else { 0b11_1111 }).collect();
+    f.rewards = (0..rows).map(|i| i as f32 * 0.01).collect();
+    f.dones = (0..rows).map(|i| u8::from(i % 5 == 4)).collect();
+    f.bootstrap_observations = vec![0.5; 3 * 6];
+    f.episodes = vec![EpisodeRecord {
+        env_id: 2,
+        episode: 3,
+        metrics: EpisodeMetrics {
+            slots: 60,
+            episode_return: 12.5,
+            final_fairness: 0.97,
+            mean_fairness: 0.9,
+            energy_kj: 11.2,
+            sum_rate: 800.0,
+            energy_efficiency: 0.2,
+            interventions: Interventions {
+                speed_clipped: 1,
+                accel_clipped: 2,
+                box_clipped: 3,
+                separation_halved: 4,
+                separation_stopped: 5,
+            },
+        },
+    }];
+    f.check_lengths().unwrap();
+    f
+}
+
+fn weights_msg() -> (MessageHeader, Vec<u8>) {
+    let info = WeightsInfo {
+        learner_epoch: 5,
+        policy_version: 6,
+        layout_hash: 7,
+        config_hash: HASH,
+    };
+    let params: Vec<f32> = (0..333).map(|i| i as f32 - 100.0).collect();
+    Outgoing::Weights { info, params: &params }.to_vec()
+}
+
+fn join(protocol_version: u16, config_hash: u64) -> Control {
+    Control::Join {
+        protocol_version,
+        config_hash,
+        actor_id: 4,
+        process_id: 1234,
+    }
+}
+
+/// Recomputes length and checksum after a payload edit, so deeper checks are reached.
+fn reseal(header: &mut MessageHeader, payload: &[u8]) {
+    header.payload_len = payload.len() as u64;
+    header.checksum = protocol::header::checksum(payload);
+}
+
+fn rejected(header: &MessageHeader, payload: &[u8]) -> DecodeError {
+    match decode(header, payload, HASH) {
+        Ok(m) => panic!("accepted a bad message: {m:?}"),
+        Err(e) => e,
+    }
+}
+
+#[test]
+fn every_message_round_trips() {
+    let f = fragment();
+    let (h, p) = Outgoing::Fragment(&f).to_vec();
+    assert_eq!(p.len(), f.payload_len());
+    let Message::Fragment(view) = decode(&h, &p, HASH).unwrap() else { panic!() };
+    assert_eq!(view.to_fragment(), f);
+    assert_eq!(view.num_episodes(), 1);
+    let mut obs = vec![0.0; f.observations.len()];
+    view.copy_observations(&mut obs);
+    assert_eq!(obs, f.observations);
+
+    let (h, p) = weights_msg();
+    let Message::Weights(w) = decode(&h, &p, HASH).unwrap() else { panic!() };
+    assert_eq!(w.info.policy_version, 6);
+    assert_eq!(w.len(), 333);
+    assert_eq!(w.to_vec()[0], -100.0);
+
+    for c in [
+        join(PROTOCOL_VERSION, HASH),
+        Control::Heartbeat {
+            actor_id: 1,
+            learner_epoch: 2,
+            policy_version: 3,
+            fragments_sent: 4,
+        },
+        Control::Leave { actor_id: 8 },
+        Control::Shutdown {
+            learner_epoch: 9,
+            reason: "SIGINT".into(),
+        },
+    ] {
+        let (h, p) = Outgoing::control(&c).to_vec();
+        let Message::Control(back) = decode(&h, &p, HASH).unwrap() else { panic!() };
+        assert_eq!(back, c);
+    }
+    // The header survives its byte form.
+    assert_eq!(MessageHeader::from_bytes(&h.to_bytes()), h);
+}
+
+#[test]
+fn every_corruption_is_rejected_with_its_reason() {
+    let f = fragment();
+    let (h, p) = Outgoing::Fragment(&f).to_vec();
+    let mut counts = RejectCounts::default();
+    let mut check = |header: &MessageHeader, payload: &[u8], reason: RejectReason| {
+        let e = rejected(header, payload);
+        assert_eq!(e.reason(), reason, "{e}");
+        counts.record(&e);
+        e
+    };
+
+    let mut bad = h;
+    bad.magic = 0xdead_beef;
+    check(&bad, &p, RejectReason::BadMagic);
+    let mut bad = h;
+    bad.protocol_version = PROTOCOL_VERSION + 1;
+    let e = check(&bad, &p, RejectReason::Version);
+    assert!(e.to_string().contains("rebuild"), "{e}");
+    let mut bad = h;
+    bad.kind = 99;
+    check(&bad, &p, RejectReason::Kind);
+    let mut bad = h;
+    bad.reserved = 1;
+    check(&bad, &p, RejectReason::Kind);
+    let mut bad = h;
+    bad.payload_len += 1;
+    check(&bad, &p, RejectReason::Length);
+    check(&h, &p[..p.len() - 1], RejectReason::Length);
+    let mut flipped = p.clone();
+    flipped[100] ^= 0x10;
+    check(&h, &flipped, RejectReason::Checksum);
+
+    // Deeper checks, with a valid checksum over the edited payload.
+    let edit = |edit: &dyn Fn(&mut Fragment)| {
+        let mut g = fragment();
+        edit(&mut g);
+        Outgoing::Fragment(&g).to_vec()
+    };
+    let (h2, p2) = edit(&|g| g.observations[3] = f32::NAN);
+    check(&h2, &p2, RejectReason::Value);
+    let (h2, p2) = edit(&|g| g.rewards[0] = f32::INFINITY);
+    check(&h2, &p2, RejectReason::Value);
+    let (h2, p2) = edit(&|g| g.continuous[5] = f32::NEG_INFINITY);
+    check(&h2, &p2, RejectReason::Value);
+    let (h2, p2) = edit(&|g| g.log_probs[1] = f32::NAN);
+    check(&h2, &p2, RejectReason::Value);
+    let (h2, p2) = edit(&|g| g.bootstrap_observations[0] = f32::NAN);
+    check(&h2, &p2, RejectReason::Value);
+    let (h2, p2) = edit(&|g| g.assignments[2] = 71);
+    check(&h2, &p2, RejectReason::Value);
+    let (h2, p2) = edit(&|g| g.dones[0] = 2);
+    check(&h2, &p2, RejectReason::Value);
+    let (h2, p2) = edit(&|g| g.masks[1] = 1 << 6);
+    check(&h2, &p2, RejectReason::Value);
+    let (h2, p2) = edit(&|g| g.episodes[0].metrics.energy_kj = f64::NAN);
+    check(&h2, &p2, RejectReason::Value);
+    let (h2, p2) = edit(&|g| g.info.config_hash = HASH + 1);
+    let e = check(&h2, &p2, RejectReason::Config);
+    assert!(e.to_string().contains("another config"), "{e}");
+
+    // A shape that no longer matches the payload (num_steps is the third u32).
+    let mut p2 = p.clone();
+    p2[8] = 5;
+    let mut h2 = h;
+    reseal(&mut h2, &p2);
+    check(&h2, &p2, RejectReason::Length);
+    // Truncated inside the fixed part.
+    let p2 = p[..20].to_vec();
+    let mut h2 = h;
+    reseal(&mut h2, &p2);
+    check(&h2, &p2, RejectReason::Length);
+    // Hostile dimensions that overflow.
+    let mut p2 = p.clone();
+    p2[4..8].copy_from_slice(&u32::MAX.to_le_bytes());
+    p2[8..12].copy_from_slice(&u32::MAX.to_le_bytes());
+    p2[12..16].copy_from_slice(&u32::MAX.to_le_bytes());
+    let mut h2 = h;
+    reseal(&mut h2, &p2);
+    check(&h2, &p2, RejectReason::Length);
+
+    // Weights.
+    let (wh, wp) = weights_msg();
+    let mut p2 = wp.clone();
+    let last = p2.len() - 4;
+    p2[last..].copy_from_slice(&f32::NAN.to_le_bytes());
+    let mut h2 = wh;
+    reseal(&mut h2, &p2);
+    check(&h2, &p2, RejectReason::Value);
+    let mut p2 = wp.clone();
+    p2[24] ^= 1; // config hash
+    let mut h2 = wh;
+    reseal(&mut h2, &p2);
+    check(&h2, &p2, RejectReason::Config);
+    let p2 = wp[..wp.len() - 4].to_vec();
+    let mut h2 = wh;
+    reseal(&mut h2, &p2);
+    check(&h2, &p2, RejectReason::Length);
+
+    // Control.
+    let (ch, cp) = Outgoing::control(&join(PROTOCOL_VERSION + 1, HASH)).to_vec();
+    check(&ch, &cp, RejectReason::Version);
+    let (ch, cp) = Outgoing::control(&join(PROTOCOL_VERSION, HASH ^ 0xff)).to_vec();
+    check(&ch, &cp, RejectReason::Config);
+    let mut garbage = MessageHeader::for_payload(protocol::MessageKind::Control, &[0xff; 9]);
+    check(&garbage, &[0xff; 9], RejectReason::Control);
+    let (_, mut cp) = Outgoing::control(&Control::Leave { actor_id: 1 }).to_vec();
+    cp.push(0);
+    reseal(&mut garbage, &cp);
+    check(&garbage, &cp, RejectReason::Length);
+
+    assert_eq!(counts.total(), 27, "every case above was counted");
+    assert_eq!(counts.get(RejectReason::Checksum), 1);
+    assert!(counts.to_string().contains("value="), "{counts}");
+}
+
+fn valid_messages() -> Vec<(MessageHeader, Vec<u8>)> {
+    let f = fragment();
+    vec![
+        Outgoing::Fragment(&f).to_vec(),
+        weights_msg(),
+        Outgoing::control(&join(PROTOCOL_VERSION, HASH)).to_vec(),
+        Outgoing::control(&Control::Shutdown {
+            learner_epoch: 1,
+            reason: "x".repeat(40),
+        })
+        .to_vec(),
+    ]
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 2000, .. ProptestConfig::default() })]
+
+    /// Random bytes under a plausible header: never a panic, and (with overwhelming
+    /// probability) never accepted.
+    #[test]
+    fn random_bytes_never_panic(kind in 0u16..5, bytes in proptest::collection::vec(any::<u8>(), 0..600), reseal_it in any::<bool>()) {
+        let mut header = MessageHeader {
+            magic: MAGIC,
+            protocol_version: PROTOCOL_VERSION,
+            kind,
+            payload_len: bytes.len() as u64,
+            checksum: 0,
+            reserved: 0,
+        };
+        if reseal_it {
+            reseal(&mut header, &bytes);
+        }
+        let _ = decode(&header, &bytes, HASH);
+    }
+
+    /// Any change of a valid message's bytes that keeps the header is caught by the checksum.
+    #[test]
+    fn any_unsealed_mutation_is_rejected(which in 0usize..4, flips in proptest::collection::vec((any::<prop::sample::Index>(), 1u8..=255), 1..8)) {
+        let (header, mut payload) = valid_messages().swap_remove(which);
+        for (index, xor) in &flips {
+            let i = index.index(payload.len());
+            payload[i] ^= xor;
+        }
+        if payload != valid_messages()[which].1 {
+            prop_assert!(decode(&header, &payload, HASH).is_err());
+        }
+    }
+
+    /// Resealed mutations reach the deep checks: never a panic, and whatever is accepted
+    /// re-encodes to exactly the bytes received.
+    #[test]
+    fn resealed_mutations_are_rejected_or_consistent(which in 0usize..4, flips in proptest::collection::vec((any::<prop::sample::Index>(), any::<u8>()), 1..6)) {
+        let (mut header, mut payload) = valid_messages().swap_remove(which);
+        for (index, value) in &flips {
+            let i = index.index(payload.len());
+            payload[i] = *value;
+        }
+        reseal(&mut header, &payload);
+        match decode(&header, &payload, HASH) {
+            Err(_) => {}
+            Ok(Message::Fragment(view)) => {
+                let f = view.to_fragment();
+                prop_assert_eq!(Outgoing::Fragment(&f).to_vec().1, payload);
+            }
+            Ok(Message::Weights(w)) => {
+                let params = w.to_vec();
+                prop_assert_eq!(Outgoing::Weights { info: w.info, params: &params }.to_vec().1, payload);
+            }
+            Ok(Message::Control(c)) => {
+                // bincode accepts non-minimal varints, so compare values, not bytes.
+                let (h, p) = Outgoing::control(&c).to_vec();
+                let Ok(Message::Control(again)) = decode(&h, &p, HASH) else { panic!("re-encoded control rejected") };
+                prop_assert_eq!(again, c);
+            }
+        }
+    }
+}
+
+#[test]
+fn membership_tracks_joins_silence_and_rejoins() {
+    let t0 = Instant::now();
+    let mut m = Membership::new(Duration::from_secs(10));
+    let join = |id, pid| Control::Join {
+        protocol_version: PROTOCOL_VERSION,
+        config_hash: HASH,
+        actor_id: id,
+        process_id: pid,
+    };
+    assert_eq!(m.on_control(&join(1, 100), t0), Some(MembershipEvent::Joined { actor_id: 1, rejoined: false }));
+    assert_eq!(m.on_control(&join(2, 200), t0), Some(MembershipEvent::Joined { actor_id: 2, rejoined: false }));
+    assert_eq!(m.on_fragment(1, t0 + Duration::from_secs(5)), None);
+    assert_eq!(m.alive_count(), 2);
+    // Actor 2 goes silent; actor 1 keeps sending.
+    let t1 = t0 + Duration::from_secs(12);
+    assert_eq!(m.on_fragment(1, t1), None);
+    let lost = m.check_timeouts(t1);
+    assert_eq!(lost.len(), 1);
+    assert!(matches!(lost[0], MembershipEvent::Lost { actor_id: 2, silent_for } if silent_for == Duration::from_secs(12)));
+    assert_eq!(m.alive().collect::<Vec<_>>(), vec![1]);
+    assert!(m.check_timeouts(t1).is_empty(), "lost once");
+    // A restarted actor 2 rejoins.
+    assert_eq!(m.on_control(&join(2, 201), t1), Some(MembershipEvent::Joined { actor_id: 2, rejoined: true }));
+    assert_eq!(m.get(2).unwrap().process_id, 201);
+    // An actor restarted before it was declared lost (new pid) also counts as a rejoin.
+    assert_eq!(m.on_control(&join(1, 101), t1), Some(MembershipEvent::Joined { actor_id: 1, rejoined: true }));
+    // Leave, then heard from again.
+    assert_eq!(m.on_control(&Control::Leave { actor_id: 1 }, t1), Some(MembershipEvent::Left { actor_id: 1 }));
+    assert_eq!(m.alive_count(), 1);
+    assert_eq!(m.on_fragment(1, t1), Some(MembershipEvent::Joined { actor_id: 1, rejoined: true }));
+    assert_eq!(m.get(1).unwrap().fragments, 3);
+    // A fragment from an actor never seen (learner restarted under it) joins it.
+    assert_eq!(m.on_fragment(7, t1), Some(MembershipEvent::Joined { actor_id: 7, rejoined: false }));
+}
