@@ -5,8 +5,8 @@ use std::time::{Duration, Instant};
 use proptest::prelude::*;
 use protocol::membership::{Membership, MembershipEvent};
 use protocol::{
-    decode, Control, DecodeError, EpisodeRecord, Fragment, FragmentInfo, FragmentShape, Message, MessageHeader,
-    Outgoing, RejectCounts, RejectReason, WeightsInfo, MAGIC, PROTOCOL_VERSION,
+    decode, Control, DecodeError, EpisodeRecord, Fragment, FragmentInfo, FragmentShape, Message,
+    MessageHeader, Outgoing, RejectCounts, RejectReason, WeightsInfo, MAGIC, PROTOCOL_VERSION,
 };
 use swarm_env::{EpisodeMetrics, Interventions};
 
@@ -37,7 +37,9 @@ fn fragment() -> Fragment {
     f.assignments = (0..rows * 6).map(|i| (i % 71) as u16).collect();
     f.continuous = (0..rows * 2 * 7).map(|i| i as f32 * -0.25).collect();
     f.log_probs = (0..rows * 2).map(|i| -(i as f32) / 3.0).collect();
-    f.masks = (0..rows * 6 * 2).map(|i| if i % 2 == 0 { u64::MAX } else { 0b11_1111 }).collect();
+    f.masks = (0..rows * 6 * 2)
+        .map(|i| if i % 2 == 0 { u64::MAX } else { 0b11_1111 })
+        .collect();
     f.rewards = (0..rows).map(|i| i as f32 * 0.01).collect();
     f.dones = (0..rows).map(|i| u8::from(i % 5 == 4)).collect();
     f.bootstrap_observations = vec![0.5; 3 * 6];
@@ -73,7 +75,11 @@ fn weights_msg() -> (MessageHeader, Vec<u8>) {
         config_hash: HASH,
     };
     let params: Vec<f32> = (0..333).map(|i| i as f32 - 100.0).collect();
-    Outgoing::Weights { info, params: &params }.to_vec()
+    Outgoing::Weights {
+        info,
+        params: &params,
+    }
+    .to_vec()
 }
 
 fn join(protocol_version: u16, config_hash: u64) -> Control {
@@ -103,7 +109,9 @@ fn every_message_round_trips() {
     let f = fragment();
     let (h, p) = Outgoing::Fragment(&f).to_vec();
     assert_eq!(p.len(), f.payload_len());
-    let Message::Fragment(view) = decode(&h, &p, HASH).unwrap() else { panic!() };
+    let Message::Fragment(view) = decode(&h, &p, HASH).unwrap() else {
+        panic!()
+    };
     assert_eq!(view.to_fragment(), f);
     assert_eq!(view.num_episodes(), 1);
     let mut obs = vec![0.0; f.observations.len()];
@@ -111,7 +119,9 @@ fn every_message_round_trips() {
     assert_eq!(obs, f.observations);
 
     let (h, p) = weights_msg();
-    let Message::Weights(w) = decode(&h, &p, HASH).unwrap() else { panic!() };
+    let Message::Weights(w) = decode(&h, &p, HASH).unwrap() else {
+        panic!()
+    };
     assert_eq!(w.info.policy_version, 6);
     assert_eq!(w.len(), 333);
     assert_eq!(w.to_vec()[0], -100.0);
@@ -131,7 +141,9 @@ fn every_message_round_trips() {
         },
     ] {
         let (h, p) = Outgoing::control(&c).to_vec();
-        let Message::Control(back) = decode(&h, &p, HASH).unwrap() else { panic!() };
+        let Message::Control(back) = decode(&h, &p, HASH).unwrap() else {
+            panic!()
+        };
         assert_eq!(back, c);
     }
     // The header survives its byte form.
@@ -342,8 +354,20 @@ fn membership_tracks_joins_silence_and_rejoins() {
         actor_id: id,
         process_id: pid,
     };
-    assert_eq!(m.on_control(&join(1, 100), t0), Some(MembershipEvent::Joined { actor_id: 1, rejoined: false }));
-    assert_eq!(m.on_control(&join(2, 200), t0), Some(MembershipEvent::Joined { actor_id: 2, rejoined: false }));
+    assert_eq!(
+        m.on_control(&join(1, 100), t0),
+        Some(MembershipEvent::Joined {
+            actor_id: 1,
+            rejoined: false
+        })
+    );
+    assert_eq!(
+        m.on_control(&join(2, 200), t0),
+        Some(MembershipEvent::Joined {
+            actor_id: 2,
+            rejoined: false
+        })
+    );
     assert_eq!(m.on_fragment(1, t0 + Duration::from_secs(5)), None);
     assert_eq!(m.alive_count(), 2);
     // Actor 2 goes silent; actor 1 keeps sending.
@@ -351,19 +375,48 @@ fn membership_tracks_joins_silence_and_rejoins() {
     assert_eq!(m.on_fragment(1, t1), None);
     let lost = m.check_timeouts(t1);
     assert_eq!(lost.len(), 1);
-    assert!(matches!(lost[0], MembershipEvent::Lost { actor_id: 2, silent_for } if silent_for == Duration::from_secs(12)));
+    assert!(
+        matches!(lost[0], MembershipEvent::Lost { actor_id: 2, silent_for } if silent_for == Duration::from_secs(12))
+    );
     assert_eq!(m.alive().collect::<Vec<_>>(), vec![1]);
     assert!(m.check_timeouts(t1).is_empty(), "lost once");
     // A restarted actor 2 rejoins.
-    assert_eq!(m.on_control(&join(2, 201), t1), Some(MembershipEvent::Joined { actor_id: 2, rejoined: true }));
+    assert_eq!(
+        m.on_control(&join(2, 201), t1),
+        Some(MembershipEvent::Joined {
+            actor_id: 2,
+            rejoined: true
+        })
+    );
     assert_eq!(m.get(2).unwrap().process_id, 201);
     // An actor restarted before it was declared lost (new pid) also counts as a rejoin.
-    assert_eq!(m.on_control(&join(1, 101), t1), Some(MembershipEvent::Joined { actor_id: 1, rejoined: true }));
+    assert_eq!(
+        m.on_control(&join(1, 101), t1),
+        Some(MembershipEvent::Joined {
+            actor_id: 1,
+            rejoined: true
+        })
+    );
     // Leave, then heard from again.
-    assert_eq!(m.on_control(&Control::Leave { actor_id: 1 }, t1), Some(MembershipEvent::Left { actor_id: 1 }));
+    assert_eq!(
+        m.on_control(&Control::Leave { actor_id: 1 }, t1),
+        Some(MembershipEvent::Left { actor_id: 1 })
+    );
     assert_eq!(m.alive_count(), 1);
-    assert_eq!(m.on_fragment(1, t1), Some(MembershipEvent::Joined { actor_id: 1, rejoined: true }));
+    assert_eq!(
+        m.on_fragment(1, t1),
+        Some(MembershipEvent::Joined {
+            actor_id: 1,
+            rejoined: true
+        })
+    );
     assert_eq!(m.get(1).unwrap().fragments, 3);
     // A fragment from an actor never seen (learner restarted under it) joins it.
-    assert_eq!(m.on_fragment(7, t1), Some(MembershipEvent::Joined { actor_id: 7, rejoined: false }));
+    assert_eq!(
+        m.on_fragment(7, t1),
+        Some(MembershipEvent::Joined {
+            actor_id: 7,
+            rejoined: false
+        })
+    );
 }

@@ -1,0 +1,137 @@
+//! The learner's side of validation: decode, count rejections, track membership, and drop
+//! fragments of other learner epochs or too-old policy versions.
+//!
+//! Every rejection is logged once per reason and peer kind at `warn` (a misconfigured actor
+//! would otherwise flood the log) and counted; nothing received can make the learner panic.
+
+use std::collections::BTreeSet;
+use std::time::Instant;
+
+use crate::control::Control;
+use crate::error::{RejectCounts, RejectReason};
+use crate::fragment::FragmentView;
+use crate::membership::{Membership, MembershipEvent};
+use crate::message::Message;
+use crate::transport::Received;
+
+/// A message the learner should act on.
+#[derive(Debug)]
+pub enum Accepted<'a> {
+    /// A fragment of this learner's epoch, no older than the allowed policy lag.
+    Fragment(FragmentView<'a>),
+    /// A control message (join, heartbeat, leave).
+    Control(Control),
+}
+
+/// Counters of what the inbox dropped.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct InboxCounts {
+    /// Messages that failed validation, by reason.
+    pub rejected: RejectCounts,
+    /// Valid fragments from another learner epoch (collected before a learner restart).
+    pub other_epoch: u64,
+    /// Valid fragments of this epoch whose policy is more than the allowed lag behind.
+    pub too_old: u64,
+    /// Weights or shutdowns sent to the learner (only learners send those).
+    pub misdirected: u64,
+}
+
+/// Decodes, validates and filters what the learner receives.
+#[derive(Debug)]
+pub struct Inbox {
+    config_hash: u64,
+    learner_epoch: u64,
+    /// Current policy version; fragments older than `current − max_policy_lag` are dropped.
+    policy_version: u64,
+    max_policy_lag: u64,
+    membership: Membership,
+    counts: InboxCounts,
+    warned: BTreeSet<RejectReason>,
+}
+
+impl Inbox {
+    /// An inbox for a learner of `learner_epoch` running the config with `config_hash`;
+    /// `membership` decides liveness. The policy lag starts at 0 (synchronous training).
+    pub fn new(config_hash: u64, learner_epoch: u64, membership: Membership) -> Self {
+        Self {
+            config_hash,
+            learner_epoch,
+            policy_version: 0,
+            max_policy_lag: 0,
+            membership,
+            counts: InboxCounts::default(),
+            warned: BTreeSet::new(),
+        }
+    }
+
+    /// Sets the current policy version and how many versions old a fragment may be.
+    pub fn set_policy(&mut self, version: u64, max_policy_lag: u64) {
+        self.policy_version = version;
+        self.max_policy_lag = max_policy_lag;
+    }
+
+    /// Validates `received`; returns what to act on, or `None` (counted and, the first time
+    /// per reason, logged) for anything dropped. `events` receives membership changes.
+    pub fn accept<'a, R: Received>(
+        &mut self,
+        received: &'a R,
+        now: Instant,
+        events: &mut Vec<MembershipEvent>,
+    ) -> Option<Accepted<'a>> {
+        let message = match received.decode(self.config_hash) {
+            Ok(m) => m,
+            Err(e) => {
+                self.counts.rejected.record(&e);
+                let reason = e.reason();
+                if self.warned.insert(reason) {
+                    tracing::warn!(%reason, error = %e, "rejected a message (further ones of this kind are only counted)");
+                }
+                return None;
+            }
+        };
+        match message {
+            Message::Fragment(view) => {
+                if view.info.learner_epoch != self.learner_epoch {
+                    self.counts.other_epoch += 1;
+                    return None;
+                }
+                let oldest = self.policy_version.saturating_sub(self.max_policy_lag);
+                if view.info.policy_version < oldest
+                    || view.info.policy_version > self.policy_version
+                {
+                    self.counts.too_old += 1;
+                    return None;
+                }
+                events.extend(self.membership.on_fragment(view.info.actor_id, now));
+                Some(Accepted::Fragment(view))
+            }
+            Message::Control(control) => {
+                if matches!(control, Control::Shutdown { .. }) {
+                    self.counts.misdirected += 1;
+                    return None;
+                }
+                events.extend(self.membership.on_control(&control, now));
+                Some(Accepted::Control(control))
+            }
+            Message::Weights(_) => {
+                self.counts.misdirected += 1;
+                None
+            }
+        }
+    }
+
+    /// Declares silent actors lost (call on the periodic tick).
+    pub fn check_timeouts(&mut self, now: Instant) -> Vec<MembershipEvent> {
+        self.membership.check_timeouts(now)
+    }
+
+    /// The membership.
+    pub fn membership(&self) -> &Membership {
+        &self.membership
+    }
+
+    /// What was dropped so far.
+    pub fn counts(&self) -> InboxCounts {
+        self.counts
+    }
+}
