@@ -25,7 +25,8 @@
 use swarm_env::{EpisodeMetrics, Interventions};
 
 use crate::error::DecodeError;
-use crate::wire::{all_finite_f32, copy_f32s, PayloadWriter, Reader};
+use crate::message::checksum_or;
+use crate::wire::{all_finite_f32, copy_f32s, PayloadWriter, Reader, Scan};
 
 /// Bytes of the fixed part of a fragment payload.
 pub const FRAGMENT_META_LEN: usize = 10 * 4 + 4 * 8;
@@ -349,9 +350,30 @@ fn truncated(_: crate::wire::Truncated) -> DecodeError {
 }
 
 impl<'a> FragmentView<'a> {
-    /// Parses and validates a fragment payload: sizes consistent with the declared shape, all
-    /// floats finite, choices and flags in range, the config hash equal to `config_hash`.
-    pub fn parse(payload: &'a [u8], config_hash: u64) -> Result<Self, DecodeError> {
+    /// Parses and validates a fragment payload whose CRC-32 should be `checksum`: sizes
+    /// consistent with the declared shape, all floats finite, choices and flags in range, the
+    /// config hash equal to `config_hash`. The checksum and the values are checked in one pass
+    /// over memory; a corrupted payload always reports [`DecodeError::ChecksumMismatch`].
+    pub fn parse(payload: &'a [u8], checksum: u32, config_hash: u64) -> Result<Self, DecodeError> {
+        let view =
+            Self::layout(payload, config_hash).map_err(|e| checksum_or(payload, checksum, e))?;
+        let mut scan = Scan::new();
+        let value_error = view.scan(&payload[..FRAGMENT_META_LEN], &mut scan);
+        let actual = scan.checksum();
+        if actual != checksum {
+            return Err(DecodeError::ChecksumMismatch {
+                expected: checksum,
+                actual,
+            });
+        }
+        match value_error {
+            Some(e) => Err(e),
+            None => Ok(view),
+        }
+    }
+
+    /// Reads the fixed part and slices the columns, checking sizes.
+    fn layout(payload: &'a [u8], config_hash: u64) -> Result<Self, DecodeError> {
         let mut r = Reader::new(payload);
         let mut u = [0u32; 10];
         for v in &mut u {
@@ -399,7 +421,7 @@ impl<'a> FragmentView<'a> {
         }
         let c = shape.column_lens().expect("payload_len succeeded");
         let mut take = |n: usize| r.take(n).map_err(truncated);
-        let view = Self {
+        Ok(Self {
             info,
             shape,
             num_episodes,
@@ -413,58 +435,78 @@ impl<'a> FragmentView<'a> {
             dones: take(c.dones)?,
             bootstrap: take(c.bootstrap * 4)?,
             episodes: take(num_episodes * EPISODE_RECORD_LEN)?,
-        };
-        view.validate()?;
-        Ok(view)
+        })
     }
 
-    fn validate(&self) -> Result<(), DecodeError> {
-        for (column, bytes) in [
-            ("observations", self.observations),
-            ("continuous", self.continuous),
-            ("log_probs", self.log_probs),
-            ("rewards", self.rewards),
-            ("bootstrap_observations", self.bootstrap),
-        ] {
-            if !all_finite_f32(bytes) {
-                return Err(DecodeError::NonFinite { column });
-            }
+    /// Feeds every byte, in payload order, to `scan` and checks the values on the way; returns
+    /// the first value error.
+    fn scan(&self, meta: &[u8], scan: &mut Scan) -> Option<DecodeError> {
+        let mut error: Option<DecodeError> = None;
+        let mut note = |e: DecodeError| {
+            error.get_or_insert(e);
+        };
+        scan.skip(meta);
+        scan.skip(self.env_ids);
+        let finite = |column: &'static str| DecodeError::NonFinite { column };
+        if !scan.check(self.observations, 4, all_finite_f32) {
+            note(finite("observations"));
         }
         let k = self.shape.num_users;
-        if let Some(bad) = self
-            .assignments
-            .chunks_exact(2)
-            .map(|c| u16::from_le_bytes([c[0], c[1]]))
-            .find(|&a| u32::from(a) > k)
-        {
-            return Err(DecodeError::OutOfRange {
+        let choices_ok = |b: &[u8]| {
+            b.chunks_exact(2)
+                .all(|c| u32::from(u16::from_le_bytes([c[0], c[1]])) <= k)
+        };
+        if !scan.check(self.assignments, 2, choices_ok) {
+            note(DecodeError::OutOfRange {
                 column: "assignments",
-                detail: format!("choice {bad} with K = {k} (K = idle)"),
+                detail: format!("a choice above K = {k} (K = idle)"),
             });
         }
-        if let Some(&bad) = self.dones.iter().find(|&&d| d > 1) {
-            return Err(DecodeError::OutOfRange {
-                column: "dones",
-                detail: format!("flag {bad}"),
-            });
+        if !scan.check(self.continuous, 4, all_finite_f32) {
+            note(finite("continuous"));
         }
-        // Mask bits above K would name GUs that do not exist.
+        if !scan.check(self.log_probs, 4, all_finite_f32) {
+            note(finite("log_probs"));
+        }
+        // Mask bits at or above K would name GUs that do not exist.
+        let words = self.shape.mask_words();
         let tail_bits = k % 64;
-        if tail_bits != 0 {
-            let words = self.shape.mask_words();
-            for (i, word) in self.masks.chunks_exact(8).enumerate() {
-                let word = u64::from_le_bytes(word.try_into().expect("8 bytes"));
-                if i % words == words - 1 && word >> tail_bits != 0 {
-                    return Err(DecodeError::OutOfRange {
-                        column: "masks",
-                        detail: format!("bits above K = {k} set"),
-                    });
+        let mut word_index = 0usize;
+        let masks_ok = |b: &[u8]| {
+            let mut ok = true;
+            for w in b.chunks_exact(8) {
+                let last = word_index % words == words - 1;
+                word_index += 1;
+                if last
+                    && tail_bits != 0
+                    && u64::from_le_bytes(w.try_into().expect("8 bytes")) >> tail_bits != 0
+                {
+                    ok = false;
                 }
             }
+            ok
+        };
+        if !scan.check(self.masks, 8, masks_ok) {
+            note(DecodeError::OutOfRange {
+                column: "masks",
+                detail: format!("bits at or above K = {k} set"),
+            });
         }
+        if !scan.check(self.rewards, 4, all_finite_f32) {
+            note(finite("rewards"));
+        }
+        if !scan.check(self.dones, 1, |b| b.iter().all(|&d| d <= 1)) {
+            note(DecodeError::OutOfRange {
+                column: "dones",
+                detail: "a flag other than 0 or 1".into(),
+            });
+        }
+        if !scan.check(self.bootstrap, 4, all_finite_f32) {
+            note(finite("bootstrap_observations"));
+        }
+        scan.skip(self.episodes);
         for e in 0..self.num_episodes {
-            let record = self.episode(e);
-            let m = &record.metrics;
+            let m = self.episode(e).metrics;
             let floats = [
                 m.episode_return,
                 m.final_fairness,
@@ -474,10 +516,10 @@ impl<'a> FragmentView<'a> {
                 m.energy_efficiency,
             ];
             if floats.iter().any(|v| !v.is_finite()) {
-                return Err(DecodeError::NonFinite { column: "episodes" });
+                note(finite("episodes"));
             }
         }
-        Ok(())
+        error
     }
 
     /// The number of finished episodes.

@@ -58,12 +58,17 @@ pub struct MessageHeader {
 impl MessageHeader {
     /// The header of a `kind` message whose payload is `payload`.
     pub fn for_payload(kind: MessageKind, payload: &[u8]) -> Self {
+        Self::new(kind, payload.len(), checksum(payload))
+    }
+
+    /// The header of a `kind` message of `payload_len` bytes with CRC-32 `checksum`.
+    pub fn new(kind: MessageKind, payload_len: usize, checksum: u32) -> Self {
         Self {
             magic: MAGIC,
             protocol_version: PROTOCOL_VERSION,
             kind: kind as u16,
-            payload_len: payload.len() as u64,
-            checksum: checksum(payload),
+            payload_len: payload_len as u64,
+            checksum,
             reserved: 0,
         }
     }

@@ -58,8 +58,8 @@ impl<'a> Outgoing<'a> {
             Self::Weights { info, params } => encode_weights(info, params, &mut w),
             Self::Control(bytes) => w.put_bytes(bytes),
         }
-        let payload = w.finish();
-        (MessageHeader::for_payload(self.kind(), payload), payload)
+        let (payload, crc) = w.finish();
+        (MessageHeader::new(self.kind(), payload.len(), crc), payload)
     }
 
     /// The message as a header and an owned payload (for copying transports).
@@ -116,18 +116,35 @@ pub fn decode<'a>(
             actual: payload.len() as u64,
         });
     }
-    let actual = checksum(payload);
-    if actual != header.checksum {
-        return Err(DecodeError::ChecksumMismatch {
-            expected: header.checksum,
-            actual,
-        });
-    }
+    // Fragments and weights verify the checksum in the same pass as their values.
     Ok(match kind {
-        MessageKind::Fragment => Message::Fragment(FragmentView::parse(payload, config_hash)?),
-        MessageKind::Weights => Message::Weights(WeightsView::parse(payload, config_hash)?),
-        MessageKind::Control => Message::Control(Control::parse(payload, config_hash)?),
+        MessageKind::Fragment => {
+            Message::Fragment(FragmentView::parse(payload, header.checksum, config_hash)?)
+        }
+        MessageKind::Weights => {
+            Message::Weights(WeightsView::parse(payload, header.checksum, config_hash)?)
+        }
+        MessageKind::Control => {
+            verify_checksum(payload, header.checksum)?;
+            Message::Control(Control::parse(payload, config_hash)?)
+        }
     })
+}
+
+/// Checks the CRC-32 of a whole payload.
+pub(crate) fn verify_checksum(payload: &[u8], expected: u32) -> Result<(), DecodeError> {
+    let actual = checksum(payload);
+    if actual == expected {
+        Ok(())
+    } else {
+        Err(DecodeError::ChecksumMismatch { expected, actual })
+    }
+}
+
+/// Reports `error` unless the payload is corrupted, in which case that is the error: a flipped
+/// bit must read as a checksum failure, whatever field it landed in.
+pub(crate) fn checksum_or(payload: &[u8], expected: u32, error: DecodeError) -> DecodeError {
+    verify_checksum(payload, expected).err().unwrap_or(error)
 }
 
 /// A 64-bit FNV-1a hash of `bytes`, stable across processes, builds and platforms: the config

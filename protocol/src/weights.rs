@@ -4,7 +4,8 @@
 //! count (u64 each), then the parameters (f32).
 
 use crate::error::DecodeError;
-use crate::wire::{all_finite_f32, copy_f32s, PayloadWriter, Reader};
+use crate::message::checksum_or;
+use crate::wire::{all_finite_f32, copy_f32s, PayloadWriter, Reader, Scan};
 
 /// Bytes before the parameters.
 pub const WEIGHTS_META_LEN: usize = 5 * 8;
@@ -51,8 +52,28 @@ pub struct WeightsView<'a> {
 }
 
 impl<'a> WeightsView<'a> {
-    /// Parses and validates a weights payload (length, finite parameters, config hash).
-    pub fn parse(payload: &'a [u8], config_hash: u64) -> Result<Self, DecodeError> {
+    /// Parses and validates a weights payload whose CRC-32 should be `checksum` (length,
+    /// finite parameters, config hash), checking checksum and values in one pass.
+    pub fn parse(payload: &'a [u8], checksum: u32, config_hash: u64) -> Result<Self, DecodeError> {
+        let view =
+            Self::layout(payload, config_hash).map_err(|e| checksum_or(payload, checksum, e))?;
+        let mut scan = Scan::new();
+        scan.skip(&payload[..WEIGHTS_META_LEN]);
+        let finite = scan.check(view.params, 4, all_finite_f32);
+        let actual = scan.checksum();
+        if actual != checksum {
+            return Err(DecodeError::ChecksumMismatch {
+                expected: checksum,
+                actual,
+            });
+        }
+        if !finite {
+            return Err(DecodeError::NonFinite { column: "weights" });
+        }
+        Ok(view)
+    }
+
+    fn layout(payload: &'a [u8], config_hash: u64) -> Result<Self, DecodeError> {
         let truncated = |_| DecodeError::Truncated { what: "weights" };
         let mut r = Reader::new(payload);
         let info = WeightsInfo {
@@ -78,9 +99,6 @@ impl<'a> WeightsView<'a> {
             )));
         }
         let params = r.take(r.remaining()).map_err(truncated)?;
-        if !all_finite_f32(params) {
-            return Err(DecodeError::NonFinite { column: "weights" });
-        }
         Ok(Self { info, params })
     }
 

@@ -12,12 +12,19 @@ use std::mem::MaybeUninit;
 pub struct PayloadWriter<'a> {
     buf: &'a mut [MaybeUninit<u8>],
     pos: usize,
+    // The CRC is computed from the source bytes as they are written, which are in cache,
+    // instead of re-reading the (shared, cold) destination afterwards.
+    crc: crc32fast::Hasher,
 }
 
 impl<'a> PayloadWriter<'a> {
     /// A writer at the start of `buf`.
     pub fn new(buf: &'a mut [MaybeUninit<u8>]) -> Self {
-        Self { buf, pos: 0 }
+        Self {
+            buf,
+            pos: 0,
+            crc: crc32fast::Hasher::new(),
+        }
     }
 
     /// A writer over an initialised buffer.
@@ -25,7 +32,7 @@ impl<'a> PayloadWriter<'a> {
         // SAFETY: `u8` and `MaybeUninit<u8>` have the same layout, and the writer only ever
         // stores initialised bytes, so the slice stays initialised.
         let buf = unsafe { &mut *(buf as *mut [u8] as *mut [MaybeUninit<u8>]) };
-        Self { buf, pos: 0 }
+        Self::new(buf)
     }
 
     /// Bytes written so far.
@@ -54,6 +61,7 @@ impl<'a> PayloadWriter<'a> {
             );
         }
         self.pos = end;
+        self.crc.update(bytes);
     }
 
     /// Appends a `u8`.
@@ -139,8 +147,9 @@ impl<'a> PayloadWriter<'a> {
         }
     }
 
-    /// Checks that the buffer is full and returns it as initialised bytes.
-    pub fn finish(self) -> &'a mut [u8] {
+    /// Checks that the buffer is full and returns it as initialised bytes, with the CRC-32 of
+    /// everything written.
+    pub fn finish(self) -> (&'a mut [u8], u32) {
         assert_eq!(
             self.pos,
             self.buf.len(),
@@ -149,7 +158,8 @@ impl<'a> PayloadWriter<'a> {
         );
         // SAFETY: every byte in `0..len` was written exactly once by `put_bytes` (positions
         // advance monotonically from 0 and `pos == len`), so the whole slice is initialised.
-        unsafe { &mut *(self.buf as *mut [MaybeUninit<u8>] as *mut [u8]) }
+        let bytes = unsafe { &mut *(self.buf as *mut [MaybeUninit<u8>] as *mut [u8]) };
+        (bytes, self.crc.finalize())
     }
 }
 
@@ -220,10 +230,79 @@ pub fn copy_f32s(bytes: &[u8], out: &mut [f32]) {
     }
 }
 
-/// Whether every little-endian `f32` of `bytes` is finite (neither NaN nor ±∞).
+/// Whether every little-endian `f32` of `bytes` (length a multiple of 4) is finite.
 pub fn all_finite_f32(bytes: &[u8]) -> bool {
-    // An f32 is not finite exactly when its exponent bits are all ones.
-    bytes
-        .chunks_exact(4)
-        .all(|c| u32::from_le_bytes(c.try_into().expect("4 bytes")) & 0x7f80_0000 != 0x7f80_0000)
+    // An f32 is not finite exactly when its exponent bits are all ones. A branch-free OR (no
+    // early exit) over aligned words lets the compiler vectorise the loop.
+    const EXP: u32 = 0x7f80_0000;
+    let bad_unaligned = |b: &[u8]| {
+        b.chunks_exact(4)
+            .any(|c| u32::from_le_bytes([c[0], c[1], c[2], c[3]]) & EXP == EXP)
+    };
+    // SAFETY: every bit pattern is a valid u32; `align_to` only hands out the aligned middle.
+    let (head, words, tail) = unsafe { bytes.align_to::<u32>() };
+    if head.len() % 4 != 0 {
+        // Not 4-aligned relative to the value grid: take the slow path for all of it.
+        return !bad_unaligned(bytes);
+    }
+    // v = (bits & EXP) ^ EXP is 0 exactly for non-finite values and otherwise at least 2^23
+    // and below 2^31, so (v − 1) >> 31 is 1 exactly for non-finite values: pure integer
+    // arithmetic, which SSE2 vectorises.
+    let mut bad = 0u32;
+    for &w in words {
+        let v = (u32::from_le(w) & EXP) ^ EXP;
+        bad |= v.wrapping_sub(1) >> 31;
+    }
+    bad == 0 && !bad_unaligned(head) && !bad_unaligned(tail)
+}
+
+/// Bytes checked per step of a fused checksum-and-validate pass: small enough to stay in L1
+/// between the two reads of each block.
+pub const SCAN_BLOCK: usize = 16 * 1024;
+
+/// CRC-32 and validation of a received payload in one pass over memory.
+pub struct Scan {
+    crc: crc32fast::Hasher,
+}
+
+impl Default for Scan {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl Scan {
+    /// A scan at the start of a payload.
+    pub fn new() -> Self {
+        Self {
+            crc: crc32fast::Hasher::new(),
+        }
+    }
+
+    /// Feeds `bytes` to the checksum without checking values.
+    pub fn skip(&mut self, bytes: &[u8]) {
+        self.crc.update(bytes);
+    }
+
+    /// Feeds `bytes` to the checksum block by block, calling `check` on each block while it is
+    /// in cache; returns whether every block passed. `bytes` is split on multiples of `unit`.
+    pub fn check(
+        &mut self,
+        bytes: &[u8],
+        unit: usize,
+        mut check: impl FnMut(&[u8]) -> bool,
+    ) -> bool {
+        let block = SCAN_BLOCK - SCAN_BLOCK % unit;
+        let mut ok = true;
+        for chunk in bytes.chunks(block) {
+            self.crc.update(chunk);
+            ok &= check(chunk);
+        }
+        ok
+    }
+
+    /// The CRC-32 of everything fed.
+    pub fn checksum(self) -> u32 {
+        self.crc.finalize()
+    }
 }

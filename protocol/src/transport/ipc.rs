@@ -52,6 +52,8 @@ pub const DOWN_BUFFER: usize = 8;
 /// Learner processes that may be attached at once (a restarted learner may overlap its dead
 /// predecessor until that one is cleaned up).
 pub const MAX_LEARNERS: usize = 2;
+/// How often an actor's publisher looks for new subscribers while its sends are received.
+const CONNECTION_REFRESH: Duration = Duration::from_millis(100);
 /// Event id the senders notify with.
 const SENT_EVENT: usize = 1;
 
@@ -391,6 +393,8 @@ impl LearnerPort for IpcLearner {
 /// An actor's end over iceoryx2.
 pub struct IpcActor {
     node: Node<Service>,
+    /// When the publisher last looked for (new) subscribers; a miss forces a look.
+    connections_checked: Option<Instant>,
     up: Pub,
     up_notifier: Notifier<Service>,
     weights: Sub,
@@ -405,6 +409,7 @@ impl IpcActor {
         let node = create_node(&format!("swarmrl-actor-{actor_id}"))?;
         let services = open_services(&node, settings)?;
         Ok(Self {
+            connections_checked: None,
             up: publisher(
                 &services.up,
                 settings.fragment_bytes,
@@ -425,10 +430,22 @@ impl ActorPort for IpcActor {
     type Received = IpcReceived;
 
     fn send(&mut self, message: &Outgoing<'_>) -> Result<Delivery, TransportError> {
-        self.up
-            .update_connections()
-            .map_err(|e| TransportError::Send(format!("{e:?}")))?;
-        send_message(&self.up, &self.up_notifier, message)
+        // Looking for new subscribers (a restarted learner) costs a scan of the service's
+        // dynamic state: do it every CONNECTION_REFRESH, and after any send nobody received.
+        if self
+            .connections_checked
+            .is_none_or(|t| t.elapsed() >= CONNECTION_REFRESH)
+        {
+            self.up
+                .update_connections()
+                .map_err(|e| TransportError::Send(format!("{e:?}")))?;
+            self.connections_checked = Some(Instant::now());
+        }
+        let delivery = send_message(&self.up, &self.up_notifier, message)?;
+        if !delivery.delivered() {
+            self.connections_checked = None;
+        }
+        Ok(delivery)
     }
 
     fn recv(&mut self, timeout: Duration) -> Result<Option<IpcReceived>, TransportError> {
