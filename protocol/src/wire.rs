@@ -306,3 +306,62 @@ impl Scan {
         self.crc.finalize()
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use proptest::prelude::*;
+
+    use super::*;
+
+    fn naive_all_finite(bytes: &[u8]) -> bool {
+        f32s(bytes).all(f32::is_finite)
+    }
+
+    proptest! {
+        /// The vectorised scan agrees with the obvious one, at any alignment, with NaN, ±∞,
+        /// subnormals and ordinary values mixed in.
+        #[test]
+        fn finite_scan_matches_naive(
+            offset in 0usize..4,
+            values in proptest::collection::vec(
+                prop_oneof![
+                    any::<f32>(),
+                    Just(f32::NAN),
+                    Just(f32::INFINITY),
+                    Just(f32::NEG_INFINITY),
+                    Just(f32::MIN_POSITIVE / 2.0),
+                    Just(-0.0f32),
+                ],
+                0..300,
+            ),
+        ) {
+            let mut bytes = vec![0u8; offset];
+            for v in &values {
+                bytes.extend_from_slice(&v.to_le_bytes());
+            }
+            let column = &bytes[offset..];
+            prop_assert_eq!(all_finite_f32(column), naive_all_finite(column));
+        }
+    }
+
+    #[test]
+    fn writer_checksum_equals_checksum_of_the_bytes() {
+        let mut buf = vec![MaybeUninit::uninit(); 4 + 8 + 3 * 4];
+        let mut w = PayloadWriter::new(&mut buf);
+        w.put_u32(7);
+        w.put_u64(u64::MAX);
+        w.put_f32s(&[1.0, f32::MIN, -0.0]);
+        let (bytes, crc) = w.finish();
+        assert_eq!(crc, crate::header::checksum(bytes));
+        assert_eq!(&bytes[..4], &7u32.to_le_bytes());
+    }
+
+    #[test]
+    #[should_panic(expected = "unwritten")]
+    fn an_unfilled_buffer_is_a_bug_caught_at_finish() {
+        let mut buf = vec![MaybeUninit::uninit(); 8];
+        let mut w = PayloadWriter::new(&mut buf);
+        w.put_u32(1);
+        let _ = w.finish();
+    }
+}

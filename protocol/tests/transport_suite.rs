@@ -358,3 +358,40 @@ macro_rules! suite {
 
 suite!(in_process, inproc());
 suite!(iceoryx2, ipc());
+
+/// A learner that stops reading (dead or stuck) must not block an actor forever: once the
+/// learner's buffer is full, a send gives up after the send timeout and says nobody got it.
+#[test]
+fn iceoryx2_full_learner_buffer_times_out_instead_of_blocking() {
+    let Ipc(mut settings) = ipc();
+    settings.up_buffer = 2;
+    settings.send_timeout = Duration::from_millis(150);
+    let mut learner = IpcLearner::new(&settings).unwrap();
+    let mut actor = IpcActor::new(&settings, 0).unwrap();
+    let message = Outgoing::control(&heartbeat(0, 0));
+    let deadline = Instant::now() + WAIT;
+    while !actor.send(&message).unwrap().delivered() {
+        assert!(Instant::now() < deadline, "never connected");
+        thread::sleep(Duration::from_millis(5));
+    }
+    // The learner reads once (so it is connected), then stops reading.
+    assert!(learner.recv(WAIT).unwrap().is_some());
+    for _ in 0..2 {
+        assert!(actor.send(&message).unwrap().delivered(), "fits the buffer");
+    }
+    let start = Instant::now();
+    let third = actor.send(&message).unwrap();
+    let waited = start.elapsed();
+    assert_eq!(third, Delivery::NoReceiver);
+    assert!(
+        waited >= Duration::from_millis(150),
+        "waited {waited:?} before giving up"
+    );
+    assert!(
+        waited < Duration::from_secs(2),
+        "waited {waited:?}: blocked"
+    );
+    // Once the learner reads again, sends are delivered again.
+    assert!(learner.recv(WAIT).unwrap().is_some());
+    assert!(actor.send(&message).unwrap().delivered());
+}
