@@ -15,6 +15,9 @@ if [ ! -f ../shared/reference/golden.json ]; then
   exit 1
 fi
 
+# libtorch for the mahppo crate (idempotent; ~10 s and ~500 MB the first time).
+./deploy/setup-libtorch.sh
+
 # Unit, integration and doc tests; this also builds the examples, which tests run.
 cargo test --workspace --locked "$@"
 # Every benchmark once, as a smoke test (criterion's test mode; no timing).
