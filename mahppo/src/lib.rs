@@ -1,16 +1,22 @@
-//! MAHPPO-AM.
+//! MAHPPO-AM (SPEC §7) in libtorch on CPU: per-UAV actors with a masked hybrid action
+//! distribution, a centralised critic, the PPO update of Algorithm 1, the HPPO and
+//! Exploration baselines, flat weights for the transport, and checkpoints.
+//!
+//! # Overview
+//! * [`MahppoConfig`] — every hyperparameter, with the paper's symbols.
+//! * [`network`] — actors (trunk 256–128, five branches of 64) and the critic (256–128–64–1).
+//! * [`policy`] — [`policy::sample`] joint actions under the mask of eq. 33 and
+//!   [`policy::evaluate`] stored ones.
+//! * [`ppo`] — GAE and the clipped update, Adam in plain tensors.
+//! * [`weights`] — parameters as one flat `f32` buffer with a named layout and its hash.
 #![deny(missing_docs)]
 
-/// Smoke.
-pub fn smoke() -> f64 {
-    let t = tch::Tensor::from_slice(&[1.0f32, 2.0, 3.0]);
-    t.sum(tch::Kind::Float).double_value(&[])
-}
+pub mod adam;
+pub mod config;
+pub mod network;
+pub mod policy;
+pub mod ppo;
+pub mod weights;
 
-#[cfg(test)]
-mod tests {
-    #[test]
-    fn smoke() {
-        assert_eq!(super::smoke(), 6.0);
-    }
-}
+pub use config::{Algo, MahppoConfig};
+pub use network::{ActionLayout, Networks};

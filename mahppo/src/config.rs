@@ -1,0 +1,221 @@
+//! All hyperparameters of MAHPPO-AM in one struct (SPEC §7, the paper's Table 1), with the
+//! paper's symbols in the doc comments. Derived values are methods, computed in one place.
+
+use serde::{Deserialize, Serialize};
+
+/// Which algorithm trains (SPEC §7, Sec. IV).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Algo {
+    /// One actor per UAV, per-agent clipped ratio, action masking (the paper's method).
+    Mahppo,
+    /// One shared actor outputs every UAV's action; one ratio on the joint action.
+    Hppo,
+    /// The MAHPPO-AM networks collecting experience with no gradient step.
+    Exploration,
+}
+
+/// Hidden-layer activation.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Activation {
+    /// tanh (default, as CleanRL's continuous PPO).
+    Tanh,
+    /// ReLU.
+    Relu,
+}
+
+/// How the Gaussian branches get their standard deviation.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum LogStd {
+    /// A learned vector per branch, independent of the state (default).
+    StateIndependent,
+    /// A second linear head on each branch.
+    StateDependent,
+}
+
+/// What the critic regresses on.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum CriticTarget {
+    /// Discounted return-to-go, bootstrapped at a truncation (eq. 35, the paper's).
+    MonteCarlo,
+    /// GAE(λ) return, advantage + value (standard practice beyond the paper; default).
+    Gae,
+}
+
+/// MAHPPO-AM hyperparameters.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct MahppoConfig {
+    /// Algorithm; default `mahppo`.
+    pub algo: Algo,
+    /// Shared trunk widths of each actor; default [256, 128].
+    pub actor_trunk: Vec<i64>,
+    /// Width of each of the five branches; default 64.
+    pub branch_width: i64,
+    /// Critic widths; default [256, 128, 64].
+    pub critic_hidden: Vec<i64>,
+    /// Hidden activation; default tanh.
+    pub activation: Activation,
+    /// Gaussian standard deviation parameterisation; default state-independent.
+    pub log_std: LogStd,
+    /// Initial log standard deviation of every Gaussian; default −0.5.
+    pub initial_log_std: f64,
+    /// ε, the ratio clip range; default 0.2.
+    pub clip_epsilon: f64,
+    /// ζ, the entropy bonus; default 0.001.
+    pub entropy_coef: f64,
+    /// Weight of the critic's MSE in the joint loss; default 0.5.
+    pub value_coef: f64,
+    /// γ, discount; default 0.95.
+    pub gamma: f64,
+    /// λ, GAE parameter; default 0.95.
+    pub gae_lambda: f64,
+    /// M̄, transitions per update buffer; default 2048.
+    pub buffer_size: usize,
+    /// B, minibatch size; default 256.
+    pub minibatch_size: usize,
+    /// K̄, reuse of each buffer; default 20 (⌊K̄ M̄ / B⌋ = 160 minibatch steps).
+    pub reuse: usize,
+    /// Adam learning rate; default 1e-4.
+    pub learning_rate: f64,
+    /// Adam β1; default 0.9.
+    pub adam_beta1: f64,
+    /// Adam β2; default 0.999.
+    pub adam_beta2: f64,
+    /// Adam ε; default 1e-8.
+    pub adam_eps: f64,
+    /// E_p, training episodes; default 2000.
+    pub episodes: usize,
+    /// Normalise advantages per minibatch (beyond the paper); default true.
+    pub normalize_advantages: bool,
+    /// Clip the global gradient norm to this (beyond the paper; 0 = off); default 0.5.
+    pub max_grad_norm: f64,
+    /// Critic target; default GAE returns.
+    pub critic_target: CriticTarget,
+    /// Seed of network initialisation and minibatch shuffling; default 0.
+    pub seed: u64,
+}
+
+impl Default for MahppoConfig {
+    fn default() -> Self {
+        Self {
+            algo: Algo::Mahppo,
+            actor_trunk: vec![256, 128],
+            branch_width: 64,
+            critic_hidden: vec![256, 128, 64],
+            activation: Activation::Tanh,
+            log_std: LogStd::StateIndependent,
+            initial_log_std: -0.5,
+            clip_epsilon: 0.2,
+            entropy_coef: 0.001,
+            value_coef: 0.5,
+            gamma: 0.95,
+            gae_lambda: 0.95,
+            buffer_size: 2048,
+            minibatch_size: 256,
+            reuse: 20,
+            learning_rate: 1e-4,
+            adam_beta1: 0.9,
+            adam_beta2: 0.999,
+            adam_eps: 1e-8,
+            episodes: 2000,
+            normalize_advantages: true,
+            max_grad_norm: 0.5,
+            critic_target: CriticTarget::Gae,
+            seed: 0,
+        }
+    }
+}
+
+/// A hyperparameter that cannot be used.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("mahppo config field `{field}`: {message}")]
+pub struct MahppoConfigError {
+    /// The field.
+    pub field: &'static str,
+    /// What is wrong.
+    pub message: String,
+}
+
+impl MahppoConfig {
+    /// ⌊K̄ M̄ / B⌋, minibatch steps per buffer (160 by default).
+    pub fn minibatch_steps(&self) -> usize {
+        self.reuse * self.buffer_size / self.minibatch_size
+    }
+
+    /// Checks every field; the error names the first offending one.
+    pub fn validate(&self) -> Result<(), MahppoConfigError> {
+        let bad = |field, message: String| Err(MahppoConfigError { field, message });
+        if self.actor_trunk.is_empty() || self.actor_trunk.iter().any(|&w| w < 1) {
+            return bad(
+                "actor_trunk",
+                format!("needs at least one width ≥ 1, got {:?}", self.actor_trunk),
+            );
+        }
+        if self.critic_hidden.is_empty() || self.critic_hidden.iter().any(|&w| w < 1) {
+            return bad(
+                "critic_hidden",
+                format!("needs at least one width ≥ 1, got {:?}", self.critic_hidden),
+            );
+        }
+        if self.branch_width < 1 {
+            return bad(
+                "branch_width",
+                format!("must be ≥ 1, got {}", self.branch_width),
+            );
+        }
+        for (field, value, lo, hi) in [
+            ("clip_epsilon", self.clip_epsilon, 0.0, 1.0),
+            ("gamma", self.gamma, 0.0, 1.0),
+            ("gae_lambda", self.gae_lambda, 0.0, 1.0),
+            ("adam_beta1", self.adam_beta1, 0.0, 1.0),
+            ("adam_beta2", self.adam_beta2, 0.0, 1.0),
+        ] {
+            if !(value.is_finite() && value > lo && value <= hi) {
+                return bad(field, format!("must be in ({lo}, {hi}], got {value}"));
+            }
+        }
+        for (field, value) in [
+            ("entropy_coef", self.entropy_coef),
+            ("value_coef", self.value_coef),
+            ("max_grad_norm", self.max_grad_norm),
+        ] {
+            if !(value.is_finite() && value >= 0.0) {
+                return bad(field, format!("must be finite and ≥ 0, got {value}"));
+            }
+        }
+        for (field, value) in [
+            ("learning_rate", self.learning_rate),
+            ("adam_eps", self.adam_eps),
+        ] {
+            if !(value.is_finite() && value > 0.0) {
+                return bad(field, format!("must be finite and > 0, got {value}"));
+            }
+        }
+        if !self.initial_log_std.is_finite() {
+            return bad(
+                "initial_log_std",
+                format!("must be finite, got {}", self.initial_log_std),
+            );
+        }
+        if self.minibatch_size == 0 || self.minibatch_size > self.buffer_size {
+            return bad(
+                "minibatch_size",
+                format!(
+                    "must be in 1..=buffer_size ({}), got {}",
+                    self.buffer_size, self.minibatch_size
+                ),
+            );
+        }
+        if self.reuse == 0 {
+            return bad("reuse", "must be ≥ 1, got 0".into());
+        }
+        if self.episodes == 0 {
+            return bad("episodes", "must be ≥ 1, got 0".into());
+        }
+        Ok(())
+    }
+}

@@ -1,0 +1,245 @@
+//! The masked hybrid policy (SPEC §7, eq. 33–34): sampling joint actions and re-evaluating
+//! stored ones.
+//!
+//! Sampling runs one forward pass per network, copies the logits and Gaussian parameters out,
+//! and draws everything in plain Rust: the mask changes which options are allowed, not the
+//! logits, so the nine sequential masked categorical draws need no libtorch calls. Evaluation
+//! recomputes the same log-probabilities in libtorch (with gradients) from the stored choices,
+//! raw samples and masks; the two agree to 1e-5.
+//!
+//! The log-probability of a continuous action is that of its raw Gaussian sample; the squash
+//! into the physical range ([`squash`]) is part of how the environment reads the action, the
+//! same for the old and the new policy, so it cancels in the PPO ratio.
+
+use std::f64::consts::{FRAC_PI_3, TAU};
+
+use rand::Rng;
+use rand_distr::{Distribution, StandardNormal};
+use swarm_env::mask::AssignmentMask;
+use swarm_env::{JointAction, UavAction};
+use tch::{Kind, Tensor};
+
+use crate::network::{gaussian_log_prob, ActionLayout, Networks};
+
+/// Logit given to masked-out options in evaluation: finite, so 0 · logit stays 0 in the entropy.
+pub const MASKED_LOGIT: f64 = -1e8;
+
+const HALF_LOG_2PI: f64 = 0.918_938_533_204_672_8;
+
+/// What [`sample`] produced for a batch of observations, in the fragment column layouts.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Sampled {
+    /// One physical joint action per observation.
+    pub actions: Vec<JointAction>,
+    /// `[B, M, N]` choices, K = idle.
+    pub assignments: Vec<u16>,
+    /// `[B, M, C]` raw continuous samples.
+    pub raw: Vec<f32>,
+    /// `[B, M]` log-prob of each agent's whole action.
+    pub log_probs: Vec<f32>,
+    /// `[B, M, N, W]` taken-GU bitsets before each choice.
+    pub masks: Vec<u64>,
+}
+
+/// The physical ranges the raw samples are squashed into.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ActionBounds {
+    /// p_max (W).
+    pub p_max_w: f64,
+    /// v_max (m/s).
+    pub v_max_mps: f64,
+}
+
+impl ActionBounds {
+    /// The bounds of a `swarm-env` scenario.
+    pub fn of(config: &swarm_env::Config) -> Self {
+        Self {
+            p_max_w: config.p_max_w,
+            v_max_mps: config.v_max_mps,
+        }
+    }
+}
+
+fn sigmoid(x: f64) -> f64 {
+    1.0 / (1.0 + (-x).exp())
+}
+
+/// Squashes one agent's raw continuous values (N + 1 power shares, speed, azimuth, polar) into
+/// the physical ranges of SPEC §2/§4: powers p_max · softmax (the last share unused, so
+/// Σ p ≤ p_max), speed v_max · σ(x) ∈ [0, v_max], azimuth 2π · σ(x) wrapped into [0, 2π),
+/// polar π/3 + (π/3) σ(x) ∈ [π/3, 2π/3].
+pub fn squash(raw: &[f32], bounds: &ActionBounds, uav: &mut UavAction) {
+    let n = uav.power_w.len();
+    let shares = &raw[..n + 1];
+    let max = shares
+        .iter()
+        .fold(f64::NEG_INFINITY, |m, &s| m.max(f64::from(s)));
+    let total: f64 = shares.iter().map(|&s| (f64::from(s) - max).exp()).sum();
+    for (p, &s) in uav.power_w.iter_mut().zip(shares) {
+        *p = bounds.p_max_w * (f64::from(s) - max).exp() / total;
+    }
+    let [speed, azimuth, polar] =
+        [raw[n + 1], raw[n + 2], raw[n + 3]].map(|x| sigmoid(f64::from(x)));
+    uav.speed_mps = bounds.v_max_mps * speed;
+    // σ rounds to exactly 1 for large inputs; 2π is the same direction as 0.
+    uav.azimuth_rad = (TAU * azimuth).rem_euclid(TAU);
+    uav.polar_rad = FRAC_PI_3 + FRAC_PI_3 * polar;
+}
+
+/// Samples (or, with `deterministic`, takes the mode of) the joint action for each row of
+/// `obs` (`[B, D]`), with the sequential mask over (m, n) in index order.
+pub fn sample<R: Rng + ?Sized>(
+    nets: &Networks,
+    obs: &Tensor,
+    bounds: &ActionBounds,
+    deterministic: bool,
+    rng: &mut R,
+) -> Sampled {
+    let layout = nets.layout;
+    let (logits, mean, log_std) = tch::no_grad(|| nets.policy(obs));
+    let b = obs.size()[0] as usize;
+    let logits: Vec<f32> = Vec::try_from(logits.contiguous().view(-1)).expect("f32 logits");
+    let mean: Vec<f32> = Vec::try_from(mean.contiguous().view(-1)).expect("f32 means");
+    let log_std_rows = log_std.size()[0] as usize;
+    let log_std: Vec<f32> = Vec::try_from(log_std.contiguous().view(-1)).expect("f32 log-stds");
+
+    let (m_agents, n_sub, k) = (
+        layout.num_agents as usize,
+        layout.num_subcarriers as usize,
+        layout.num_users as usize,
+    );
+    let (options, c_len) = (k + 1, layout.continuous_len() as usize);
+    let words = AssignmentMask::words_for(k);
+    let mut out = Sampled {
+        actions: Vec::with_capacity(b),
+        assignments: Vec::with_capacity(b * m_agents * n_sub),
+        raw: Vec::with_capacity(b * m_agents * c_len),
+        log_probs: Vec::with_capacity(b * m_agents),
+        masks: Vec::with_capacity(b * m_agents * n_sub * words),
+    };
+    let mut mask = AssignmentMask::new(k);
+    let mut probs = vec![0.0f64; options];
+    for row in 0..b {
+        mask.clear();
+        let mut joint = JointAction {
+            uavs: Vec::with_capacity(m_agents),
+        };
+        for m in 0..m_agents {
+            let mut uav = UavAction::idle(n_sub);
+            let mut log_prob = 0.0f64;
+            for n in 0..n_sub {
+                out.masks.extend_from_slice(mask.taken_bits());
+                let base = ((row * m_agents + m) * n_sub + n) * options;
+                let l = &logits[base..base + options];
+                let allowed = |o: usize| o == k || mask.is_available(o);
+                let max = (0..options)
+                    .filter(|&o| allowed(o))
+                    .fold(f64::NEG_INFINITY, |a, o| a.max(f64::from(l[o])));
+                let mut total = 0.0;
+                for (o, p) in probs.iter_mut().enumerate() {
+                    *p = if allowed(o) {
+                        (f64::from(l[o]) - max).exp()
+                    } else {
+                        0.0
+                    };
+                    total += *p;
+                }
+                let choice = if deterministic {
+                    (0..options)
+                        .filter(|&o| allowed(o))
+                        .max_by(|&a, &b| l[a].total_cmp(&l[b]).then(b.cmp(&a)))
+                        .expect("idle is allowed")
+                } else {
+                    let mut u = rng.random::<f64>() * total;
+                    let mut pick = k;
+                    for (o, &p) in probs.iter().enumerate() {
+                        if p > 0.0 {
+                            pick = o;
+                            if u < p {
+                                break;
+                            }
+                            u -= p;
+                        }
+                    }
+                    pick
+                };
+                log_prob += f64::from(l[choice]) - max - total.ln();
+                let option = (choice < k).then_some(choice);
+                mask.choose(option).expect("chosen among allowed options");
+                uav.assignment[n] = option;
+                out.assignments.push(choice as u16);
+            }
+            let c_base = (row * m_agents + m) * c_len;
+            let s_base = (if log_std_rows == 1 { 0 } else { row } * m_agents + m) * c_len;
+            let start = out.raw.len();
+            for c in 0..c_len {
+                let (mu, ls) = (f64::from(mean[c_base + c]), f64::from(log_std[s_base + c]));
+                let x = if deterministic {
+                    mu as f32
+                } else {
+                    let eps: f64 = StandardNormal.sample(rng);
+                    (mu + ls.exp() * eps) as f32
+                };
+                let z = (f64::from(x) - mu) * (-ls).exp();
+                log_prob += -0.5 * z * z - ls - HALF_LOG_2PI;
+                out.raw.push(x);
+            }
+            squash(&out.raw[start..], bounds, &mut uav);
+            out.log_probs.push(log_prob as f32);
+            joint.uavs.push(uav);
+        }
+        out.actions.push(joint);
+    }
+    out
+}
+
+/// Expands taken-GU bitsets `[B, M, N, W]` into the allowed-options mask `[B, M, N, K + 1]`
+/// (idle always allowed).
+pub fn allowed_mask(masks: &[u64], layout: &ActionLayout) -> Tensor {
+    let k = layout.num_users as usize;
+    let words = AssignmentMask::words_for(k);
+    let heads = masks.len() / words;
+    let mut allowed = Vec::with_capacity(heads * (k + 1));
+    for h in 0..heads {
+        let bits = &masks[h * words..(h + 1) * words];
+        allowed.extend((0..k).map(|u| bits[u / 64] & (1 << (u % 64)) == 0));
+        allowed.push(true);
+    }
+    Tensor::from_slice(&allowed).view([
+        -1,
+        layout.num_agents,
+        layout.num_subcarriers,
+        layout.options(),
+    ])
+}
+
+/// Log-prob `[B, M]` and entropy `[B, M]` of stored actions under the current policy, and V(s)
+/// `[B]`, with gradients. `assignments` `[B, M, N]` (i64), `raw` `[B, M, C]`, `allowed`
+/// `[B, M, N, K + 1]` (bool).
+pub fn evaluate(
+    nets: &Networks,
+    obs: &Tensor,
+    assignments: &Tensor,
+    raw: &Tensor,
+    allowed: &Tensor,
+) -> (Tensor, Tensor, Tensor) {
+    let (logits, mean, log_std) = nets.policy(obs);
+    let masked = logits.masked_fill(&allowed.logical_not(), MASKED_LOGIT);
+    let log_p = masked.log_softmax(-1, Kind::Float);
+    let chosen = log_p
+        .gather(-1, &assignments.unsqueeze(-1), false)
+        .squeeze_dim(-1);
+    let discrete_log_prob = chosen.sum_dim_intlist(-1, false, Kind::Float);
+    let discrete_entropy =
+        -(log_p.exp() * &log_p).sum_dim_intlist([-1, -2].as_slice(), false, Kind::Float);
+    let log_std = log_std.expand_as(&mean);
+    let continuous_log_prob = gaussian_log_prob(raw, &mean, &log_std);
+    let continuous_entropy =
+        (&log_std + (0.5 + HALF_LOG_2PI)).sum_dim_intlist(-1, false, Kind::Float);
+    let value = nets.value(obs);
+    (
+        discrete_log_prob + continuous_log_prob,
+        discrete_entropy + continuous_entropy,
+        value,
+    )
+}

@@ -1,0 +1,274 @@
+//! The masked hybrid policy and the update: mask validity, log-prob agreement, action ranges,
+//! entropy and KL, learning a known best action, weights round trip, baselines.
+
+use rand::SeedableRng;
+use rand_xoshiro::Xoshiro256PlusPlus;
+use swarm_env::action::validate;
+use swarm_env::mask::{check_assignment, AssignmentMask};
+use swarm_env::{Config, VecEnv};
+
+use mahppo::config::{Algo, MahppoConfig};
+use mahppo::policy::{allowed_mask, evaluate};
+use mahppo::ppo::{collect, Agent};
+use tch::{Kind, Tensor};
+
+fn small(algo: Algo) -> MahppoConfig {
+    MahppoConfig {
+        algo,
+        actor_trunk: vec![32, 32],
+        branch_width: 16,
+        critic_hidden: vec![32],
+        buffer_size: 64,
+        minibatch_size: 32,
+        reuse: 4,
+        seed: 3,
+        ..MahppoConfig::default()
+    }
+}
+
+fn obs_batch(config: &Config, n: usize, seed: u64) -> Vec<f64> {
+    let mut envs = VecEnv::new(config, n, seed).unwrap();
+    // A few random steps so UAVs are not all at q(0).
+    let agent = Agent::new(config, small(Algo::Mahppo)).unwrap();
+    let mut rng = Xoshiro256PlusPlus::seed_from_u64(seed);
+    for _ in 0..5 {
+        let s = agent.act(&envs.observations().to_vec(), false, &mut rng);
+        envs.step(&s.actions).unwrap();
+    }
+    envs.observations().to_vec()
+}
+
+#[test]
+fn ten_thousand_sampled_joint_actions_are_valid() {
+    tch::set_num_threads(1);
+    let config = Config::default();
+    let agent = Agent::new(&config, MahppoConfig::default()).unwrap();
+    let obs = obs_batch(&config, 100, 1);
+    let mut rng = Xoshiro256PlusPlus::seed_from_u64(2);
+    let mut mask = AssignmentMask::new(config.num_users);
+    let (mut idle, mut served) = (0usize, 0usize);
+    for _ in 0..100 {
+        let s = agent.act(&obs, false, &mut rng);
+        assert_eq!(s.actions.len(), 100);
+        for a in &s.actions {
+            // eq. 17e–f (no GU twice), 17g (Σp ≤ p_max), angle ranges: the env's own checks.
+            assert!(
+                check_assignment(a.assignment(), config.num_users, config.num_subcarriers).is_ok()
+            );
+            validate(a, &config, &mut mask).unwrap();
+            for u in &a.uavs {
+                assert!((0.0..=config.v_max_mps).contains(&u.speed_mps));
+                assert!(u.power_w.iter().sum::<f64>() <= config.p_max_w * (1.0 + 1e-12));
+            }
+            idle += a.assignment().filter(Option::is_none).count();
+            served += a.assignment().filter(Option::is_some).count();
+        }
+    }
+    assert_eq!(idle + served, 10_000 * 9);
+    assert!(idle > 0 && served > 0, "both idle and serving are sampled");
+}
+
+#[test]
+fn sampling_and_evaluation_log_probs_agree() {
+    tch::set_num_threads(1);
+    for algo in [Algo::Mahppo, Algo::Hppo] {
+        let config = Config::default();
+        let agent = Agent::new(
+            &config,
+            MahppoConfig {
+                algo,
+                ..MahppoConfig::default()
+            },
+        )
+        .unwrap();
+        let obs = obs_batch(&config, 64, 4);
+        let mut rng = Xoshiro256PlusPlus::seed_from_u64(5);
+        let s = agent.act(&obs, false, &mut rng);
+        let l = agent.nets.layout;
+        let obs32: Vec<f32> = obs.iter().map(|&x| x as f32).collect();
+        let t_obs = Tensor::from_slice(&obs32).view([64, l.observation_len]);
+        let assign = Tensor::from_slice(
+            &s.assignments
+                .iter()
+                .map(|&a| i64::from(a))
+                .collect::<Vec<_>>(),
+        )
+        .view([64, l.num_agents, l.num_subcarriers]);
+        let raw = Tensor::from_slice(&s.raw).view([64, l.num_agents, l.continuous_len()]);
+        let allowed = allowed_mask(&s.masks, &l);
+        let (logp, entropy, value) =
+            tch::no_grad(|| evaluate(&agent.nets, &t_obs, &assign, &raw, &allowed));
+        let logp: Vec<f32> = Vec::try_from(logp.view(-1)).unwrap();
+        for (a, b) in s.log_probs.iter().zip(&logp) {
+            assert!(
+                (a - b).abs() <= 1e-5 * b.abs().max(1.0),
+                "{algo:?}: sampled {a} vs evaluated {b}"
+            );
+        }
+        assert_eq!(value.size(), vec![64]);
+        // KL between identical policies is 0.
+        let log_ratio = Tensor::from_slice(&logp) - Tensor::from_slice(&s.log_probs);
+        let kl = ((log_ratio.exp() - 1.0) - &log_ratio)
+            .mean(Kind::Float)
+            .double_value(&[]);
+        assert!(kl.abs() < 1e-9, "KL {kl}");
+        let entropy: Vec<f32> = Vec::try_from(entropy.view(-1)).unwrap();
+        assert!(entropy.iter().all(|&e| e.is_finite()));
+    }
+}
+
+#[test]
+fn masked_options_carry_no_probability_and_no_entropy() {
+    tch::set_num_threads(1);
+    let config = Config::default();
+    let agent = Agent::new(&config, MahppoConfig::default()).unwrap();
+    let l = agent.nets.layout;
+    let obs = Tensor::zeros([1, l.observation_len], (Kind::Float, tch::Device::Cpu));
+    // Every GU taken: only idle is allowed on every head.
+    let all_taken = vec![(1u64 << 9) - 1; 9];
+    let allowed = allowed_mask(&all_taken, &l);
+    let assign = Tensor::full([1, 3, 3], 9, (Kind::Int64, tch::Device::Cpu));
+    let raw = Tensor::zeros([1, 3, l.continuous_len()], (Kind::Float, tch::Device::Cpu));
+    let (with_mask, entropy_masked, _) =
+        tch::no_grad(|| evaluate(&agent.nets, &obs, &assign, &raw, &allowed));
+    let free = allowed_mask(&[0u64; 9], &l);
+    let (without, entropy_free, _) =
+        tch::no_grad(|| evaluate(&agent.nets, &obs, &assign, &raw, &free));
+    // Idle is certain under the full mask, so the discrete part adds 0 to the log-prob and the
+    // entropy is the Gaussians' alone, strictly less than with every option open.
+    let gaussian_only = (&with_mask - &without).double_value(&[0, 0]);
+    assert!(
+        gaussian_only > 0.0,
+        "masking raises the probability of idle"
+    );
+    let c = l.continuous_len() as f64;
+    let expected_entropy = c * (0.5 + 0.5 * (2.0 * std::f64::consts::PI).ln() - 0.5);
+    let e = entropy_masked.double_value(&[0, 0]);
+    assert!(
+        (e - expected_entropy).abs() < 1e-4,
+        "{e} vs {expected_entropy}"
+    );
+    assert!(entropy_free.double_value(&[0, 0]) > e);
+}
+
+#[test]
+fn the_policy_learns_a_known_best_action() {
+    tch::set_num_threads(1);
+    // One UAV, one GU, one subcarrier, one-slot episodes: serving the GU earns a positive
+    // reward, idling earns 0. The initial policy serves about half the time.
+    let mut config = Config::with_counts(1, 1, 1);
+    config.slots_per_episode = 1;
+    config.fading = swarm_env::channel::FadingModel::None;
+    config.obstruction.count = 0;
+    let agent_config = MahppoConfig {
+        learning_rate: 3e-3,
+        entropy_coef: 0.0,
+        ..small(Algo::Mahppo)
+    };
+    let mut agent = Agent::new(&config, agent_config).unwrap();
+    let mut envs = VecEnv::new(&config, 16, 0).unwrap();
+    let mut rng = Xoshiro256PlusPlus::seed_from_u64(1);
+    let serve_rate = |agent: &Agent, rng: &mut Xoshiro256PlusPlus| {
+        let obs = obs_batch(&config, 200, 9);
+        let s = agent.act(&obs, false, rng);
+        s.assignments.iter().filter(|&&a| a == 0).count() as f64 / 200.0
+    };
+    let before = serve_rate(&agent, &mut rng);
+    assert!(before < 0.8, "starts undecided: {before}");
+    let mut after = before;
+    for update in 0..300 {
+        let rollout = collect(&agent, &mut envs, 4, &mut rng);
+        let stats = agent.update(&rollout);
+        assert!(stats.v_loss.is_finite() && stats.pg_loss.is_finite());
+        if update % 50 == 49 {
+            after = serve_rate(&agent, &mut rng);
+            if after > 0.9 {
+                break;
+            }
+        }
+    }
+    assert!(after > 0.9, "P(serve) {before} → {after}");
+}
+
+#[test]
+fn weights_round_trip_and_a_mismatched_layout_is_rejected() {
+    tch::set_num_threads(1);
+    let config = Config::default();
+    let a = Agent::new(
+        &config,
+        MahppoConfig {
+            seed: 1,
+            ..MahppoConfig::default()
+        },
+    )
+    .unwrap();
+    let mut b = Agent::new(
+        &config,
+        MahppoConfig {
+            seed: 2,
+            ..MahppoConfig::default()
+        },
+    )
+    .unwrap();
+    let wa = a.export_weights();
+    assert_ne!(wa, b.export_weights(), "different seeds, different weights");
+    // About 311k parameters for 3 actors + critic (the yardstick).
+    assert!(
+        (300_000..320_000).contains(&wa.len()),
+        "{} parameters",
+        wa.len()
+    );
+    b.import_weights(a.weights_layout().hash(), &wa).unwrap();
+    assert_eq!(b.export_weights(), wa);
+    // Same networks act the same.
+    let obs = obs_batch(&config, 4, 3);
+    let sa = a.act(&obs, true, &mut Xoshiro256PlusPlus::seed_from_u64(0));
+    let sb = b.act(&obs, true, &mut Xoshiro256PlusPlus::seed_from_u64(0));
+    assert_eq!(sa, sb);
+
+    let hppo = Agent::new(
+        &config,
+        MahppoConfig {
+            algo: Algo::Hppo,
+            ..MahppoConfig::default()
+        },
+    )
+    .unwrap();
+    assert_ne!(hppo.weights_layout().hash(), a.weights_layout().hash());
+    let err = b
+        .import_weights(hppo.weights_layout().hash(), &hppo.export_weights())
+        .unwrap_err();
+    assert!(err.to_string().contains("another algorithm"), "{err}");
+    let err = b
+        .import_weights(a.weights_layout().hash(), &wa[1..])
+        .unwrap_err();
+    assert!(err.to_string().contains("values"), "{err}");
+}
+
+#[test]
+fn same_seed_same_first_update_and_exploration_never_learns() {
+    tch::set_num_threads(1);
+    let config = Config::default();
+    let run = |algo| {
+        let mut agent = Agent::new(&config, small(algo)).unwrap();
+        let mut envs = VecEnv::new(&config, 4, 7).unwrap();
+        let mut rng = Xoshiro256PlusPlus::seed_from_u64(7);
+        let rollout = collect(&agent, &mut envs, 16, &mut rng);
+        let before = agent.export_weights();
+        let stats = agent.update(&rollout);
+        (before, agent.export_weights(), stats)
+    };
+    let (b1, a1, s1) = run(Algo::Mahppo);
+    let (b2, a2, s2) = run(Algo::Mahppo);
+    assert_eq!(b1, b2);
+    assert_eq!(a1, a2, "reproducible first update");
+    assert_eq!(s1, s2);
+    assert_ne!(a1, b1, "the update changed the weights");
+    assert_eq!(s1.steps, 4 * 64 / 32);
+    let (b, a, s) = run(Algo::Exploration);
+    assert_eq!(a, b, "exploration takes no gradient step");
+    assert_eq!(s.steps, 0);
+    let (b, a, s) = run(Algo::Hppo);
+    assert_ne!(a, b);
+    assert!(s.approx_kl.is_finite());
+}
