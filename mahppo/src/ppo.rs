@@ -187,15 +187,16 @@ pub struct Agent {
 }
 
 impl Agent {
-    /// Networks for `env`'s scenario, initialised from `config.seed`. libtorch's global RNG is
-    /// seeded for the initialisation, so build agents one at a time.
+    /// Networks for `env`'s scenario, initialised from `config.seed` alone (any thread, any
+    /// order of construction gives the same weights).
     pub fn new(env: &swarm_env::Config, config: MahppoConfig) -> Result<Self, MahppoConfigError> {
         config.validate()?;
-        tch::manual_seed(config.seed as i64);
         let vs = VarStore::new(Device::Cpu);
         let layout = ActionLayout::of(env);
         let nets = Networks::new(&vs, layout, &config);
         let weights_layout = WeightsLayout::of(&vs);
+        // libtorch's global RNG is shared by every thread, so initialise from our own.
+        initialise(&vs, &weights_layout, config.seed, config.initial_log_std);
         // Adam's parameter order is the layout order, so checkpoints line up.
         let vars = vs.variables();
         let params = weights_layout
@@ -369,6 +370,43 @@ impl Agent {
         self.updates += 1;
         stats
     }
+}
+
+/// Sets every parameter from a seeded RNG in layout order, as PyTorch's `nn.Linear` default
+/// does from its own: weights and biases uniform in ±1/√fan_in; log-stds `initial_log_std`.
+fn initialise(vs: &VarStore, layout: &WeightsLayout, seed: u64, initial_log_std: f64) {
+    use rand::Rng;
+    let mut rng = Xoshiro256PlusPlus::seed_from_u64(seed);
+    let fan_in: std::collections::HashMap<&str, i64> = layout
+        .entries
+        .iter()
+        .filter_map(|(name, shape)| {
+            name.strip_suffix(".weight")
+                .map(|prefix| (prefix, shape[1]))
+        })
+        .collect();
+    let vars = vs.variables();
+    tch::no_grad(|| {
+        for (name, shape) in &layout.entries {
+            let n = shape.iter().product::<i64>() as usize;
+            let values: Vec<f32> = if name.ends_with("log_std") {
+                vec![initial_log_std as f32; n]
+            } else {
+                let prefix = name.rsplit_once('.').map_or(name.as_str(), |(p, _)| p);
+                let bound = 1.0
+                    / (fan_in
+                        .get(prefix)
+                        .copied()
+                        .unwrap_or(shape[shape.len() - 1]) as f64)
+                        .sqrt();
+                (0..n)
+                    .map(|_| rng.random_range(-bound..bound) as f32)
+                    .collect()
+            };
+            let mut t = vars[name].shallow_clone();
+            t.copy_(&Tensor::from_slice(&values).view(shape.as_slice()));
+        }
+    });
 }
 
 /// One env's steps during [`collect`].
