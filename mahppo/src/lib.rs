@@ -12,6 +12,7 @@
 #![deny(missing_docs)]
 
 pub mod adam;
+pub mod checkpoint;
 pub mod config;
 pub mod network;
 pub mod policy;

@@ -1,0 +1,256 @@
+//! Checkpoints: networks, Adam moments, update counter, RNG state and the configs, in one
+//! directory, written atomically (temp dir + fsync + rename) with a checksum checked on load.
+//!
+//! Layout of a checkpoint directory:
+//! * `tensors.f32` — parameters, then Adam's first moments, then second moments, each in
+//!   weights-layout order, little-endian f32;
+//! * `checkpoint.json` — [`Manifest`]: format version, layout, counters, RNG, configs, the
+//!   CRC-32 and length of `tensors.f32`, and free-form `extra` fields of the caller's.
+
+use std::fs::{self, File};
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+use tch::Tensor;
+
+use crate::config::MahppoConfig;
+use crate::ppo::Agent;
+
+/// Version of the checkpoint format.
+pub const CHECKPOINT_FORMAT: u32 = 1;
+const TENSORS: &str = "tensors.f32";
+const MANIFEST: &str = "checkpoint.json";
+
+/// What `checkpoint.json` holds (JSON, since TOML has no unsigned 64-bit integers).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Manifest {
+    /// [`CHECKPOINT_FORMAT`].
+    pub format: u32,
+    /// Layout hash of the networks.
+    pub layout_hash: u64,
+    /// Values per tensor group (parameters, m, v each).
+    pub num_params: usize,
+    /// Updates done.
+    pub updates: u64,
+    /// Adam steps taken.
+    pub adam_steps: u64,
+    /// The shuffling RNG.
+    pub rng: rand_xoshiro::Xoshiro256PlusPlus,
+    /// Hyperparameters.
+    pub mahppo: MahppoConfig,
+    /// The scenario.
+    pub env: swarm_env::Config,
+    /// CRC-32 of `tensors.f32`.
+    pub tensors_crc32: u32,
+    /// Length of `tensors.f32` in bytes.
+    pub tensors_len: u64,
+    /// The caller's counters (episodes, env steps, ...).
+    pub extra: serde_json::Map<String, serde_json::Value>,
+}
+
+/// A checkpoint could not be written or read.
+#[derive(Debug, thiserror::Error)]
+pub enum CheckpointError {
+    /// Reading or writing a file failed.
+    #[error("checkpoint {path}: {source}")]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// Why.
+        source: std::io::Error,
+    },
+    /// The manifest does not parse.
+    #[error("checkpoint {path}: {message}")]
+    Manifest {
+        /// The file.
+        path: PathBuf,
+        /// Why.
+        message: String,
+    },
+    /// The tensors file is truncated or corrupted.
+    #[error("checkpoint {path}: {message}")]
+    Corrupt {
+        /// The file.
+        path: PathBuf,
+        /// What does not match.
+        message: String,
+    },
+    /// The checkpoint is of other networks or another scenario.
+    #[error("checkpoint {path} does not fit: {message}")]
+    Incompatible {
+        /// The directory.
+        path: PathBuf,
+        /// What differs.
+        message: String,
+    },
+}
+
+fn io(path: &Path) -> impl FnOnce(std::io::Error) -> CheckpointError + '_ {
+    move |source| CheckpointError::Io {
+        path: path.to_path_buf(),
+        source,
+    }
+}
+
+fn tensors_of(agent: &Agent) -> Vec<Tensor> {
+    let vars = agent.vs.variables();
+    let params = agent
+        .weights_layout()
+        .entries
+        .iter()
+        .map(|(n, _)| vars[n].shallow_clone());
+    params
+        .chain(agent.adam.m.iter().map(Tensor::shallow_clone))
+        .chain(agent.adam.v.iter().map(Tensor::shallow_clone))
+        .collect()
+}
+
+fn write_synced(path: &Path, bytes: &[u8]) -> Result<(), CheckpointError> {
+    let mut f = File::create(path).map_err(io(path))?;
+    f.write_all(bytes).map_err(io(path))?;
+    f.sync_all().map_err(io(path))
+}
+
+/// Writes `agent` to directory `dir` atomically: nothing at `dir` changes until the new
+/// checkpoint is complete and on disk. `extra` is stored as given.
+pub fn save(
+    agent: &Agent,
+    dir: &Path,
+    env: &swarm_env::Config,
+    extra: serde_json::Map<String, serde_json::Value>,
+) -> Result<(), CheckpointError> {
+    let parent = dir
+        .parent()
+        .filter(|p| !p.as_os_str().is_empty())
+        .unwrap_or(Path::new("."));
+    fs::create_dir_all(parent).map_err(io(parent))?;
+    let name = dir
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "checkpoint".into());
+    let tmp = parent.join(format!(".{name}.tmp-{}", std::process::id()));
+    let _ = fs::remove_dir_all(&tmp);
+    fs::create_dir_all(&tmp).map_err(io(&tmp))?;
+
+    let mut bytes = Vec::with_capacity(3 * agent.weights_layout().len() * 4);
+    for t in tensors_of(agent) {
+        let v: Vec<f32> = Vec::try_from(t.detach().contiguous().view(-1)).expect("f32 tensor");
+        for x in v {
+            bytes.extend_from_slice(&x.to_le_bytes());
+        }
+    }
+    let manifest = Manifest {
+        format: CHECKPOINT_FORMAT,
+        layout_hash: agent.weights_layout().hash(),
+        num_params: agent.weights_layout().len(),
+        updates: agent.updates,
+        adam_steps: agent.adam.steps,
+        rng: agent.rng.clone(),
+        mahppo: agent.config.clone(),
+        env: env.clone(),
+        tensors_crc32: crc32fast::hash(&bytes),
+        tensors_len: bytes.len() as u64,
+        extra,
+    };
+    write_synced(&tmp.join(TENSORS), &bytes)?;
+    let text = serde_json::to_string_pretty(&manifest).map_err(|e| CheckpointError::Manifest {
+        path: tmp.join(MANIFEST),
+        message: e.to_string(),
+    })?;
+    write_synced(&tmp.join(MANIFEST), text.as_bytes())?;
+    // Replace the old checkpoint: move it aside, move the new one in, then delete the old.
+    let old = parent.join(format!(".{name}.old-{}", std::process::id()));
+    let had_old = dir.exists();
+    if had_old {
+        fs::rename(dir, &old).map_err(io(dir))?;
+    }
+    fs::rename(&tmp, dir).map_err(io(dir))?;
+    File::open(parent)
+        .and_then(|d| d.sync_all())
+        .map_err(io(parent))?;
+    if had_old {
+        fs::remove_dir_all(&old).map_err(io(&old))?;
+    }
+    Ok(())
+}
+
+/// Reads the manifest of the checkpoint in `dir`.
+pub fn read_manifest(dir: &Path) -> Result<Manifest, CheckpointError> {
+    let path = dir.join(MANIFEST);
+    let text = fs::read_to_string(&path).map_err(io(&path))?;
+    let manifest: Manifest =
+        serde_json::from_str(&text).map_err(|e| CheckpointError::Manifest {
+            path: path.clone(),
+            message: e.to_string(),
+        })?;
+    if manifest.format != CHECKPOINT_FORMAT {
+        return Err(CheckpointError::Incompatible {
+            path: dir.to_path_buf(),
+            message: format!(
+                "format {} (this build reads {CHECKPOINT_FORMAT})",
+                manifest.format
+            ),
+        });
+    }
+    Ok(manifest)
+}
+
+/// Loads the checkpoint in `dir` into `agent`, which must have the same networks; returns the
+/// manifest (for the configs and the caller's `extra`).
+pub fn load(agent: &mut Agent, dir: &Path) -> Result<Manifest, CheckpointError> {
+    let manifest = read_manifest(dir)?;
+    let layout = agent.weights_layout();
+    if manifest.layout_hash != layout.hash() || manifest.num_params != layout.len() {
+        return Err(CheckpointError::Incompatible {
+            path: dir.to_path_buf(),
+            message: format!(
+                "networks with layout {:#018x} ({} parameters), this agent's are {:#018x} ({})",
+                manifest.layout_hash,
+                manifest.num_params,
+                layout.hash(),
+                layout.len()
+            ),
+        });
+    }
+    let path = dir.join(TENSORS);
+    let bytes = fs::read(&path).map_err(io(&path))?;
+    let expected_len = 3 * layout.len() * 4;
+    if bytes.len() as u64 != manifest.tensors_len || bytes.len() != expected_len {
+        return Err(CheckpointError::Corrupt {
+            path,
+            message: format!(
+                "{} bytes, expected {expected_len} (truncated?)",
+                bytes.len()
+            ),
+        });
+    }
+    let crc = crc32fast::hash(&bytes);
+    if crc != manifest.tensors_crc32 {
+        return Err(CheckpointError::Corrupt {
+            path,
+            message: format!(
+                "checksum {crc:#010x}, manifest says {:#010x}",
+                manifest.tensors_crc32
+            ),
+        });
+    }
+    let values: Vec<f32> = bytes
+        .chunks_exact(4)
+        .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+        .collect();
+    let shapes: Vec<Vec<i64>> = layout.entries.iter().map(|(_, s)| s.clone()).collect();
+    let mut offset = 0;
+    tch::no_grad(|| {
+        for (i, mut t) in tensors_of(agent).into_iter().enumerate() {
+            let shape = &shapes[i % shapes.len()];
+            let n = shape.iter().product::<i64>() as usize;
+            t.copy_(&Tensor::from_slice(&values[offset..offset + n]).view(shape.as_slice()));
+            offset += n;
+        }
+    });
+    agent.updates = manifest.updates;
+    agent.adam.steps = manifest.adam_steps;
+    agent.rng = manifest.rng.clone();
+    Ok(manifest)
+}

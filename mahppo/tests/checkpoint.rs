@@ -1,0 +1,127 @@
+//! Checkpoint round trip, corruption detection, and exact resume.
+
+use rand::SeedableRng;
+use rand_xoshiro::Xoshiro256PlusPlus;
+use swarm_env::{Config, VecEnv};
+
+use mahppo::checkpoint::{self, CheckpointError};
+use mahppo::config::{Algo, MahppoConfig};
+use mahppo::ppo::{collect, Agent};
+
+fn small() -> MahppoConfig {
+    MahppoConfig {
+        actor_trunk: vec![32, 32],
+        branch_width: 16,
+        critic_hidden: vec![32],
+        buffer_size: 64,
+        minibatch_size: 32,
+        reuse: 3,
+        seed: 11,
+        ..MahppoConfig::default()
+    }
+}
+
+fn tmp(name: &str) -> std::path::PathBuf {
+    let d = std::env::temp_dir().join(format!("mahppo-ckpt-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    d
+}
+
+/// `n` collect + update rounds.
+fn train(agent: &mut Agent, envs: &mut VecEnv, rng: &mut Xoshiro256PlusPlus, n: usize) {
+    for _ in 0..n {
+        let rollout = collect(agent, envs, 16, rng);
+        agent.update(&rollout);
+    }
+}
+
+#[test]
+fn n_updates_save_load_n_more_equals_2n_uninterrupted() {
+    tch::set_num_threads(1);
+    let config = Config::default();
+    let n = 3;
+    // Uninterrupted.
+    let mut a = Agent::new(&config, small()).unwrap();
+    let mut envs_a = VecEnv::new(&config, 4, 5).unwrap();
+    let mut rng_a = Xoshiro256PlusPlus::seed_from_u64(6);
+    train(&mut a, &mut envs_a, &mut rng_a, 2 * n);
+
+    // Interrupted: N updates, checkpoint, a fresh process-like agent loads it, N more. The
+    // environments and the collection RNG live outside the agent (in the actors) and go on.
+    let mut b = Agent::new(&config, small()).unwrap();
+    let mut envs_b = VecEnv::new(&config, 4, 5).unwrap();
+    let mut rng_b = Xoshiro256PlusPlus::seed_from_u64(6);
+    train(&mut b, &mut envs_b, &mut rng_b, n);
+    let dir = tmp("resume");
+    let mut extra = serde_json::Map::new();
+    extra.insert("episodes".into(), 12.into());
+    checkpoint::save(&b, &dir, &config, extra).unwrap();
+    drop(b);
+    let mut c = Agent::new(
+        &config,
+        MahppoConfig {
+            seed: 999,
+            ..small()
+        },
+    )
+    .unwrap();
+    let manifest = checkpoint::load(&mut c, &dir).unwrap();
+    assert_eq!(manifest.updates, n as u64);
+    assert_eq!(manifest.extra["episodes"], 12);
+    assert_eq!(manifest.env, config);
+    train(&mut c, &mut envs_b, &mut rng_b, n);
+
+    assert_eq!(c.updates, a.updates);
+    assert_eq!(c.adam.steps, a.adam.steps);
+    let (wa, wc) = (a.export_weights(), c.export_weights());
+    assert!(
+        wa.iter().zip(&wc).all(|(x, y)| x.to_bits() == y.to_bits()),
+        "weights differ after resume"
+    );
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn truncated_corrupted_and_foreign_checkpoints_are_clear_errors() {
+    tch::set_num_threads(1);
+    let config = Config::default();
+    let agent = Agent::new(&config, small()).unwrap();
+    let dir = tmp("corrupt");
+    checkpoint::save(&agent, &dir, &config, Default::default()).unwrap();
+    // Saving again over it replaces it atomically.
+    checkpoint::save(&agent, &dir, &config, Default::default()).unwrap();
+    let mut other = Agent::new(&config, small()).unwrap();
+    checkpoint::load(&mut other, &dir).unwrap();
+
+    let tensors = dir.join("tensors.f32");
+    let bytes = std::fs::read(&tensors).unwrap();
+    std::fs::write(&tensors, &bytes[..bytes.len() - 8]).unwrap();
+    let err = checkpoint::load(&mut other, &dir).unwrap_err();
+    assert!(matches!(err, CheckpointError::Corrupt { .. }), "{err}");
+    assert!(err.to_string().contains("truncated"), "{err}");
+
+    let mut flipped = bytes.clone();
+    flipped[1000] ^= 0x40;
+    std::fs::write(&tensors, &flipped).unwrap();
+    let err = checkpoint::load(&mut other, &dir).unwrap_err();
+    assert!(err.to_string().contains("checksum"), "{err}");
+
+    std::fs::write(&tensors, &bytes).unwrap();
+    let mut hppo = Agent::new(
+        &config,
+        MahppoConfig {
+            algo: Algo::Hppo,
+            ..small()
+        },
+    )
+    .unwrap();
+    let err = checkpoint::load(&mut hppo, &dir).unwrap_err();
+    assert!(matches!(err, CheckpointError::Incompatible { .. }), "{err}");
+
+    std::fs::write(dir.join("checkpoint.json"), "{ not json").unwrap();
+    let err = checkpoint::load(&mut other, &dir).unwrap_err();
+    assert!(err.to_string().contains("checkpoint.json"), "{err}");
+    let err = checkpoint::load(&mut other, &dir.join("missing")).unwrap_err();
+    assert!(matches!(err, CheckpointError::Io { .. }), "{err}");
+    std::fs::remove_dir_all(&dir).ok();
+}
