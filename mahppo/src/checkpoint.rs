@@ -93,6 +93,7 @@ fn io(path: &Path) -> impl FnOnce(std::io::Error) -> CheckpointError + '_ {
     }
 }
 
+/// Parameters in layout order, then Adam's flat first and second moments.
 fn tensors_of(agent: &Agent) -> Vec<Tensor> {
     let vars = agent.vs.variables();
     let params = agent
@@ -101,8 +102,7 @@ fn tensors_of(agent: &Agent) -> Vec<Tensor> {
         .iter()
         .map(|(n, _)| vars[n].shallow_clone());
     params
-        .chain(agent.adam.m.iter().map(Tensor::shallow_clone))
-        .chain(agent.adam.v.iter().map(Tensor::shallow_clone))
+        .chain([agent.adam.m.shallow_clone(), agent.adam.v.shallow_clone()])
         .collect()
 }
 
@@ -239,13 +239,11 @@ pub fn load(agent: &mut Agent, dir: &Path) -> Result<Manifest, CheckpointError> 
         .chunks_exact(4)
         .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
         .collect();
-    let shapes: Vec<Vec<i64>> = layout.entries.iter().map(|(_, s)| s.clone()).collect();
     let mut offset = 0;
     tch::no_grad(|| {
-        for (i, mut t) in tensors_of(agent).into_iter().enumerate() {
-            let shape = &shapes[i % shapes.len()];
-            let n = shape.iter().product::<i64>() as usize;
-            t.copy_(&Tensor::from_slice(&values[offset..offset + n]).view(shape.as_slice()));
+        for mut t in tensors_of(agent) {
+            let n = t.numel();
+            t.copy_(&Tensor::from_slice(&values[offset..offset + n]).view_as(&t));
             offset += n;
         }
     });

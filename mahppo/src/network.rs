@@ -6,7 +6,7 @@
 //! Gaussian means and log-stds `[B, M, C]` with C = (N + 1) + 3 raw continuous values per UAV:
 //! N + 1 power shares (the last unused), then speed, azimuth and polar.
 
-use tch::nn::{self, Module};
+use tch::nn;
 use tch::{Kind, Tensor};
 
 use crate::config::{Activation, Algo, LogStd, MahppoConfig};
@@ -53,24 +53,49 @@ fn activate(x: Tensor, activation: Activation) -> Tensor {
     }
 }
 
-/// A stack of linear layers with the hidden activation after each.
+/// `groups` independent linear layers applied at once: weight `[G, in, out]`, bias
+/// `[G, 1, out]`, input `[G, B, in]` → `[G, B, out]` in one batched matmul. This is how the M
+/// per-UAV actors run: M separate networks, one op per layer instead of M (per-op overhead
+/// dominates at these sizes).
 #[derive(Debug)]
-struct Mlp {
-    layers: Vec<nn::Linear>,
+struct GroupLinear {
+    weight: Tensor,
+    bias: Tensor,
+}
+
+impl GroupLinear {
+    fn new(path: &nn::Path<'_>, groups: i64, input: i64, output: i64) -> Self {
+        // Values are set by the agent's seeded initialisation; zeros until then.
+        Self {
+            weight: path.var("weight", &[groups, input, output], nn::Init::Const(0.0)),
+            bias: path.var("bias", &[groups, 1, output], nn::Init::Const(0.0)),
+        }
+    }
+
+    fn forward(&self, x: &Tensor) -> Tensor {
+        self.bias.baddbmm(x, &self.weight, 1.0, 1.0)
+    }
+}
+
+/// Linear layers with the hidden activation after each, per group.
+#[derive(Debug)]
+struct GroupMlp {
+    layers: Vec<GroupLinear>,
     activation: Activation,
 }
 
-impl Mlp {
-    fn new(path: &nn::Path<'_>, input: i64, widths: &[i64], activation: Activation) -> Self {
+impl GroupMlp {
+    fn new(
+        path: &nn::Path<'_>,
+        groups: i64,
+        input: i64,
+        widths: &[i64],
+        activation: Activation,
+    ) -> Self {
         let mut layers = Vec::new();
         let mut inp = input;
         for (i, &w) in widths.iter().enumerate() {
-            layers.push(nn::linear(
-                path / format!("l{i}"),
-                inp,
-                w,
-                Default::default(),
-            ));
+            layers.push(GroupLinear::new(&(path / format!("l{i}")), groups, inp, w));
             inp = w;
         }
         Self { layers, activation }
@@ -85,144 +110,134 @@ impl Mlp {
     }
 }
 
-/// One branch: 64 units then its output head(s).
-#[derive(Debug)]
-struct Branch {
-    hidden: Mlp,
-    mean: nn::Linear,
-    /// State-dependent log-std head, if configured.
-    log_std_head: Option<nn::Linear>,
-}
-
-impl Branch {
-    fn new(
-        path: &nn::Path<'_>,
-        input: i64,
-        config: &MahppoConfig,
-        outputs: i64,
-        gaussian: bool,
-    ) -> Self {
-        let hidden = Mlp::new(
-            &(path / "hidden"),
-            input,
-            &[config.branch_width],
-            config.activation,
-        );
-        let mean = nn::linear(
-            path / "out",
-            config.branch_width,
-            outputs,
-            Default::default(),
-        );
-        let log_std_head = (gaussian && config.log_std == LogStd::StateDependent).then(|| {
-            nn::linear(
-                path / "log_std",
-                config.branch_width,
-                outputs,
-                Default::default(),
-            )
-        });
-        Self {
-            hidden,
-            mean,
-            log_std_head,
-        }
-    }
-}
-
-/// An actor for `agents` UAVs at once: 1 for MAHPPO-AM's per-UAV actors, M for HPPO's shared
-/// actor (whose branches output every UAV's action).
+/// Actors as `groups` networks each deciding for `agents` UAVs: MAHPPO-AM has M groups of 1
+/// (one actor per UAV), HPPO one group of M (a shared actor whose branches output every UAV's
+/// action). Each network is a trunk and five branches of `branch_width` units (assignment,
+/// power, speed, azimuth, polar); the five branch layers run as one layer of 5 × width units,
+/// which is the same function.
 #[derive(Debug)]
 pub struct Actor {
-    trunk: Mlp,
-    assignment: Branch,
-    power: Branch,
-    speed: Branch,
-    azimuth: Branch,
-    polar: Branch,
-    /// State-independent log-stds `[agents, C]`.
+    trunk: GroupMlp,
+    branches: GroupMlp,
+    /// Output heads in branch order: assignment, power, speed, azimuth, polar.
+    heads: Vec<GroupLinear>,
+    /// State-dependent log-std heads for the four Gaussian branches, if configured.
+    log_std_heads: Option<Vec<GroupLinear>>,
+    /// State-independent log-stds `[G, agents, C]`.
     log_std: Option<Tensor>,
+    groups: i64,
     agents: i64,
+    width: i64,
     layout: ActionLayout,
 }
 
 impl Actor {
-    /// An actor under `path` deciding for `agents` UAVs.
+    /// `groups` actors under `path`, each deciding for `agents` UAVs.
     pub fn new(
         path: &nn::Path<'_>,
         layout: ActionLayout,
         config: &MahppoConfig,
+        groups: i64,
         agents: i64,
     ) -> Self {
-        let trunk = Mlp::new(
+        let trunk = GroupMlp::new(
             &(path / "trunk"),
+            groups,
             layout.observation_len,
             &config.actor_trunk,
             config.activation,
         );
         let t = *config.actor_trunk.last().expect("validated: non-empty");
+        let width = config.branch_width;
+        let branches = GroupMlp::new(
+            &(path / "branches"),
+            groups,
+            t,
+            &[5 * width],
+            config.activation,
+        );
         let n = layout.num_subcarriers;
+        let outputs = [
+            agents * n * layout.options(),
+            agents * (n + 1),
+            agents,
+            agents,
+            agents,
+        ];
+        let names = ["assignment", "power", "speed", "azimuth", "polar"];
+        let heads = names
+            .iter()
+            .zip(outputs)
+            .map(|(name, out)| GroupLinear::new(&(path / *name), groups, width, out))
+            .collect();
+        let log_std_heads = (config.log_std == LogStd::StateDependent).then(|| {
+            names[1..]
+                .iter()
+                .zip(&outputs[1..])
+                .map(|(name, &out)| {
+                    GroupLinear::new(&(path / format!("{name}_log_std")), groups, width, out)
+                })
+                .collect()
+        });
         let log_std = (config.log_std == LogStd::StateIndependent).then(|| {
             path.var(
                 "log_std",
-                &[agents, layout.continuous_len()],
+                &[groups, agents, layout.continuous_len()],
                 nn::Init::Const(config.initial_log_std),
             )
         });
         Self {
-            assignment: Branch::new(
-                &(path / "assignment"),
-                t,
-                config,
-                agents * n * layout.options(),
-                false,
-            ),
-            power: Branch::new(&(path / "power"), t, config, agents * (n + 1), true),
-            speed: Branch::new(&(path / "speed"), t, config, agents, true),
-            azimuth: Branch::new(&(path / "azimuth"), t, config, agents, true),
-            polar: Branch::new(&(path / "polar"), t, config, agents, true),
             trunk,
+            branches,
+            heads,
+            log_std_heads,
             log_std,
+            groups,
             agents,
+            width,
             layout,
         }
     }
 
-    /// Logits `[B, agents, N, K + 1]`, means `[B, agents, C]`, log-stds `[B or 1, agents, C]`.
+    /// Logits `[B, M, N, K + 1]`, means `[B, M, C]`, log-stds `[B or 1, M, C]`.
     pub fn forward(&self, obs: &Tensor) -> (Tensor, Tensor, Tensor) {
         let b = obs.size()[0];
-        let (a, n, c) = (
+        let (g, a, n, c) = (
+            self.groups,
             self.agents,
             self.layout.num_subcarriers,
             self.layout.continuous_len(),
         );
-        let h = self.trunk.forward(obs);
-        let run = |branch: &Branch| {
-            let z = branch.hidden.forward(&h);
-            let mean = branch.mean.forward(&z);
-            let log_std = branch.log_std_head.as_ref().map(|head| head.forward(&z));
-            (mean, log_std)
+        let m = g * a;
+        let x = obs
+            .unsqueeze(0)
+            .expand([g, b, self.layout.observation_len], false);
+        let z = self.branches.forward(&self.trunk.forward(&x));
+        let branch = |i: i64| z.narrow(2, i * self.width, self.width);
+        // [G, B, A·out] → [B, G·A, out]
+        let per_agent = |t: Tensor, out: i64| {
+            t.view([g, b, a, out])
+                .permute([1, 0, 2, 3])
+                .reshape([b, m, out])
         };
-        let (logits, _) = run(&self.assignment);
-        let logits = logits.view([b, a, n, self.layout.options()]);
-        let parts = [&self.power, &self.speed, &self.azimuth, &self.polar].map(run);
+        let logits = per_agent(self.heads[0].forward(&branch(0)), n * self.layout.options())
+            .view([b, m, n, self.layout.options()]);
         let widths = [n + 1, 1, 1, 1];
-        let means: Vec<Tensor> = parts
-            .iter()
-            .zip(widths)
-            .map(|((m, _), w)| m.view([b, a, w]))
+        let means: Vec<Tensor> = (1..5)
+            .map(|i| per_agent(self.heads[i].forward(&branch(i as i64)), widths[i - 1]))
             .collect();
         let mean = Tensor::cat(&means, 2);
-        let log_std = match &self.log_std {
-            Some(v) => v.view([1, a, c]),
-            None => {
-                let stds: Vec<Tensor> = parts
+        let log_std = match (&self.log_std, &self.log_std_heads) {
+            (Some(v), _) => v.view([1, m, c]),
+            (None, Some(heads)) => {
+                let parts: Vec<Tensor> = heads
                     .iter()
-                    .zip(widths)
-                    .map(|((_, s), w)| s.as_ref().expect("state-dependent head").view([b, a, w]))
+                    .enumerate()
+                    .map(|(i, h)| per_agent(h.forward(&branch(i as i64 + 1)), widths[i]))
                     .collect();
-                Tensor::cat(&stds, 2)
+                Tensor::cat(&parts, 2)
             }
+            (None, None) => unreachable!("one log-std parameterisation is always built"),
         };
         (logits, mean, log_std)
     }
@@ -231,15 +246,16 @@ impl Actor {
 /// The centralised critic V(s) on the global observation.
 #[derive(Debug)]
 pub struct Critic {
-    hidden: Mlp,
-    out: nn::Linear,
+    hidden: GroupMlp,
+    out: GroupLinear,
 }
 
 impl Critic {
     /// A critic under `path`.
     pub fn new(path: &nn::Path<'_>, layout: ActionLayout, config: &MahppoConfig) -> Self {
-        let hidden = Mlp::new(
+        let hidden = GroupMlp::new(
             &(path / "hidden"),
+            1,
             layout.observation_len,
             &config.critic_hidden,
             config.activation,
@@ -247,21 +263,23 @@ impl Critic {
         let w = *config.critic_hidden.last().expect("validated: non-empty");
         Self {
             hidden,
-            out: nn::linear(path / "out", w, 1, Default::default()),
+            out: GroupLinear::new(&(path / "out"), 1, w, 1),
         }
     }
 
     /// V(s) `[B]`.
     pub fn forward(&self, obs: &Tensor) -> Tensor {
-        self.out.forward(&self.hidden.forward(obs)).squeeze_dim(1)
+        self.out
+            .forward(&self.hidden.forward(&obs.unsqueeze(0)))
+            .view([-1])
     }
 }
 
 /// The actors of an algorithm and the critic.
 #[derive(Debug)]
 pub struct Networks {
-    /// One per UAV (MAHPPO-AM, Exploration) or one shared (HPPO).
-    pub actors: Vec<Actor>,
+    /// M per-UAV actors (MAHPPO-AM, Exploration) or one shared actor (HPPO), run together.
+    pub actor: Actor,
     /// The critic.
     pub critic: Critic,
     /// The action dimensions.
@@ -272,43 +290,21 @@ impl Networks {
     /// Builds the networks of `config.algo` in `vs`.
     pub fn new(vs: &nn::VarStore, layout: ActionLayout, config: &MahppoConfig) -> Self {
         let root = vs.root();
-        let actors = match config.algo {
-            Algo::Mahppo | Algo::Exploration => (0..layout.num_agents)
-                .map(|m| Actor::new(&(&root / format!("actor{m}")), layout, config, 1))
-                .collect(),
-            Algo::Hppo => vec![Actor::new(
-                &(&root / "actor"),
-                layout,
-                config,
-                layout.num_agents,
-            )],
+        let (groups, agents) = match config.algo {
+            Algo::Mahppo | Algo::Exploration => (layout.num_agents, 1),
+            Algo::Hppo => (1, layout.num_agents),
         };
         Self {
-            actors,
+            actor: Actor::new(&(&root / "actor"), layout, config, groups, agents),
             critic: Critic::new(&(&root / "critic"), layout, config),
             layout,
         }
     }
 
-    /// Every actor's outputs stacked over agents: logits `[B, M, N, K + 1]`, means
-    /// `[B, M, C]`, log-stds `[B or 1, M, C]`. One forward pass per network.
+    /// Every UAV's policy outputs: logits `[B, M, N, K + 1]`, means `[B, M, C]`, log-stds
+    /// `[B or 1, M, C]`.
     pub fn policy(&self, obs: &Tensor) -> (Tensor, Tensor, Tensor) {
-        if self.actors.len() == 1 {
-            return self.actors[0].forward(obs);
-        }
-        let outs: Vec<_> = self.actors.iter().map(|a| a.forward(obs)).collect();
-        let cat = |i: usize| {
-            let parts: Vec<&Tensor> = outs
-                .iter()
-                .map(|o| match i {
-                    0 => &o.0,
-                    1 => &o.1,
-                    _ => &o.2,
-                })
-                .collect();
-            Tensor::cat(&parts, 1)
-        };
-        (cat(0), cat(1), cat(2))
+        self.actor.forward(obs)
     }
 
     /// V(s).

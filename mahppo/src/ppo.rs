@@ -340,8 +340,7 @@ impl Agent {
 
             self.adam.zero_grad();
             loss.backward();
-            self.adam.clip_grad_norm(c.max_grad_norm);
-            self.adam.step();
+            self.adam.step(c.max_grad_norm);
 
             tch::no_grad(|| {
                 stats.pg_loss += pg_loss.double_value(&[]);
