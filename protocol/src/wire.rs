@@ -91,48 +91,25 @@ impl<'a> PayloadWriter<'a> {
 
     /// Appends a column of `f32` as little-endian (one memcpy on little-endian hosts).
     pub fn put_f32s(&mut self, values: &[f32]) {
-        #[cfg(target_endian = "little")]
-        {
-            // SAFETY: `f32` has no padding and no invalid bit patterns as bytes; the byte view
-            // covers exactly the slice.
-            let bytes = unsafe {
-                std::slice::from_raw_parts(
-                    values.as_ptr().cast::<u8>(),
-                    std::mem::size_of_val(values),
-                )
-            };
-            self.put_bytes(bytes);
-        }
-        #[cfg(not(target_endian = "little"))]
-        for v in values {
-            self.put_bytes(&v.to_le_bytes());
-        }
+        self.put_numbers(values, f32::to_le_bytes);
     }
 
     /// Appends a column of `u16`.
     pub fn put_u16s(&mut self, values: &[u16]) {
-        #[cfg(target_endian = "little")]
-        {
-            // SAFETY: as for `put_f32s`.
-            let bytes = unsafe {
-                std::slice::from_raw_parts(
-                    values.as_ptr().cast::<u8>(),
-                    std::mem::size_of_val(values),
-                )
-            };
-            self.put_bytes(bytes);
-        }
-        #[cfg(not(target_endian = "little"))]
-        for v in values {
-            self.put_bytes(&v.to_le_bytes());
-        }
+        self.put_numbers(values, u16::to_le_bytes);
     }
 
     /// Appends a column of `u64`.
     pub fn put_u64s(&mut self, values: &[u64]) {
-        #[cfg(target_endian = "little")]
-        {
-            // SAFETY: as for `put_f32s`.
+        self.put_numbers(values, u64::to_le_bytes);
+    }
+
+    /// Appends plain numbers (only `f32`, `u16`, `u64` are passed: no padding, every byte
+    /// initialised) as little-endian: their bytes as they are on a little-endian host.
+    fn put_numbers<T: Copy, const N: usize>(&mut self, values: &[T], to_le: fn(T) -> [u8; N]) {
+        if cfg!(target_endian = "little") {
+            // SAFETY: T is one of f32/u16/u64 (private fn, callers above): no padding, so the
+            // byte view of the slice is fully initialised and exactly its size.
             let bytes = unsafe {
                 std::slice::from_raw_parts(
                     values.as_ptr().cast::<u8>(),
@@ -140,10 +117,10 @@ impl<'a> PayloadWriter<'a> {
                 )
             };
             self.put_bytes(bytes);
-        }
-        #[cfg(not(target_endian = "little"))]
-        for v in values {
-            self.put_bytes(&v.to_le_bytes());
+        } else {
+            for &v in values {
+                self.put_bytes(&to_le(v));
+            }
         }
     }
 
