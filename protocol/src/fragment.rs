@@ -448,8 +448,12 @@ impl<'a> FragmentView<'a> {
         scan.skip(meta);
         scan.skip(self.env_ids);
         let finite = |column: &'static str| DecodeError::NonFinite { column };
-        if !scan.check(self.observations, 4, all_finite_f32) {
-            note(finite("observations"));
+        // A float column: checksum and finiteness in one pass.
+        let floats = |scan: &mut Scan, bytes: &[u8], column| {
+            (!scan.check(bytes, 4, all_finite_f32)).then(|| finite(column))
+        };
+        if let Some(e) = floats(scan, self.observations, "observations") {
+            note(e);
         }
         let k = self.shape.num_users;
         let choices_ok = |b: &[u8]| {
@@ -462,11 +466,11 @@ impl<'a> FragmentView<'a> {
                 detail: format!("a choice above K = {k} (K = idle)"),
             });
         }
-        if !scan.check(self.continuous, 4, all_finite_f32) {
-            note(finite("continuous"));
+        if let Some(e) = floats(scan, self.continuous, "continuous") {
+            note(e);
         }
-        if !scan.check(self.log_probs, 4, all_finite_f32) {
-            note(finite("log_probs"));
+        if let Some(e) = floats(scan, self.log_probs, "log_probs") {
+            note(e);
         }
         // Mask bits at or above K would name GUs that do not exist.
         let words = self.shape.mask_words();
@@ -492,8 +496,8 @@ impl<'a> FragmentView<'a> {
                 detail: format!("bits at or above K = {k} set"),
             });
         }
-        if !scan.check(self.rewards, 4, all_finite_f32) {
-            note(finite("rewards"));
+        if let Some(e) = floats(scan, self.rewards, "rewards") {
+            note(e);
         }
         if !scan.check(self.dones, 1, |b| b.iter().all(|&d| d <= 1)) {
             note(DecodeError::OutOfRange {
@@ -501,8 +505,8 @@ impl<'a> FragmentView<'a> {
                 detail: "a flag other than 0 or 1".into(),
             });
         }
-        if !scan.check(self.bootstrap, 4, all_finite_f32) {
-            note(finite("bootstrap_observations"));
+        if let Some(e) = floats(scan, self.bootstrap, "bootstrap_observations") {
+            note(e);
         }
         scan.skip(self.episodes);
         for e in 0..self.num_episodes {

@@ -261,6 +261,17 @@ fn send_message(
     Ok(Delivery::from_count(receivers))
 }
 
+/// Reclaims the shared-memory resources of processes that died without cleaning up.
+fn reclaim_dead_nodes(node: &Node<Service>) {
+    let cleanup = node.try_cleanup_dead_nodes();
+    if cleanup.cleanups > 0 {
+        tracing::info!(
+            cleanups = cleanup.cleanups,
+            "reclaimed the resources of dead processes"
+        );
+    }
+}
+
 /// A received sample, read in place from shared memory.
 pub struct IpcReceived(Sample<Service, [u8], MessageHeader>);
 
@@ -372,13 +383,7 @@ impl LearnerPort for IpcLearner {
     }
 
     fn maintain(&mut self) -> Result<(), TransportError> {
-        let cleanup = self.node.try_cleanup_dead_nodes();
-        if cleanup.cleanups > 0 {
-            tracing::info!(
-                cleanups = cleanup.cleanups,
-                "reclaimed the resources of dead processes"
-            );
-        }
+        reclaim_dead_nodes(&self.node);
         // A late-joining actor only gets the weights history once the publisher has seen it.
         self.weights
             .update_connections()
@@ -457,13 +462,7 @@ impl ActorPort for IpcActor {
     }
 
     fn maintain(&mut self) -> Result<(), TransportError> {
-        let cleanup = self.node.try_cleanup_dead_nodes();
-        if cleanup.cleanups > 0 {
-            tracing::info!(
-                cleanups = cleanup.cleanups,
-                "reclaimed the resources of dead processes"
-            );
-        }
+        reclaim_dead_nodes(&self.node);
         Ok(())
     }
 }
