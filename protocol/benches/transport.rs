@@ -234,6 +234,7 @@ fn ipc_weights(params: &[f32], iters: u64) -> Duration {
         policy_version: v,
         layout_hash: 2,
         config_hash: HASH,
+        steps_per_env: 0,
     };
     // Warm up until both actors are connected and have received.
     let mut version = 0;
@@ -308,6 +309,7 @@ fn transport_weights(c: &mut Criterion) {
         policy_version: 1,
         layout_hash: 2,
         config_hash: HASH,
+        steps_per_env: 0,
     };
     let message = Outgoing::Weights {
         info,

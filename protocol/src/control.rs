@@ -20,6 +20,8 @@ pub enum Control {
         actor_id: u32,
         /// The actor's OS process id (for logs).
         process_id: u32,
+        /// Environments the actor steps (its shard size E).
+        num_envs: u32,
     },
     /// Actor → learner, periodically: "still alive".
     Heartbeat {

@@ -20,7 +20,7 @@
 //! use protocol::{decode, Control, Message, Outgoing};
 //!
 //! let config_hash = protocol::stable_hash(b"the run's config");
-//! let join = Control::Join { protocol_version: protocol::PROTOCOL_VERSION, config_hash, actor_id: 3, process_id: 1 };
+//! let join = Control::Join { protocol_version: protocol::PROTOCOL_VERSION, config_hash, actor_id: 3, process_id: 1, num_envs: 4 };
 //! let (header, payload) = Outgoing::control(&join).to_vec();
 //! match decode(&header, &payload, config_hash).unwrap() {
 //!     Message::Control(c) => assert_eq!(c, join),

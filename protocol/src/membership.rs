@@ -23,6 +23,8 @@ pub struct ActorState {
     pub fragments: u64,
     /// Times it (re)joined.
     pub joins: u64,
+    /// Environments it steps, from its join (0 if it never sent one to this learner).
+    pub num_envs: u32,
 }
 
 /// A change in membership, for the learner to log.
@@ -69,7 +71,7 @@ impl Membership {
         &mut self,
         actor_id: u32,
         now: Instant,
-        process_id: Option<u32>,
+        joined: Option<(u32, u32)>,
     ) -> Option<MembershipEvent> {
         let state = self.actors.entry(actor_id).or_insert(ActorState {
             process_id: 0,
@@ -77,10 +79,12 @@ impl Membership {
             alive: false,
             fragments: 0,
             joins: 0,
+            num_envs: 0,
         });
         state.last_seen = now;
-        if let Some(pid) = process_id {
+        if let Some((pid, num_envs)) = joined {
             state.process_id = pid;
+            state.num_envs = num_envs;
         }
         if state.alive {
             return None;
@@ -99,6 +103,7 @@ impl Membership {
             Control::Join {
                 actor_id,
                 process_id,
+                num_envs,
                 ..
             } => {
                 // A join from an actor we think alive means it restarted: count it as a rejoin.
@@ -107,7 +112,7 @@ impl Membership {
                         state.alive = false;
                     }
                 }
-                self.seen(actor_id, now, Some(process_id))
+                self.seen(actor_id, now, Some((process_id, num_envs)))
             }
             Control::Heartbeat { actor_id, .. } => self.seen(actor_id, now, None),
             Control::Leave { actor_id } => {

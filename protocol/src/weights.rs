@@ -1,14 +1,14 @@
 //! Policy weights, learner → actors: one flat `f32` buffer with the identity of the policy.
 //!
-//! Payload, little-endian: learner epoch, policy version, layout hash, config hash, parameter
-//! count (u64 each), then the parameters (f32).
+//! Payload, little-endian: learner epoch, policy version, layout hash, config hash, steps per
+//! env, parameter count (u64 each), then the parameters (f32).
 
 use crate::error::DecodeError;
 use crate::message::checksum_or;
 use crate::wire::{all_finite_f32, copy_f32s, PayloadWriter, Reader, Scan};
 
 /// Bytes before the parameters.
-pub const WEIGHTS_META_LEN: usize = 5 * 8;
+pub const WEIGHTS_META_LEN: usize = 6 * 8;
 
 /// Which policy a weights message holds.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
@@ -22,6 +22,10 @@ pub struct WeightsInfo {
     pub layout_hash: u64,
     /// Hash of the run configuration.
     pub config_hash: u64,
+    /// The collection order that comes with these weights: every env of every actor steps
+    /// exactly this many slots with them and then waits for the next weights (synchronous
+    /// training); 0 = keep stepping until newer weights arrive (asynchronous).
+    pub steps_per_env: u64,
 }
 
 /// Payload bytes of a weights message with `num_params` parameters.
@@ -36,6 +40,7 @@ pub fn encode_weights(info: &WeightsInfo, params: &[f32], w: &mut PayloadWriter<
         info.policy_version,
         info.layout_hash,
         info.config_hash,
+        info.steps_per_env,
         params.len() as u64,
     ] {
         w.put_u64(v);
@@ -81,6 +86,7 @@ impl<'a> WeightsView<'a> {
             policy_version: r.u64().map_err(truncated)?,
             layout_hash: r.u64().map_err(truncated)?,
             config_hash: r.u64().map_err(truncated)?,
+            steps_per_env: r.u64().map_err(truncated)?,
         };
         let count = r.u64().map_err(truncated)?;
         if info.config_hash != config_hash {

@@ -73,6 +73,7 @@ fn weights_msg() -> (MessageHeader, Vec<u8>) {
         policy_version: 6,
         layout_hash: 7,
         config_hash: HASH,
+        steps_per_env: 256,
     };
     let params: Vec<f32> = (0..333).map(|i| i as f32 - 100.0).collect();
     Outgoing::Weights {
@@ -88,6 +89,7 @@ fn join(protocol_version: u16, config_hash: u64) -> Control {
         config_hash,
         actor_id: 4,
         process_id: 1234,
+        num_envs: 2,
     }
 }
 
@@ -123,6 +125,7 @@ fn every_message_round_trips() {
         panic!()
     };
     assert_eq!(w.info.policy_version, 6);
+    assert_eq!(w.info.steps_per_env, 256);
     assert_eq!(w.len(), 333);
     assert_eq!(w.to_vec()[0], -100.0);
 
@@ -353,6 +356,7 @@ fn membership_tracks_joins_silence_and_rejoins() {
         config_hash: HASH,
         actor_id: id,
         process_id: pid,
+        num_envs: 2,
     };
     assert_eq!(
         m.on_control(&join(1, 100), t0),
@@ -389,6 +393,7 @@ fn membership_tracks_joins_silence_and_rejoins() {
         })
     );
     assert_eq!(m.get(2).unwrap().process_id, 201);
+    assert_eq!(m.get(2).unwrap().num_envs, 2, "the join's shard size is kept");
     // An actor restarted before it was declared lost (new pid) also counts as a rejoin.
     assert_eq!(
         m.on_control(&join(1, 101), t1),

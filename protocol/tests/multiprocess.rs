@@ -79,6 +79,7 @@ impl Learner {
             policy_version: 0,
             layout_hash: 1,
             config_hash: CONFIG_HASH,
+            steps_per_env: 0,
         };
         port.publish_weights(info, &[0.5; 4096]).unwrap();
         Self {

@@ -157,6 +157,7 @@ fn weights(version: u64) -> (WeightsInfo, Vec<f32>) {
         policy_version: version,
         layout_hash: 11,
         config_hash: CONFIG_HASH,
+        steps_per_env: 0,
     };
     (
         info,

@@ -4,6 +4,10 @@
 //! the episode's index ([`episode_seed`]), so a shard is reproducible as a whole and no two
 //! episodes share random numbers. A finished env is reset at once; its episode's metrics are
 //! reported in that step's [`VecStep::finished`].
+//!
+//! [`VecEnv::reseed`] starts a new seed stream mid-run (the actor does so for every policy
+//! version), so the seed of an episode can depend only on when it started, not on how many
+//! episodes the process has played: a restarted actor replays the same episodes.
 
 use crate::action::JointAction;
 use crate::config::{Config, ConfigError};
@@ -76,7 +80,12 @@ pub struct VecStep<'a> {
 pub struct VecEnv {
     envs: Vec<SwarmEnv>,
     base_seed: u64,
+    /// Episodes played by each env (for the records).
     episodes: Vec<u64>,
+    /// Resets of each env since the last (re)seed (for the seeds).
+    resets: Vec<u64>,
+    /// The seed of each env's current episode.
+    seeds: Vec<u64>,
     observation_len: usize,
     observations: Vec<f64>,
     rewards: Vec<f64>,
@@ -93,6 +102,8 @@ impl VecEnv {
             envs: vec![template; num_envs],
             base_seed: seed,
             episodes: vec![0; num_envs],
+            resets: vec![0; num_envs],
+            seeds: vec![0; num_envs],
             observation_len,
             observations: vec![0.0; num_envs * observation_len],
             rewards: vec![0.0; num_envs],
@@ -106,10 +117,30 @@ impl VecEnv {
     }
 
     fn reset_env(&mut self, i: usize) {
-        let seed = episode_seed(self.base_seed, i as u64, self.episodes[i]);
+        let seed = episode_seed(self.base_seed, i as u64, self.resets[i]);
+        self.resets[i] += 1;
+        self.seeds[i] = seed;
         let obs = self.envs[i].reset(seed);
         self.observations[i * self.observation_len..(i + 1) * self.observation_len]
             .copy_from_slice(obs);
+    }
+
+    /// Switches to the seed stream of `seed`: envs at the start of an episode (slot 0) are
+    /// reset again with its first seeds, envs in mid-episode finish their episode and then
+    /// continue with it. Episode counters are kept.
+    pub fn reseed(&mut self, seed: u64) {
+        self.base_seed = seed;
+        for i in 0..self.envs.len() {
+            self.resets[i] = 0;
+            if self.envs[i].slot() == 0 {
+                self.reset_env(i);
+            }
+        }
+    }
+
+    /// Episodes finished so far by each env.
+    pub fn episodes(&self) -> &[u64] {
+        &self.episodes
     }
 
     /// E.
@@ -156,7 +187,7 @@ impl VecEnv {
                 self.finished.push(FinishedEpisode {
                     env_index: i,
                     episode: self.episodes[i],
-                    seed: episode_seed(self.base_seed, i as u64, self.episodes[i]),
+                    seed: self.seeds[i],
                     metrics: env.episode_metrics(),
                 });
                 self.episodes[i] += 1;

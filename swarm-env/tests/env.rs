@@ -490,6 +490,35 @@ fn vec_env_matches_single_envs_and_auto_resets() {
 }
 
 #[test]
+fn reseed_restarts_fresh_episodes_and_lets_running_ones_finish() {
+    let mut config = Config::default();
+    config.slots_per_episode = 4;
+    let d = config.observation_len();
+    let idle = vec![JointAction::idle(&config); 2];
+    let mut vec_env = VecEnv::new(&config, 2, 1).unwrap();
+    // Both envs at slot 0: reseeding resets them with the new stream's first seeds.
+    vec_env.reseed(500);
+    let mut fresh = SwarmEnv::new(config.clone()).unwrap();
+    assert_eq!(&vec_env.observations()[d..], fresh.reset(episode_seed(500, 1, 0)));
+    // Mid-episode: the running episodes finish, then the new stream continues at its start.
+    vec_env.step(&idle).unwrap();
+    vec_env.reseed(900);
+    for _ in 0..2 {
+        vec_env.step(&idle).unwrap();
+    }
+    let finished = vec_env.step(&idle).unwrap().finished.to_vec();
+    assert_eq!(finished.len(), 2);
+    assert_eq!(finished[0].seed, episode_seed(500, 0, 0));
+    assert_eq!(finished[0].episode, 0);
+    assert_eq!(&vec_env.observations()[..d], fresh.reset(episode_seed(900, 0, 0)));
+    assert_eq!(vec_env.episodes(), &[1, 1]);
+    // A restarted shard reseeded at an episode boundary replays the same episode.
+    let mut restarted = VecEnv::new(&config, 2, 12345).unwrap();
+    restarted.reseed(900);
+    assert_eq!(restarted.observations(), vec_env.observations());
+}
+
+#[test]
 fn episode_seeds_do_not_collide() {
     let mut seen = std::collections::HashSet::new();
     for base in 0..4 {

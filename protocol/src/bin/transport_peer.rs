@@ -101,6 +101,7 @@ fn run(args: Args) -> Result<()> {
         config_hash: args.config_hash,
         actor_id: args.id,
         process_id: std::process::id(),
+        num_envs: 2,
     };
     let mut weights: Option<(u64, u64)> = None;
     let mut sequence = 0u64;
