@@ -1,0 +1,67 @@
+//! The swarmrl learner: gathers trajectory fragments from the actors, runs the MAHPPO-AM
+//! update (Algorithm 1) on every M̄ transitions, broadcasts the new weights, checkpoints and
+//! reports.
+//!
+//! # Synchronous rounds (default, as the paper)
+//! For policy version v the learner publishes the weights with a collection order of
+//! S = ⌈missing / ΣE⌉ steps per env, ΣE the envs of the alive actors. Each actor steps exactly
+//! S slots with v and waits, so every transition of update v comes from v. If actors die, the
+//! learner republishes the same parameters as version v+1 with an order for what is still
+//! missing (data of v and v+1 are from identical parameters). The buffer is cut to exactly M̄
+//! in (actor, sequence) order, so it does not depend on scheduling (see [`gather`]).
+//!
+//! # Asynchronous rounds (`max_policy_lag` L > 0)
+//! Actors keep stepping (order 0); fragments up to L versions old are used (their stored
+//! behaviour log-probs keep the ratio right), older ones are dropped and counted.
+#![deny(missing_docs)]
+
+pub mod gather;
+pub mod output;
+pub mod port;
+pub mod train;
+
+use std::path::PathBuf;
+
+pub use train::{train, Exit, TrainOptions, TrainSummary, UpdateRecord};
+
+/// The learner cannot go on.
+#[derive(Debug, thiserror::Error)]
+pub enum LearnerError {
+    /// The configuration cannot be used.
+    #[error("configuration: {0}")]
+    Config(String),
+    /// A file of the run directory could not be read or written.
+    #[error("{path}: {source}")]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// Why.
+        source: std::io::Error,
+    },
+    /// The run cannot be resumed from there.
+    #[error("cannot resume from {path}: {message}")]
+    Resume {
+        /// The checkpoint or run directory.
+        path: PathBuf,
+        /// Why.
+        message: String,
+    },
+    /// Writing or reading a checkpoint failed.
+    #[error(transparent)]
+    Checkpoint(#[from] mahppo::checkpoint::CheckpointError),
+    /// The transport failed.
+    #[error(transparent)]
+    Transport(#[from] protocol::transport::TransportError),
+    /// No actor was alive for too long; a checkpoint was written.
+    #[error("no actor alive for {waited_s:.0} s; checkpoint written to {checkpoint}. Start actors with `actor --id 0 --service {service} --config {config}` (or run `learner --spawn-actors N`), then `--resume {checkpoint}`")]
+    NoActors {
+        /// How long.
+        waited_s: f64,
+        /// The checkpoint written.
+        checkpoint: PathBuf,
+        /// The service prefix actors must use.
+        service: String,
+        /// The run's config file.
+        config: PathBuf,
+    },
+}

@@ -1,0 +1,263 @@
+//! The configuration of a run, shared by the learner and every actor: the scenario (`[env]`,
+//! SPEC §1–6), the algorithm (`[mahppo]`, SPEC §7) and how the distributed run is organised
+//! (`[run]`). One TOML file; every field optional (defaults are the paper's Table 1).
+//!
+//! The learner writes the resolved file into its run directory; actors read that file, and
+//! the [`RunConfig::hash`] in every message makes sure they all run the same thing.
+
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+
+/// How the distributed run is organised (beyond the paper).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct RunSection {
+    /// Environments each actor steps (its `VecEnv` shard, E); default 4.
+    pub envs_per_actor: usize,
+    /// Steps of every env in one fragment (at most); default 64.
+    pub fragment_steps: usize,
+    /// Policy versions a fragment may lag behind (0 = synchronous, as the paper); default 0.
+    pub max_policy_lag: u64,
+    /// Actors the learner waits for before it publishes the first weights; default 1
+    /// (`--spawn-actors N` raises it to N).
+    pub min_actors: usize,
+    /// Write a checkpoint every this many updates (and always at the end); default 10.
+    pub checkpoint_every: u64,
+    /// Checkpoints kept (the newest); default 3.
+    pub keep_checkpoints: usize,
+    /// Actor heartbeat period (ms); default 500.
+    pub heartbeat_ms: u64,
+    /// An actor silent for this long is declared lost (s); default 10.
+    pub actor_timeout_s: f64,
+    /// With no actor alive for this long the learner checkpoints and exits non-zero (s);
+    /// default 60.
+    pub no_actor_timeout_s: f64,
+    /// If the actors of a synchronous round deliver nothing for this long, the learner asks
+    /// again for what is missing (s); default 15.
+    pub stall_timeout_s: f64,
+    /// libtorch threads of the learner's update; default 1 (actors always use 1).
+    pub learner_threads: usize,
+}
+
+impl Default for RunSection {
+    fn default() -> Self {
+        Self {
+            envs_per_actor: 4,
+            fragment_steps: 64,
+            max_policy_lag: 0,
+            min_actors: 1,
+            checkpoint_every: 10,
+            keep_checkpoints: 3,
+            heartbeat_ms: 500,
+            actor_timeout_s: 10.0,
+            no_actor_timeout_s: 60.0,
+            stall_timeout_s: 15.0,
+            learner_threads: 1,
+        }
+    }
+}
+
+/// The whole run configuration.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct RunConfig {
+    /// The scenario.
+    pub env: swarm_env::Config,
+    /// The algorithm's hyperparameters.
+    pub mahppo: mahppo::MahppoConfig,
+    /// The distributed run.
+    pub run: RunSection,
+}
+
+/// A run configuration that cannot be used.
+#[derive(Debug, thiserror::Error)]
+pub enum RunConfigError {
+    /// The file could not be read.
+    #[error("cannot read {path}: {source}")]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// Why.
+        source: std::io::Error,
+    },
+    /// The file is not valid TOML for a run configuration.
+    #[error("{origin}: {message}")]
+    Parse {
+        /// The file.
+        origin: String,
+        /// The parser's message (it names the line and the key).
+        message: String,
+    },
+    /// A field holds a value that cannot be used.
+    #[error("{origin}: [{section}] {message}")]
+    Invalid {
+        /// The file.
+        origin: String,
+        /// `env`, `mahppo` or `run`.
+        section: &'static str,
+        /// What is wrong (names the field).
+        message: String,
+    },
+}
+
+impl RunConfig {
+    /// Parses and validates TOML text; `origin` names it in errors.
+    pub fn from_toml_str(text: &str, origin: &str) -> Result<Self, RunConfigError> {
+        let config: RunConfig = toml::from_str(text).map_err(|e| RunConfigError::Parse {
+            origin: origin.to_string(),
+            message: e.to_string(),
+        })?;
+        config.validate(origin)?;
+        Ok(config)
+    }
+
+    /// Reads, parses and validates a file.
+    pub fn from_file(path: &Path) -> Result<Self, RunConfigError> {
+        let text = std::fs::read_to_string(path).map_err(|source| RunConfigError::Io {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        Self::from_toml_str(&text, &path.display().to_string())
+    }
+
+    /// Checks every section; the error names the file, section and field.
+    pub fn validate(&self, origin: &str) -> Result<(), RunConfigError> {
+        let invalid = |section, message: String| RunConfigError::Invalid {
+            origin: origin.to_string(),
+            section,
+            message,
+        };
+        self.env
+            .validate()
+            .map_err(|e| invalid("env", e.to_string()))?;
+        self.mahppo
+            .validate()
+            .map_err(|e| invalid("mahppo", e.to_string()))?;
+        let r = &self.run;
+        let run = |field: &str, why: &str, value: String| {
+            invalid("run", format!("field `{field}` {why}, got {value}"))
+        };
+        for (field, value) in [
+            ("envs_per_actor", r.envs_per_actor),
+            ("fragment_steps", r.fragment_steps),
+            ("keep_checkpoints", r.keep_checkpoints),
+            ("learner_threads", r.learner_threads),
+        ] {
+            if value == 0 {
+                return Err(run(field, "must be ≥ 1", value.to_string()));
+            }
+        }
+        if r.checkpoint_every == 0 {
+            return Err(run("checkpoint_every", "must be ≥ 1", "0".into()));
+        }
+        if r.heartbeat_ms == 0 {
+            return Err(run("heartbeat_ms", "must be ≥ 1", "0".into()));
+        }
+        for (field, value) in [
+            ("actor_timeout_s", r.actor_timeout_s),
+            ("no_actor_timeout_s", r.no_actor_timeout_s),
+            ("stall_timeout_s", r.stall_timeout_s),
+        ] {
+            if !(value.is_finite() && value > 0.0) {
+                return Err(run(field, "must be finite and > 0", value.to_string()));
+            }
+        }
+        if r.actor_timeout_s * 1000.0 <= 2.0 * r.heartbeat_ms as f64 {
+            return Err(run(
+                "actor_timeout_s",
+                "must exceed two heartbeat periods",
+                r.actor_timeout_s.to_string(),
+            ));
+        }
+        // One fragment must fit the transport's buffer.
+        let shape = self.fragment_shape(r.envs_per_actor, r.fragment_steps);
+        let most_episodes =
+            r.envs_per_actor * (r.fragment_steps / self.env.slots_per_episode.max(1) + 1);
+        let bytes = shape.payload_len(most_episodes).unwrap_or(usize::MAX);
+        if bytes > protocol::transport::ipc::IpcSettings::new("").fragment_bytes {
+            return Err(run(
+                "fragment_steps",
+                "makes fragments larger than the transport's 1 MiB buffer",
+                format!("{} ({bytes} bytes with {} envs)", r.fragment_steps, r.envs_per_actor),
+            ));
+        }
+        Ok(())
+    }
+
+    /// The resolved configuration as TOML.
+    pub fn to_toml_string(&self) -> String {
+        toml::to_string(self).expect("a RunConfig always serialises to TOML")
+    }
+
+    /// The hash every message carries: the scenario and the algorithm, without `episodes`
+    /// (a stopping rule, which `--resume --episodes` may change while actors keep running).
+    pub fn hash(&self) -> u64 {
+        let mut hashed = self.clone();
+        hashed.mahppo.episodes = 1;
+        hashed.run = RunSection::default();
+        let text = toml::to_string(&hashed).expect("a RunConfig always serialises to TOML");
+        protocol::stable_hash(text.as_bytes())
+    }
+
+    /// The shape of a fragment of `steps` steps from `num_envs` envs of this scenario.
+    pub fn fragment_shape(&self, num_envs: usize, steps: usize) -> protocol::FragmentShape {
+        let layout = mahppo::ActionLayout::of(&self.env);
+        protocol::FragmentShape {
+            num_envs: num_envs as u32,
+            num_steps: steps as u32,
+            observation_len: layout.observation_len as u32,
+            num_agents: layout.num_agents as u32,
+            num_subcarriers: layout.num_subcarriers as u32,
+            num_users: layout.num_users as u32,
+            continuous_len: layout.continuous_len() as u32,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn empty_file_is_the_paper_default_and_round_trips() {
+        let c = RunConfig::from_toml_str("", "x.toml").unwrap();
+        assert_eq!(c, RunConfig::default());
+        assert_eq!(c.env.num_uavs, 3);
+        assert_eq!(c.mahppo.buffer_size, 2048);
+        let again = RunConfig::from_toml_str(&c.to_toml_string(), "y.toml").unwrap();
+        assert_eq!(again, c);
+    }
+
+    #[test]
+    fn errors_name_file_section_and_field() {
+        let e = RunConfig::from_toml_str("[run]\nenvs_per_actor = 0\n", "a.toml").unwrap_err();
+        assert_eq!(
+            e.to_string(),
+            "a.toml: [run] field `envs_per_actor` must be ≥ 1, got 0"
+        );
+        let e = RunConfig::from_toml_str("[mahppo]\ngamma = 2.0\n", "b.toml").unwrap_err();
+        assert!(e.to_string().starts_with("b.toml: [mahppo]"), "{e}");
+        assert!(e.to_string().contains("gamma"), "{e}");
+        let e = RunConfig::from_toml_str("[env]\nnum_uavs = 0\n", "c.toml").unwrap_err();
+        assert!(e.to_string().contains("num_uavs"), "{e}");
+        let e = RunConfig::from_toml_str("[run]\nbogus = 1\n", "d.toml").unwrap_err();
+        assert!(e.to_string().contains("bogus"), "{e}");
+        let e = RunConfig::from_toml_str("[run]\nfragment_steps = 100000\n", "e.toml").unwrap_err();
+        assert!(e.to_string().contains("1 MiB"), "{e}");
+    }
+
+    #[test]
+    fn hash_ignores_episodes_and_run_section_but_not_the_scenario() {
+        let a = RunConfig::default();
+        let mut b = a.clone();
+        b.mahppo.episodes = 4000;
+        b.run.checkpoint_every = 1;
+        assert_eq!(a.hash(), b.hash());
+        b.env.num_users = 10;
+        assert_ne!(a.hash(), b.hash());
+        let mut c = a.clone();
+        c.mahppo.algo = mahppo::Algo::Hppo;
+        assert_ne!(a.hash(), c.hash());
+    }
+}

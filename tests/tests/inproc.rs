@@ -1,0 +1,225 @@
+//! The whole loop in one process over the in-process transport: a learner and two actor
+//! threads, a small configuration (M̄ = 256, B = 64, 32-slot episodes), three updates.
+
+use std::path::{Path, PathBuf};
+use std::sync::atomic::AtomicBool;
+use std::sync::Arc;
+use std::thread;
+
+use learner::train::Progress;
+use learner::{Exit, TrainOptions, TrainSummary, UpdateRecord};
+use mahppo::ppo::Agent;
+use protocol::transport::inproc::InProcessHub;
+use run_config::RunConfig;
+
+fn small_config(episodes: usize) -> RunConfig {
+    let mut c = RunConfig::default();
+    c.env.slots_per_episode = 32;
+    c.mahppo.buffer_size = 256;
+    c.mahppo.minibatch_size = 64;
+    c.mahppo.reuse = 4;
+    c.mahppo.episodes = episodes;
+    c.mahppo.seed = 11;
+    c.run.envs_per_actor = 2;
+    c.run.fragment_steps = 16;
+    c.run.min_actors = 2;
+    c.run.checkpoint_every = 3;
+    c.run.heartbeat_ms = 100;
+    c.run.actor_timeout_s = 20.0;
+    c
+}
+
+fn scratch(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("swarmrl-inproc-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    dir
+}
+
+/// Runs a learner and two actor threads to the end; returns the summary and every update.
+fn run(config: &RunConfig, out: &Path, resume: Option<&Path>) -> (TrainSummary, Vec<UpdateRecord>) {
+    tch::set_num_threads(1);
+    let hub = InProcessHub::new();
+    let stop = Arc::new(AtomicBool::new(false));
+    let actors: Vec<_> = (0..2u32)
+        .map(|id| {
+            let mut port = hub.actor();
+            let config = config.clone();
+            let stop = Arc::clone(&stop);
+            thread::spawn(move || {
+                let settings = actor::ActorSettings::from_config(&config, id);
+                actor::run(&mut port, &config, &settings, &stop).expect("actor runs")
+            })
+        })
+        .collect();
+    let opts = TrainOptions {
+        config: config.clone(),
+        out_dir: out.to_path_buf(),
+        resume: resume.map(Path::to_path_buf),
+        learner_epoch: rand_epoch(),
+        service: "inproc".into(),
+        stop,
+        progress: Progress::Log,
+    };
+    let learner_hub = hub.clone();
+    let mut records = Vec::new();
+    let summary = learner::train(opts, move || Ok(learner_hub.learner()), &mut |r| {
+        records.push(r.clone())
+    })
+    .expect("training runs");
+    for a in actors {
+        let s = a.join().expect("actor thread");
+        assert!(matches!(s.exit, actor::Exit::Shutdown(_)), "{s:?}");
+        assert_eq!(s.fragments_dropped, 0);
+    }
+    (summary, records)
+}
+
+fn rand_epoch() -> u64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .unwrap()
+        .as_nanos() as u64
+}
+
+fn final_weights(config: &RunConfig, checkpoint: &Path) -> Vec<f32> {
+    let mut agent = Agent::new(&config.env, config.mahppo.clone()).unwrap();
+    mahppo::checkpoint::load(&mut agent, checkpoint).unwrap();
+    agent.export_weights()
+}
+
+fn csv_rows(path: &Path) -> Vec<Vec<String>> {
+    std::fs::read_to_string(path)
+        .unwrap()
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').map(str::to_string).collect())
+        .collect()
+}
+
+#[test]
+fn two_actors_and_a_learner_run_three_on_policy_updates() {
+    let config = small_config(24);
+    let out = scratch("three");
+    let (summary, records) = run(&config, &out, None);
+    assert_eq!(summary.exit, Exit::Finished);
+    // 2 actors × 2 envs × 64 steps = 256 per update; 8 episodes of 32 slots per update.
+    assert_eq!(summary.updates, 3);
+    assert_eq!(summary.env_steps, 3 * 256);
+    assert_eq!(summary.episodes, 24);
+    assert_eq!(records.len(), 3);
+    for (i, r) in records.iter().enumerate() {
+        let v = i as u64;
+        assert_eq!(r.versions, v..=v, "no republication in a fault-free run");
+        assert_eq!(r.rows, 256);
+        assert_eq!(
+            r.used_by_version.iter().collect::<Vec<_>>(),
+            vec![(&v, &256)],
+            "every transition of update {} came from version {v}",
+            i + 1
+        );
+        assert_eq!(r.episodes.len(), 8);
+        assert!(r.episodes.iter().all(|e| e.policy_version == v && e.record.metrics.slots == 32));
+        assert!(!r.non_finite, "NaN in update {}", i + 1);
+        assert!(r.row.stats.steps == 16 && r.row.stats.v_loss > 0.0, "{:?}", r.row.stats);
+    }
+    // The files add up: 3 metric rows, 24 episode rows whose returns average to the rows'.
+    let metrics = csv_rows(&out.join("metrics.csv"));
+    let episodes = csv_rows(&out.join("episodes.csv"));
+    assert_eq!(metrics.len(), 3);
+    assert_eq!(episodes.len(), 24);
+    assert_eq!(metrics[2][2], "768", "env_steps");
+    assert_eq!(metrics[2][3], "24", "episodes");
+    for (u, row) in metrics.iter().enumerate() {
+        let returns: Vec<f64> = episodes
+            .iter()
+            .filter(|e| e[1] == (u + 1).to_string())
+            .map(|e| e[6].parse().unwrap())
+            .collect();
+        assert_eq!(returns.len(), 8);
+        let mean = returns.iter().sum::<f64>() / 8.0;
+        let logged: f64 = row[4].parse().unwrap();
+        assert!((mean - logged).abs() < 1e-9 * mean.abs().max(1.0), "{mean} vs {logged}");
+        assert!(row.iter().all(|f| f != "NaN" && f != "inf"), "{row:?}");
+    }
+    let ids: Vec<u64> = episodes.iter().map(|e| e[0].parse().unwrap()).collect();
+    assert_eq!(ids, (0..24).collect::<Vec<_>>());
+    assert!(out.join("checkpoints/update-000003/checkpoint.json").is_file());
+    assert_eq!(summary.checkpoint, out.join("checkpoints/update-000003"));
+    assert_eq!(
+        RunConfig::from_file(&out.join("config.toml")).unwrap(),
+        config,
+        "the resolved config is written"
+    );
+    // A second run of the same config into the same directory is refused.
+    let again = learner::train(
+        TrainOptions {
+            config: config.clone(),
+            out_dir: out.clone(),
+            resume: None,
+            learner_epoch: 1,
+            service: "inproc".into(),
+            stop: Arc::new(AtomicBool::new(false)),
+            progress: Progress::Log,
+        },
+        || Ok(InProcessHub::new().learner()),
+        &mut |_| {},
+    );
+    let err = again.unwrap_err().to_string();
+    assert!(err.contains("already holds a run"), "{err}");
+    let _ = std::fs::remove_dir_all(&out);
+}
+
+#[test]
+fn three_updates_then_resume_then_three_more_equals_six_uninterrupted() {
+    let straight_out = scratch("straight");
+    let (straight, straight_records) = run(&small_config(48), &straight_out, None);
+    assert_eq!(straight.updates, 6);
+
+    let split_out = scratch("split");
+    let (first, _) = run(&small_config(24), &split_out, None);
+    assert_eq!(first.updates, 3);
+    let (second, second_records) = run(&small_config(48), &split_out, Some(&split_out));
+    assert_eq!(second.updates, 6);
+    assert_eq!(second.episodes, 48);
+    assert_eq!(second.env_steps, 6 * 256);
+
+    let a = final_weights(&small_config(48), &straight.checkpoint);
+    let b = final_weights(&small_config(48), &second.checkpoint);
+    assert_eq!(a.len(), b.len());
+    let differing = a.iter().zip(&b).filter(|(x, y)| x.to_bits() != y.to_bits()).count();
+    assert_eq!(differing, 0, "weights after 6 updates differ in {differing} of {}", a.len());
+    let after_three = final_weights(&small_config(48), &first.checkpoint);
+    assert_ne!(after_three, b, "updates 4–6 changed the weights");
+    // The same updates happened: versions, returns and losses of updates 4–6 agree.
+    for (x, y) in straight_records[3..].iter().zip(&second_records) {
+        assert_eq!(x.row.update, y.row.update);
+        assert_eq!(x.row.policy_version, y.row.policy_version);
+        assert_eq!(x.row.mean_return.to_bits(), y.row.mean_return.to_bits());
+        assert_eq!(x.row.stats, y.row.stats);
+    }
+    // Metrics append: one file with 6 updates and 48 episodes.
+    assert_eq!(csv_rows(&split_out.join("metrics.csv")).len(), 6);
+    assert_eq!(csv_rows(&split_out.join("episodes.csv")).len(), 48);
+
+    // Resuming with another scenario is a clear error naming the field.
+    let mut other = small_config(60);
+    other.env.num_users = 8;
+    let err = learner::train(
+        TrainOptions {
+            config: other,
+            out_dir: split_out.clone(),
+            resume: Some(split_out.clone()),
+            learner_epoch: 2,
+            service: "inproc".into(),
+            stop: Arc::new(AtomicBool::new(false)),
+            progress: Progress::Log,
+        },
+        || Ok(InProcessHub::new().learner()),
+        &mut |_| {},
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(err.contains("env.num_users"), "{err}");
+    let _ = std::fs::remove_dir_all(&straight_out);
+    let _ = std::fs::remove_dir_all(&split_out);
+}
