@@ -1,1 +1,427 @@
-fn main(){}
+//! `learner`: trains MAHPPO-AM (or a baseline) with actors over iceoryx2 shared memory (or
+//! in-process actor threads), writing a run directory. See `learner --help`.
+
+use std::fs::File;
+use std::io::IsTerminal;
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
+
+use anyhow::{bail, Context, Result};
+use clap::{Parser, ValueEnum};
+use learner::output::{resolve_checkpoint, run_dir_of};
+use learner::train::Progress;
+use learner::{Exit, LearnerError, TrainOptions};
+use protocol::transport::inproc::InProcessHub;
+use protocol::transport::ipc::{IpcLearner, IpcSettings};
+use run_config::RunConfig;
+use tokio::sync::watch;
+use tracing_subscriber::prelude::*;
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+enum Transport {
+    /// iceoryx2 shared memory between processes.
+    Iceoryx2,
+    /// Actor threads in this process.
+    Inproc,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+enum AlgoArg {
+    Mahppo,
+    Hppo,
+    Exploration,
+}
+
+/// Trains a UAV swarm policy with MAHPPO-AM: gathers trajectory fragments from actors, runs
+/// PPO updates, broadcasts weights, checkpoints and writes metrics.
+#[derive(Debug, Parser)]
+#[command(version, about)]
+struct Args {
+    /// Run configuration (TOML with [env], [mahppo], [run]; see deploy/default.toml)
+    /// [default: the paper's Table 1, or the checkpoint's when resuming].
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Algorithm.
+    #[arg(long, value_enum)]
+    algo: Option<AlgoArg>,
+    /// Run directory [default: runs/<timestamp>, or the resumed run's].
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Continue from a checkpoint directory, or a run directory's newest checkpoint.
+    #[arg(long)]
+    resume: Option<PathBuf>,
+    /// Actor processes (or threads with --transport inproc) to start; 0 = wait for external
+    /// actors.
+    #[arg(long, default_value_t = 2)]
+    spawn_actors: usize,
+    /// How actors and learner talk.
+    #[arg(long, value_enum, default_value_t = Transport::Iceoryx2)]
+    transport: Transport,
+    /// Total training episodes E_p (when resuming: the new total).
+    #[arg(long)]
+    episodes: Option<usize>,
+    /// Seed of network initialisation, minibatches and the actors' episodes.
+    #[arg(long)]
+    seed: Option<u64>,
+    /// libtorch threads for the update.
+    #[arg(long)]
+    threads: Option<usize>,
+    /// Accept fragments up to L policy versions old (asynchronous training); 0 = synchronous.
+    #[arg(long)]
+    max_policy_lag: Option<u64>,
+    /// Actors to wait for before the first weights [default: --spawn-actors, at least 1].
+    #[arg(long)]
+    min_actors: Option<usize>,
+    /// iceoryx2 service prefix shared with the actors.
+    #[arg(long, default_value = "swarmrl")]
+    service: String,
+    /// The actor binary [default: `actor` next to this executable].
+    #[arg(long)]
+    actor_bin: Option<PathBuf>,
+}
+
+/// The configuration, checkpoint and run directory the arguments mean.
+fn resolve(args: &Args) -> Result<(RunConfig, Option<PathBuf>, PathBuf)> {
+    let checkpoint = args.resume.as_deref().map(resolve_checkpoint).transpose()?;
+    let mut config = match (&args.config, &checkpoint) {
+        (Some(path), _) => RunConfig::from_file(path)?,
+        (None, Some(ckpt)) => {
+            let manifest = mahppo::checkpoint::read_manifest(ckpt)?;
+            let mut c = match run_dir_of(ckpt).map(|r| r.join("config.toml")) {
+                Some(p) if p.is_file() => RunConfig::from_file(&p)?,
+                _ => RunConfig::default(),
+            };
+            c.env = manifest.env;
+            c.mahppo = manifest.mahppo;
+            c
+        }
+        (None, None) => RunConfig::default(),
+    };
+    if let Some(algo) = args.algo {
+        config.mahppo.algo = match algo {
+            AlgoArg::Mahppo => mahppo::Algo::Mahppo,
+            AlgoArg::Hppo => mahppo::Algo::Hppo,
+            AlgoArg::Exploration => mahppo::Algo::Exploration,
+        };
+    }
+    if let Some(e) = args.episodes {
+        config.mahppo.episodes = e;
+    }
+    if let Some(s) = args.seed {
+        config.mahppo.seed = s;
+    }
+    if let Some(t) = args.threads {
+        config.run.learner_threads = t;
+    }
+    if let Some(l) = args.max_policy_lag {
+        config.run.max_policy_lag = l;
+    }
+    config.run.min_actors = args
+        .min_actors
+        .unwrap_or(args.spawn_actors.max(config.run.min_actors).max(1));
+    let origin = args
+        .config
+        .as_ref()
+        .map_or("the configuration".to_string(), |p| p.display().to_string());
+    config.validate(&origin)?;
+    let out = match (&args.out, &args.resume, &checkpoint) {
+        (Some(out), _, _) => out.clone(),
+        (None, Some(given), Some(ckpt)) => run_dir_of(ckpt).unwrap_or_else(|| given.clone()),
+        _ => {
+            let secs = std::time::SystemTime::now()
+                .duration_since(std::time::UNIX_EPOCH)?
+                .as_secs();
+            PathBuf::from("runs").join(timestamp(secs))
+        }
+    };
+    Ok((config, checkpoint, out))
+}
+
+/// `YYYYMMDD-HHMMSS` (UTC) of a Unix time.
+fn timestamp(secs: u64) -> String {
+    let days = (secs / 86_400) as i64;
+    let rem = secs % 86_400;
+    // Civil-from-days (H. Hinnant).
+    let z = days + 719_468;
+    let era = z.div_euclid(146_097);
+    let doe = z - era * 146_097;
+    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
+    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
+    let mp = (5 * doy + 2) / 153;
+    let d = doy - (153 * mp + 2) / 5 + 1;
+    let m = if mp < 10 { mp + 3 } else { mp - 9 };
+    let y = yoe + era * 400 + i64::from(m <= 2);
+    format!(
+        "{y:04}{m:02}{d:02}-{:02}{:02}{:02}",
+        rem / 3600,
+        rem % 3600 / 60,
+        rem % 60
+    )
+}
+
+fn init_logging(out: &Path, terminal: bool) -> Result<()> {
+    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+    let log_path = out.join("learner.log");
+    let file = File::options()
+        .create(true)
+        .append(true)
+        .open(&log_path)
+        .with_context(|| format!("opening {}", log_path.display()))?;
+    // iceoryx2 warns that it runs without a config file: it is meant to.
+    let env = |default: &str| {
+        tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| {
+            tracing_subscriber::EnvFilter::new(format!("{default},iceoryx2_bb_loggers=error"))
+        })
+    };
+    // On a terminal the progress bar shows progress; stderr keeps warnings only.
+    let stderr_level = if terminal { "warn" } else { "info" };
+    tracing_subscriber::registry()
+        .with(
+            tracing_subscriber::fmt::layer()
+                .with_writer(std::io::stderr)
+                .with_filter(env(stderr_level)),
+        )
+        .with(
+            tracing_subscriber::fmt::layer()
+                .with_ansi(false)
+                .with_writer(Mutex::new(file))
+                .with_filter(env("info")),
+        )
+        .init();
+    Ok(())
+}
+
+fn learner_epoch() -> u64 {
+    let nanos = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_nanos() as u64);
+    nanos ^ (u64::from(std::process::id()) << 40)
+}
+
+/// Starts actor `id` as a child process and restarts it if it dies before the run ends.
+async fn supervise_actor(
+    id: u32,
+    bin: PathBuf,
+    service: String,
+    config: PathBuf,
+    log: PathBuf,
+    stop: Arc<AtomicBool>,
+    mut done: watch::Receiver<bool>,
+) {
+    let mut restarts = 0u32;
+    loop {
+        let stderr = match File::options().create(true).append(true).open(&log) {
+            Ok(f) => f,
+            Err(e) => {
+                tracing::error!(actor = id, log = %log.display(), error = %e, "cannot open the actor's log");
+                return;
+            }
+        };
+        let spawned = tokio::process::Command::new(&bin)
+            .args(["--id", &id.to_string(), "--service", &service])
+            .arg("--config")
+            .arg(&config)
+            .stdin(std::process::Stdio::null())
+            .stdout(std::process::Stdio::null())
+            .stderr(stderr)
+            .kill_on_drop(true)
+            .spawn();
+        let mut child = match spawned {
+            Ok(c) => c,
+            Err(e) => {
+                tracing::error!(actor = id, bin = %bin.display(), error = %e, "cannot start the actor");
+                return;
+            }
+        };
+        tracing::info!(actor = id, pid = child.id(), log = %log.display(), "actor process started");
+        tokio::select! {
+            status = child.wait() => {
+                // A clean exit is the learner's shutdown (or a signal the actor handled).
+                let clean = status.as_ref().is_ok_and(|s| s.success());
+                if clean || stop.load(Ordering::Relaxed) || *done.borrow() {
+                    return;
+                }
+                restarts += 1;
+                tracing::warn!(actor = id, status = ?status.ok(), restarts, "actor process exited during the run; restarting it in 2 s (see its log)");
+                if restarts > 10 {
+                    tracing::error!(actor = id, "actor keeps dying; not restarting it again");
+                    return;
+                }
+                tokio::time::sleep(Duration::from_secs(2)).await;
+            }
+            _ = done.changed() => {
+                // The learner has shut the run down; give the actor time to leave.
+                if tokio::time::timeout(Duration::from_secs(10), child.wait()).await.is_err() {
+                    tracing::warn!(actor = id, "actor did not exit after the shutdown; killing it");
+                    let _ = child.kill().await;
+                }
+                return;
+            }
+        }
+    }
+}
+
+async fn run(args: Args) -> Result<ExitCode> {
+    let (config, checkpoint, out) = resolve(&args)?;
+    let terminal = std::io::stderr().is_terminal();
+    init_logging(&out, terminal)?;
+    let stop = Arc::new(AtomicBool::new(false));
+    {
+        let stop = Arc::clone(&stop);
+        tokio::spawn(async move {
+            use tokio::signal::unix::{signal, SignalKind};
+            let (Ok(mut int), Ok(mut term)) =
+                (signal(SignalKind::interrupt()), signal(SignalKind::terminate()))
+            else {
+                tracing::error!("cannot install signal handlers");
+                return;
+            };
+            loop {
+                tokio::select! { _ = int.recv() => {}, _ = term.recv() => {} }
+                if stop.swap(true, Ordering::Relaxed) {
+                    eprintln!("learner: second interrupt, exiting now");
+                    std::process::exit(130);
+                }
+                tracing::warn!("interrupted: abandoning the current round, writing a checkpoint (interrupt again to exit at once)");
+            }
+        });
+    }
+    let opts = TrainOptions {
+        config: config.clone(),
+        out_dir: out.clone(),
+        resume: checkpoint,
+        learner_epoch: learner_epoch(),
+        service: args.service.clone(),
+        stop: Arc::clone(&stop),
+        progress: Progress::Auto,
+    };
+    let (done_tx, done_rx) = watch::channel(false);
+    let mut supervisors = Vec::new();
+    let mut threads = Vec::new();
+    let result = match args.transport {
+        Transport::Iceoryx2 => {
+            if args.spawn_actors > 0 {
+                let bin = match &args.actor_bin {
+                    Some(b) => b.clone(),
+                    None => std::env::current_exe()?
+                        .parent()
+                        .context("the learner's executable has no directory")?
+                        .join("actor"),
+                };
+                if !bin.is_file() {
+                    bail!(
+                        "cannot find the actor binary at {}; build it (cargo build --release -p actor), pass --actor-bin, or use --spawn-actors 0 and start actors yourself",
+                        bin.display()
+                    );
+                }
+                // The learner writes the resolved config before it opens the transport, so
+                // the actors, which read it, are started once it exists.
+                let config_path = out.join("config.toml");
+                std::fs::write(&config_path, config.to_toml_string())
+                    .with_context(|| format!("writing {}", config_path.display()))?;
+                for id in 0..args.spawn_actors as u32 {
+                    supervisors.push(tokio::spawn(supervise_actor(
+                        id,
+                        bin.clone(),
+                        args.service.clone(),
+                        config_path.clone(),
+                        out.join(format!("actor-{id}.log")),
+                        Arc::clone(&stop),
+                        done_rx.clone(),
+                    )));
+                }
+            }
+            let settings = IpcSettings::new(&args.service);
+            tokio::task::spawn_blocking(move || {
+                learner::train(opts, move || IpcLearner::new(&settings), &mut |_| {})
+            })
+            .await?
+        }
+        Transport::Inproc => {
+            let hub = InProcessHub::new();
+            for id in 0..args.spawn_actors as u32 {
+                let mut port = hub.actor();
+                let (config, stop) = (config.clone(), Arc::clone(&stop));
+                threads.push(std::thread::spawn(move || {
+                    let settings = actor::ActorSettings::from_config(&config, id);
+                    if let Err(e) = actor::run(&mut port, &config, &settings, &stop) {
+                        tracing::error!(actor = id, error = %e, "actor thread failed");
+                    }
+                }));
+            }
+            tokio::task::spawn_blocking(move || {
+                learner::train(opts, move || Ok(hub.learner()), &mut |_| {})
+            })
+            .await?
+        }
+    };
+    let _ = done_tx.send(true);
+    for s in supervisors {
+        let _ = s.await;
+    }
+    for t in threads {
+        let _ = t.join();
+    }
+    match result {
+        Ok(summary) => {
+            let last = summary.last.map_or(String::new(), |r| {
+                format!(
+                    "; last update: mean return {:.3}, fairness {:.3}, energy {:.2} kJ",
+                    r.mean_return, r.mean_final_fairness, r.mean_energy_kj
+                )
+            });
+            eprintln!(
+                "learner: {} after {} updates, {} episodes, {} env steps{last}. Run directory: {}",
+                match summary.exit {
+                    Exit::Finished => "finished",
+                    Exit::Interrupted => "interrupted",
+                },
+                summary.updates,
+                summary.episodes,
+                summary.env_steps,
+                out.display()
+            );
+            Ok(ExitCode::SUCCESS)
+        }
+        Err(e @ LearnerError::NoActors { .. }) => {
+            tracing::error!("{e}");
+            eprintln!("learner: error: {e}");
+            Ok(ExitCode::from(3))
+        }
+        Err(e) => Err(e.into()),
+    }
+}
+
+fn main() -> ExitCode {
+    let args = Args::parse();
+    let runtime = match tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+    {
+        Ok(r) => r,
+        Err(e) => {
+            eprintln!("learner: error: cannot start the tokio runtime: {e}");
+            return ExitCode::FAILURE;
+        }
+    };
+    match runtime.block_on(run(args)) {
+        Ok(code) => code,
+        Err(e) => {
+            tracing::error!("{e:#}");
+            eprintln!("learner: error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn timestamps_are_utc_calendar_dates() {
+        assert_eq!(super::timestamp(0), "19700101-000000");
+        assert_eq!(super::timestamp(1_781_398_861), "20260614-010101");
+    }
+}

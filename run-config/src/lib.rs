@@ -248,6 +248,15 @@ mod tests {
     }
 
     #[test]
+    fn deploy_default_toml_is_the_paper_configuration() {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../deploy/default.toml");
+        let file = RunConfig::from_file(&path).unwrap();
+        let mut expected = RunConfig::default();
+        expected.run.learner_threads = 2;
+        assert_eq!(file, expected);
+    }
+
+    #[test]
     fn hash_ignores_episodes_and_run_section_but_not_the_scenario() {
         let a = RunConfig::default();
         let mut b = a.clone();
