@@ -97,7 +97,9 @@ pub enum ActorError {
     #[error(transparent)]
     Transport(#[from] TransportError),
     /// The learner's weights are for other networks (a bug or a mixed-up run).
-    #[error("weights of epoch {epoch} version {version} do not fit this actor's networks: {message}")]
+    #[error(
+        "weights of epoch {epoch} version {version} do not fit this actor's networks: {message}"
+    )]
     Weights {
         /// Their epoch.
         epoch: u64,
@@ -213,16 +215,14 @@ pub fn run<P: ActorPort>(
                             message: e.to_string(),
                         })?;
                     summary.weights_received += 1;
-                    if new_epoch {
-                        if holding.is_some() {
-                            tracing::info!(
-                                actor = id,
-                                epoch = w.info.learner_epoch,
-                                "a new learner: joining it"
-                            );
-                            join_pending = true;
-                            last_join = None;
-                        }
+                    if new_epoch && holding.is_some() {
+                        tracing::info!(
+                            actor = id,
+                            epoch = w.info.learner_epoch,
+                            "a new learner: joining it"
+                        );
+                        join_pending = true;
+                        last_join = None;
                     }
                     if learner_unreachable {
                         tracing::info!(actor = id, "the learner is back");
@@ -371,7 +371,9 @@ pub fn collect_fragment(
         fragment
             .rewards
             .extend(step.rewards.iter().map(|&r| r as f32));
-        fragment.dones.extend(step.dones.iter().map(|&d| u8::from(d)));
+        fragment
+            .dones
+            .extend(step.dones.iter().map(|&d| u8::from(d)));
         fragment
             .episodes
             .extend(step.finished.iter().map(|f| EpisodeRecord {

@@ -77,10 +77,9 @@ fn run(args: Args) -> Result<()> {
 fn main() -> ExitCode {
     tracing_subscriber::fmt()
         .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_default_env()
-                .unwrap_or_else(|_| {
-                    tracing_subscriber::EnvFilter::new("info,iceoryx2_bb_loggers=error")
-                }),
+            tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| {
+                tracing_subscriber::EnvFilter::new("info,iceoryx2_bb_loggers=error")
+            }),
         )
         .with_writer(std::io::stderr)
         .init();

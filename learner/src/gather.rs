@@ -101,14 +101,11 @@ impl Round {
         let mut open: Vec<SegmentBuf> = Vec::new();
         let mut last: Option<(u32, u64, u32)> = None;
         for ((actor, seq), f) in &self.fragments {
-            let continues = last.is_some_and(|(a, s, e)| {
-                a == *actor && s + 1 == *seq && e == f.shape.num_envs
-            });
+            let continues =
+                last.is_some_and(|(a, s, e)| a == *actor && s + 1 == *seq && e == f.shape.num_envs);
             if !continues {
                 segments.append(&mut open);
-                open = (0..f.shape.num_envs)
-                    .map(|_| SegmentBuf::new())
-                    .collect();
+                open = (0..f.shape.num_envs).map(|_| SegmentBuf::new()).collect();
             }
             last = Some((*actor, *seq, f.shape.num_envs));
             for (e, buf) in open.iter_mut().enumerate() {
@@ -179,7 +176,8 @@ impl SegmentBuf {
         let envs = f.shape.num_envs as usize;
         for s in 0..f.shape.num_steps as usize {
             let r = s * envs + e;
-            self.obs.extend_from_slice(&f.observations[r * d..(r + 1) * d]);
+            self.obs
+                .extend_from_slice(&f.observations[r * d..(r + 1) * d]);
             self.assignments
                 .extend_from_slice(&f.assignments[r * m * n..(r + 1) * m * n]);
             self.raw
@@ -280,7 +278,9 @@ mod tests {
         f.masks = vec![0; rows];
         f.rewards = (0..rows).map(|r| r as f32).collect();
         f.dones = vec![0; rows];
-        f.bootstrap_observations = (0..envs).map(|e| tag + 10.0 * steps as f32 + e as f32).collect();
+        f.bootstrap_observations = (0..envs)
+            .map(|e| tag + 10.0 * steps as f32 + e as f32)
+            .collect();
         f.check_lengths().unwrap();
         f
     }
@@ -312,7 +312,11 @@ mod tests {
         assert_eq!(r.segments.len(), 4);
         assert_eq!(r.segments[0].0, 0);
         assert_eq!(r.segments[0].1, 4);
-        assert_eq!(r.segments[0].2, vec![40.0], "bootstrap from the later fragment");
+        assert_eq!(
+            r.segments[0].2,
+            vec![40.0],
+            "bootstrap from the later fragment"
+        );
         assert_eq!(ra.slots, 12);
         assert_eq!(ra.used_by_version.get(&7), Some(&12));
     }
@@ -330,6 +334,10 @@ mod tests {
         assert_eq!(out.slots, 6);
         assert_eq!(r.segments[0].2, vec![20.0], "gap: own bootstrap");
         assert_eq!(&r.obs[2..5], &[50.0, 60.0, 70.0]);
-        assert_eq!(r.segments[1].2, vec![80.0], "cut after 3 steps: the 4th observation");
+        assert_eq!(
+            r.segments[1].2,
+            vec![80.0],
+            "cut after 3 steps: the 4th observation"
+        );
     }
 }

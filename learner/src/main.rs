@@ -273,9 +273,10 @@ async fn run(args: Args) -> Result<ExitCode> {
         let stop = Arc::clone(&stop);
         tokio::spawn(async move {
             use tokio::signal::unix::{signal, SignalKind};
-            let (Ok(mut int), Ok(mut term)) =
-                (signal(SignalKind::interrupt()), signal(SignalKind::terminate()))
-            else {
+            let (Ok(mut int), Ok(mut term)) = (
+                signal(SignalKind::interrupt()),
+                signal(SignalKind::terminate()),
+            ) else {
                 tracing::error!("cannot install signal handlers");
                 return;
             };

@@ -115,7 +115,11 @@ impl RunDir {
         fs::write(&tmp, config_toml).map_err(io(&tmp))?;
         fs::rename(&tmp, &config_path).map_err(io(&config_path))?;
         let metrics = open_csv(&path.join("metrics.csv"), METRICS_HEADER, keep_updates)?;
-        let episodes = open_csv(&path.join("episodes.csv"), &episodes_header(), keep_episodes)?;
+        let episodes = open_csv(
+            &path.join("episodes.csv"),
+            &episodes_header(),
+            keep_episodes,
+        )?;
         Ok(Self {
             path: path.to_path_buf(),
             metrics,
@@ -154,7 +158,9 @@ impl RunDir {
             }
             text.push('\n');
         }
-        self.episodes.write_all(text.as_bytes()).map_err(io(&path))?;
+        self.episodes
+            .write_all(text.as_bytes())
+            .map_err(io(&path))?;
         self.episodes.flush().map_err(io(&path))
     }
 
@@ -252,8 +258,5 @@ fn open_csv(path: &Path, header: &str, keep: u64) -> Result<File, LearnerError> 
     } else {
         fs::write(path, format!("{header}\n")).map_err(io(path))?;
     }
-    OpenOptions::new()
-        .append(true)
-        .open(path)
-        .map_err(io(path))
+    OpenOptions::new().append(true).open(path).map_err(io(path))
 }

@@ -42,7 +42,7 @@ pub struct Member {
 #[derive(Debug)]
 pub enum Event {
     /// A valid fragment of this epoch within the policy window.
-    Fragment(Fragment),
+    Fragment(Box<Fragment>),
     /// Membership changed; `members` are the alive actors now.
     Membership {
         /// What happened.
@@ -197,7 +197,7 @@ fn serve<P: LearnerPort>(
             if let Some(Accepted::Fragment(view)) = inbox.accept(&received, now, &mut changes) {
                 // The training loop may be busy updating: hand it an owned copy (M̄ rows are
                 // well under a megabyte) and let the transport's sample go.
-                let _ = events.send(Event::Fragment(view.to_fragment()));
+                let _ = events.send(Event::Fragment(Box::new(view.to_fragment())));
             }
         }
         if last_tick.elapsed() >= TICK {

@@ -121,7 +121,9 @@ impl Counters {
         let get = |key: &str| {
             extra.get(key).ok_or_else(|| LearnerError::Resume {
                 path: dir.to_path_buf(),
-                message: format!("checkpoint.json has no learner counter `{key}` (not a learner checkpoint?)"),
+                message: format!(
+                    "checkpoint.json has no learner counter `{key}` (not a learner checkpoint?)"
+                ),
             })
         };
         let u = |key: &str| -> Result<u64, LearnerError> {
@@ -258,6 +260,9 @@ struct Learner<'a> {
     alone_since: Option<Instant>,
 }
 
+/// A complete round, the versions that had its parameters, and the seconds it took.
+type Gathered = (Round, std::ops::RangeInclusive<u64>, f64);
+
 /// Why gathering stopped early.
 enum Interrupt {
     Stop,
@@ -290,8 +295,10 @@ impl Learner<'_> {
             steps_per_env,
         };
         self.port.send(Command::SetPolicy { version, lag });
-        self.port
-            .send(Command::Publish(info, Arc::new(self.agent.export_weights())));
+        self.port.send(Command::Publish(
+            info,
+            Arc::new(self.agent.export_weights()),
+        ));
     }
 
     fn wall_s(&self) -> f64 {
@@ -302,7 +309,12 @@ impl Learner<'_> {
         let dir = self.run.checkpoint_dir(self.agent.updates);
         let mut counters = self.counters;
         counters.wall_s = self.wall_s();
-        checkpoint::save(&self.agent, &dir, &self.opts.config.env, counters.to_extra())?;
+        checkpoint::save(
+            &self.agent,
+            &dir,
+            &self.opts.config.env,
+            counters.to_extra(),
+        )?;
         self.run
             .prune_checkpoints(self.opts.config.run.keep_checkpoints)?;
         tracing::info!(path = %dir.display(), updates = self.agent.updates, "checkpoint written");
@@ -317,7 +329,9 @@ impl Learner<'_> {
                     MembershipEvent::Joined { actor_id, rejoined } => {
                         tracing::info!(actor = actor_id, rejoined, "actor joined")
                     }
-                    MembershipEvent::Left { actor_id } => tracing::info!(actor = actor_id, "actor left"),
+                    MembershipEvent::Left { actor_id } => {
+                        tracing::info!(actor = actor_id, "actor left")
+                    }
                     MembershipEvent::Lost {
                         actor_id,
                         silent_for,
@@ -386,9 +400,7 @@ impl Learner<'_> {
 
     /// Gathers one update's buffer. Returns the round, the window of versions with the current
     /// parameters, and the gather time — or why it stopped.
-    fn gather(
-        &mut self,
-    ) -> Result<Result<(Round, std::ops::RangeInclusive<u64>, f64), Interrupt>, LearnerError> {
+    fn gather(&mut self) -> Result<Result<Gathered, Interrupt>, LearnerError> {
         let c = &self.opts.config;
         let target = c.mahppo.buffer_size;
         let sync = self.sync();
@@ -462,7 +474,7 @@ impl Learner<'_> {
                     }
                     last_progress = Instant::now();
                     let (actor, rows) = (f.info.actor_id, f.shape.rows());
-                    if round.accept(f) && v == version {
+                    if round.accept(*f) && v == version {
                         *delivered.entry(actor).or_default() += rows;
                     }
                     if round.is_complete() {
@@ -470,19 +482,21 @@ impl Learner<'_> {
                         return Ok(Ok((round, first..=self.counters.version, gather_s)));
                     }
                 }
-                Some(Event::Membership { event, .. }) if sync => {
-                    if let MembershipEvent::Joined { actor_id, .. } = event {
-                        // A joiner gets the latest weights and their order.
-                        let e = self.envs_of(*self.members.get(&actor_id).unwrap_or(&0));
-                        expected.insert(actor_id, order as usize * e);
-                        delivered.remove(&actor_id);
-                    }
+                Some(Event::Membership {
+                    event: MembershipEvent::Joined { actor_id, .. },
+                    ..
+                }) if sync => {
+                    // A joiner gets the latest weights and their order.
+                    let e = self.envs_of(*self.members.get(&actor_id).unwrap_or(&0));
+                    expected.insert(actor_id, order as usize * e);
+                    delivered.remove(&actor_id);
                 }
                 _ => {}
             }
             if sync && !round.is_complete() && !self.members.is_empty() {
                 let all_done = self.members.keys().all(|a| {
-                    delivered.get(a).copied().unwrap_or(0) >= expected.get(a).copied().unwrap_or(usize::MAX)
+                    delivered.get(a).copied().unwrap_or(0)
+                        >= expected.get(a).copied().unwrap_or(usize::MAX)
                 });
                 if all_done {
                     self.counters.version += 1;
@@ -535,7 +549,7 @@ where
             opts.out_dir.display()
         )));
     }
-    let _ = tch::set_num_threads(cfg.run.learner_threads as i32);
+    tch::set_num_threads(cfg.run.learner_threads as i32);
     let run = RunDir::open(
         &opts.out_dir,
         &cfg.to_toml_string(),
@@ -607,8 +621,13 @@ where
         l.run.write_episodes(first_episode, row.update, eps)?;
         l.run.write_metrics(&row)?;
         let r = &outcome.rollout;
-        let non_finite = !(r.obs.iter().chain(&r.raw).chain(&r.log_probs).chain(&r.rewards))
-            .all(|x| x.is_finite())
+        let non_finite = !(r
+            .obs
+            .iter()
+            .chain(&r.raw)
+            .chain(&r.log_probs)
+            .chain(&r.rewards))
+        .all(|x| x.is_finite())
             || ![stats.pg_loss, stats.v_loss, stats.entropy, stats.approx_kl]
                 .iter()
                 .all(|x| x.is_finite());
@@ -649,7 +668,11 @@ where
             l.shut_down("training finished");
             let s = summary(&l, Exit::Finished);
             l.port.close();
-            tracing::info!(updates = s.updates, episodes = s.episodes, "training finished");
+            tracing::info!(
+                updates = s.updates,
+                episodes = s.episodes,
+                "training finished"
+            );
             Ok(s)
         }
         Some(Interrupt::Stop) => {

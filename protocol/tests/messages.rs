@@ -393,7 +393,11 @@ fn membership_tracks_joins_silence_and_rejoins() {
         })
     );
     assert_eq!(m.get(2).unwrap().process_id, 201);
-    assert_eq!(m.get(2).unwrap().num_envs, 2, "the join's shard size is kept");
+    assert_eq!(
+        m.get(2).unwrap().num_envs,
+        2,
+        "the join's shard size is kept"
+    );
     // An actor restarted before it was declared lost (new pid) also counts as a rejoin.
     assert_eq!(
         m.on_control(&join(1, 101), t1),

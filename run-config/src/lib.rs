@@ -179,7 +179,10 @@ impl RunConfig {
             return Err(run(
                 "fragment_steps",
                 "makes fragments larger than the transport's 1 MiB buffer",
-                format!("{} ({bytes} bytes with {} envs)", r.fragment_steps, r.envs_per_actor),
+                format!(
+                    "{} ({bytes} bytes with {} envs)",
+                    r.fragment_steps, r.envs_per_actor
+                ),
             ));
         }
         Ok(())

@@ -499,7 +499,10 @@ fn reseed_restarts_fresh_episodes_and_lets_running_ones_finish() {
     // Both envs at slot 0: reseeding resets them with the new stream's first seeds.
     vec_env.reseed(500);
     let mut fresh = SwarmEnv::new(config.clone()).unwrap();
-    assert_eq!(&vec_env.observations()[d..], fresh.reset(episode_seed(500, 1, 0)));
+    assert_eq!(
+        &vec_env.observations()[d..],
+        fresh.reset(episode_seed(500, 1, 0))
+    );
     // Mid-episode: the running episodes finish, then the new stream continues at its start.
     vec_env.step(&idle).unwrap();
     vec_env.reseed(900);
@@ -510,7 +513,10 @@ fn reseed_restarts_fresh_episodes_and_lets_running_ones_finish() {
     assert_eq!(finished.len(), 2);
     assert_eq!(finished[0].seed, episode_seed(500, 0, 0));
     assert_eq!(finished[0].episode, 0);
-    assert_eq!(&vec_env.observations()[..d], fresh.reset(episode_seed(900, 0, 0)));
+    assert_eq!(
+        &vec_env.observations()[..d],
+        fresh.reset(episode_seed(900, 0, 0))
+    );
     assert_eq!(vec_env.episodes(), &[1, 1]);
     // A restarted shard reseeded at an episode boundary replays the same episode.
     let mut restarted = VecEnv::new(&config, 2, 12345).unwrap();

@@ -118,9 +118,16 @@ fn two_actors_and_a_learner_run_three_on_policy_updates() {
             i + 1
         );
         assert_eq!(r.episodes.len(), 8);
-        assert!(r.episodes.iter().all(|e| e.policy_version == v && e.record.metrics.slots == 32));
+        assert!(r
+            .episodes
+            .iter()
+            .all(|e| e.policy_version == v && e.record.metrics.slots == 32));
         assert!(!r.non_finite, "NaN in update {}", i + 1);
-        assert!(r.row.stats.steps == 16 && r.row.stats.v_loss > 0.0, "{:?}", r.row.stats);
+        assert!(
+            r.row.stats.steps == 16 && r.row.stats.v_loss > 0.0,
+            "{:?}",
+            r.row.stats
+        );
     }
     // The files add up: 3 metric rows, 24 episode rows whose returns average to the rows'.
     let metrics = csv_rows(&out.join("metrics.csv"));
@@ -138,12 +145,17 @@ fn two_actors_and_a_learner_run_three_on_policy_updates() {
         assert_eq!(returns.len(), 8);
         let mean = returns.iter().sum::<f64>() / 8.0;
         let logged: f64 = row[4].parse().unwrap();
-        assert!((mean - logged).abs() < 1e-9 * mean.abs().max(1.0), "{mean} vs {logged}");
+        assert!(
+            (mean - logged).abs() < 1e-9 * mean.abs().max(1.0),
+            "{mean} vs {logged}"
+        );
         assert!(row.iter().all(|f| f != "NaN" && f != "inf"), "{row:?}");
     }
     let ids: Vec<u64> = episodes.iter().map(|e| e[0].parse().unwrap()).collect();
     assert_eq!(ids, (0..24).collect::<Vec<_>>());
-    assert!(out.join("checkpoints/update-000003/checkpoint.json").is_file());
+    assert!(out
+        .join("checkpoints/update-000003/checkpoint.json")
+        .is_file());
     assert_eq!(summary.checkpoint, out.join("checkpoints/update-000003"));
     assert_eq!(
         RunConfig::from_file(&out.join("config.toml")).unwrap(),
@@ -186,8 +198,17 @@ fn three_updates_then_resume_then_three_more_equals_six_uninterrupted() {
     let a = final_weights(&small_config(48), &straight.checkpoint);
     let b = final_weights(&small_config(48), &second.checkpoint);
     assert_eq!(a.len(), b.len());
-    let differing = a.iter().zip(&b).filter(|(x, y)| x.to_bits() != y.to_bits()).count();
-    assert_eq!(differing, 0, "weights after 6 updates differ in {differing} of {}", a.len());
+    let differing = a
+        .iter()
+        .zip(&b)
+        .filter(|(x, y)| x.to_bits() != y.to_bits())
+        .count();
+    assert_eq!(
+        differing,
+        0,
+        "weights after 6 updates differ in {differing} of {}",
+        a.len()
+    );
     let after_three = final_weights(&small_config(48), &first.checkpoint);
     assert_ne!(after_three, b, "updates 4–6 changed the weights");
     // The same updates happened: versions, returns and losses of updates 4–6 agree.

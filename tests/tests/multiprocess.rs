@@ -1,0 +1,224 @@
+//! The real thing over iceoryx2: a learner process and two actor processes (debug builds of
+//! the `learner` and `actor` binaries), with the faults the system must survive: an actor
+//! SIGKILLed and restarted, the learner SIGKILLed and resumed from its checkpoint, and a
+//! final SIGINT that must checkpoint and stop everything cleanly.
+
+use std::fs;
+use std::path::PathBuf;
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+fn bin(name: &str) -> PathBuf {
+    // target/<profile>/deps/multiprocess-… → target/<profile>/<name>
+    let exe = std::env::current_exe().unwrap();
+    let path = exe.parent().unwrap().parent().unwrap().join(name);
+    assert!(
+        path.is_file(),
+        "{} not built; run the tests with `cargo test --workspace` (it builds every binary)",
+        path.display()
+    );
+    path
+}
+
+const CONFIG: &str = r#"
+[env]
+slots_per_episode = 32
+[mahppo]
+buffer_size = 256
+minibatch_size = 64
+reuse = 2
+episodes = 100000
+[run]
+envs_per_actor = 2
+fragment_steps = 16
+checkpoint_every = 1
+heartbeat_ms = 100
+actor_timeout_s = 1.5
+stall_timeout_s = 3.0
+no_actor_timeout_s = 60.0
+learner_threads = 1
+"#;
+
+struct Run {
+    dir: PathBuf,
+    service: String,
+}
+
+impl Run {
+    fn learner(&self, extra: &[&str]) -> Child {
+        Command::new(bin("learner"))
+            .args([
+                "--spawn-actors",
+                "0",
+                "--min-actors",
+                "2",
+                "--service",
+                &self.service,
+            ])
+            .arg("--out")
+            .arg(&self.dir)
+            .args(extra)
+            .env("RUST_LOG", "info")
+            .stdin(Stdio::null())
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .unwrap()
+    }
+
+    fn actor(&self, id: u32) -> Child {
+        let log = fs::File::options()
+            .create(true)
+            .append(true)
+            .open(self.dir.join(format!("actor-{id}.log")))
+            .unwrap();
+        Command::new(bin("actor"))
+            .args(["--id", &id.to_string(), "--service", &self.service])
+            .arg("--config")
+            .arg(self.dir.join("config.toml"))
+            .env("RUST_LOG", "info")
+            .stdin(Stdio::null())
+            .stdout(Stdio::null())
+            .stderr(log)
+            .spawn()
+            .unwrap()
+    }
+
+    /// Update numbers in metrics.csv.
+    fn updates(&self) -> Vec<u64> {
+        fs::read_to_string(self.dir.join("metrics.csv"))
+            .unwrap_or_default()
+            .lines()
+            .skip(1)
+            .filter_map(|l| l.split(',').next()?.parse().ok())
+            .collect()
+    }
+
+    /// The `actors` column of the last metrics row.
+    fn last_actors(&self) -> Option<usize> {
+        let text = fs::read_to_string(self.dir.join("metrics.csv")).ok()?;
+        text.lines().last()?.rsplit(',').next()?.parse().ok()
+    }
+
+    fn log(&self) -> String {
+        fs::read_to_string(self.dir.join("learner.log")).unwrap_or_default()
+    }
+}
+
+fn wait_for(what: &str, timeout: Duration, mut ok: impl FnMut() -> bool) {
+    let start = Instant::now();
+    while !ok() {
+        assert!(
+            start.elapsed() < timeout,
+            "timed out after {timeout:?} waiting for {what}"
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    }
+}
+
+fn signal(child: &Child, sig: &str) {
+    let status = Command::new("kill")
+        .args([sig, &child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(status.success());
+}
+
+fn wait_exit(child: &mut Child, timeout: Duration) -> std::process::ExitStatus {
+    let start = Instant::now();
+    loop {
+        if let Some(s) = child.try_wait().unwrap() {
+            return s;
+        }
+        if start.elapsed() > timeout {
+            let _ = child.kill();
+            panic!("process {} did not exit within {timeout:?}", child.id());
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+}
+
+#[test]
+fn actors_and_the_learner_survive_sigkill_and_the_run_resumes() {
+    let dir = std::env::temp_dir().join(format!("swarmrl-mp-{}", std::process::id()));
+    let _ = fs::remove_dir_all(&dir);
+    fs::create_dir_all(&dir).unwrap();
+    let config = dir.join("input.toml");
+    fs::write(&config, CONFIG).unwrap();
+    let run = Run {
+        dir: dir.join("run"),
+        service: format!("swarmrl-test-mp-{}", std::process::id()),
+    };
+    let long = Duration::from_secs(60);
+
+    let mut learner = run.learner(&["--config", config.to_str().unwrap()]);
+    wait_for("config.toml", long, || {
+        run.dir.join("config.toml").is_file()
+    });
+    let mut actors = [run.actor(0), run.actor(1)];
+    wait_for("2 updates", long, || run.updates().len() >= 2);
+    assert_eq!(run.last_actors(), Some(2));
+
+    // SIGKILL actor 1: it is declared lost and the run goes on with actor 0.
+    signal(&actors[1], "-KILL");
+    let _ = actors[1].wait();
+    wait_for("actor 1 lost", long, || {
+        run.log()
+            .lines()
+            .any(|l| l.contains("actor lost") && l.contains("actor=1"))
+    });
+    let before = run.updates().len();
+    wait_for("updates with one actor", long, || {
+        run.updates().len() >= before + 2 && run.last_actors() == Some(1)
+    });
+    // Restarted with the same id, it rejoins and the rounds use both again.
+    actors[1] = run.actor(1);
+    wait_for("actor 1 rejoined", long, || {
+        run.log().lines().any(|l| {
+            l.contains("actor joined") && l.contains("actor=1") && l.contains("rejoined=true")
+        })
+    });
+    wait_for("updates with two actors again", long, || {
+        run.last_actors() == Some(2)
+    });
+
+    // SIGKILL the learner; resume it from its newest checkpoint. The actors keep waiting and
+    // join the new learner epoch.
+    signal(&learner, "-KILL");
+    let _ = learner.wait();
+    let checkpoints: Vec<u64> = fs::read_dir(run.dir.join("checkpoints"))
+        .unwrap()
+        .filter_map(|e| {
+            let name = e.ok()?.file_name().into_string().ok()?;
+            name.strip_prefix("update-")?.parse().ok()
+        })
+        .collect();
+    let resumed_from = *checkpoints.iter().max().expect("a checkpoint was written");
+    assert!(resumed_from >= 4, "{checkpoints:?}");
+    learner = run.learner(&["--resume", run.dir.to_str().unwrap()]);
+    wait_for("updates after the resume", long, || {
+        run.updates().last().is_some_and(|&u| u >= resumed_from + 2)
+    });
+    assert!(run.log().contains("resuming"));
+    // metrics.csv reads as one run: updates 1, 2, 3, ... with no gap or repeat.
+    let updates = run.updates();
+    let n = updates.len() as u64;
+    assert_eq!(updates, (1..=n).collect::<Vec<_>>());
+
+    // SIGINT: checkpoint, shut the actors down, exit 0.
+    signal(&learner, "-INT");
+    let status = wait_exit(&mut learner, long);
+    assert!(status.success(), "learner exited with {status}");
+    for (id, a) in actors.iter_mut().enumerate() {
+        let status = wait_exit(a, Duration::from_secs(20));
+        assert!(status.success(), "actor {id} exited with {status}");
+    }
+    let last = *run.updates().last().unwrap();
+    assert!(
+        run.dir
+            .join(format!("checkpoints/update-{last:06}/checkpoint.json"))
+            .is_file(),
+        "a checkpoint of the last update ({last}) on SIGINT"
+    );
+    let _ = fs::remove_dir_all(&dir);
+}
