@@ -16,6 +16,8 @@
 //! * it stops on the learner's shutdown or when `stop` is set (SIGINT/SIGTERM in the binary),
 //!   saying goodbye with a leave.
 
+pub mod cli;
+
 use std::collections::BTreeSet;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};

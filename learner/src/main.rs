@@ -202,9 +202,11 @@ fn learner_epoch() -> u64 {
 }
 
 /// Starts actor `id` as a child process and restarts it if it dies before the run ends.
+#[allow(clippy::too_many_arguments)]
 async fn supervise_actor(
     id: u32,
     bin: PathBuf,
+    prefix: Option<&'static str>,
     service: String,
     config: PathBuf,
     log: PathBuf,
@@ -221,6 +223,7 @@ async fn supervise_actor(
             }
         };
         let spawned = tokio::process::Command::new(&bin)
+            .args(prefix)
             .args(["--id", &id.to_string(), "--service", &service])
             .arg("--config")
             .arg(&config)
@@ -305,19 +308,30 @@ async fn run(args: Args) -> Result<ExitCode> {
     let result = match args.transport {
         Transport::Iceoryx2 => {
             if args.spawn_actors > 0 {
-                let bin = match &args.actor_bin {
-                    Some(b) => b.clone(),
-                    None => std::env::current_exe()?
-                        .parent()
-                        .context("the learner's executable has no directory")?
-                        .join("actor"),
+                let own = std::env::current_exe()?;
+                let (bin, prefix) = match &args.actor_bin {
+                    Some(b) if b.is_file() => (b.clone(), None),
+                    Some(b) => bail!(
+                        "--actor-bin {}: no such file; build it with cargo build --release -p actor",
+                        b.display()
+                    ),
+                    None => {
+                        let next_to = own
+                            .parent()
+                            .context("the learner's executable has no directory")?
+                            .join("actor");
+                        if next_to.is_file() {
+                            (next_to, None)
+                        } else {
+                            // `cargo run -p learner` builds no actor binary: run this
+                            // executable in its actor mode instead.
+                            tracing::info!(
+                                "no actor binary next to the learner; starting actors as `learner actor ...`"
+                            );
+                            (own.clone(), Some("actor"))
+                        }
+                    }
                 };
-                if !bin.is_file() {
-                    bail!(
-                        "cannot find the actor binary at {}; build it (cargo build --release -p actor), pass --actor-bin, or use --spawn-actors 0 and start actors yourself",
-                        bin.display()
-                    );
-                }
                 // The learner writes the resolved config before it opens the transport, so
                 // the actors, which read it, are started once it exists.
                 let config_path = out.join("config.toml");
@@ -327,6 +341,7 @@ async fn run(args: Args) -> Result<ExitCode> {
                     supervisors.push(tokio::spawn(supervise_actor(
                         id,
                         bin.clone(),
+                        prefix,
                         args.service.clone(),
                         config_path.clone(),
                         out.join(format!("actor-{id}.log")),
@@ -397,6 +412,10 @@ async fn run(args: Args) -> Result<ExitCode> {
 }
 
 fn main() -> ExitCode {
+    // `learner actor ...` is an actor process (see `supervise_actor`).
+    if std::env::args_os().nth(1).is_some_and(|a| a == "actor") {
+        return actor::cli::main(std::env::args_os().skip(1));
+    }
     let args = Args::parse();
     let runtime = match tokio::runtime::Builder::new_current_thread()
         .enable_all()

@@ -244,3 +244,61 @@ fn three_updates_then_resume_then_three_more_equals_six_uninterrupted() {
     let _ = std::fs::remove_dir_all(&straight_out);
     let _ = std::fs::remove_dir_all(&split_out);
 }
+
+#[test]
+fn asynchronous_rounds_use_only_fragments_within_the_policy_lag() {
+    let mut config = small_config(40);
+    config.run.max_policy_lag = 2;
+    let out = scratch("async");
+    let (summary, records) = run(&config, &out, None);
+    assert_eq!(summary.exit, Exit::Finished);
+    assert!(summary.updates >= 3, "{}", summary.updates);
+    for (i, r) in records.iter().enumerate() {
+        let v = i as u64; // the version current while update i + 1's buffer was gathered
+        assert_eq!(r.rows, 256);
+        assert_eq!(r.used_by_version.values().sum::<usize>(), 256);
+        for &used in r.used_by_version.keys() {
+            assert!(
+                used <= v && used + 2 >= v,
+                "update {} used version {used}, more than 2 behind {v}",
+                i + 1
+            );
+        }
+        assert!(!r.non_finite);
+    }
+    let _ = std::fs::remove_dir_all(&out);
+}
+
+#[test]
+fn with_no_actor_the_learner_checkpoints_and_fails_with_instructions() {
+    let mut config = small_config(24);
+    config.run.no_actor_timeout_s = 0.5;
+    let out = scratch("alone");
+    let err = learner::train(
+        TrainOptions {
+            config,
+            out_dir: out.clone(),
+            resume: None,
+            learner_epoch: 3,
+            service: "svc-alone".into(),
+            stop: Arc::new(AtomicBool::new(false)),
+            progress: Progress::Log,
+        },
+        || Ok(InProcessHub::new().learner()),
+        &mut |_| {},
+    )
+    .unwrap_err();
+    let text = err.to_string();
+    assert!(
+        matches!(err, learner::LearnerError::NoActors { .. }),
+        "{text}"
+    );
+    assert!(
+        text.contains("no actor alive") && text.contains("actor --id 0 --service svc-alone"),
+        "{text}"
+    );
+    assert!(out
+        .join("checkpoints/update-000000/checkpoint.json")
+        .is_file());
+    let _ = std::fs::remove_dir_all(&out);
+}
