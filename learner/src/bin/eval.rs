@@ -1,0 +1,90 @@
+//! `eval --policy CKPT|exploration|random|heuristic --episodes 100 --seed 0 --out DIR
+//! [--config FILE] [--slots T] [--stochastic]`: evaluates a policy on episodes no training
+//! run uses and writes DIR/summary.json, DIR/episodes.csv and DIR/trajectories.csv.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use anyhow::Result;
+use clap::Parser;
+use learner::eval::{self, EvalOptions, PolicyChoice};
+use run_config::RunConfig;
+
+/// Evaluates a trained checkpoint or a reference policy.
+#[derive(Debug, Parser)]
+#[command(version, about)]
+struct Args {
+    /// A checkpoint (or run directory: its newest checkpoint), or `exploration`, `random`,
+    /// `heuristic`.
+    #[arg(long)]
+    policy: String,
+    /// Episodes.
+    #[arg(long, default_value_t = 100)]
+    episodes: usize,
+    /// Seed of the evaluation episodes (and of the exploration networks).
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Output directory.
+    #[arg(long)]
+    out: PathBuf,
+    /// A run configuration whose [env] is the scenario [default: the checkpoint's, or Table 1].
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// T, slots per episode (overrides the scenario's).
+    #[arg(long)]
+    slots: Option<usize>,
+    /// Sample actions instead of taking each distribution's mode.
+    #[arg(long)]
+    stochastic: bool,
+}
+
+fn run(args: Args) -> Result<()> {
+    let env = args
+        .config
+        .as_deref()
+        .map(RunConfig::from_file)
+        .transpose()?
+        .map(|c| c.env);
+    tch::set_num_threads(1);
+    let opts = EvalOptions {
+        policy: PolicyChoice::parse(&args.policy),
+        episodes: args.episodes,
+        seed: args.seed,
+        env,
+        slots: args.slots,
+        stochastic: args.stochastic,
+    };
+    let evaluation = eval::evaluate(&opts)?;
+    eval::write(&evaluation, &args.out)?;
+    let m = &evaluation.summary.metrics;
+    eprintln!(
+        "eval: {} over {} episodes (T = {}): return {:.3} ± {:.3}, final fairness {:.4}, energy {:.2} kJ, energy efficiency {:.4}; wrote {}",
+        evaluation.summary.method,
+        args.episodes,
+        evaluation.summary.slots_per_episode,
+        m["return"].mean,
+        m["return"].ci95,
+        m["final_fairness"].mean,
+        m["energy_kj"].mean,
+        m["energy_efficiency"].mean,
+        args.out.display()
+    );
+    Ok(())
+}
+
+fn main() -> ExitCode {
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env()
+                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("warn")),
+        )
+        .with_writer(std::io::stderr)
+        .init();
+    match run(Args::parse()) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("eval: error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}

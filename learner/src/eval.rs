@@ -1,0 +1,350 @@
+//! Evaluation of a policy over many episodes: a trained checkpoint (MAHPPO-AM or HPPO),
+//! freshly initialised networks (Exploration), or swarm-env's random and heuristic policies.
+//!
+//! Episode i uses the environment seed `episode_seed(seed, EVALUATION_STREAM, i)` — the
+//! stream no training shard uses — so every policy meets the same episodes (a paired
+//! comparison) and none of them was seen in training. Learned policies act with the mode of
+//! each distribution unless asked to sample.
+
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+use mahppo::ppo::Agent;
+use rand::SeedableRng;
+use rand_xoshiro::Xoshiro256PlusPlus;
+use serde::Serialize;
+use swarm_env::evaluate::EVALUATION_STREAM;
+use swarm_env::policy::{HeuristicPolicy, Policy, RandomPolicy};
+use swarm_env::vec_env::episode_seed;
+use swarm_env::{EpisodeMetrics, JointAction, SwarmEnv};
+
+use crate::LearnerError;
+
+/// Which policy to evaluate.
+#[derive(Debug, Clone, PartialEq)]
+pub enum PolicyChoice {
+    /// A checkpoint directory, or a run directory (its newest checkpoint).
+    Checkpoint(PathBuf),
+    /// MAHPPO-AM networks initialised with the seed, never trained.
+    Exploration,
+    /// Uniformly random actions.
+    Random,
+    /// Greedy best-SINR assignment, equal power, hovering (swarm-env's reference).
+    Heuristic,
+}
+
+impl PolicyChoice {
+    /// `exploration`, `random`, `heuristic`, or a path.
+    pub fn parse(text: &str) -> Self {
+        match text {
+            "exploration" => Self::Exploration,
+            "random" => Self::Random,
+            "heuristic" => Self::Heuristic,
+            path => Self::Checkpoint(PathBuf::from(path)),
+        }
+    }
+}
+
+/// What to evaluate, and how.
+#[derive(Debug, Clone)]
+pub struct EvalOptions {
+    /// The policy.
+    pub policy: PolicyChoice,
+    /// Episodes.
+    pub episodes: usize,
+    /// Seed of the evaluation episodes (and of Exploration's networks).
+    pub seed: u64,
+    /// The scenario [default: the checkpoint's, or Table 1].
+    pub env: Option<swarm_env::Config>,
+    /// Override T, slots per episode.
+    pub slots: Option<usize>,
+    /// Sample actions instead of taking each distribution's mode.
+    pub stochastic: bool,
+}
+
+/// Mean, standard deviation, 95% confidence interval of the mean, minimum and maximum.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Stat {
+    /// Mean.
+    pub mean: f64,
+    /// Sample standard deviation (n − 1).
+    pub std: f64,
+    /// Half-width of the 95% confidence interval of the mean, 1.96 · std / √n (normal
+    /// approximation; n = 100 in the paper's experiments).
+    pub ci95: f64,
+    /// Smallest value.
+    pub min: f64,
+    /// Largest value.
+    pub max: f64,
+}
+
+impl Stat {
+    /// Of `values` (at least one).
+    pub fn of(values: &[f64]) -> Self {
+        let n = values.len() as f64;
+        let mean = values.iter().sum::<f64>() / n;
+        let std = if values.len() > 1 {
+            (values.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (n - 1.0)).sqrt()
+        } else {
+            0.0
+        };
+        Self {
+            mean,
+            std,
+            ci95: 1.96 * std / n.sqrt(),
+            min: values.iter().copied().fold(f64::INFINITY, f64::min),
+            max: values.iter().copied().fold(f64::NEG_INFINITY, f64::max),
+        }
+    }
+}
+
+/// `summary.json`.
+#[derive(Debug, Clone, Serialize)]
+pub struct Summary {
+    /// `mahppo`, `hppo` (checkpoints), `exploration`, `random` or `heuristic`.
+    pub method: String,
+    /// What was evaluated (the checkpoint's path, or the method).
+    pub policy: String,
+    /// Episodes.
+    pub episodes: usize,
+    /// Seed.
+    pub seed: u64,
+    /// T.
+    pub slots_per_episode: usize,
+    /// Whether actions were sampled.
+    pub stochastic: bool,
+    /// Per metric (see `EpisodeMetrics::named_values`).
+    pub metrics: std::collections::BTreeMap<String, Stat>,
+}
+
+/// An evaluation's results.
+#[derive(Debug, Clone)]
+pub struct Evaluation {
+    /// The summary.
+    pub summary: Summary,
+    /// Every episode's metrics, in order.
+    pub episodes: Vec<EpisodeMetrics>,
+    /// `trajectories.csv` text.
+    pub trajectories: String,
+}
+
+/// A learned policy acting through `swarm_env::Policy`.
+struct AgentPolicy {
+    agent: Agent,
+    name: String,
+    deterministic: bool,
+    rng: Xoshiro256PlusPlus,
+}
+
+impl Policy for AgentPolicy {
+    fn name(&self) -> &str {
+        &self.name
+    }
+
+    fn reset(&mut self, seed: u64) {
+        self.rng = Xoshiro256PlusPlus::seed_from_u64(seed);
+    }
+
+    fn act(&mut self, observation: &[f64], action: &mut JointAction) {
+        let sampled = self
+            .agent
+            .act(observation, self.deterministic, &mut self.rng);
+        action.clone_from(&sampled.actions[0]);
+    }
+}
+
+/// Header of `trajectories.csv`: one row per (episode, slot, object). `kind` is `uav` (with
+/// velocity and the slot's propulsion energy), `gu` (with `obstructed` = 1 inside an
+/// obstructed area) or `area` (an obstructed square: x, y = its lower corner, `side_m`).
+pub const TRAJECTORIES_HEADER: &str =
+    "episode,slot,kind,index,x_m,y_m,h_m,vx_mps,vy_mps,vz_mps,energy_j,obstructed,side_m";
+
+fn record_slot(out: &mut String, episode: usize, env: &SwarmEnv) {
+    let slot = env.slot();
+    let info = env.info();
+    for (m, (q, v)) in env
+        .uav_positions_m()
+        .iter()
+        .zip(env.uav_velocities_mps())
+        .enumerate()
+    {
+        let e = if slot == 0 { 0.0 } else { info.uav_energy_j[m] };
+        let _ = writeln!(
+            out,
+            "{episode},{slot},uav,{m},{:.3},{:.3},{:.3},{:.4},{:.4},{:.4},{e:.3},,",
+            q.x, q.y, q.z, v.x, v.y, v.z
+        );
+    }
+    for (k, p) in env.user_positions_m().iter().enumerate() {
+        let obstructed = env
+            .obstructed_areas()
+            .iter()
+            .any(|a| a.contains(p[0], p[1]));
+        let _ = writeln!(
+            out,
+            "{episode},{slot},gu,{k},{:.3},{:.3},,,,,,{},",
+            p[0],
+            p[1],
+            u8::from(obstructed)
+        );
+    }
+    if slot == 0 {
+        for (i, a) in env.obstructed_areas().iter().enumerate() {
+            let _ = writeln!(
+                out,
+                "{episode},0,area,{i},{:.3},{:.3},,,,,,,{:.3}",
+                a.x_min_m, a.y_min_m, a.side_m
+            );
+        }
+    }
+}
+
+/// Builds the policy and its scenario.
+fn policy_of(
+    opts: &EvalOptions,
+) -> Result<(Box<dyn Policy>, swarm_env::Config, String, String), LearnerError> {
+    let bad = |e: String| LearnerError::Config(e);
+    let deterministic = !opts.stochastic;
+    match &opts.policy {
+        PolicyChoice::Checkpoint(path) => {
+            let dir = crate::output::resolve_checkpoint(path)?;
+            let manifest = mahppo::checkpoint::read_manifest(&dir)?;
+            let env = opts.env.clone().unwrap_or_else(|| manifest.env.clone());
+            let mut agent =
+                Agent::new(&env, manifest.mahppo.clone()).map_err(|e| bad(e.to_string()))?;
+            mahppo::checkpoint::load(&mut agent, &dir)?;
+            let method = serde_json::to_value(manifest.mahppo.algo)
+                .ok()
+                .and_then(|v| v.as_str().map(str::to_string))
+                .unwrap_or_else(|| "checkpoint".into());
+            let policy = AgentPolicy {
+                agent,
+                name: method.clone(),
+                deterministic,
+                rng: Xoshiro256PlusPlus::seed_from_u64(0),
+            };
+            Ok((Box::new(policy), env, method, dir.display().to_string()))
+        }
+        PolicyChoice::Exploration => {
+            let env = opts.env.clone().unwrap_or_default();
+            let config = mahppo::MahppoConfig {
+                seed: opts.seed,
+                ..mahppo::MahppoConfig::default()
+            };
+            let agent = Agent::new(&env, config).map_err(|e| bad(e.to_string()))?;
+            let policy = AgentPolicy {
+                agent,
+                name: "exploration".into(),
+                deterministic,
+                rng: Xoshiro256PlusPlus::seed_from_u64(0),
+            };
+            Ok((
+                Box::new(policy),
+                env,
+                "exploration".into(),
+                "exploration".into(),
+            ))
+        }
+        PolicyChoice::Random => {
+            let env = opts.env.clone().unwrap_or_default();
+            let p = RandomPolicy::new(&env, opts.seed);
+            Ok((Box::new(p), env, "random".into(), "random".into()))
+        }
+        PolicyChoice::Heuristic => {
+            let env = opts.env.clone().unwrap_or_default();
+            let p = HeuristicPolicy::new(&env);
+            Ok((Box::new(p), env, "heuristic".into(), "heuristic".into()))
+        }
+    }
+}
+
+/// Runs the evaluation.
+pub fn evaluate(opts: &EvalOptions) -> Result<Evaluation, LearnerError> {
+    if opts.episodes == 0 {
+        return Err(LearnerError::Config("--episodes must be ≥ 1, got 0".into()));
+    }
+    let (mut policy, mut env_config, method, label) = policy_of(opts)?;
+    if let Some(t) = opts.slots {
+        env_config.slots_per_episode = t;
+    }
+    env_config
+        .validate()
+        .map_err(|e| LearnerError::Config(e.to_string()))?;
+    let mut env =
+        SwarmEnv::new(env_config.clone()).map_err(|e| LearnerError::Config(e.to_string()))?;
+    let mut action = JointAction::idle(&env_config);
+    let mut episodes = Vec::with_capacity(opts.episodes);
+    let mut trajectories = format!("{TRAJECTORIES_HEADER}\n");
+    for episode in 0..opts.episodes {
+        let env_seed = episode_seed(opts.seed, EVALUATION_STREAM, episode as u64);
+        let mut observation = env.reset(env_seed).to_vec();
+        // The same policy seeding as swarm_env::evaluate, so its figures match.
+        policy.reset(env_seed.rotate_left(17) ^ 0x5eed);
+        record_slot(&mut trajectories, episode, &env);
+        loop {
+            policy.act(&observation, &mut action);
+            let done = {
+                let t = env.step(&action).map_err(|e| {
+                    LearnerError::Config(format!(
+                        "policy {label} produced an invalid action in episode {episode}: {e}"
+                    ))
+                })?;
+                observation.copy_from_slice(t.observation);
+                t.done
+            };
+            record_slot(&mut trajectories, episode, &env);
+            if done {
+                break;
+            }
+        }
+        episodes.push(env.episode_metrics());
+        if (episode + 1) % 25 == 0 {
+            tracing::info!(episode = episode + 1, of = opts.episodes, "evaluating");
+        }
+    }
+    let names = EpisodeMetrics::default().named_values().map(|(n, _)| n);
+    let metrics = names
+        .iter()
+        .enumerate()
+        .map(|(i, name)| {
+            let values: Vec<f64> = episodes.iter().map(|e| e.named_values()[i].1).collect();
+            (name.to_string(), Stat::of(&values))
+        })
+        .collect();
+    Ok(Evaluation {
+        summary: Summary {
+            method,
+            policy: label,
+            episodes: opts.episodes,
+            seed: opts.seed,
+            slots_per_episode: env_config.slots_per_episode,
+            stochastic: opts.stochastic,
+            metrics,
+        },
+        episodes,
+        trajectories,
+    })
+}
+
+/// Writes `summary.json`, `episodes.csv` and `trajectories.csv` into `dir`.
+pub fn write(evaluation: &Evaluation, dir: &Path) -> Result<(), LearnerError> {
+    let io = |path: PathBuf| move |source| LearnerError::Io { path, source };
+    std::fs::create_dir_all(dir).map_err(io(dir.to_path_buf()))?;
+    let summary = serde_json::to_string_pretty(&evaluation.summary).expect("serialises");
+    let p = dir.join("summary.json");
+    std::fs::write(&p, summary + "\n").map_err(io(p.clone()))?;
+    let names = EpisodeMetrics::default().named_values().map(|(n, _)| n);
+    let mut csv = format!("episode,{}\n", names.join(","));
+    for (i, e) in evaluation.episodes.iter().enumerate() {
+        let values: Vec<String> = e
+            .named_values()
+            .iter()
+            .map(|(_, v)| v.to_string())
+            .collect();
+        let _ = writeln!(csv, "{i},{}", values.join(","));
+    }
+    let p = dir.join("episodes.csv");
+    std::fs::write(&p, csv).map_err(io(p.clone()))?;
+    let p = dir.join("trajectories.csv");
+    std::fs::write(&p, &evaluation.trajectories).map_err(io(p.clone()))
+}

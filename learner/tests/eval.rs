@@ -1,0 +1,118 @@
+//! Evaluation: agrees with swarm-env's own evaluator, is reproducible, writes complete files.
+
+use learner::eval::{self, EvalOptions, PolicyChoice};
+
+fn opts(policy: PolicyChoice) -> EvalOptions {
+    EvalOptions {
+        policy,
+        episodes: 4,
+        seed: 3,
+        env: None,
+        slots: Some(12),
+        stochastic: false,
+    }
+}
+
+#[test]
+fn heuristic_and_random_match_swarm_env_evaluate() {
+    let mut config = swarm_env::Config::default();
+    config.slots_per_episode = 12;
+    for (choice, mut policy) in [
+        (
+            PolicyChoice::Heuristic,
+            Box::new(swarm_env::HeuristicPolicy::new(&config)) as Box<dyn swarm_env::Policy>,
+        ),
+        (
+            PolicyChoice::Random,
+            Box::new(swarm_env::RandomPolicy::new(&config, 3)),
+        ),
+    ] {
+        let ours = eval::evaluate(&opts(choice)).unwrap();
+        let theirs = swarm_env::evaluate(policy.as_mut(), &config, 4, 3).unwrap();
+        for s in &theirs.summary {
+            let o = ours.summary.metrics[s.name];
+            assert_eq!(o.mean.to_bits(), s.mean.to_bits(), "{}", s.name);
+            assert_eq!(o.max.to_bits(), s.max.to_bits(), "{}", s.name);
+        }
+    }
+}
+
+#[test]
+fn checkpoint_evaluation_is_reproducible_and_files_are_complete() {
+    tch::set_num_threads(1);
+    let dir = std::env::temp_dir().join(format!("swarmrl-eval-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let env = swarm_env::Config::default();
+    let config = mahppo::MahppoConfig {
+        algo: mahppo::Algo::Hppo,
+        seed: 5,
+        ..Default::default()
+    };
+    let agent = mahppo::ppo::Agent::new(&env, config).unwrap();
+    let ckpt = dir.join("run/checkpoints/update-000000");
+    mahppo::checkpoint::save(&agent, &ckpt, &env, Default::default()).unwrap();
+
+    // The run directory resolves to its newest checkpoint.
+    let a = eval::evaluate(&opts(PolicyChoice::Checkpoint(dir.join("run")))).unwrap();
+    let b = eval::evaluate(&opts(PolicyChoice::Checkpoint(ckpt.clone()))).unwrap();
+    assert_eq!(a.summary.method, "hppo");
+    assert_eq!(
+        a.episodes, b.episodes,
+        "deterministic evaluation repeats exactly"
+    );
+    assert_eq!(a.summary.slots_per_episode, 12);
+    let stochastic = eval::evaluate(&EvalOptions {
+        stochastic: true,
+        ..opts(PolicyChoice::Checkpoint(ckpt))
+    })
+    .unwrap();
+    assert_ne!(
+        stochastic.episodes, a.episodes,
+        "sampling differs from the mode"
+    );
+
+    let out = dir.join("eval");
+    eval::write(&a, &out).unwrap();
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    for key in [
+        "return",
+        "final_fairness",
+        "mean_fairness",
+        "energy_kj",
+        "energy_efficiency",
+        "sum_rate",
+        "speed_clipped",
+        "separation_stopped",
+    ] {
+        let m = &summary["metrics"][key];
+        for field in ["mean", "std", "ci95", "min", "max"] {
+            assert!(m[field].is_number(), "{key}.{field}: {m}");
+        }
+    }
+    assert_eq!(
+        std::fs::read_to_string(out.join("episodes.csv"))
+            .unwrap()
+            .lines()
+            .count(),
+        1 + 4
+    );
+    // Per episode: 13 states (reset + 12 slots) × (3 UAVs + 9 GUs) + 2 obstructed areas.
+    let traj = std::fs::read_to_string(out.join("trajectories.csv")).unwrap();
+    assert_eq!(traj.lines().count(), 1 + 4 * (13 * 12 + 2));
+    let uav_rows = traj.lines().filter(|l| l.contains(",uav,")).count();
+    assert_eq!(uav_rows, 4 * 13 * 3);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn zero_episodes_and_a_missing_checkpoint_are_clear_errors() {
+    let e = eval::evaluate(&EvalOptions {
+        episodes: 0,
+        ..opts(PolicyChoice::Random)
+    })
+    .unwrap_err();
+    assert!(e.to_string().contains("--episodes"), "{e}");
+    let e = eval::evaluate(&opts(PolicyChoice::parse("/nonexistent/ckpt"))).unwrap_err();
+    assert!(e.to_string().contains("/nonexistent/ckpt"), "{e}");
+}
