@@ -19,6 +19,7 @@ pub mod eval;
 pub mod gather;
 pub mod output;
 pub mod port;
+pub mod report;
 pub mod train;
 
 use std::path::PathBuf;

@@ -1,0 +1,66 @@
+//! `report --runs RUN... --evals DIR... --out DIR [--notes FILE]`: figures (PNG + SVG) and
+//! `report.md` from training runs and evaluations.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use anyhow::{Context, Result};
+use clap::Parser;
+use learner::report::{write_report, EvalRun, ReportInput, TrainingRun};
+
+/// Draws the paper's Sec. IV figures and tables from training runs and evaluations.
+#[derive(Debug, Parser)]
+#[command(version, about)]
+struct Args {
+    /// Training run directories (metrics.csv, episodes.csv, config.toml).
+    #[arg(long, num_args = 0..)]
+    runs: Vec<PathBuf>,
+    /// Evaluation directories (written by `eval`).
+    #[arg(long, num_args = 0..)]
+    evals: Vec<PathBuf>,
+    /// Output directory.
+    #[arg(long)]
+    out: PathBuf,
+    /// Markdown with hand-written findings, put at the top of the report.
+    #[arg(long)]
+    notes: Option<PathBuf>,
+}
+
+fn run(args: Args) -> Result<()> {
+    anyhow::ensure!(
+        !args.runs.is_empty() || !args.evals.is_empty(),
+        "nothing to report: give --runs and/or --evals"
+    );
+    let runs = args
+        .runs
+        .iter()
+        .map(|d| TrainingRun::read(d).with_context(|| format!("training run {}", d.display())))
+        .collect::<Result<Vec<_>>>()?;
+    let evals = args
+        .evals
+        .iter()
+        .map(|d| EvalRun::read(d).with_context(|| format!("evaluation {}", d.display())))
+        .collect::<Result<Vec<_>>>()?;
+    let notes = args
+        .notes
+        .as_ref()
+        .map(|p| std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display())))
+        .transpose()?;
+    let figures = write_report(&ReportInput { runs, evals, notes }, &args.out)?;
+    eprintln!(
+        "report: {} figures and report.md in {}",
+        figures.len(),
+        args.out.display()
+    );
+    Ok(())
+}
+
+fn main() -> ExitCode {
+    match run(Args::parse()) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("report: error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}

@@ -1,0 +1,1110 @@
+//! The report of a set of training runs and evaluations: figures (PNG and SVG, with the
+//! `plotters` crate) and a markdown `report.md` with the tables, as in the paper's Sec. IV.
+//!
+//! Figures: training curves (mean episode return vs episode, each run smoothed over the five
+//! nearest values as in Fig. 3, the band spanning the seeds of a method), histograms of the
+//! evaluation return (Fig. 4) and energy (Fig. 9), CDFs of the final fairness (Fig. 8) and of
+//! the energy efficiency for several T (Fig. 7), and one evaluation episode's trajectories in
+//! 3D and from above (Fig. 5–6).
+
+use std::collections::BTreeMap;
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+use plotters::coord::Shift;
+use plotters::prelude::*;
+
+use crate::LearnerError;
+
+/// DejaVu Sans (Bitstream Vera licence, `assets/DejaVuSans-LICENSE.txt`), embedded so figures
+/// render the same on every machine, with or without system fonts.
+static FONT: &[u8] = include_bytes!("../assets/DejaVuSans.ttf");
+const FONT_NAME: &str = "sans-serif";
+
+/// A CSV file as named columns of numbers (non-numeric cells are NaN).
+#[derive(Debug, Clone, Default)]
+pub struct Table {
+    /// Column names.
+    pub names: Vec<String>,
+    /// Rows.
+    pub rows: Vec<Vec<f64>>,
+    /// Raw cells of text columns (e.g. `kind`), by column.
+    pub text: BTreeMap<String, Vec<String>>,
+}
+
+impl Table {
+    /// Reads `path`.
+    pub fn read(path: &Path) -> Result<Self, LearnerError> {
+        let text = std::fs::read_to_string(path).map_err(|source| LearnerError::Io {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        let mut lines = text.lines();
+        let names: Vec<String> = lines
+            .next()
+            .unwrap_or_default()
+            .split(',')
+            .map(str::to_string)
+            .collect();
+        let mut table = Table {
+            names,
+            ..Table::default()
+        };
+        for line in lines {
+            let cells: Vec<&str> = line.split(',').collect();
+            let mut row = Vec::with_capacity(cells.len());
+            for (i, c) in cells.iter().enumerate() {
+                match c.parse::<f64>() {
+                    Ok(v) => row.push(v),
+                    Err(_) => {
+                        row.push(f64::NAN);
+                        if !c.is_empty() {
+                            let name = table.names.get(i).cloned().unwrap_or_default();
+                            let col = table.text.entry(name).or_default();
+                            col.resize(table.rows.len(), String::new());
+                            col.push(c.to_string());
+                        }
+                    }
+                }
+            }
+            table.rows.push(row);
+        }
+        Ok(table)
+    }
+
+    /// The column `name`.
+    pub fn column(&self, name: &str) -> Option<Vec<f64>> {
+        let i = self.names.iter().position(|n| n == name)?;
+        Some(
+            self.rows
+                .iter()
+                .map(|r| r.get(i).copied().unwrap_or(f64::NAN))
+                .collect(),
+        )
+    }
+}
+
+/// A training run directory.
+#[derive(Debug, Clone)]
+pub struct TrainingRun {
+    /// Where.
+    pub dir: PathBuf,
+    /// `mahppo`, `hppo` or `exploration`.
+    pub method: String,
+    /// Its seed.
+    pub seed: u64,
+    /// Return of every training episode, in order.
+    pub returns: Vec<f64>,
+    /// Wall time of the training (s), from the last metrics row.
+    pub wall_s: f64,
+}
+
+impl TrainingRun {
+    /// Reads `dir` (config.toml, episodes.csv, metrics.csv).
+    pub fn read(dir: &Path) -> Result<Self, LearnerError> {
+        let config = run_config::RunConfig::from_file(&dir.join("config.toml"))
+            .map_err(|e| LearnerError::Config(e.to_string()))?;
+        let episodes = Table::read(&dir.join("episodes.csv"))?;
+        let metrics = Table::read(&dir.join("metrics.csv"))?;
+        Ok(Self {
+            dir: dir.to_path_buf(),
+            method: serde_json::to_value(config.mahppo.algo)
+                .ok()
+                .and_then(|v| v.as_str().map(str::to_string))
+                .unwrap_or_default(),
+            seed: config.mahppo.seed,
+            returns: episodes.column("return").unwrap_or_default(),
+            wall_s: metrics
+                .column("wall_s")
+                .and_then(|c| c.last().copied())
+                .unwrap_or(f64::NAN),
+        })
+    }
+}
+
+/// An evaluation directory (written by `eval`).
+#[derive(Debug, Clone)]
+pub struct EvalRun {
+    /// Where.
+    pub dir: PathBuf,
+    /// The method.
+    pub method: String,
+    /// T.
+    pub slots: usize,
+    /// summary.json.
+    pub summary: serde_json::Value,
+    /// episodes.csv.
+    pub episodes: Table,
+}
+
+impl EvalRun {
+    /// Reads `dir`.
+    pub fn read(dir: &Path) -> Result<Self, LearnerError> {
+        let path = dir.join("summary.json");
+        let text = std::fs::read_to_string(&path).map_err(|source| LearnerError::Io {
+            path: path.clone(),
+            source,
+        })?;
+        let summary: serde_json::Value = serde_json::from_str(&text)
+            .map_err(|e| LearnerError::Config(format!("{}: {e}", path.display())))?;
+        Ok(Self {
+            dir: dir.to_path_buf(),
+            method: summary["method"].as_str().unwrap_or("?").to_string(),
+            slots: summary["slots_per_episode"].as_u64().unwrap_or(0) as usize,
+            episodes: Table::read(&dir.join("episodes.csv"))?,
+            summary,
+        })
+    }
+
+    /// Several evaluations of one method and T (e.g. one per training seed) as one: their
+    /// episodes pooled, the statistics recomputed over all of them.
+    pub fn pool(evals: &[&EvalRun]) -> EvalRun {
+        let first = evals[0];
+        let mut episodes = first.episodes.clone();
+        for e in &evals[1..] {
+            if e.episodes.names == episodes.names {
+                episodes.rows.extend(e.episodes.rows.iter().cloned());
+            }
+        }
+        let mut summary = first.summary.clone();
+        let mut metrics = serde_json::Map::new();
+        for name in episodes.names.iter().filter(|n| *n != "episode") {
+            let values = episodes.column(name).unwrap_or_default();
+            let stat = crate::eval::Stat::of(&values);
+            metrics.insert(
+                name.clone(),
+                serde_json::to_value(stat).expect("serialises"),
+            );
+        }
+        summary["metrics"] = serde_json::Value::Object(metrics);
+        summary["episodes"] = serde_json::json!(episodes.rows.len());
+        summary["pooled_evaluations"] = serde_json::json!(evals.len());
+        EvalRun {
+            dir: first.dir.clone(),
+            method: first.method.clone(),
+            slots: first.slots,
+            summary,
+            episodes,
+        }
+    }
+
+    /// mean and 95% CI half-width of a metric.
+    pub fn stat(&self, metric: &str) -> (f64, f64) {
+        let m = &self.summary["metrics"][metric];
+        (
+            m["mean"].as_f64().unwrap_or(f64::NAN),
+            m["ci95"].as_f64().unwrap_or(f64::NAN),
+        )
+    }
+}
+
+/// The paper's name of a method.
+pub fn display_name(method: &str) -> &str {
+    match method {
+        "mahppo" => "MAHPPO-AM",
+        "hppo" => "HPPO",
+        "exploration" => "Exploration",
+        "random" => "Random",
+        "heuristic" => "Heuristic",
+        other => other,
+    }
+}
+
+fn color_of(method: &str) -> RGBColor {
+    match method {
+        "mahppo" => RGBColor(31, 119, 180),
+        "hppo" => RGBColor(255, 127, 14),
+        "exploration" => RGBColor(44, 160, 44),
+        "random" => RGBColor(127, 127, 127),
+        "heuristic" => RGBColor(214, 39, 40),
+        _ => RGBColor(148, 103, 189),
+    }
+}
+
+const T_COLORS: [RGBColor; 6] = [
+    RGBColor(68, 1, 84),
+    RGBColor(59, 82, 139),
+    RGBColor(33, 145, 140),
+    RGBColor(94, 201, 98),
+    RGBColor(200, 170, 0),
+    RGBColor(214, 39, 40),
+];
+
+/// The average of the five nearest values at each point (Fig. 3's smoothing).
+pub fn smooth5(values: &[f64]) -> Vec<f64> {
+    let n = values.len();
+    (0..n)
+        .map(|i| {
+            let lo = i.saturating_sub(2).min(n.saturating_sub(5));
+            let hi = (lo + 5).min(n);
+            values[lo..hi].iter().sum::<f64>() / (hi - lo) as f64
+        })
+        .collect()
+}
+
+type DrawResult = Result<(), String>;
+
+fn err<E: std::fmt::Display>(e: E) -> String {
+    e.to_string()
+}
+
+/// Draws with `$draw` (a closure taking `&DrawingArea`) into `$stem.png` and `$stem.svg`.
+macro_rules! render {
+    ($stem:expr, $size:expr, $draw:expr) => {
+        (|| -> Result<(), String> {
+            let png = format!("{}.png", $stem.display());
+            let svg = format!("{}.svg", $stem.display());
+            {
+                let root = BitMapBackend::new(&png, $size).into_drawing_area();
+                root.fill(&WHITE).map_err(err)?;
+                ($draw)(&root)?;
+                root.present().map_err(err)?;
+            }
+            {
+                let root = SVGBackend::new(&svg, $size).into_drawing_area();
+                root.fill(&WHITE).map_err(err)?;
+                ($draw)(&root)?;
+                root.present().map_err(err)?;
+            }
+            Ok(())
+        })()
+    };
+}
+
+fn bounds(values: impl Iterator<Item = f64>) -> (f64, f64) {
+    let (lo, hi) = values
+        .filter(|v| v.is_finite())
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| {
+            (a.min(v), b.max(v))
+        });
+    if !lo.is_finite() {
+        return (0.0, 1.0);
+    }
+    let pad = ((hi - lo) * 0.05).max(1e-9);
+    (lo - pad, hi + pad)
+}
+
+fn training_curves<DB: DrawingBackend>(
+    root: &DrawingArea<DB, Shift>,
+    runs: &[TrainingRun],
+) -> DrawResult {
+    let mut by_method: BTreeMap<&str, Vec<Vec<f64>>> = BTreeMap::new();
+    for r in runs {
+        by_method
+            .entry(r.method.as_str())
+            .or_default()
+            .push(smooth5(&r.returns));
+    }
+    let n = by_method
+        .values()
+        .flat_map(|v| v.iter().map(Vec::len))
+        .max()
+        .unwrap_or(1);
+    let (lo, hi) = bounds(by_method.values().flatten().flatten().copied());
+    let mut chart = ChartBuilder::on(root)
+        .caption(
+            "Training: episode return (thin: smoothed over 5; thick: 100-episode mean)",
+            (FONT_NAME, 24),
+        )
+        .margin(15)
+        .x_label_area_size(50)
+        .y_label_area_size(70)
+        .build_cartesian_2d(0f64..n as f64, lo..hi)
+        .map_err(err)?;
+    chart
+        .configure_mesh()
+        .x_desc("episode")
+        .y_desc("total return")
+        .label_style((FONT_NAME, 18))
+        .axis_desc_style((FONT_NAME, 20))
+        .light_line_style(BLACK.mix(0.06))
+        .draw()
+        .map_err(err)?;
+    for (method, curves) in &by_method {
+        let color = color_of(method);
+        let len = curves.iter().map(Vec::len).min().unwrap_or(0);
+        let mean: Vec<f64> = (0..len)
+            .map(|i| curves.iter().map(|c| c[i]).sum::<f64>() / curves.len() as f64)
+            .collect();
+        if curves.len() > 1 {
+            let upper = (0..len).map(|i| {
+                (
+                    i as f64,
+                    curves
+                        .iter()
+                        .map(|c| c[i])
+                        .fold(f64::NEG_INFINITY, f64::max),
+                )
+            });
+            let lower = (0..len).rev().map(|i| {
+                (
+                    i as f64,
+                    curves.iter().map(|c| c[i]).fold(f64::INFINITY, f64::min),
+                )
+            });
+            chart
+                .draw_series(std::iter::once(Polygon::new(
+                    upper.chain(lower).collect::<Vec<_>>(),
+                    color.mix(0.18).filled(),
+                )))
+                .map_err(err)?;
+        }
+        let label = if curves.len() > 1 {
+            format!(
+                "{} (mean of {} seeds, band: min–max)",
+                display_name(method),
+                curves.len()
+            )
+        } else {
+            display_name(method).to_string()
+        };
+        chart
+            .draw_series(LineSeries::new(
+                mean.iter().enumerate().map(|(i, &v)| (i as f64, v)),
+                color.mix(0.55).stroke_width(1),
+            ))
+            .map_err(err)?;
+        // A 100-episode running mean on top, so the trend reads through the noise.
+        let window = 100.min(mean.len().max(1));
+        let trend: Vec<(f64, f64)> = (window - 1..mean.len())
+            .map(|i| {
+                let s = &mean[i + 1 - window..=i];
+                (i as f64, s.iter().sum::<f64>() / window as f64)
+            })
+            .collect();
+        chart
+            .draw_series(LineSeries::new(trend, color.stroke_width(3)))
+            .map_err(err)?
+            .label(label)
+            .legend(move |(x, y)| {
+                PathElement::new(vec![(x, y), (x + 24, y)], color.stroke_width(3))
+            });
+    }
+    chart
+        .configure_series_labels()
+        .label_font((FONT_NAME, 18))
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK.mix(0.4))
+        .position(SeriesLabelPosition::LowerRight)
+        .draw()
+        .map_err(err)
+}
+
+fn histogram<DB: DrawingBackend>(
+    root: &DrawingArea<DB, Shift>,
+    evals: &[&EvalRun],
+    metric: &str,
+    title: &str,
+    x_desc: &str,
+) -> DrawResult {
+    let columns: Vec<(&str, Vec<f64>)> = evals
+        .iter()
+        .map(|e| {
+            (
+                e.method.as_str(),
+                e.episodes.column(metric).unwrap_or_default(),
+            )
+        })
+        .collect();
+    let (lo, hi) = bounds(columns.iter().flat_map(|(_, c)| c.iter().copied()));
+    let bins = 30usize;
+    let width = (hi - lo) / bins as f64;
+    let counts: Vec<Vec<usize>> = columns
+        .iter()
+        .map(|(_, c)| {
+            let mut h = vec![0; bins];
+            for &v in c.iter().filter(|v| v.is_finite()) {
+                h[(((v - lo) / width) as usize).min(bins - 1)] += 1;
+            }
+            h
+        })
+        .collect();
+    let top = counts.iter().flatten().copied().max().unwrap_or(1) as f64 * 1.1;
+    let mut chart = ChartBuilder::on(root)
+        .caption(title, (FONT_NAME, 26))
+        .margin(15)
+        .x_label_area_size(50)
+        .y_label_area_size(60)
+        .build_cartesian_2d(lo..hi, 0f64..top)
+        .map_err(err)?;
+    chart
+        .configure_mesh()
+        .x_desc(x_desc)
+        .y_desc("episodes")
+        .label_style((FONT_NAME, 18))
+        .axis_desc_style((FONT_NAME, 20))
+        .light_line_style(BLACK.mix(0.06))
+        .draw()
+        .map_err(err)?;
+    for ((method, values), h) in columns.iter().zip(&counts) {
+        let color = color_of(method);
+        chart
+            .draw_series(h.iter().enumerate().filter(|(_, &c)| c > 0).map(|(i, &c)| {
+                let x0 = lo + i as f64 * width;
+                Rectangle::new(
+                    [(x0, 0.0), (x0 + width, c as f64)],
+                    color.mix(0.45).filled(),
+                )
+            }))
+            .map_err(err)?
+            .label(format!(
+                "{} (mean {:.2})",
+                display_name(method),
+                values.iter().sum::<f64>() / values.len().max(1) as f64
+            ))
+            .legend(move |(x, y)| {
+                Rectangle::new([(x, y - 6), (x + 18, y + 6)], color.mix(0.6).filled())
+            });
+        chart
+            .draw_series(h.iter().enumerate().filter(|(_, &c)| c > 0).map(|(i, &c)| {
+                let x0 = lo + i as f64 * width;
+                Rectangle::new([(x0, 0.0), (x0 + width, c as f64)], color.stroke_width(1))
+            }))
+            .map_err(err)?;
+    }
+    chart
+        .configure_series_labels()
+        .label_font((FONT_NAME, 18))
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK.mix(0.4))
+        .position(SeriesLabelPosition::UpperRight)
+        .draw()
+        .map_err(err)
+}
+
+fn cdf<DB: DrawingBackend>(
+    root: &DrawingArea<DB, Shift>,
+    series: &[(String, RGBColor, Vec<f64>)],
+    title: &str,
+    x_desc: &str,
+) -> DrawResult {
+    let (lo, hi) = bounds(series.iter().flat_map(|(_, _, v)| v.iter().copied()));
+    let mut chart = ChartBuilder::on(root)
+        .caption(title, (FONT_NAME, 26))
+        .margin(15)
+        .x_label_area_size(50)
+        .y_label_area_size(60)
+        .build_cartesian_2d(lo..hi, 0f64..1.02)
+        .map_err(err)?;
+    chart
+        .configure_mesh()
+        .x_desc(x_desc)
+        .y_desc("CDF")
+        .label_style((FONT_NAME, 18))
+        .axis_desc_style((FONT_NAME, 20))
+        .light_line_style(BLACK.mix(0.06))
+        .draw()
+        .map_err(err)?;
+    for (label, color, values) in series {
+        let mut sorted: Vec<f64> = values.iter().copied().filter(|v| v.is_finite()).collect();
+        sorted.sort_by(f64::total_cmp);
+        let n = sorted.len().max(1) as f64;
+        let mut points = vec![(lo, 0.0)];
+        for (i, &v) in sorted.iter().enumerate() {
+            points.push((v, i as f64 / n));
+            points.push((v, (i + 1) as f64 / n));
+        }
+        points.push((hi, 1.0));
+        let color = *color;
+        chart
+            .draw_series(LineSeries::new(points, color.stroke_width(2)))
+            .map_err(err)?
+            .label(label.clone())
+            .legend(move |(x, y)| {
+                PathElement::new(vec![(x, y), (x + 24, y)], color.stroke_width(3))
+            });
+    }
+    chart
+        .configure_series_labels()
+        .label_font((FONT_NAME, 18))
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK.mix(0.4))
+        .position(SeriesLabelPosition::UpperLeft)
+        .draw()
+        .map_err(err)
+}
+
+/// One episode's tracks: UAV (x, y, h) per slot, GU (x, y) per slot, obstructed squares.
+#[derive(Debug, Clone, Default)]
+pub struct Tracks {
+    /// Per UAV.
+    pub uavs: Vec<Vec<(f64, f64, f64)>>,
+    /// Per GU.
+    pub gus: Vec<Vec<(f64, f64)>>,
+    /// (x_min, y_min, side).
+    pub areas: Vec<(f64, f64, f64)>,
+}
+
+impl Tracks {
+    /// Episode `episode` of a `trajectories.csv`.
+    pub fn read(path: &Path, episode: u64) -> Result<Self, LearnerError> {
+        let t = Table::read(path)?;
+        let col = |n: &str| t.names.iter().position(|c| c == n);
+        let (Some(ep), Some(idx), Some(x), Some(y), Some(h), Some(side)) = (
+            col("episode"),
+            col("index"),
+            col("x_m"),
+            col("y_m"),
+            col("h_m"),
+            col("side_m"),
+        ) else {
+            return Err(LearnerError::Config(format!(
+                "{}: not a trajectories.csv",
+                path.display()
+            )));
+        };
+        let kinds = t.text.get("kind").cloned().unwrap_or_default();
+        let mut tracks = Tracks::default();
+        for (row, kind) in t.rows.iter().zip(&kinds) {
+            if row[ep] as u64 != episode {
+                continue;
+            }
+            let i = row[idx] as usize;
+            match kind.as_str() {
+                "uav" => {
+                    tracks.uavs.resize(tracks.uavs.len().max(i + 1), Vec::new());
+                    tracks.uavs[i].push((row[x], row[y], row[h]));
+                }
+                "gu" => {
+                    tracks.gus.resize(tracks.gus.len().max(i + 1), Vec::new());
+                    tracks.gus[i].push((row[x], row[y]));
+                }
+                "area" => tracks.areas.push((row[x], row[y], row[side])),
+                _ => {}
+            }
+        }
+        Ok(tracks)
+    }
+}
+
+fn top_view<DB: DrawingBackend>(
+    root: &DrawingArea<DB, Shift>,
+    tracks: &Tracks,
+    area_m: (f64, f64),
+    title: &str,
+) -> DrawResult {
+    let mut chart = ChartBuilder::on(root)
+        .caption(title, (FONT_NAME, 24))
+        .margin(15)
+        .x_label_area_size(50)
+        .y_label_area_size(70)
+        .build_cartesian_2d(0f64..area_m.0, 0f64..area_m.1)
+        .map_err(err)?;
+    chart
+        .configure_mesh()
+        .x_desc("x (m)")
+        .y_desc("y (m)")
+        .label_style((FONT_NAME, 16))
+        .axis_desc_style((FONT_NAME, 18))
+        .light_line_style(BLACK.mix(0.05))
+        .draw()
+        .map_err(err)?;
+    chart
+        .draw_series(tracks.areas.iter().map(|&(x, y, s)| {
+            Rectangle::new(
+                [(x, y), (x + s, y + s)],
+                RGBColor(150, 150, 150).mix(0.45).filled(),
+            )
+        }))
+        .map_err(err)?
+        .label("obstructed area")
+        .legend(|(x, y)| {
+            Rectangle::new(
+                [(x, y - 6), (x + 18, y + 6)],
+                RGBColor(150, 150, 150).filled(),
+            )
+        });
+    let gu_color = RGBColor(60, 60, 60);
+    for (k, g) in tracks.gus.iter().enumerate() {
+        let s = chart
+            .draw_series(LineSeries::new(
+                g.iter().copied(),
+                gu_color.mix(0.7).stroke_width(1),
+            ))
+            .map_err(err)?;
+        if k == 0 {
+            s.label("GU tracks (dot: end)").legend(move |(x, y)| {
+                PathElement::new(vec![(x, y), (x + 24, y)], gu_color.stroke_width(1))
+            });
+        }
+        if let Some(&end) = g.last() {
+            chart
+                .draw_series(std::iter::once(Circle::new(end, 3, gu_color.filled())))
+                .map_err(err)?;
+        }
+    }
+    for (m, u) in tracks.uavs.iter().enumerate() {
+        let color = T_COLORS[(m * 2 + 1) % T_COLORS.len()];
+        chart
+            .draw_series(LineSeries::new(
+                u.iter().map(|p| (p.0, p.1)),
+                color.stroke_width(3),
+            ))
+            .map_err(err)?
+            .label(format!("UAV {m} (square: start, triangle: end)"))
+            .legend(move |(x, y)| {
+                PathElement::new(vec![(x, y), (x + 24, y)], color.stroke_width(3))
+            });
+        if let (Some(a), Some(b)) = (u.first(), u.last()) {
+            chart
+                .draw_series([EmptyElement::at((a.0, a.1))
+                    + Rectangle::new([(-5, -5), (5, 5)], color.filled())])
+                .map_err(err)?;
+            chart
+                .draw_series(std::iter::once(TriangleMarker::new(
+                    (b.0, b.1),
+                    8,
+                    color.filled(),
+                )))
+                .map_err(err)?;
+        }
+    }
+    chart
+        .configure_series_labels()
+        .label_font((FONT_NAME, 15))
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK.mix(0.4))
+        .position(SeriesLabelPosition::UpperRight)
+        .draw()
+        .map_err(err)
+}
+
+fn view_3d<DB: DrawingBackend>(
+    root: &DrawingArea<DB, Shift>,
+    tracks: &Tracks,
+    area_m: (f64, f64),
+    ceiling_m: f64,
+    title: &str,
+) -> DrawResult {
+    let mut chart = ChartBuilder::on(root)
+        .caption(title, (FONT_NAME, 24))
+        .margin(20)
+        .build_cartesian_3d(0f64..area_m.0, 0f64..ceiling_m, 0f64..area_m.1)
+        .map_err(err)?;
+    chart.with_projection(|mut p| {
+        p.pitch = 0.45;
+        p.yaw = 0.6;
+        p.scale = 0.85;
+        p.into_matrix()
+    });
+    chart
+        .configure_axes()
+        .label_style((FONT_NAME, 14))
+        .light_grid_style(BLACK.mix(0.08))
+        .max_light_lines(4)
+        .draw()
+        .map_err(err)?;
+    // Ground: obstructed squares and GU tracks at h = 0 (x, h, y axes).
+    for &(x, y, s) in &tracks.areas {
+        chart
+            .draw_series(std::iter::once(Polygon::new(
+                vec![
+                    (x, 0.0, y),
+                    (x + s, 0.0, y),
+                    (x + s, 0.0, y + s),
+                    (x, 0.0, y + s),
+                ],
+                RGBColor(150, 150, 150).mix(0.5).filled(),
+            )))
+            .map_err(err)?;
+    }
+    for g in &tracks.gus {
+        chart
+            .draw_series(LineSeries::new(
+                g.iter().map(|&(x, y)| (x, 0.0, y)),
+                RGBColor(60, 60, 60).mix(0.7),
+            ))
+            .map_err(err)?;
+    }
+    for (m, u) in tracks.uavs.iter().enumerate() {
+        let color = T_COLORS[(m * 2 + 1) % T_COLORS.len()];
+        chart
+            .draw_series(LineSeries::new(
+                u.iter().map(|&(x, y, h)| (x, h, y)),
+                color.stroke_width(3),
+            ))
+            .map_err(err)?
+            .label(format!("UAV {m}"))
+            .legend(move |(x, y)| {
+                PathElement::new(vec![(x, y), (x + 24, y)], color.stroke_width(3))
+            });
+        // Drop lines from the start and end down to the ground, for depth.
+        for &(x, y, h) in [u.first(), u.last()].into_iter().flatten() {
+            chart
+                .draw_series(LineSeries::new(
+                    [(x, 0.0, y), (x, h, y)],
+                    color.mix(0.5).stroke_width(1),
+                ))
+                .map_err(err)?;
+        }
+    }
+    chart
+        .configure_series_labels()
+        .label_font((FONT_NAME, 16))
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK.mix(0.4))
+        .draw()
+        .map_err(err)
+}
+
+/// What the report is made of.
+#[derive(Debug, Clone)]
+pub struct ReportInput {
+    /// Training runs.
+    pub runs: Vec<TrainingRun>,
+    /// Evaluations.
+    pub evals: Vec<EvalRun>,
+    /// Extra markdown to put under "Findings" (hand-written analysis).
+    pub notes: Option<String>,
+}
+
+/// The paper's Sec. IV figures: (method, mean return, mean fairness, mean energy kJ).
+pub const PAPER: [(&str, f64, f64, f64); 3] = [
+    ("mahppo", 4.60, 0.9888, 14.88),
+    ("hppo", 2.82, 0.9887, 19.86),
+    ("exploration", 2.80, 0.9808, 19.88),
+];
+
+/// The paper's Table 2: energy efficiency (kbit/J) for T = 40 … 80.
+pub const PAPER_EE: [(usize, f64); 5] = [
+    (40, 0.0978),
+    (50, 0.0984),
+    (60, 0.1024),
+    (70, 0.0961),
+    (80, 0.0979),
+];
+
+const METHOD_ORDER: [&str; 5] = ["mahppo", "hppo", "exploration", "random", "heuristic"];
+
+fn rank(method: &str) -> usize {
+    METHOD_ORDER
+        .iter()
+        .position(|m| *m == method)
+        .unwrap_or(METHOD_ORDER.len())
+}
+
+/// Writes every figure and `report.md` into `out`; returns the figure stems written.
+pub fn write_report(input: &ReportInput, out: &Path) -> Result<Vec<String>, LearnerError> {
+    let fail = |what: &str, e: String| LearnerError::Config(format!("drawing {what}: {e}"));
+    std::fs::create_dir_all(out).map_err(|source| LearnerError::Io {
+        path: out.to_path_buf(),
+        source,
+    })?;
+    let _ = plotters::style::register_font(FONT_NAME, FontStyle::Normal, FONT);
+    let mut figures = Vec::new();
+    let size = (1100, 680);
+
+    if !input.runs.is_empty() {
+        let runs = &input.runs;
+        render!(out.join("training_return"), size, |root| training_curves(
+            root, runs
+        ))
+        .map_err(|e| fail("training curves", e))?;
+        figures.push("training_return".to_string());
+    }
+    // The main evaluations: T = the scenario's default (the most common T), one per method.
+    let main_t = {
+        let mut counts: BTreeMap<usize, usize> = BTreeMap::new();
+        for e in &input.evals {
+            *counts.entry(e.slots).or_default() += 1;
+        }
+        counts
+            .into_iter()
+            .max_by_key(|&(t, c)| (c, t == 60))
+            .map_or(60, |(t, _)| t)
+    };
+    // One pooled evaluation per (method, T).
+    let mut groups: BTreeMap<(usize, String, usize), Vec<&EvalRun>> = BTreeMap::new();
+    for e in &input.evals {
+        groups
+            .entry((rank(&e.method), e.method.clone(), e.slots))
+            .or_default()
+            .push(e);
+    }
+    let pooled: Vec<EvalRun> = groups.values().map(|g| EvalRun::pool(g)).collect();
+    let main: Vec<&EvalRun> = pooled.iter().filter(|e| e.slots == main_t).collect();
+    if !main.is_empty() {
+        let learned: Vec<&EvalRun> = main
+            .iter()
+            .copied()
+            .filter(|e| matches!(e.method.as_str(), "mahppo" | "hppo" | "exploration"))
+            .collect();
+        let hist_set = if learned.is_empty() {
+            main.clone()
+        } else {
+            learned
+        };
+        render!(out.join("hist_return"), size, |root| histogram(
+            root,
+            &hist_set,
+            "return",
+            "Evaluation: total return per episode",
+            "total return"
+        ))
+        .map_err(|e| fail("return histogram", e))?;
+        render!(out.join("hist_energy"), size, |root| histogram(
+            root,
+            &hist_set,
+            "energy_kj",
+            "Evaluation: energy per episode",
+            "energy (kJ)"
+        ))
+        .map_err(|e| fail("energy histogram", e))?;
+        let fairness: Vec<(String, RGBColor, Vec<f64>)> = main
+            .iter()
+            .map(|e| {
+                (
+                    display_name(&e.method).to_string(),
+                    color_of(&e.method),
+                    e.episodes.column("final_fairness").unwrap_or_default(),
+                )
+            })
+            .collect();
+        render!(out.join("cdf_fairness"), size, |root| cdf(
+            root,
+            &fairness,
+            "Evaluation: CDF of the final fairness index",
+            "Jain's fairness index"
+        ))
+        .map_err(|e| fail("fairness CDF", e))?;
+        figures.extend(["hist_return", "hist_energy", "cdf_fairness"].map(String::from));
+    }
+    // The T sweep: MAHPPO-AM evaluations at several T.
+    let sweep: Vec<&EvalRun> = pooled.iter().filter(|e| e.method == "mahppo").collect();
+    if sweep.len() > 1 {
+        let series: Vec<(String, RGBColor, Vec<f64>)> = sweep
+            .iter()
+            .enumerate()
+            .map(|(i, e)| {
+                (
+                    format!("T = {} s", e.slots),
+                    T_COLORS[i % T_COLORS.len()],
+                    e.episodes.column("energy_efficiency").unwrap_or_default(),
+                )
+            })
+            .collect();
+        render!(out.join("cdf_energy_efficiency"), size, |root| cdf(
+            root,
+            &series,
+            "MAHPPO-AM: CDF of the energy efficiency for several T",
+            "energy efficiency (bit/Hz/J)"
+        ))
+        .map_err(|e| fail("energy-efficiency CDF", e))?;
+        figures.push("cdf_energy_efficiency".into());
+    }
+    // Trajectories of episode 0 of the best learned evaluation.
+    let traj_eval = main
+        .iter()
+        .find(|e| e.method == "mahppo")
+        .or_else(|| main.first())
+        .copied();
+    if let Some(e) = traj_eval {
+        let path = e.dir.join("trajectories.csv");
+        if path.is_file() {
+            let tracks = Tracks::read(&path, 0)?;
+            let env = swarm_env::Config::default();
+            let area = (env.area_x_m, env.area_y_m);
+            let name = display_name(&e.method).to_string();
+            render!(out.join("trajectory_top"), (900, 900), |root| top_view(
+                root,
+                &tracks,
+                area,
+                &format!("{name}: evaluation episode 0 from above")
+            ))
+            .map_err(|er| fail("top view", er))?;
+            render!(out.join("trajectory_3d"), (1000, 800), |root| view_3d(
+                root,
+                &tracks,
+                area,
+                env.ceiling_m,
+                &format!("{name}: evaluation episode 0 in 3D (x, h, y)")
+            ))
+            .map_err(|er| fail("3D view", er))?;
+            figures.extend(["trajectory_top", "trajectory_3d"].map(String::from));
+        }
+    }
+    let md = markdown(input, &main, &sweep, &figures);
+    let path = out.join("report.md");
+    std::fs::write(&path, md).map_err(|source| LearnerError::Io { path, source })?;
+    Ok(figures)
+}
+
+fn markdown(
+    input: &ReportInput,
+    main: &[&EvalRun],
+    sweep: &[&EvalRun],
+    figures: &[String],
+) -> String {
+    let mut md = String::from("# Results: MAHPPO-AM and baselines on the paper's scenario\n\n");
+    let _ = writeln!(
+        md,
+        "Generated by `learner --bin report` from {} training run(s) and {} evaluation(s). \
+         Evaluations: {} episodes per method (seeds disjoint from training), deterministic policies \
+         (mode of each distribution); evaluations of one method and T (one per training \
+         seed) are pooled; ± is the 95% confidence interval of the mean.\n",
+        input.runs.len(),
+        input.evals.len(),
+        main.first().and_then(|e| e.summary["episodes"].as_u64()).unwrap_or(0)
+    );
+    if let Some(notes) = &input.notes {
+        md.push_str("## Findings\n\n");
+        md.push_str(notes.trim());
+        md.push_str("\n\n");
+    }
+    md.push_str("## Paper vs this project\n\n| method | return (paper) | return (ours) | fairness (paper) | fairness (ours) | energy kJ (paper) | energy kJ (ours) |\n|---|---|---|---|---|---|---|\n");
+    for m in METHOD_ORDER {
+        let paper = PAPER.iter().find(|p| p.0 == m);
+        let ours = main.iter().find(|e| e.method == m);
+        if paper.is_none() && ours.is_none() {
+            continue;
+        }
+        let p = |f: fn(&(&str, f64, f64, f64)) -> f64, digits: usize| {
+            paper.map_or("—".to_string(), |p| format!("{:.*}", digits, f(p)))
+        };
+        let o = |metric: &str, digits: usize| {
+            ours.map_or("—".to_string(), |e| {
+                let (mean, ci) = e.stat(metric);
+                format!("{mean:.digits$} ± {ci:.digits$}")
+            })
+        };
+        let _ = writeln!(
+            md,
+            "| {} | {} | {} | {} | {} | {} | {} |",
+            display_name(m),
+            p(|p| p.1, 2),
+            o("return", 2),
+            p(|p| p.2, 4),
+            o("final_fairness", 4),
+            p(|p| p.3, 2),
+            o("energy_kj", 2)
+        );
+    }
+    md.push_str("\nFairness is Jain's index at the end of the episode (eq. 11), energy the swarm's propulsion energy per episode.\n\n");
+
+    md.push_str("## Evaluation, every metric\n\n| method | T | return | final fairness | mean fairness | energy (kJ) | energy efficiency (bit/Hz/J) | sum rate | interventions |\n|---|---|---|---|---|---|---|---|---|\n");
+    for e in main {
+        let f = |metric: &str, d: usize| {
+            let (m, c) = e.stat(metric);
+            format!("{m:.d$} ± {c:.d$}")
+        };
+        let _ = writeln!(
+            md,
+            "| {} | {} | {} | {} | {} | {} | {} | {} | {} |",
+            display_name(&e.method),
+            e.slots,
+            f("return", 3),
+            f("final_fairness", 4),
+            f("mean_fairness", 4),
+            f("energy_kj", 2),
+            f("energy_efficiency", 4),
+            f("sum_rate", 1),
+            f("interventions_total", 1)
+        );
+    }
+    if let (Some(mahppo), Some(heuristic)) = (
+        main.iter().find(|e| e.method == "mahppo"),
+        main.iter().find(|e| e.method == "heuristic"),
+    ) {
+        let (a, ac) = mahppo.stat("return");
+        let (b, bc) = heuristic.stat("return");
+        let verdict = if a - ac > b + bc {
+            "beats"
+        } else if a + ac < b - bc {
+            "does not beat"
+        } else {
+            "is not distinguishable from"
+        };
+        let _ = writeln!(
+            md,
+            "\nOn return, MAHPPO-AM ({a:.2} ± {ac:.2}) {verdict} the heuristic ({b:.2} ± {bc:.2})."
+        );
+    }
+    if let (Some(mahppo), Some(hppo)) = (
+        main.iter().find(|e| e.method == "mahppo"),
+        main.iter().find(|e| e.method == "hppo"),
+    ) {
+        let (a, _) = mahppo.stat("energy_kj");
+        let (b, _) = hppo.stat("energy_kj");
+        let _ = writeln!(
+            md,
+            "MAHPPO-AM uses {:.0}% {} energy than HPPO (paper: 25% less).",
+            ((a - b) / b * 100.0).abs(),
+            if a < b { "less" } else { "more" }
+        );
+    }
+    if !sweep.is_empty() {
+        md.push_str("\n## Energy efficiency vs T (MAHPPO-AM)\n\n| T (s) | ours (bit/Hz/J) | paper (kbit/J) |\n|---|---|---|\n");
+        for e in sweep {
+            let (m, c) = e.stat("energy_efficiency");
+            let paper = PAPER_EE
+                .iter()
+                .find(|p| p.0 == e.slots)
+                .map_or("—".to_string(), |p| format!("{:.4}", p.1));
+            let _ = writeln!(md, "| {} | {m:.4} ± {c:.4} | {paper} |", e.slots);
+        }
+        md.push_str("\nOurs is SPEC §6's η per unit bandwidth (bit/Hz/J); the paper reports kbit/J, so compare the shape across T, not the values.\n");
+    }
+    if !input.runs.is_empty() {
+        md.push_str("\n## Training runs\n\n| method | seed | episodes | mean return, first 100 | mean return, last 100 | wall time (s) | run |\n|---|---|---|---|---|---|---|\n");
+        let mut runs: Vec<&TrainingRun> = input.runs.iter().collect();
+        runs.sort_by_key(|r| (rank(&r.method), r.seed));
+        for r in runs {
+            let n = r.returns.len();
+            let mean = |s: &[f64]| s.iter().sum::<f64>() / s.len().max(1) as f64;
+            let _ = writeln!(
+                md,
+                "| {} | {} | {n} | {:.3} | {:.3} | {:.0} | `{}` |",
+                display_name(&r.method),
+                r.seed,
+                mean(&r.returns[..n.min(100)]),
+                mean(&r.returns[n.saturating_sub(100)..]),
+                r.wall_s,
+                r.dir
+                    .file_name()
+                    .map(|f| f.to_string_lossy().into_owned())
+                    .unwrap_or_default()
+            );
+        }
+    }
+    md.push_str("\n## Figures\n\n");
+    let captions: BTreeMap<&str, &str> = [
+        ("training_return", "Training curves (Fig. 3)"),
+        ("hist_return", "Histogram of the evaluation return (Fig. 4)"),
+        ("hist_energy", "Histogram of the evaluation energy (Fig. 9)"),
+        ("cdf_fairness", "CDF of the final fairness (Fig. 8)"),
+        (
+            "cdf_energy_efficiency",
+            "CDF of the energy efficiency for several T (Fig. 7)",
+        ),
+        ("trajectory_3d", "Trajectories in 3D (Fig. 5)"),
+        (
+            "trajectory_top",
+            "Trajectories from above, obstructed areas grey (Fig. 6)",
+        ),
+    ]
+    .into_iter()
+    .collect();
+    for f in figures {
+        let caption = captions.get(f.as_str()).copied().unwrap_or(f.as_str());
+        let _ = writeln!(
+            md,
+            "### {caption}\n\n![{caption}]({f}.png)\n\n([SVG]({f}.svg))\n"
+        );
+    }
+    md
+}
+
+#[cfg(test)]
+mod tests {
+    use super::smooth5;
+
+    #[test]
+    fn smoothing_averages_the_five_nearest_values() {
+        let v = [0.0, 10.0, 20.0, 30.0, 40.0, 50.0, 60.0];
+        let s = smooth5(&v);
+        assert_eq!(s[3], 30.0);
+        assert_eq!(s[0], 20.0, "edges use the first five");
+        assert_eq!(s[6], 40.0, "and the last five");
+        assert_eq!(smooth5(&[1.0, 3.0]), vec![2.0, 2.0]);
+    }
+}

@@ -1,0 +1,121 @@
+//! The report from real (small) evaluations and a synthetic training run: every figure is
+//! written as a valid PNG and SVG, and report.md holds the tables and the comparisons.
+
+use std::path::Path;
+
+use learner::eval::{self, EvalOptions, PolicyChoice};
+use learner::report::{write_report, EvalRun, ReportInput, TrainingRun};
+
+fn write_run(dir: &Path, algo: &str, seed: u64, base: f64) {
+    std::fs::create_dir_all(dir).unwrap();
+    let mut c = run_config::RunConfig::default();
+    c.mahppo.algo = if algo == "hppo" {
+        mahppo::Algo::Hppo
+    } else {
+        mahppo::Algo::Mahppo
+    };
+    c.mahppo.seed = seed;
+    std::fs::write(dir.join("config.toml"), c.to_toml_string()).unwrap();
+    let mut episodes =
+        String::from("episode,update,policy_version,actor_id,env_id,env_episode,return\n");
+    for i in 0..300 {
+        episodes.push_str(&format!("{i},1,0,0,0,{i},{}\n", base + i as f64 / 100.0));
+    }
+    std::fs::write(dir.join("episodes.csv"), episodes).unwrap();
+    std::fs::write(dir.join("metrics.csv"), "update,wall_s\n1,12.5\n").unwrap();
+}
+
+#[test]
+fn the_report_has_every_figure_and_table() {
+    tch::set_num_threads(1);
+    let dir = std::env::temp_dir().join(format!("swarmrl-report-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let mut runs = Vec::new();
+    for (algo, seed, base) in [("mahppo", 0, 5.0), ("mahppo", 1, 5.5), ("hppo", 0, 3.0)] {
+        let d = dir.join(format!("{algo}-{seed}"));
+        write_run(&d, algo, seed, base);
+        runs.push(TrainingRun::read(&d).unwrap());
+    }
+    assert_eq!(runs[0].returns.len(), 300);
+    assert_eq!(runs[2].method, "hppo");
+
+    // A checkpoint of untrained MAHPPO-AM networks stands in for a trained one.
+    let env = swarm_env::Config::default();
+    let agent = mahppo::ppo::Agent::new(&env, mahppo::MahppoConfig::default()).unwrap();
+    let ckpt = dir.join("ckpt");
+    mahppo::checkpoint::save(&agent, &ckpt, &env, Default::default()).unwrap();
+    let mut evals = Vec::new();
+    for (name, policy, slots) in [
+        ("mahppo", PolicyChoice::Checkpoint(ckpt.clone()), None),
+        (
+            "mahppo-T40",
+            PolicyChoice::Checkpoint(ckpt.clone()),
+            Some(40),
+        ),
+        ("random", PolicyChoice::Random, None),
+        ("heuristic", PolicyChoice::Heuristic, None),
+    ] {
+        let e = eval::evaluate(&EvalOptions {
+            policy,
+            episodes: 3,
+            seed: 0,
+            env: None,
+            slots,
+            stochastic: false,
+        })
+        .unwrap();
+        let out = dir.join("eval").join(name);
+        eval::write(&e, &out).unwrap();
+        evals.push(EvalRun::read(&out).unwrap());
+    }
+    let out = dir.join("report");
+    let figures = write_report(
+        &ReportInput {
+            runs,
+            evals,
+            notes: Some("We found things.".into()),
+        },
+        &out,
+    )
+    .unwrap();
+    for f in [
+        "training_return",
+        "hist_return",
+        "hist_energy",
+        "cdf_fairness",
+        "cdf_energy_efficiency",
+        "trajectory_top",
+        "trajectory_3d",
+    ] {
+        assert!(
+            figures.iter().any(|x| x == f),
+            "{f} missing from {figures:?}"
+        );
+        let png = std::fs::read(out.join(format!("{f}.png"))).unwrap();
+        assert_eq!(&png[1..4], b"PNG", "{f}.png");
+        assert!(
+            png.len() > 10_000,
+            "{f}.png is {} bytes: nearly empty",
+            png.len()
+        );
+        let svg = std::fs::read_to_string(out.join(format!("{f}.svg"))).unwrap();
+        assert!(
+            svg.contains("<svg") && svg.contains("<text"),
+            "{f}.svg has no labels"
+        );
+    }
+    let md = std::fs::read_to_string(out.join("report.md")).unwrap();
+    for needle in [
+        "## Findings\n\nWe found things.",
+        "| MAHPPO-AM | 4.60 |",
+        "| HPPO | 2.82 | — |",
+        "| Heuristic | — |",
+        "the heuristic (",
+        "| 40 | ",
+        "| 60 | ",
+        "![Training curves (Fig. 3)](training_return.png)",
+    ] {
+        assert!(md.contains(needle), "report.md lacks {needle:?}:\n{md}");
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
