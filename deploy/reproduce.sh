@@ -4,8 +4,9 @@
 # Reproduces the paper's Section IV on this machine, unattended:
 #   1. trains MAHPPO-AM and HPPO with the paper's settings (deploy/default.toml), N seeds each
 #      (default 3), with ./deploy/local.sh A (default 2 actors);
-#   2. evaluates every trained run, plus Exploration, random and the heuristic, over K episodes
-#      (default 100) on seeds disjoint from training;
+#   2. evaluates every trained run (the mode of each distribution, and sampling), plus
+#      Exploration, random and the heuristic, over K episodes (default 100) on seeds disjoint
+#      from training;
 #   3. runs the energy-efficiency sweep T ∈ {40, 50, 60, 70, 80} for MAHPPO-AM;
 #   4. writes the report (figures + report.md) into DIR (default docs/results), with
 #      DIR/findings.md (if present) as its "Findings" section, and copies the small result
@@ -75,6 +76,8 @@ evaluate() { # name, eval args...
 log "evaluating"
 for dir in "${runs[@]}"; do
   evaluate "$(basename "$dir")" --policy "$dir"
+  # The policy as trained (sampling), beside its mode.
+  evaluate "$(basename "$dir")-sampled" --policy "$dir" --stochastic
 done
 evaluate exploration --policy exploration
 evaluate random --policy random

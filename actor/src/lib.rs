@@ -115,16 +115,10 @@ pub enum ActorError {
     Step(String),
 }
 
-/// The seed of everything actor `actor_id` draws while it holds policy version `version`.
+/// The seed of everything actor `actor_id` draws while it holds policy version `version`
+/// (the same mixing function as the env shards' episode seeds, on other inputs).
 pub fn version_seed(base: u64, actor_id: u32, version: u64) -> u64 {
-    // SplitMix64 steps over the three inputs: distinct inputs give unrelated streams.
-    let mix = |mut z: u64| {
-        z = z.wrapping_add(0x9e37_79b9_7f4a_7c15);
-        z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
-        z ^ (z >> 31)
-    };
-    mix(mix(mix(base) ^ u64::from(actor_id)) ^ version)
+    swarm_env::episode_seed(base, u64::from(actor_id), version)
 }
 
 /// The weights the actor collects with, and what is left of their collection order.

@@ -81,19 +81,13 @@ pub struct Stat {
 impl Stat {
     /// Of `values` (at least one).
     pub fn of(values: &[f64]) -> Self {
-        let n = values.len() as f64;
-        let mean = values.iter().sum::<f64>() / n;
-        let std = if values.len() > 1 {
-            (values.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (n - 1.0)).sqrt()
-        } else {
-            0.0
-        };
+        let s = swarm_env::MetricSummary::of("", values);
         Self {
-            mean,
-            std,
-            ci95: 1.96 * std / n.sqrt(),
-            min: values.iter().copied().fold(f64::INFINITY, f64::min),
-            max: values.iter().copied().fold(f64::NEG_INFINITY, f64::max),
+            mean: s.mean,
+            std: s.std,
+            ci95: 1.96 * s.std / (values.len() as f64).sqrt(),
+            min: s.min,
+            max: s.max,
         }
     }
 }
@@ -213,10 +207,7 @@ fn policy_of(
             let mut agent =
                 Agent::new(&env, manifest.mahppo.clone()).map_err(|e| bad(e.to_string()))?;
             mahppo::checkpoint::load(&mut agent, &dir)?;
-            let method = serde_json::to_value(manifest.mahppo.algo)
-                .ok()
-                .and_then(|v| v.as_str().map(str::to_string))
-                .unwrap_or_else(|| "checkpoint".into());
+            let method = manifest.mahppo.algo.name().to_string();
             let policy = AgentPolicy {
                 agent,
                 name: method.clone(),

@@ -11,6 +11,8 @@ use std::collections::BTreeMap;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
+use plotters::coord::cartesian::Cartesian2d;
+use plotters::coord::types::RangedCoordf64;
 use plotters::coord::Shift;
 use plotters::prelude::*;
 
@@ -108,10 +110,7 @@ impl TrainingRun {
         let metrics = Table::read(&dir.join("metrics.csv"))?;
         Ok(Self {
             dir: dir.to_path_buf(),
-            method: serde_json::to_value(config.mahppo.algo)
-                .ok()
-                .and_then(|v| v.as_str().map(str::to_string))
-                .unwrap_or_default(),
+            method: config.mahppo.algo.name().to_string(),
             seed: config.mahppo.seed,
             returns: episodes.column("return").unwrap_or_default(),
             wall_s: metrics
@@ -147,9 +146,16 @@ impl EvalRun {
         })?;
         let summary: serde_json::Value = serde_json::from_str(&text)
             .map_err(|e| LearnerError::Config(format!("{}: {e}", path.display())))?;
+        let method = summary["method"].as_str().unwrap_or("?");
+        // A sampling evaluation is its own series (`mahppo-sampled`), never pooled with the mode.
+        let method = if summary["stochastic"].as_bool().unwrap_or(false) {
+            format!("{method}-sampled")
+        } else {
+            method.to_string()
+        };
         Ok(Self {
             dir: dir.to_path_buf(),
-            method: summary["method"].as_str().unwrap_or("?").to_string(),
+            method,
             slots: summary["slots_per_episode"].as_u64().unwrap_or(0) as usize,
             episodes: Table::read(&dir.join("episodes.csv"))?,
             summary,
@@ -206,6 +212,9 @@ pub fn display_name(method: &str) -> &str {
         "exploration" => "Exploration",
         "random" => "Random",
         "heuristic" => "Heuristic",
+        "mahppo-sampled" => "MAHPPO-AM (sampled)",
+        "hppo-sampled" => "HPPO (sampled)",
+        "exploration-sampled" => "Exploration (sampled)",
         other => other,
     }
 }
@@ -217,6 +226,8 @@ fn color_of(method: &str) -> RGBColor {
         "exploration" => RGBColor(44, 160, 44),
         "random" => RGBColor(127, 127, 127),
         "heuristic" => RGBColor(214, 39, 40),
+        "mahppo-sampled" => RGBColor(23, 190, 207),
+        "hppo-sampled" => RGBColor(188, 189, 34),
         _ => RGBColor(148, 103, 189),
     }
 }
@@ -271,6 +282,53 @@ macro_rules! render {
     };
 }
 
+type Chart2d<'a, DB> = ChartContext<'a, DB, Cartesian2d<RangedCoordf64, RangedCoordf64>>;
+
+/// A 2D chart with the report's caption, margins and label areas.
+fn chart_2d<'a, DB: DrawingBackend>(
+    root: &'a DrawingArea<DB, Shift>,
+    title: &str,
+    x: std::ops::Range<f64>,
+    y: std::ops::Range<f64>,
+) -> Result<Chart2d<'a, DB>, String> {
+    ChartBuilder::on(root)
+        .caption(title, (FONT_NAME, 24))
+        .margin(15)
+        .x_label_area_size(50)
+        .y_label_area_size(70)
+        .build_cartesian_2d(x, y)
+        .map_err(err)
+}
+
+/// Axes, tick labels and a light grid.
+fn draw_mesh<DB: DrawingBackend>(chart: &mut Chart2d<'_, DB>, x: &str, y: &str) -> DrawResult {
+    chart
+        .configure_mesh()
+        .x_desc(x)
+        .y_desc(y)
+        .label_style((FONT_NAME, 17))
+        .axis_desc_style((FONT_NAME, 19))
+        .light_line_style(BLACK.mix(0.06))
+        .draw()
+        .map_err(err)
+}
+
+/// The legend box.
+fn draw_legend<'a, DB: DrawingBackend + 'a>(
+    chart: &mut Chart2d<'a, DB>,
+    position: SeriesLabelPosition,
+    font: u32,
+) -> DrawResult {
+    chart
+        .configure_series_labels()
+        .label_font((FONT_NAME, font))
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK.mix(0.4))
+        .position(position)
+        .draw()
+        .map_err(err)
+}
+
 fn bounds(values: impl Iterator<Item = f64>) -> (f64, f64) {
     let (lo, hi) = values
         .filter(|v| v.is_finite())
@@ -301,25 +359,13 @@ fn training_curves<DB: DrawingBackend>(
         .max()
         .unwrap_or(1);
     let (lo, hi) = bounds(by_method.values().flatten().flatten().copied());
-    let mut chart = ChartBuilder::on(root)
-        .caption(
-            "Training: episode return (thin: smoothed over 5; thick: 100-episode mean)",
-            (FONT_NAME, 24),
-        )
-        .margin(15)
-        .x_label_area_size(50)
-        .y_label_area_size(70)
-        .build_cartesian_2d(0f64..n as f64, lo..hi)
-        .map_err(err)?;
-    chart
-        .configure_mesh()
-        .x_desc("episode")
-        .y_desc("total return")
-        .label_style((FONT_NAME, 18))
-        .axis_desc_style((FONT_NAME, 20))
-        .light_line_style(BLACK.mix(0.06))
-        .draw()
-        .map_err(err)?;
+    let mut chart = chart_2d(
+        root,
+        "Training: episode return (thin: smoothed over 5; thick: 100-episode mean)",
+        0f64..n as f64,
+        lo..hi,
+    )?;
+    draw_mesh(&mut chart, "episode", "total return")?;
     for (method, curves) in &by_method {
         let color = color_of(method);
         let len = curves.iter().map(Vec::len).min().unwrap_or(0);
@@ -380,14 +426,7 @@ fn training_curves<DB: DrawingBackend>(
                 PathElement::new(vec![(x, y), (x + 24, y)], color.stroke_width(3))
             });
     }
-    chart
-        .configure_series_labels()
-        .label_font((FONT_NAME, 18))
-        .background_style(WHITE.mix(0.85))
-        .border_style(BLACK.mix(0.4))
-        .position(SeriesLabelPosition::LowerRight)
-        .draw()
-        .map_err(err)
+    draw_legend(&mut chart, SeriesLabelPosition::LowerRight, 18)
 }
 
 fn histogram<DB: DrawingBackend>(
@@ -420,22 +459,8 @@ fn histogram<DB: DrawingBackend>(
         })
         .collect();
     let top = counts.iter().flatten().copied().max().unwrap_or(1) as f64 * 1.1;
-    let mut chart = ChartBuilder::on(root)
-        .caption(title, (FONT_NAME, 26))
-        .margin(15)
-        .x_label_area_size(50)
-        .y_label_area_size(60)
-        .build_cartesian_2d(lo..hi, 0f64..top)
-        .map_err(err)?;
-    chart
-        .configure_mesh()
-        .x_desc(x_desc)
-        .y_desc("episodes")
-        .label_style((FONT_NAME, 18))
-        .axis_desc_style((FONT_NAME, 20))
-        .light_line_style(BLACK.mix(0.06))
-        .draw()
-        .map_err(err)?;
+    let mut chart = chart_2d(root, title, lo..hi, 0f64..top)?;
+    draw_mesh(&mut chart, x_desc, "episodes")?;
     for ((method, values), h) in columns.iter().zip(&counts) {
         let color = color_of(method);
         chart
@@ -462,14 +487,7 @@ fn histogram<DB: DrawingBackend>(
             }))
             .map_err(err)?;
     }
-    chart
-        .configure_series_labels()
-        .label_font((FONT_NAME, 18))
-        .background_style(WHITE.mix(0.85))
-        .border_style(BLACK.mix(0.4))
-        .position(SeriesLabelPosition::UpperRight)
-        .draw()
-        .map_err(err)
+    draw_legend(&mut chart, SeriesLabelPosition::UpperRight, 18)
 }
 
 fn cdf<DB: DrawingBackend>(
@@ -479,22 +497,8 @@ fn cdf<DB: DrawingBackend>(
     x_desc: &str,
 ) -> DrawResult {
     let (lo, hi) = bounds(series.iter().flat_map(|(_, _, v)| v.iter().copied()));
-    let mut chart = ChartBuilder::on(root)
-        .caption(title, (FONT_NAME, 26))
-        .margin(15)
-        .x_label_area_size(50)
-        .y_label_area_size(60)
-        .build_cartesian_2d(lo..hi, 0f64..1.02)
-        .map_err(err)?;
-    chart
-        .configure_mesh()
-        .x_desc(x_desc)
-        .y_desc("CDF")
-        .label_style((FONT_NAME, 18))
-        .axis_desc_style((FONT_NAME, 20))
-        .light_line_style(BLACK.mix(0.06))
-        .draw()
-        .map_err(err)?;
+    let mut chart = chart_2d(root, title, lo..hi, 0f64..1.02)?;
+    draw_mesh(&mut chart, x_desc, "CDF")?;
     for (label, color, values) in series {
         let mut sorted: Vec<f64> = values.iter().copied().filter(|v| v.is_finite()).collect();
         sorted.sort_by(f64::total_cmp);
@@ -514,14 +518,7 @@ fn cdf<DB: DrawingBackend>(
                 PathElement::new(vec![(x, y), (x + 24, y)], color.stroke_width(3))
             });
     }
-    chart
-        .configure_series_labels()
-        .label_font((FONT_NAME, 18))
-        .background_style(WHITE.mix(0.85))
-        .border_style(BLACK.mix(0.4))
-        .position(SeriesLabelPosition::UpperLeft)
-        .draw()
-        .map_err(err)
+    draw_legend(&mut chart, SeriesLabelPosition::UpperLeft, 18)
 }
 
 /// One episode's tracks: UAV (x, y, h) per slot, GU (x, y) per slot, obstructed squares.
@@ -583,22 +580,8 @@ fn top_view<DB: DrawingBackend>(
     area_m: (f64, f64),
     title: &str,
 ) -> DrawResult {
-    let mut chart = ChartBuilder::on(root)
-        .caption(title, (FONT_NAME, 24))
-        .margin(15)
-        .x_label_area_size(50)
-        .y_label_area_size(70)
-        .build_cartesian_2d(0f64..area_m.0, 0f64..area_m.1)
-        .map_err(err)?;
-    chart
-        .configure_mesh()
-        .x_desc("x (m)")
-        .y_desc("y (m)")
-        .label_style((FONT_NAME, 16))
-        .axis_desc_style((FONT_NAME, 18))
-        .light_line_style(BLACK.mix(0.05))
-        .draw()
-        .map_err(err)?;
+    let mut chart = chart_2d(root, title, 0f64..area_m.0, 0f64..area_m.1)?;
+    draw_mesh(&mut chart, "x (m)", "y (m)")?;
     chart
         .draw_series(tracks.areas.iter().map(|&(x, y, s)| {
             Rectangle::new(
@@ -659,14 +642,7 @@ fn top_view<DB: DrawingBackend>(
                 .map_err(err)?;
         }
     }
-    chart
-        .configure_series_labels()
-        .label_font((FONT_NAME, 15))
-        .background_style(WHITE.mix(0.85))
-        .border_style(BLACK.mix(0.4))
-        .position(SeriesLabelPosition::UpperRight)
-        .draw()
-        .map_err(err)
+    draw_legend(&mut chart, SeriesLabelPosition::UpperRight, 15)
 }
 
 fn view_3d<DB: DrawingBackend>(

@@ -68,6 +68,18 @@ fn the_report_has_every_figure_and_table() {
         eval::write(&e, &out).unwrap();
         evals.push(EvalRun::read(&out).unwrap());
     }
+    let sampled = eval::evaluate(&EvalOptions {
+        policy: PolicyChoice::Checkpoint(ckpt.clone()),
+        episodes: 3,
+        seed: 0,
+        env: None,
+        slots: None,
+        stochastic: true,
+    })
+    .unwrap();
+    eval::write(&sampled, &dir.join("eval/sampled")).unwrap();
+    evals.push(EvalRun::read(&dir.join("eval/sampled")).unwrap());
+    assert_eq!(evals.last().unwrap().method, "mahppo-sampled");
     let out = dir.join("report");
     let figures = write_report(
         &ReportInput {
@@ -112,6 +124,7 @@ fn the_report_has_every_figure_and_table() {
         "| Heuristic | — |",
         "the heuristic (",
         "| 40 | ",
+        "| MAHPPO-AM (sampled) | 60 |",
         "| 60 | ",
         "![Training curves (Fig. 3)](training_return.png)",
     ] {

@@ -15,6 +15,17 @@ pub enum Algo {
     Exploration,
 }
 
+impl Algo {
+    /// The name used in configuration files and reports (`mahppo`, `hppo`, `exploration`).
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Mahppo => "mahppo",
+            Self::Hppo => "hppo",
+            Self::Exploration => "exploration",
+        }
+    }
+}
+
 /// Hidden-layer activation.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -217,5 +228,17 @@ impl MahppoConfig {
             return bad("episodes", "must be ≥ 1, got 0".into());
         }
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::Algo;
+
+    #[test]
+    fn algo_names_are_the_config_file_spellings() {
+        for algo in [Algo::Mahppo, Algo::Hppo, Algo::Exploration] {
+            assert_eq!(serde_json::to_value(algo).unwrap(), algo.name());
+        }
     }
 }
