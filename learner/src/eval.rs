@@ -29,7 +29,7 @@ pub enum PolicyChoice {
     Exploration,
     /// Uniformly random actions.
     Random,
-    /// Greedy best-SINR assignment, equal power, hovering (swarm-env's reference).
+    /// swarm-env's hand-made reference: k-means cluster cover, best-SINR assignment.
     Heuristic,
 }
 

@@ -752,11 +752,17 @@ pub const PAPER_EE: [(usize, f64); 5] = [
 
 const METHOD_ORDER: [&str; 5] = ["mahppo", "hppo", "exploration", "random", "heuristic"];
 
+/// Report order: the paper's methods, then ours; a sampled evaluation after its method.
 fn rank(method: &str) -> usize {
-    METHOD_ORDER
+    let (base, sampled) = match method.strip_suffix("-sampled") {
+        Some(b) => (b, 1),
+        None => (method, 0),
+    };
+    2 * METHOD_ORDER
         .iter()
-        .position(|m| *m == method)
+        .position(|m| *m == base)
         .unwrap_or(METHOD_ORDER.len())
+        + sampled
 }
 
 /// Writes every figure and `report.md` into `out`; returns the figure stems written.
@@ -1003,7 +1009,7 @@ fn markdown(
         let (b, _) = hppo.stat("energy_kj");
         let _ = writeln!(
             md,
-            "MAHPPO-AM uses {:.0}% {} energy than HPPO (paper: 25% less).",
+            "MAHPPO-AM uses {:.1}% {} energy than HPPO (paper: 25% less).",
             ((a - b) / b * 100.0).abs(),
             if a < b { "less" } else { "more" }
         );

@@ -125,10 +125,17 @@ fn the_report_has_every_figure_and_table() {
         "the heuristic (",
         "| 40 | ",
         "| MAHPPO-AM (sampled) | 60 |",
+        // Sampled right after its method, before the baselines.
+        "(sampled) | 60 |",
         "| 60 | ",
         "![Training curves (Fig. 3)](training_return.png)",
     ] {
         assert!(md.contains(needle), "report.md lacks {needle:?}:\n{md}");
     }
+    let every = md.split("## Evaluation, every metric").nth(1).unwrap();
+    let pos = |name: &str| every.find(&format!("| {name} | ")).unwrap();
+    assert!(pos("MAHPPO-AM") < pos("MAHPPO-AM (sampled)"));
+    assert!(pos("MAHPPO-AM (sampled)") < pos("Random"));
+    assert!(pos("Random") < pos("Heuristic"));
     let _ = std::fs::remove_dir_all(&dir);
 }
