@@ -88,6 +88,8 @@ pub fn main(args: impl IntoIterator<Item = std::ffi::OsString>) -> ExitCode {
                 tracing_subscriber::EnvFilter::new("info,iceoryx2_bb_loggers=error")
             }),
         )
+        // Colours only on a terminal: actor logs and redirected output stay plain text.
+        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
         .with_writer(std::io::stderr)
         .init();
     match run_cli(args) {

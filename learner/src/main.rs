@@ -181,6 +181,8 @@ fn init_logging(out: &Path, terminal: bool) -> Result<()> {
     tracing_subscriber::registry()
         .with(
             tracing_subscriber::fmt::layer()
+                // Colours only on a terminal: actor logs and redirected output stay plain text.
+                .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
                 .with_writer(std::io::stderr)
                 .with_filter(env(stderr_level)),
         )
