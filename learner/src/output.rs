@@ -102,7 +102,7 @@ fn io(path: &Path) -> impl FnOnce(std::io::Error) -> LearnerError + '_ {
 
 impl RunDir {
     /// Creates (or, resuming, reopens) `path`: writes `config.toml`, and opens the CSV files,
-    /// keeping only rows up to `keep_updates` updates and `keep_episodes` episodes.
+    /// keeping only the rows of updates below `keep_updates` and episodes below `keep_episodes`.
     pub fn open(
         path: &Path,
         config_toml: &str,
@@ -230,7 +230,7 @@ pub fn run_dir_of(checkpoint: &Path) -> Option<PathBuf> {
 }
 
 /// Opens a CSV for appending: creates it with `header`, or keeps the header and the rows whose
-/// first field is ≤ `keep` (updates) or < `keep` (episodes: numbered from 0) — see callers.
+/// first field (update number or episode number) is below `keep`.
 fn open_csv(path: &Path, header: &str, keep: u64) -> Result<File, LearnerError> {
     if path.exists() {
         let file = File::open(path).map_err(io(path))?;
