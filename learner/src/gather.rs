@@ -9,7 +9,7 @@
 
 use std::collections::BTreeMap;
 
-use mahppo::ppo::{Rollout, Segment};
+use mahppo::ppo::{Rollout, Segment, SegmentColumns};
 use mahppo::ActionLayout;
 use protocol::{EpisodeRecord, Fragment};
 
@@ -105,7 +105,9 @@ impl Round {
                 last.is_some_and(|(a, s, e)| a == *actor && s + 1 == *seq && e == f.shape.num_envs);
             if !continues {
                 segments.append(&mut open);
-                open = (0..f.shape.num_envs).map(|_| SegmentBuf::new()).collect();
+                open = (0..f.shape.num_envs)
+                    .map(|_| SegmentBuf::default())
+                    .collect();
             }
             last = Some((*actor, *seq, f.shape.num_envs));
             for (e, buf) in open.iter_mut().enumerate() {
@@ -126,7 +128,7 @@ impl Round {
             if room == 0 {
                 break;
             }
-            let take = seg.rewards.len().min(room);
+            let take = seg.columns.len().min(room);
             room -= take;
             seg.push_prefix(&mut rollout, take, &layout, &mut used_by_version);
         }
@@ -140,54 +142,31 @@ impl Round {
 }
 
 /// One env's consecutive steps, gathered across fragments.
-#[derive(Debug)]
+#[derive(Debug, Default)]
 struct SegmentBuf {
-    obs: Vec<f32>,
-    assignments: Vec<u16>,
-    raw: Vec<f32>,
-    log_probs: Vec<f32>,
-    masks: Vec<u64>,
-    rewards: Vec<f32>,
-    dones: Vec<u8>,
+    columns: SegmentColumns,
     /// Policy version of each step.
     versions: Vec<u64>,
     bootstrap: Vec<f32>,
 }
 
 impl SegmentBuf {
-    fn new() -> Self {
-        Self {
-            obs: Vec::new(),
-            assignments: Vec::new(),
-            raw: Vec::new(),
-            log_probs: Vec::new(),
-            masks: Vec::new(),
-            rewards: Vec::new(),
-            dones: Vec::new(),
-            versions: Vec::new(),
-            bootstrap: Vec::new(),
-        }
-    }
-
     /// Appends env `e`'s rows of fragment `f` (rows s·E + e).
     fn extend(&mut self, f: &Fragment, e: usize, l: &ActionLayout) {
-        let (d, m, n, c) = dims(l);
-        let w = f.shape.mask_words();
+        let d = l.observation_len as usize;
+        let batch = Segment {
+            obs: &f.observations,
+            assignments: &f.assignments,
+            raw: &f.continuous,
+            log_probs: &f.log_probs,
+            masks: &f.masks,
+            rewards: &f.rewards,
+            dones: &f.dones,
+            bootstrap_obs: &f.bootstrap_observations,
+        };
         let envs = f.shape.num_envs as usize;
         for s in 0..f.shape.num_steps as usize {
-            let r = s * envs + e;
-            self.obs
-                .extend_from_slice(&f.observations[r * d..(r + 1) * d]);
-            self.assignments
-                .extend_from_slice(&f.assignments[r * m * n..(r + 1) * m * n]);
-            self.raw
-                .extend_from_slice(&f.continuous[r * m * c..(r + 1) * m * c]);
-            self.log_probs
-                .extend_from_slice(&f.log_probs[r * m..(r + 1) * m]);
-            self.masks
-                .extend_from_slice(&f.masks[r * m * n * w..(r + 1) * m * n * w]);
-            self.rewards.push(f.rewards[r]);
-            self.dones.push(f.dones[r]);
+            self.columns.push_row(&batch, s * envs + e, l);
             self.versions.push(f.info.policy_version);
         }
         self.bootstrap.clear();
@@ -203,36 +182,17 @@ impl SegmentBuf {
         l: &ActionLayout,
         used: &mut BTreeMap<u64, usize>,
     ) {
-        let (d, m, n, c) = dims(l);
-        let w = self.masks.len() / self.rewards.len().max(1) / (m * n).max(1);
-        let bootstrap = if k < self.rewards.len() {
-            &self.obs[k * d..(k + 1) * d]
+        let d = l.observation_len as usize;
+        let bootstrap = if k < self.columns.len() {
+            &self.columns.obs[k * d..(k + 1) * d]
         } else {
             &self.bootstrap[..]
         };
         for &v in &self.versions[..k] {
             *used.entry(v).or_default() += 1;
         }
-        rollout.push_segment(Segment {
-            obs: &self.obs[..k * d],
-            assignments: &self.assignments[..k * m * n],
-            raw: &self.raw[..k * m * c],
-            log_probs: &self.log_probs[..k * m],
-            masks: &self.masks[..k * m * n * w],
-            rewards: &self.rewards[..k],
-            dones: &self.dones[..k],
-            bootstrap_obs: bootstrap,
-        });
+        rollout.push_segment(self.columns.prefix(k, bootstrap, l));
     }
-}
-
-fn dims(l: &ActionLayout) -> (usize, usize, usize, usize) {
-    (
-        l.observation_len as usize,
-        l.num_agents as usize,
-        l.num_subcarriers as usize,
-        l.continuous_len() as usize,
-    )
 }
 
 #[cfg(test)]

@@ -61,6 +61,86 @@ pub struct Segment<'a> {
     pub bootstrap_obs: &'a [f32],
 }
 
+/// Owned columns of one environment's consecutive steps, in the layouts of [`Segment`], grown
+/// one step at a time from batches of several environments (an actor's step, a fragment).
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct SegmentColumns {
+    /// `[S, D]`.
+    pub obs: Vec<f32>,
+    /// `[S, M, N]`.
+    pub assignments: Vec<u16>,
+    /// `[S, M, C]`.
+    pub raw: Vec<f32>,
+    /// `[S, M]`.
+    pub log_probs: Vec<f32>,
+    /// `[S, M, N, W]`.
+    pub masks: Vec<u64>,
+    /// `[S]`.
+    pub rewards: Vec<f32>,
+    /// `[S]`.
+    pub dones: Vec<u8>,
+}
+
+impl SegmentColumns {
+    /// Steps held.
+    pub fn len(&self) -> usize {
+        self.rewards.len()
+    }
+
+    /// Whether it holds none.
+    pub fn is_empty(&self) -> bool {
+        self.rewards.is_empty()
+    }
+
+    /// Appends row `r` of `batch`, whose columns hold several rows in the same layouts (its
+    /// `bootstrap_obs` is not used).
+    pub fn push_row(&mut self, batch: &Segment<'_>, r: usize, layout: &ActionLayout) {
+        let (d, m, n, c, w) = dims(layout);
+        self.obs.extend_from_slice(&batch.obs[r * d..(r + 1) * d]);
+        self.assignments
+            .extend_from_slice(&batch.assignments[r * m * n..(r + 1) * m * n]);
+        self.raw
+            .extend_from_slice(&batch.raw[r * m * c..(r + 1) * m * c]);
+        self.log_probs
+            .extend_from_slice(&batch.log_probs[r * m..(r + 1) * m]);
+        self.masks
+            .extend_from_slice(&batch.masks[r * m * n * w..(r + 1) * m * n * w]);
+        self.rewards.push(batch.rewards[r]);
+        self.dones.push(batch.dones[r]);
+    }
+
+    /// The first `k` steps as a segment followed by `bootstrap_obs`.
+    pub fn prefix<'a>(
+        &'a self,
+        k: usize,
+        bootstrap_obs: &'a [f32],
+        layout: &ActionLayout,
+    ) -> Segment<'a> {
+        let (d, m, n, c, w) = dims(layout);
+        Segment {
+            obs: &self.obs[..k * d],
+            assignments: &self.assignments[..k * m * n],
+            raw: &self.raw[..k * m * c],
+            log_probs: &self.log_probs[..k * m],
+            masks: &self.masks[..k * m * n * w],
+            rewards: &self.rewards[..k],
+            dones: &self.dones[..k],
+            bootstrap_obs,
+        }
+    }
+}
+
+/// D, M, N, C and W (mask words) of `layout`.
+fn dims(l: &ActionLayout) -> (usize, usize, usize, usize, usize) {
+    (
+        l.observation_len as usize,
+        l.num_agents as usize,
+        l.num_subcarriers as usize,
+        l.continuous_len() as usize,
+        AssignmentMask::words_for(l.num_users as usize),
+    )
+}
+
 impl Rollout {
     /// An empty rollout for `layout`.
     pub fn new(layout: ActionLayout) -> Self {
@@ -90,15 +170,8 @@ impl Rollout {
     /// Appends one environment's consecutive steps. Panics if the slices do not fit the layout
     /// (the caller built them from the same layout).
     pub fn push_segment(&mut self, s: Segment<'_>) {
-        let l = self.layout;
         let steps = s.rewards.len();
-        let (d, m, n, c) = (
-            l.observation_len as usize,
-            l.num_agents as usize,
-            l.num_subcarriers as usize,
-            l.continuous_len() as usize,
-        );
-        let w = AssignmentMask::words_for(l.num_users as usize);
+        let (d, m, n, c, w) = dims(&self.layout);
         assert_eq!(s.obs.len(), steps * d, "segment obs");
         assert_eq!(s.assignments.len(), steps * m * n, "segment assignments");
         assert_eq!(s.raw.len(), steps * m * c, "segment raw");
@@ -408,15 +481,6 @@ fn initialise(vs: &VarStore, layout: &WeightsLayout, seed: u64, initial_log_std:
     });
 }
 
-/// One env's steps during [`collect`].
-#[derive(Default)]
-struct EnvSteps {
-    obs: Vec<f32>,
-    sampled: Sampled,
-    rewards: Vec<f32>,
-    dones: Vec<u8>,
-}
-
 /// Steps `envs` for `steps` slots with `agent`'s stochastic policy and returns the rollout
 /// (one segment per env) — the single-process path, also used by tests and benches.
 pub fn collect(
@@ -427,49 +491,34 @@ pub fn collect(
 ) -> Rollout {
     let l = agent.nets.layout;
     let d = l.observation_len as usize;
-    let (m, n, c) = (
-        l.num_agents as usize,
-        l.num_subcarriers as usize,
-        l.continuous_len() as usize,
-    );
-    let w = AssignmentMask::words_for(l.num_users as usize);
-    let mut per_env: Vec<EnvSteps> = (0..envs.num_envs()).map(|_| EnvSteps::default()).collect();
+    let mut per_env = vec![SegmentColumns::default(); envs.num_envs()];
     for _ in 0..steps {
-        let obs = envs.observations().to_vec();
-        let sampled = agent.act(&obs, false, rng);
+        let obs: Vec<f32> = envs.observations().iter().map(|&x| x as f32).collect();
+        let sampled = agent.act(envs.observations(), false, rng);
         let step = envs
             .step(&sampled.actions)
             .expect("the policy's actions are valid");
-        for (i, buf) in per_env.iter_mut().enumerate() {
-            buf.obs
-                .extend(obs[i * d..(i + 1) * d].iter().map(|&x| x as f32));
-            let s = &mut buf.sampled;
-            s.assignments
-                .extend_from_slice(&sampled.assignments[i * m * n..(i + 1) * m * n]);
-            s.raw
-                .extend_from_slice(&sampled.raw[i * m * c..(i + 1) * m * c]);
-            s.log_probs
-                .extend_from_slice(&sampled.log_probs[i * m..(i + 1) * m]);
-            s.masks
-                .extend_from_slice(&sampled.masks[i * m * n * w..(i + 1) * m * n * w]);
-            buf.rewards.push(step.rewards[i] as f32);
-            buf.dones.push(u8::from(step.dones[i]));
+        let rewards: Vec<f32> = step.rewards.iter().map(|&r| r as f32).collect();
+        let dones: Vec<u8> = step.dones.iter().map(|&x| u8::from(x)).collect();
+        let batch = Segment {
+            obs: &obs,
+            assignments: &sampled.assignments,
+            raw: &sampled.raw,
+            log_probs: &sampled.log_probs,
+            masks: &sampled.masks,
+            rewards: &rewards,
+            dones: &dones,
+            bootstrap_obs: &[],
+        };
+        for (i, cols) in per_env.iter_mut().enumerate() {
+            cols.push_row(&batch, i, &l);
         }
     }
     let mut rollout = Rollout::new(l);
     let obs = envs.observations();
-    for (i, buf) in per_env.iter().enumerate() {
+    for (i, cols) in per_env.iter().enumerate() {
         let bootstrap: Vec<f32> = obs[i * d..(i + 1) * d].iter().map(|&x| x as f32).collect();
-        rollout.push_segment(Segment {
-            obs: &buf.obs,
-            assignments: &buf.sampled.assignments,
-            raw: &buf.sampled.raw,
-            log_probs: &buf.sampled.log_probs,
-            masks: &buf.sampled.masks,
-            rewards: &buf.rewards,
-            dones: &buf.dones,
-            bootstrap_obs: &bootstrap,
-        });
+        rollout.push_segment(cols.prefix(cols.len(), &bootstrap, &l));
     }
     rollout
 }
