@@ -49,7 +49,7 @@ fn run_cli(args: Args) -> Result<()> {
     }
     // Two cores are shared with the learner and other actors: libtorch's thread pool would
     // only contend for them.
-    tch::set_num_threads(1);
+    mahppo::runtime::configure(1);
     let stop = Arc::new(AtomicBool::new(false));
     for signal in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
         signal_hook::flag::register(signal, Arc::clone(&stop))

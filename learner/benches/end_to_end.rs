@@ -62,7 +62,7 @@ fn rounds(actors: u32) -> (u64, Duration) {
 }
 
 fn end_to_end(c: &mut Criterion) {
-    tch::set_num_threads(1);
+    mahppo::runtime::configure(1);
     let mut group = c.benchmark_group("end_to_end_sampling");
     group.sample_size(10);
     group.warm_up_time(Duration::from_millis(100));

@@ -549,7 +549,7 @@ where
             opts.out_dir.display()
         )));
     }
-    tch::set_num_threads(cfg.run.learner_threads as i32);
+    mahppo::runtime::configure(cfg.run.learner_threads as i32);
     let run = RunDir::open(
         &opts.out_dir,
         &cfg.to_toml_string(),

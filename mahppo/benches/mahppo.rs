@@ -21,7 +21,7 @@ fn update(c: &mut Criterion) {
     let mut group = c.benchmark_group("update");
     group.sample_size(10);
     for threads in [1, 2] {
-        tch::set_num_threads(threads);
+        mahppo::runtime::configure(threads);
         // reuse 1 and one minibatch: a single minibatch step per `update` call.
         let agent_config = MahppoConfig {
             buffer_size: 256,
@@ -39,7 +39,7 @@ fn update(c: &mut Criterion) {
             |b| b.iter(|| agent.update(&rollout)),
         );
     }
-    tch::set_num_threads(1);
+    mahppo::runtime::configure(1);
     let mut agent = Agent::new(&config, MahppoConfig::default()).unwrap();
     let mut envs = VecEnv::new(&config, 8, 0).unwrap();
     let mut rng = Xoshiro256PlusPlus::seed_from_u64(0);
@@ -53,7 +53,7 @@ fn update(c: &mut Criterion) {
 }
 
 fn act(c: &mut Criterion) {
-    tch::set_num_threads(1);
+    mahppo::runtime::configure(1);
     let config = Config::default();
     let agent = Agent::new(&config, MahppoConfig::default()).unwrap();
     let mut group = c.benchmark_group("act");

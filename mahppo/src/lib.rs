@@ -8,6 +8,7 @@
 //! * [`policy`] — [`policy::sample`] joint actions under the mask of eq. 33 and
 //!   [`policy::evaluate`] stored ones.
 //! * [`ppo`] — GAE and the clipped update, Adam in plain tensors.
+//! * [`runtime`] — libtorch threads and allocator settings for a learner or actor process.
 //! * [`weights`] — parameters as one flat `f32` buffer with a named layout and its hash.
 #![deny(missing_docs)]
 
@@ -17,6 +18,7 @@ pub mod config;
 pub mod network;
 pub mod policy;
 pub mod ppo;
+pub mod runtime;
 pub mod weights;
 
 pub use config::{Algo, MahppoConfig};

@@ -213,18 +213,25 @@ impl Actor {
             .unsqueeze(0)
             .expand([g, b, self.layout.observation_len], false);
         let z = self.branches.forward(&self.trunk.forward(&x));
-        let branch = |i: i64| z.narrow(2, i * self.width, self.width);
+        // One split (its backward is one cat) rather than five narrows (five zero-filled
+        // full-width gradients summed).
+        let parts = z.split(self.width, 2);
+        let branch = |i: i64| &parts[i as usize];
         // [G, B, A·out] → [B, G·A, out]
         let per_agent = |t: Tensor, out: i64| {
             t.view([g, b, a, out])
                 .permute([1, 0, 2, 3])
                 .reshape([b, m, out])
         };
-        let logits = per_agent(self.heads[0].forward(&branch(0)), n * self.layout.options())
-            .view([b, m, n, self.layout.options()]);
+        let logits = per_agent(self.heads[0].forward(branch(0)), n * self.layout.options()).view([
+            b,
+            m,
+            n,
+            self.layout.options(),
+        ]);
         let widths = [n + 1, 1, 1, 1];
         let means: Vec<Tensor> = (1..5)
-            .map(|i| per_agent(self.heads[i].forward(&branch(i as i64)), widths[i - 1]))
+            .map(|i| per_agent(self.heads[i].forward(branch(i as i64)), widths[i - 1]))
             .collect();
         let mean = Tensor::cat(&means, 2);
         let log_std = match (&self.log_std, &self.log_std_heads) {
@@ -233,7 +240,7 @@ impl Actor {
                 let parts: Vec<Tensor> = heads
                     .iter()
                     .enumerate()
-                    .map(|(i, h)| per_agent(h.forward(&branch(i as i64 + 1)), widths[i]))
+                    .map(|(i, h)| per_agent(h.forward(branch(i as i64 + 1)), widths[i]))
                     .collect();
                 Tensor::cat(&parts, 2)
             }

@@ -373,6 +373,8 @@ impl Agent {
         let mut order: Vec<i64> = (0..t_len).collect();
         let mut stats = UpdateStats::default();
         let mut cursor = order.len();
+        // Adam's step clears the gradients for the next backward; clear any from elsewhere.
+        self.adam.zero_grad();
         for _ in 0..steps {
             if cursor + batch > order.len() {
                 order.shuffle(&mut self.rng);
@@ -411,7 +413,6 @@ impl Agent {
             let entropy_loss = entropy.mean(Kind::Float);
             let loss = &pg_loss - c.entropy_coef * &entropy_loss + c.value_coef * &v_loss;
 
-            self.adam.zero_grad();
             loss.backward();
             self.adam.step(c.max_grad_norm);
 

@@ -45,7 +45,7 @@ fn run(args: Args) -> Result<()> {
         .map(RunConfig::from_file)
         .transpose()?
         .map(|c| c.env);
-    tch::set_num_threads(1);
+    mahppo::runtime::configure(1);
     let opts = EvalOptions {
         policy: PolicyChoice::parse(&args.policy),
         episodes: args.episodes,
