@@ -4,7 +4,8 @@
 //!
 //! `cargo bench -p protocol --bench transport`
 //!
-//! * `transport_fragment` — a 256 KB fragment, actor → learner;
+//! * `transport_fragment` — a 256 KB fragment, actor → learner, with the learner's default
+//!   receive spin and with none (every message then pays a blocked thread's wake-up);
 //! * `transport_weights` — 1.25 MB of weights, learner → 2 actors (until both have read it).
 //!
 //! Latency is measured from just before the send to the moment the receiver has validated the
@@ -21,7 +22,7 @@ use std::time::{Duration, Instant};
 
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion, Throughput};
 use protocol::header::HEADER_LEN;
-use protocol::transport::ipc::{IpcActor, IpcLearner, IpcSettings};
+use protocol::transport::ipc::{IpcActor, IpcLearner, IpcSettings, DEFAULT_RECEIVE_SPIN};
 use protocol::transport::{ActorPort, LearnerPort, Received};
 use protocol::{
     decode, Fragment, FragmentInfo, FragmentShape, Message, MessageHeader, Outgoing, WeightsInfo,
@@ -150,8 +151,11 @@ struct IpcFragmentFixture {
 }
 
 impl IpcFragmentFixture {
-    fn new(fragment: &Fragment) -> Self {
-        let settings = IpcSettings::new(prefix());
+    fn new(fragment: &Fragment, receive_spin: Duration) -> Self {
+        let settings = IpcSettings {
+            receive_spin,
+            ..IpcSettings::new(prefix())
+        };
         let (done_tx, done_rx) = mpsc::channel::<Instant>();
         let (ready_tx, ready_rx) = mpsc::channel::<()>();
         let learner_settings = settings.clone();
@@ -215,9 +219,10 @@ fn ipc_weights(params: &[f32], iters: u64) -> Duration {
                 let mut port = IpcActor::new(&settings, id).unwrap();
                 loop {
                     if let Some(m) = port.recv(Duration::from_millis(50)).unwrap() {
-                        validate(m.header(), m.payload());
+                        // One decode validates the whole message (as `validate` does) and
+                        // gives the version.
                         let Ok(Message::Weights(w)) = m.decode(HASH) else {
-                            unreachable!()
+                            panic!("a valid weights message")
                         };
                         done_tx
                             .send((w.info.policy_version, Instant::now()))
@@ -291,11 +296,16 @@ fn transport_fragment(c: &mut Criterion) {
     group.bench_function(BenchmarkId::new("reference_write_read", "256KB"), |b| {
         b.iter_custom(|n| reference(&message, n))
     });
-    let mut fixture = IpcFragmentFixture::new(&f);
-    group.bench_function(BenchmarkId::new("iceoryx2", "256KB"), |b| {
-        b.iter_custom(|n| fixture.run(&f, n))
-    });
-    drop(fixture);
+    // With the default receive spin, and blocking at once (every message pays the wake-up).
+    for (name, spin) in [
+        ("iceoryx2", DEFAULT_RECEIVE_SPIN),
+        ("iceoryx2_no_spin", Duration::ZERO),
+    ] {
+        let mut fixture = IpcFragmentFixture::new(&f, spin);
+        group.bench_function(BenchmarkId::new(name, "256KB"), |b| {
+            b.iter_custom(|n| fixture.run(&f, n))
+        });
+    }
     group.bench_function(BenchmarkId::new("unix_socket", "256KB"), |b| {
         b.iter_custom(|n| unix_socket(&message, 1, n))
     });

@@ -61,6 +61,15 @@ fn ipc() -> Ipc {
     )))
 }
 
+/// iceoryx2 with receivers that block at once, without the bounded poll.
+fn ipc_no_spin() -> Ipc {
+    let Ipc(settings) = ipc();
+    Ipc(IpcSettings {
+        receive_spin: Duration::ZERO,
+        ..settings
+    })
+}
+
 fn inproc() -> InProc {
     InProc(InProcessHub::new())
 }
@@ -359,6 +368,40 @@ macro_rules! suite {
 
 suite!(in_process, inproc());
 suite!(iceoryx2, ipc());
+suite!(iceoryx2_no_spin, ipc_no_spin());
+
+/// The receive spin never outlasts the timeout, and a message sent while a receiver spins is
+/// taken (here the spin is far longer than the test, so only the poll can take it).
+#[test]
+fn iceoryx2_receive_spin_is_bounded_by_the_timeout_and_takes_messages() {
+    let Ipc(mut settings) = ipc();
+    settings.receive_spin = Duration::from_secs(600);
+    let mut learner = IpcLearner::new(&settings).unwrap();
+    let start = Instant::now();
+    assert!(learner.recv(Duration::from_millis(20)).unwrap().is_none());
+    assert!(
+        start.elapsed() < WAIT,
+        "spun for {:?} past a 20 ms timeout",
+        start.elapsed()
+    );
+
+    let actor_settings = settings.clone();
+    let actor = thread::spawn(move || {
+        let mut actor = IpcActor::new(&actor_settings, 3).unwrap();
+        let message = Outgoing::control(&heartbeat(3, 7));
+        let deadline = Instant::now() + WAIT;
+        while !actor.send(&message).unwrap().delivered() {
+            assert!(Instant::now() < deadline, "never connected");
+            thread::sleep(Duration::from_millis(5));
+        }
+    });
+    let received = learner.recv(WAIT).unwrap().expect("the heartbeat");
+    match received.decode(CONFIG_HASH).unwrap() {
+        Message::Control(c) => assert_eq!(c, heartbeat(3, 7)),
+        _ => panic!("expected the heartbeat"),
+    }
+    actor.join().unwrap();
+}
 
 /// A learner that stops reading (dead or stuck) must not block an actor forever: once the
 /// learner's buffer is full, a send gives up after the send timeout and says nobody got it.

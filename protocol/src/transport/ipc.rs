@@ -12,7 +12,9 @@
 //! | `{prefix}/down-event` | event | learner → actors | | "something was sent" |
 //!
 //! Each sample carries a [`MessageHeader`] as its user header. Receivers block on the event
-//! service's listener rather than polling (polling collapses on two cores). A publisher whose
+//! service's listener rather than polling (polling collapses on two cores), after a short
+//! bounded poll ([`IpcSettings::receive_spin`]) that takes back-to-back messages without a
+//! wake-up. A publisher whose
 //! subscriber's buffer stays full (a dead or stuck learner) gives up after
 //! [`IpcSettings::send_timeout`] instead of blocking forever. iceoryx2 ports are `!Send`: create
 //! each endpoint in the thread that uses it. No signal handlers are installed
@@ -62,6 +64,11 @@ type PubSub = publish_subscribe::PortFactory<Service, [u8], MessageHeader>;
 type Pub = Publisher<Service, [u8], MessageHeader>;
 type Sub = Subscriber<Service, [u8], MessageHeader>;
 
+/// The default [`IpcSettings::receive_spin`]: longer than an actor's turnaround from one
+/// fragment to the next when they come back to back (about 60 µs for 256 KB here), short
+/// enough that a learner waiting through an actor's collection wastes a few percent of a core.
+pub const DEFAULT_RECEIVE_SPIN: Duration = Duration::from_micros(200);
+
 /// Sizing of the services. Every process of a run must use the same values.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct IpcSettings {
@@ -78,11 +85,16 @@ pub struct IpcSettings {
     pub up_buffer: usize,
     /// How long a send waits for room in a full subscriber before giving up on it.
     pub send_timeout: Duration,
+    /// How long a receive polls before it blocks on the event service. A message that
+    /// arrives within it is taken without the wake-up of a blocked thread (tens of
+    /// microseconds here, a third of a fragment's latency); the price is up to this much
+    /// CPU per wait. Zero blocks at once.
+    pub receive_spin: Duration,
 }
 
 impl IpcSettings {
     /// Default sizing under `prefix`: 16 actors, 1 MiB fragments, 2 MiB weights, 32 queued
-    /// messages, 2 s send timeout.
+    /// messages, 2 s send timeout, 200 µs receive spin.
     pub fn new(prefix: impl Into<String>) -> Self {
         Self {
             prefix: prefix.into(),
@@ -91,6 +103,7 @@ impl IpcSettings {
             weights_bytes: 2 << 20,
             up_buffer: 32,
             send_timeout: Duration::from_secs(2),
+            receive_spin: DEFAULT_RECEIVE_SPIN,
         }
     }
 }
@@ -292,13 +305,18 @@ fn receive(subscriber: &Sub) -> Result<Option<IpcReceived>, TransportError> {
         .map_err(|e| TransportError::Receive(e.to_string()))
 }
 
-/// Waits on `listener` for up to `timeout`, checking `try_receive` before each wait.
+/// Polls `try_receive` for up to `spin`, then waits on `listener` until `timeout`, checking
+/// `try_receive` before each wait. (A message taken while polling leaves its event pending:
+/// the next wait returns at once and finds nothing, which only costs a loop.)
 fn receive_blocking(
     listener: &Listener<Service>,
     timeout: Duration,
+    spin: Duration,
     mut try_receive: impl FnMut() -> Result<Option<IpcReceived>, TransportError>,
 ) -> Result<Option<IpcReceived>, TransportError> {
-    let deadline = Instant::now() + timeout;
+    let start = Instant::now();
+    let deadline = start + timeout;
+    let spin_until = start + spin.min(timeout);
     loop {
         if let Some(received) = try_receive()? {
             return Ok(Some(received));
@@ -306,6 +324,10 @@ fn receive_blocking(
         let now = Instant::now();
         if now >= deadline {
             return Ok(None);
+        }
+        if now < spin_until {
+            std::hint::spin_loop();
+            continue;
         }
         listener
             .timed_wait(|_| {}, deadline - now)
@@ -322,6 +344,7 @@ pub struct IpcLearner {
     weights: Pub,
     down: Pub,
     down_notifier: Notifier<Service>,
+    receive_spin: Duration,
     _services: Services,
 }
 
@@ -346,6 +369,7 @@ impl IpcLearner {
                 "control publisher",
             )?,
             down_notifier: notifier(&services.down_event, "control notifier")?,
+            receive_spin: settings.receive_spin,
             _services: services,
             node,
         })
@@ -379,7 +403,9 @@ impl LearnerPort for IpcLearner {
     }
 
     fn recv(&mut self, timeout: Duration) -> Result<Option<IpcReceived>, TransportError> {
-        receive_blocking(&self.up_listener, timeout, || receive(&self.up))
+        receive_blocking(&self.up_listener, timeout, self.receive_spin, || {
+            receive(&self.up)
+        })
     }
 
     fn maintain(&mut self) -> Result<(), TransportError> {
@@ -405,6 +431,7 @@ pub struct IpcActor {
     weights: Sub,
     down: Sub,
     down_listener: Listener<Service>,
+    receive_spin: Duration,
     _services: Services,
 }
 
@@ -425,6 +452,7 @@ impl IpcActor {
             weights: subscriber(&services.weights, 1, "weights subscriber")?,
             down: subscriber(&services.down, DOWN_BUFFER, "control subscriber")?,
             down_listener: listener(&services.down_event, "actor listener")?,
+            receive_spin: settings.receive_spin,
             _services: services,
             node,
         })
@@ -455,10 +483,15 @@ impl ActorPort for IpcActor {
 
     fn recv(&mut self, timeout: Duration) -> Result<Option<IpcReceived>, TransportError> {
         let (down, weights) = (&self.down, &self.weights);
-        receive_blocking(&self.down_listener, timeout, || match receive(down)? {
-            Some(control) => Ok(Some(control)),
-            None => receive(weights),
-        })
+        receive_blocking(
+            &self.down_listener,
+            timeout,
+            self.receive_spin,
+            || match receive(down)? {
+                Some(control) => Ok(Some(control)),
+                None => receive(weights),
+            },
+        )
     }
 
     fn maintain(&mut self) -> Result<(), TransportError> {
