@@ -5,7 +5,8 @@
 //!
 //! * `update/minibatch_step/{1,2}_threads` — one B = 256 minibatch step (forward, loss,
 //!   backward, clip, Adam);
-//! * `update/full_buffer` — a whole update on M̄ = 2048 transitions (160 minibatch steps);
+//! * `update/full_buffer/{1,2}_threads` — a whole update on M̄ = 2048 transitions (160
+//!   minibatch steps);
 //! * `act/batch_{1,8,32}` — sampling joint actions for 1, 8, 32 observations.
 
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion, Throughput};
@@ -39,16 +40,18 @@ fn update(c: &mut Criterion) {
             |b| b.iter(|| agent.update(&rollout)),
         );
     }
-    mahppo::runtime::configure(1);
-    let mut agent = Agent::new(&config, MahppoConfig::default()).unwrap();
-    let mut envs = VecEnv::new(&config, 8, 0).unwrap();
-    let mut rng = Xoshiro256PlusPlus::seed_from_u64(0);
-    let rollout = collect(&agent, &mut envs, 256, &mut rng);
-    group.throughput(Throughput::Elements(rollout.len() as u64));
-    group.bench_function(
-        BenchmarkId::new("full_buffer", "2048_transitions_1_thread"),
-        |b| b.iter(|| agent.update(&rollout)),
-    );
+    for threads in [1, 2] {
+        mahppo::runtime::configure(threads);
+        let mut agent = Agent::new(&config, MahppoConfig::default()).unwrap();
+        let mut envs = VecEnv::new(&config, 8, 0).unwrap();
+        let mut rng = Xoshiro256PlusPlus::seed_from_u64(0);
+        let rollout = collect(&agent, &mut envs, 256, &mut rng);
+        group.throughput(Throughput::Elements(rollout.len() as u64));
+        group.bench_function(
+            BenchmarkId::new("full_buffer", format!("2048_transitions_{threads}_threads")),
+            |b| b.iter(|| agent.update(&rollout)),
+        );
+    }
     group.finish();
 }
 
