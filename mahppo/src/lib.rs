@@ -7,7 +7,7 @@
 //! * [`network`] — actors (trunk 256–128, five branches of 64) and the critic (256–128–64–1).
 //! * [`policy`] — [`policy::sample`] joint actions under the mask of eq. 33 and
 //!   [`policy::evaluate`] stored ones.
-//! * [`ppo`] — GAE and the clipped update, Adam in plain tensors.
+//! * [`ppo`] — GAE and the clipped update; [`adam`] — Adam with checkpointable moments.
 //! * [`runtime`] — libtorch threads and allocator settings for a learner or actor process.
 //! * [`weights`] — parameters as one flat `f32` buffer with a named layout and its hash.
 #![deny(missing_docs)]

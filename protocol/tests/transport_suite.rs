@@ -386,6 +386,7 @@ fn iceoryx2_receive_spin_is_bounded_by_the_timeout_and_takes_messages() {
     );
 
     let actor_settings = settings.clone();
+    let (done_tx, done_rx) = mpsc::channel::<()>();
     let actor = thread::spawn(move || {
         let mut actor = IpcActor::new(&actor_settings, 3).unwrap();
         let message = Outgoing::control(&heartbeat(3, 7));
@@ -394,8 +395,13 @@ fn iceoryx2_receive_spin_is_bounded_by_the_timeout_and_takes_messages() {
             assert!(Instant::now() < deadline, "never connected");
             thread::sleep(Duration::from_millis(5));
         }
+        // iceoryx2 drops the samples of a publisher that goes away before the subscriber
+        // has mapped its segment: stay until the learner has the message.
+        let _ = done_rx.recv_timeout(WAIT * 2);
     });
-    let received = learner.recv(WAIT).unwrap().expect("the heartbeat");
+    let received = learner.recv(WAIT).unwrap();
+    let _ = done_tx.send(());
+    let received = received.expect("the heartbeat");
     match received.decode(CONFIG_HASH).unwrap() {
         Message::Control(c) => assert_eq!(c, heartbeat(3, 7)),
         _ => panic!("expected the heartbeat"),
