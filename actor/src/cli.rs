@@ -10,7 +10,7 @@ use std::sync::Arc;
 
 use anyhow::{Context, Result};
 use clap::Parser;
-use protocol::transport::ipc::{IpcActor, IpcSettings};
+use protocol::transport::ipc::IpcActor;
 use run_config::RunConfig;
 
 /// Steps a VecEnv shard with the learner's latest weights and publishes trajectory fragments.
@@ -55,7 +55,7 @@ fn run_cli(args: Args) -> Result<()> {
         signal_hook::flag::register(signal, Arc::clone(&stop))
             .context("installing the signal handler")?;
     }
-    let mut port = IpcActor::new(&IpcSettings::new(&args.service), args.id)
+    let mut port = IpcActor::new(&config.ipc_settings(&args.service), args.id)
         .with_context(|| format!("opening the iceoryx2 services {:?}", args.service))?;
     tracing::info!(
         actor = args.id,

@@ -15,7 +15,7 @@ use learner::output::{resolve_checkpoint, run_dir_of};
 use learner::train::Progress;
 use learner::{Exit, LearnerError, TrainOptions};
 use protocol::transport::inproc::InProcessHub;
-use protocol::transport::ipc::{IpcLearner, IpcSettings};
+use protocol::transport::ipc::IpcLearner;
 use run_config::RunConfig;
 use tokio::sync::watch;
 use tracing_subscriber::prelude::*;
@@ -352,7 +352,7 @@ async fn run(args: Args) -> Result<ExitCode> {
                     )));
                 }
             }
-            let settings = IpcSettings::new(&args.service);
+            let settings = config.ipc_settings(&args.service);
             tokio::task::spawn_blocking(move || {
                 learner::train(opts, move || IpcLearner::new(&settings), &mut |_| {})
             })

@@ -38,7 +38,15 @@ pub struct RunSection {
     pub stall_timeout_s: f64,
     /// libtorch threads of the learner's update; default 1 (actors always use 1).
     pub learner_threads: usize,
+    /// How long an iceoryx2 receiver polls before it blocks (µs): messages that follow
+    /// closely skip a blocked thread's wake-up, at up to this much CPU per wait; 0 blocks at
+    /// once. Default 200.
+    pub receive_spin_us: u64,
 }
+
+/// The largest [`RunSection::receive_spin_us`]: 100 ms, beyond which a spin only burns CPU
+/// the actors need.
+pub const MAX_RECEIVE_SPIN_US: u64 = 100_000;
 
 impl Default for RunSection {
     fn default() -> Self {
@@ -54,6 +62,7 @@ impl Default for RunSection {
             no_actor_timeout_s: 60.0,
             stall_timeout_s: 15.0,
             learner_threads: 1,
+            receive_spin_us: protocol::transport::ipc::DEFAULT_RECEIVE_SPIN.as_micros() as u64,
         }
     }
 }
@@ -163,6 +172,13 @@ impl RunConfig {
                 return Err(run(field, "must be finite and > 0", value.to_string()));
             }
         }
+        if r.receive_spin_us > MAX_RECEIVE_SPIN_US {
+            return Err(run(
+                "receive_spin_us",
+                &format!("must be at most {MAX_RECEIVE_SPIN_US} (100 ms)"),
+                r.receive_spin_us.to_string(),
+            ));
+        }
         if r.actor_timeout_s * 1000.0 <= 2.0 * r.heartbeat_ms as f64 {
             return Err(run(
                 "actor_timeout_s",
@@ -201,6 +217,15 @@ impl RunConfig {
         hashed.run = RunSection::default();
         let text = toml::to_string(&hashed).expect("a RunConfig always serialises to TOML");
         protocol::stable_hash(text.as_bytes())
+    }
+
+    /// The iceoryx2 settings of this run under the service prefix `service`: the transport's
+    /// sizing with this run's receive spin. Learner and actors both build theirs here.
+    pub fn ipc_settings(&self, service: &str) -> protocol::transport::ipc::IpcSettings {
+        protocol::transport::ipc::IpcSettings {
+            receive_spin: std::time::Duration::from_micros(self.run.receive_spin_us),
+            ..protocol::transport::ipc::IpcSettings::new(service)
+        }
     }
 
     /// The shape of a fragment of `steps` steps from `num_envs` envs of this scenario.
@@ -248,6 +273,29 @@ mod tests {
         assert!(e.to_string().contains("bogus"), "{e}");
         let e = RunConfig::from_toml_str("[run]\nfragment_steps = 100000\n", "e.toml").unwrap_err();
         assert!(e.to_string().contains("1 MiB"), "{e}");
+        let e =
+            RunConfig::from_toml_str("[run]\nreceive_spin_us = 100001\n", "f.toml").unwrap_err();
+        assert_eq!(
+            e.to_string(),
+            "f.toml: [run] field `receive_spin_us` must be at most 100000 (100 ms), got 100001"
+        );
+    }
+
+    #[test]
+    fn the_receive_spin_reaches_the_transport_settings() {
+        let c = RunConfig::from_toml_str("[run]\nreceive_spin_us = 0\n", "x.toml").unwrap();
+        let s = c.ipc_settings("swarmrl/x");
+        assert_eq!(s.receive_spin, std::time::Duration::ZERO);
+        assert_eq!(s.prefix, "swarmrl/x");
+        let d = RunConfig::default().ipc_settings("swarmrl/y");
+        assert_eq!(
+            d.receive_spin,
+            protocol::transport::ipc::DEFAULT_RECEIVE_SPIN
+        );
+        assert_eq!(
+            d.fragment_bytes,
+            protocol::transport::ipc::IpcSettings::new("").fragment_bytes
+        );
     }
 
     #[test]
