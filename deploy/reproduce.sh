@@ -1,5 +1,6 @@
 #!/usr/bin/env bash
 # ./deploy/reproduce.sh [--seeds N] [--episodes E] [--eval-episodes K] [--actors A] [--work DIR] [--out DIR]
+#                       [--config FILE]
 #
 # Reproduces the paper's Section IV on this machine, unattended:
 #   1. trains MAHPPO-AM and HPPO with the paper's settings (deploy/default.toml), N seeds each
@@ -12,12 +13,16 @@
 #      DIR/findings.md (if present) as its "Findings" section, and copies the small result
 #      files there (summary.json and episodes.csv of each evaluation, metrics.csv of each run).
 # Training runs live in --work (default runs/reproduce). Re-running continues: finished runs are
-# skipped, interrupted ones resumed from their newest checkpoint.
+# skipped, interrupted ones resumed from their newest checkpoint. --config FILE (default
+# deploy/default.toml) is the scenario of training and of every evaluation, e.g.
+#   ./deploy/reproduce.sh --config deploy/tangential.toml --work runs/reproduce-tangential \
+#     --out docs/results/tangential
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
 die() { echo "reproduce.sh: error: $*" >&2; exit 2; }
 seeds=3 episodes=2000 eval_episodes=100 actors=2 work=runs/reproduce out=docs/results
+config=deploy/default.toml
 while [ $# -gt 0 ]; do
   case "$1" in
     --seeds) seeds="${2:?}"; shift 2 ;;
@@ -26,13 +31,15 @@ while [ $# -gt 0 ]; do
     --actors) actors="${2:?}"; shift 2 ;;
     --work) work="${2:?}"; shift 2 ;;
     --out) out="${2:?}"; shift 2 ;;
-    -h|--help) sed -n 2,15p "$0"; exit 0 ;;
+    --config) config="${2:?}"; shift 2 ;;
+    -h|--help) sed -n 2,20p "$0"; exit 0 ;;
     *) die "unknown argument '$1' (see --help)" ;;
   esac
 done
 for v in "$seeds" "$episodes" "$eval_episodes" "$actors"; do
   [[ "$v" =~ ^[0-9]+$ ]] && [ "$v" -ge 1 ] || die "counts must be numbers ≥ 1, got '$v'"
 done
+[ -f "$config" ] || die "--config $config: no such file"
 
 start=$(date +%s)
 log() { echo "reproduce.sh [$(( $(date +%s) - start )) s]: $*" >&2; }
@@ -61,8 +68,8 @@ for algo in mahppo hppo; do
     else
       log "$algo seed $s: training"
       rm -rf "$dir"
-      ./deploy/local.sh "$actors" --algo "$algo" --seed "$s" --episodes "$episodes" --out "$dir" \
-        >"$dir.out" 2>&1
+      ./deploy/local.sh "$actors" --config "$config" --algo "$algo" --seed "$s" \
+        --episodes "$episodes" --out "$dir" >"$dir.out" 2>&1
     fi
   done
 done
@@ -79,9 +86,9 @@ for dir in "${runs[@]}"; do
   # The policy as trained (sampling), beside its mode.
   evaluate "$(basename "$dir")-sampled" --policy "$dir" --stochastic
 done
-evaluate exploration --policy exploration
-evaluate random --policy random
-evaluate heuristic --policy heuristic
+evaluate exploration --policy exploration --config "$config"
+evaluate random --policy random --config "$config"
+evaluate heuristic --policy heuristic --config "$config"
 for t in 40 50 70 80; do
   for ((s = 0; s < seeds; s++)); do
     evaluate "mahppo-seed$s-T$t" --policy "$work/mahppo-seed$s" --slots "$t"

@@ -179,11 +179,19 @@ pub fn save(
 pub fn read_manifest(dir: &Path) -> Result<Manifest, CheckpointError> {
     let path = dir.join(MANIFEST);
     let text = fs::read_to_string(&path).map_err(io(&path))?;
-    let manifest: Manifest =
-        serde_json::from_str(&text).map_err(|e| CheckpointError::Manifest {
-            path: path.clone(),
-            message: e.to_string(),
-        })?;
+    let bad = |e: serde_json::Error| CheckpointError::Manifest {
+        path: path.clone(),
+        message: e.to_string(),
+    };
+    let mut value: serde_json::Value = serde_json::from_str(&text).map_err(bad)?;
+    // A checkpoint written before `acceleration_energy` existed was trained under the only
+    // reading there was then, "tangential"; reading it as today's default would resume it
+    // silently under another energy model (SPEC §5, revised).
+    if let Some(env) = value.get_mut("env").and_then(|e| e.as_object_mut()) {
+        env.entry("acceleration_energy")
+            .or_insert_with(|| serde_json::Value::from("tangential"));
+    }
+    let manifest: Manifest = serde_json::from_value(value).map_err(bad)?;
     if manifest.format != CHECKPOINT_FORMAT {
         return Err(CheckpointError::Incompatible {
             path: dir.to_path_buf(),

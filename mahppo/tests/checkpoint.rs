@@ -125,3 +125,35 @@ fn truncated_corrupted_and_foreign_checkpoints_are_clear_errors() {
     assert!(matches!(err, CheckpointError::Io { .. }), "{err}");
     std::fs::remove_dir_all(&dir).ok();
 }
+
+#[test]
+fn a_checkpoint_from_before_the_acceleration_reading_reads_as_tangential() {
+    tch::set_num_threads(1);
+    let config = Config::default();
+    assert_eq!(
+        config.acceleration_energy,
+        swarm_env::AccelerationEnergy::Full
+    );
+    let agent = Agent::new(&config, small()).unwrap();
+    let dir = tmp("legacy-energy");
+    checkpoint::save(&agent, &dir, &config, serde_json::Map::new()).unwrap();
+    let fresh = checkpoint::read_manifest(&dir).unwrap();
+    assert_eq!(
+        fresh.env.acceleration_energy,
+        swarm_env::AccelerationEnergy::Full
+    );
+
+    // Drop the field, as a manifest written before it existed looks.
+    let path = dir.join("checkpoint.json");
+    let mut value: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
+    let env = value["env"].as_object_mut().unwrap();
+    assert!(env.remove("acceleration_energy").is_some());
+    std::fs::write(&path, serde_json::to_string(&value).unwrap()).unwrap();
+    let legacy = checkpoint::read_manifest(&dir).unwrap();
+    assert_eq!(
+        legacy.env.acceleration_energy,
+        swarm_env::AccelerationEnergy::Tangential
+    );
+    std::fs::remove_dir_all(&dir).ok();
+}

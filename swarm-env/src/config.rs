@@ -10,7 +10,7 @@ use std::path::{Path, PathBuf};
 use serde::{Deserialize, Serialize};
 
 use crate::channel::FadingModel;
-use crate::energy::Airframe;
+use crate::energy::{AccelerationEnergy, Airframe, EnergyReading};
 
 /// The lowest UAV altitude for which the 3GPP TR 36.777 UMi-AV model is defined (m).
 pub const UMI_AV_MIN_ALTITUDE_M: f64 = 22.5;
@@ -91,6 +91,10 @@ pub struct Config {
     pub airframe: Airframe,
     /// Fixed initial UAV positions q_m(0) as `[x, y, h]` (m), one per UAV **[reading]**.
     pub uav_initial_positions_m: Vec<[f64; 3]>,
+    /// Which acceleration a^c enters the thrust of eq. 14 (SPEC §5): `"full"` (default),
+    /// a^c = q̈, so turning costs thrust; or `"tangential"`, only the change of speed along
+    /// the flight direction. The speed-change limit of SPEC §2 is the same under both.
+    pub acceleration_energy: AccelerationEnergy,
     /// `true` keeps eq. 15 as printed (descent recovers m'g·v_z); default `false` counts
     /// max(v_z, 0) (SPEC §5 **[reading]**).
     pub descent_recovers_energy: bool,
@@ -127,6 +131,7 @@ impl Default for Config {
                 [1125.0, 375.0, 60.0],
                 [750.0, 1125.0, 60.0],
             ],
+            acceleration_energy: AccelerationEnergy::Full,
             descent_recovers_energy: false,
             reward_scale: 1.0,
         }
@@ -213,6 +218,14 @@ fn check_count(field: &str, value: usize) -> Result<(), ConfigError> {
 }
 
 impl Config {
+    /// The energy model's reading of eq. 14–15 (SPEC §5).
+    pub fn energy_reading(&self) -> EnergyReading {
+        EnergyReading {
+            acceleration: self.acceleration_energy,
+            descent_recovers_energy: self.descent_recovers_energy,
+        }
+    }
+
     /// Parses TOML text (fields left out keep their defaults) and validates it.
     pub fn from_toml_str(text: &str) -> Result<Self, ConfigError> {
         Self::parse(text, "<string>")

@@ -90,8 +90,34 @@ impl Airframe {
     }
 }
 
-/// Tangential acceleration a^c (SPEC §5): the change of speed over the slot along the current
-/// direction of flight (the previous one when the UAV has stopped; zero when it never moved).
+/// Which acceleration a^c enters the thrust of eq. 14 (SPEC §5, config `acceleration_energy`).
+///
+/// The paper states both: the sentence before eq. 14 keeps only the component along the
+/// velocity, the definition under it is a^c ≝ q̈. Only the full vector reproduces the paper's
+/// energies (SPEC §5 **[reading, revised]**), so it is the default.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum AccelerationEnergy {
+    /// a^c = q̈ = (v(t) − v(t−1)) / T_s: turning at constant speed costs thrust.
+    #[default]
+    Full,
+    /// a^c = ((|v(t)| − |v(t−1)|) / T_s) · û: only changes of speed cost thrust, turning is free.
+    Tangential,
+}
+
+impl AccelerationEnergy {
+    /// The name used in config files.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Full => "full",
+            Self::Tangential => "tangential",
+        }
+    }
+}
+
+/// Tangential acceleration (SPEC §5 `"tangential"`): the change of speed over the slot along the
+/// current direction of flight (the previous one when the UAV has stopped; zero when it never
+/// moved), m/s².
 pub fn tangential_acceleration_mps2(
     velocity_mps: &Vector3<f64>,
     prev_velocity_mps: &Vector3<f64>,
@@ -109,14 +135,40 @@ pub fn tangential_acceleration_mps2(
     direction * ((speed - prev_speed) / slot_s)
 }
 
+/// The acceleration a^c of eq. 14 under `reading` (m/s²).
+pub fn acceleration_mps2(
+    velocity_mps: &Vector3<f64>,
+    prev_velocity_mps: &Vector3<f64>,
+    slot_s: f64,
+    reading: AccelerationEnergy,
+) -> Vector3<f64> {
+    match reading {
+        AccelerationEnergy::Full => (velocity_mps - prev_velocity_mps) / slot_s,
+        AccelerationEnergy::Tangential => {
+            tangential_acceleration_mps2(velocity_mps, prev_velocity_mps, slot_s)
+        }
+    }
+}
+
+/// How eq. 14–15 are read (SPEC §5): the two config switches of the energy model.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct EnergyReading {
+    /// Which acceleration enters the thrust.
+    pub acceleration: AccelerationEnergy,
+    /// `true` keeps eq. 15's climb term as printed, m' g v_z (negative in descent); `false`
+    /// counts m' g max(v_z, 0).
+    pub descent_recovers_energy: bool,
+}
+
 /// Rotor thrust ‖F‖ = ‖m' a^c + ½ ρ S_FP |v| v − m' g⃗‖ with g⃗ = (0, 0, −g) (eq. 14, N).
 pub fn thrust_n(
     velocity_mps: &Vector3<f64>,
     prev_velocity_mps: &Vector3<f64>,
     slot_s: f64,
     airframe: &Airframe,
+    acceleration: AccelerationEnergy,
 ) -> f64 {
-    let a = tangential_acceleration_mps2(velocity_mps, prev_velocity_mps, slot_s);
+    let a = acceleration_mps2(velocity_mps, prev_velocity_mps, slot_s, acceleration);
     let drag = 0.5
         * airframe.air_density_kg_m3
         * airframe.fuselage_flat_plate_m2
@@ -126,16 +178,13 @@ pub fn thrust_n(
     (airframe.mass_kg * a + drag - airframe.mass_kg * gravity).norm()
 }
 
-/// Propulsion energy of one UAV in one slot, E_m(t) (eq. 15, J).
-///
-/// `descent_recovers_energy = false` (the default reading) counts the climb term as
-/// m' g max(v_z, 0); `true` keeps eq. 15 as printed, m' g v_z, which is negative in descent.
+/// Propulsion energy of one UAV in one slot, E_m(t) (eq. 15, J), under `reading`.
 pub fn propulsion_energy_j(
     velocity_mps: &Vector3<f64>,
     prev_velocity_mps: &Vector3<f64>,
     slot_s: f64,
     airframe: &Airframe,
-    descent_recovers_energy: bool,
+    reading: EnergyReading,
 ) -> f64 {
     let Airframe {
         air_density_kg_m3: rho,
@@ -148,7 +197,13 @@ pub fn propulsion_energy_j(
         mass_kg: mass,
         gravity_mps2: g,
     } = *airframe;
-    let f = thrust_n(velocity_mps, prev_velocity_mps, slot_s, airframe);
+    let f = thrust_n(
+        velocity_mps,
+        prev_velocity_mps,
+        slot_s,
+        airframe,
+        reading.acceleration,
+    );
     let v_sq = velocity_mps.norm_squared();
     let speed = v_sq.sqrt();
     // Blade profile power: δ/8 (F/(c_T ρ A) + 3|v|²) √(ρ c_S² A F / c_T).
@@ -156,7 +211,7 @@ pub fn propulsion_energy_j(
         * (f / (c_t * rho * area) + 3.0 * v_sq)
         * (rho * c_s * c_s * area * f / c_t).sqrt();
     // Climb power m' g |v| sin τ_c = m' g v_z (SPEC §5 [reading] for descent).
-    let climb_rate = if descent_recovers_energy {
+    let climb_rate = if reading.descent_recovers_energy {
         velocity_mps.z
     } else {
         velocity_mps.z.max(0.0)

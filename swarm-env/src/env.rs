@@ -340,7 +340,7 @@ impl SwarmEnv {
                 &self.prev_velocities_mps[m],
                 c.slot_s,
                 &c.airframe,
-                c.descent_recovers_energy,
+                c.energy_reading(),
             );
             self.info.uav_energy_j[m] = e;
             energy_j += e;

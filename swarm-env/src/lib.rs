@@ -55,6 +55,7 @@ pub mod vec_env;
 
 pub use action::{ActionError, JointAction, UavAction};
 pub use config::{Config, ConfigError};
+pub use energy::{AccelerationEnergy, EnergyReading};
 pub use env::{EpisodeMetrics, SlotInfo, StepError, SwarmEnv, Transition};
 pub use evaluate::{evaluate, Evaluation, MetricSummary};
 pub use mask::AssignmentMask;

@@ -9,7 +9,7 @@ use nalgebra::Vector3;
 use serde::Deserialize;
 
 use crate::channel::{self, AltitudeTerms};
-use crate::energy::{propulsion_energy_j, Airframe};
+use crate::energy::{propulsion_energy_j, AccelerationEnergy, Airframe, EnergyReading};
 use crate::fairness::jain_index;
 use crate::rate::{user_rates, Allocation};
 
@@ -81,6 +81,8 @@ pub struct EnergyCase {
     pub energy_j: f64,
     /// Expected energy with eq. 15 as printed (J).
     pub energy_j_descent_recovers: f64,
+    /// Expected energy with max(v_z, 0) and `acceleration_energy = "full"` (J).
+    pub energy_j_full_accel: f64,
 }
 
 /// One Jain's-index case.
@@ -125,10 +127,14 @@ pub struct SlotCase {
     pub sum_rate: f64,
     /// Expected Jain's index of this slot's rates (first slot: cumulative = this slot).
     pub jain_this_slot_only: f64,
-    /// Expected E(t) of the swarm (J).
+    /// Expected E(t) of the swarm (J), `acceleration_energy = "tangential"`.
     pub swarm_energy_j: f64,
-    /// Expected η.
+    /// Expected η, `"tangential"`.
     pub eta: f64,
+    /// Expected E(t) of the swarm (J), `acceleration_energy = "full"`.
+    pub swarm_energy_j_full_accel: f64,
+    /// Expected η, `"full"`.
+    pub eta_full_accel: f64,
 }
 
 /// The worst error of one section.
@@ -235,17 +241,30 @@ pub fn check(file: &ReferenceFile) -> Result<Vec<SectionReport>, ShapeError> {
     let mut t = Tracker::new("propulsion_energy_j");
     for (i, c) in file.propulsion_energy_j.iter().enumerate() {
         let (v, v_prev) = (v3(&c.v), v3(&c.v_prev));
+        let energy = |acceleration, descent_recovers_energy| {
+            let reading = EnergyReading {
+                acceleration,
+                descent_recovers_energy,
+            };
+            propulsion_energy_j(&v, &v_prev, c.ts_s, &airframe, reading)
+        };
         t.compare(
             i,
             "energy_j",
-            propulsion_energy_j(&v, &v_prev, c.ts_s, &airframe, false),
+            energy(AccelerationEnergy::Tangential, false),
             c.energy_j,
         );
         t.compare(
             i,
             "energy_j_descent_recovers",
-            propulsion_energy_j(&v, &v_prev, c.ts_s, &airframe, true),
+            energy(AccelerationEnergy::Tangential, true),
             c.energy_j_descent_recovers,
+        );
+        t.compare(
+            i,
+            "energy_j_full_accel",
+            energy(AccelerationEnergy::Full, false),
+            c.energy_j_full_accel,
         );
     }
     reports.push(t.report);
@@ -340,13 +359,32 @@ fn check_slot(
     t.compare(i, "sum_rate", sum_rate, c.sum_rate);
     let fairness = jain_index(&rates);
     t.compare(i, "jain_this_slot_only", fairness, c.jain_this_slot_only);
-    let energy_j: f64 = c
-        .uav_velocity
-        .iter()
-        .zip(&c.uav_velocity_prev)
-        .map(|(v, vp)| propulsion_energy_j(&v3(v), &v3(vp), c.ts_s, airframe, false))
-        .sum();
-    t.compare(i, "swarm_energy_j", energy_j, c.swarm_energy_j);
-    t.compare(i, "eta", fairness * sum_rate / energy_j, c.eta);
+    let swarm_energy_j = |acceleration| -> f64 {
+        let reading = EnergyReading {
+            acceleration,
+            descent_recovers_energy: false,
+        };
+        c.uav_velocity
+            .iter()
+            .zip(&c.uav_velocity_prev)
+            .map(|(v, vp)| propulsion_energy_j(&v3(v), &v3(vp), c.ts_s, airframe, reading))
+            .sum()
+    };
+    let tangential_j = swarm_energy_j(AccelerationEnergy::Tangential);
+    t.compare(i, "swarm_energy_j", tangential_j, c.swarm_energy_j);
+    t.compare(i, "eta", fairness * sum_rate / tangential_j, c.eta);
+    let full_j = swarm_energy_j(AccelerationEnergy::Full);
+    t.compare(
+        i,
+        "swarm_energy_j_full_accel",
+        full_j,
+        c.swarm_energy_j_full_accel,
+    );
+    t.compare(
+        i,
+        "eta_full_accel",
+        fairness * sum_rate / full_j,
+        c.eta_full_accel,
+    );
     Ok(())
 }

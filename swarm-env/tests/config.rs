@@ -47,6 +47,30 @@ fn unknown_fields_and_bad_types_are_parse_errors_naming_the_field() {
     assert!(err.to_string().contains("num_uavs"), "{err}");
     let err = Config::from_toml_str("fading = \"nakagami\"\n").unwrap_err();
     assert!(err.to_string().contains("nakagami"), "{err}");
+    let err = Config::from_toml_str("acceleration_energy = \"radial\"\n").unwrap_err();
+    let text = err.to_string();
+    assert!(
+        text.contains("acceleration_energy") && text.contains("radial"),
+        "{text}"
+    );
+    assert!(
+        text.contains("full") && text.contains("tangential"),
+        "{text}"
+    );
+}
+
+#[test]
+fn the_acceleration_reading_defaults_to_full_and_parses_both_names() {
+    use swarm_env::AccelerationEnergy::{Full, Tangential};
+    assert_eq!(Config::default().acceleration_energy, Full);
+    for (name, reading) in [("full", Full), ("tangential", Tangential)] {
+        let c = Config::from_toml_str(&format!("acceleration_energy = \"{name}\"\n")).unwrap();
+        assert_eq!(c.acceleration_energy, reading);
+        assert_eq!(reading.name(), name);
+        assert!(c
+            .to_toml_string()
+            .contains(&format!("acceleration_energy = \"{name}\"")));
+    }
 }
 
 #[test]

@@ -97,6 +97,95 @@ fn observation_layout_and_reset_state() {
     assert_eq!(t.info.slot, 1);
 }
 
+/// E_m(t) of one 1 s slot under `acceleration` with the Table 1 airframe (J).
+fn slot_energy_j(
+    v: [f64; 3],
+    v_prev: [f64; 3],
+    acceleration: swarm_env::AccelerationEnergy,
+) -> f64 {
+    swarm_env::energy::propulsion_energy_j(
+        &nalgebra::Vector3::from(v),
+        &nalgebra::Vector3::from(v_prev),
+        1.0,
+        &swarm_env::energy::Airframe::default(),
+        swarm_env::EnergyReading {
+            acceleration,
+            descent_recovers_energy: false,
+        },
+    )
+}
+
+#[test]
+fn energy_by_hand_under_both_acceleration_readings() {
+    use swarm_env::AccelerationEnergy::{Full, Tangential};
+    // Hover and straight level flight at 10 m/s have no acceleration: both readings agree
+    // (SPEC §5 checks: 70.56 J and 28.90 J, the bottom of the rotary-wing U-curve).
+    for reading in [Full, Tangential] {
+        let hover = slot_energy_j([0.0; 3], [0.0; 3], reading);
+        assert!(
+            (hover - 70.560532426638).abs() < 1e-9,
+            "{reading:?}: {hover}"
+        );
+        let cruise = slot_energy_j([10.0, 0.0, 0.0], [10.0, 0.0, 0.0], reading);
+        assert!(
+            (cruise - 28.900539951845836).abs() < 1e-9,
+            "{reading:?}: {cruise}"
+        );
+    }
+    // A 90° turn at 10 m/s: under "full" a^c = (−10, 10, 0) m/s², so m'a^c adds thrust
+    // (76.3 J, the independent figure; 76.29953644 from eq. 14–15 by hand); under
+    // "tangential" the speed does not change and the turn is free.
+    let turn_full = slot_energy_j([0.0, 10.0, 0.0], [10.0, 0.0, 0.0], Full);
+    assert!((turn_full - 76.3).abs() < 0.05, "{turn_full}");
+    assert!((turn_full - 76.2995364402727).abs() < 1e-9, "{turn_full}");
+    let turn_tangential = slot_energy_j([0.0, 10.0, 0.0], [10.0, 0.0, 0.0], Tangential);
+    assert!((turn_tangential - 28.900539951845836).abs() < 1e-9);
+    // Reversing at 10 m/s: the loophole of the tangential reading (28.9 J, less than
+    // hovering) against a 20 m/s² change of velocity under "full".
+    let reverse_full = slot_energy_j([-10.0, 0.0, 0.0], [10.0, 0.0, 0.0], Full);
+    assert!(
+        (reverse_full - 122.72188993648594).abs() < 1e-9,
+        "{reverse_full}"
+    );
+    let reverse_tangential = slot_energy_j([-10.0, 0.0, 0.0], [10.0, 0.0, 0.0], Tangential);
+    assert!((reverse_tangential - 28.900539951845836).abs() < 1e-9);
+}
+
+#[test]
+fn the_acceleration_reading_reaches_the_environment() {
+    use swarm_env::AccelerationEnergy::{Full, Tangential};
+    // One UAV flying a square at 5 m/s turns every few slots: with the full vector each turn
+    // costs more than under the tangential reading, straight slots cost the same.
+    let energies = |reading| {
+        let mut config = Config::default();
+        config.num_uavs = 1;
+        config.num_users = 1;
+        config.num_subcarriers = 1;
+        config.uav_initial_positions_m = vec![[750.0, 750.0, 60.0]];
+        config.acceleration_energy = reading;
+        let mut env = SwarmEnv::new(config.clone()).unwrap();
+        env.reset(3);
+        let mut action = JointAction::idle(&config);
+        (0..12)
+            .map(|t| {
+                action.uavs[0].speed_mps = 5.0;
+                action.uavs[0].azimuth_rad = std::f64::consts::FRAC_PI_2 * (t / 3) as f64;
+                action.uavs[0].polar_rad = std::f64::consts::FRAC_PI_2;
+                env.step(&action).unwrap().info.uav_energy_j[0]
+            })
+            .collect::<Vec<_>>()
+    };
+    let (full, tangential) = (energies(Full), energies(Tangential));
+    for t in 1..12 {
+        if t % 3 == 0 {
+            assert!(full[t] > tangential[t] + 1.0, "turn at slot {t}: {full:?}");
+        } else {
+            assert!((full[t] - tangential[t]).abs() < 1e-9, "slot {t}");
+        }
+    }
+    assert_eq!(Config::default().acceleration_energy, Full);
+}
+
 #[test]
 fn a_hovering_silent_swarm_gets_zero_reward_and_hover_energy() {
     let config = Config::default();
@@ -175,7 +264,7 @@ fn one_slot_matches_a_hand_computation() {
         &nalgebra::Vector3::zeros(),
         1.0,
         &config.airframe,
-        false,
+        config.energy_reading(),
     );
     assert!((info.energy_j - e).abs() < 1e-12);
     assert!((reward - rate / e).abs() < 1e-12 * reward);

@@ -62,6 +62,52 @@ fn a_perturbed_value_is_caught_and_named() {
 }
 
 #[test]
+fn a_wrong_value_in_either_energy_reading_is_caught_and_named() {
+    // (section, case, key): the tangential reading's keys and the full vector's.
+    for (section, case, key) in [
+        ("propulsion_energy_j", 4, "energy_j"),
+        ("propulsion_energy_j", 4, "energy_j_full_accel"),
+        ("propulsion_energy_j", 7, "energy_j_descent_recovers"),
+        ("slots", 1, "swarm_energy_j"),
+        ("slots", 1, "swarm_energy_j_full_accel"),
+        ("slots", 3, "eta"),
+        ("slots", 3, "eta_full_accel"),
+    ] {
+        let mut value: serde_json::Value = serde_json::from_str(&golden_text()).unwrap();
+        let v = &mut value[section][case][key];
+        *v = serde_json::json!(v.as_f64().unwrap() * (1.0 + 1e-6) + 1e-6);
+        let file: ReferenceFile = serde_json::from_value(value).unwrap();
+        let reports = reference::check(&file).unwrap();
+        let bad = reports.iter().find(|r| r.section == section).unwrap();
+        assert!(
+            !bad.passes(),
+            "{section}[{case}].{key} perturbed but passes"
+        );
+        let expected = format!("case {case}: {key} ");
+        assert!(
+            bad.worst_value.starts_with(&expected),
+            "{section}[{case}].{key}: {}",
+            bad.worst_value
+        );
+        assert!(reports
+            .iter()
+            .filter(|r| r.section != section)
+            .all(|r| r.passes()));
+    }
+}
+
+#[test]
+fn a_file_without_the_full_vector_keys_is_refused() {
+    let mut value: serde_json::Value = serde_json::from_str(&golden_text()).unwrap();
+    value["slots"][0]
+        .as_object_mut()
+        .unwrap()
+        .remove("eta_full_accel");
+    let err = serde_json::from_value::<ReferenceFile>(value).unwrap_err();
+    assert!(err.to_string().contains("eta_full_accel"), "{err}");
+}
+
+#[test]
 fn a_file_with_only_some_sections_is_checked() {
     let text = r#"{"jain": [{"x": [1.0, 1.0, 0.0], "jain": 0.6666666666666666}],
                    "los_probability": [{"d2d_m": 10.0, "h_m": 50.0, "p_los": 1.0}]}"#;

@@ -302,3 +302,55 @@ fn with_no_actor_the_learner_checkpoints_and_fails_with_instructions() {
         .is_file());
     let _ = std::fs::remove_dir_all(&out);
 }
+
+#[test]
+fn a_run_from_before_the_full_acceleration_default_resumes_only_as_tangential() {
+    let mut config = small_config(24);
+    config.run.no_actor_timeout_s = 0.5;
+    let out = scratch("legacy-energy");
+    let train_alone = |config: RunConfig, resume: Option<PathBuf>| {
+        learner::train(
+            TrainOptions {
+                config,
+                out_dir: out.clone(),
+                resume,
+                learner_epoch: 5,
+                service: "svc-legacy".into(),
+                stop: Arc::new(AtomicBool::new(false)),
+                progress: Progress::Log,
+            },
+            || Ok(InProcessHub::new().learner()),
+            &mut |_| {},
+        )
+        .unwrap_err()
+    };
+    // No actor: the learner writes its update-0 checkpoint and gives up after 0.5 s.
+    train_alone(config.clone(), None);
+    let ckpt = out.join("checkpoints/update-000000");
+    let manifest = ckpt.join("checkpoint.json");
+    let mut value: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&manifest).unwrap()).unwrap();
+    value["env"]
+        .as_object_mut()
+        .unwrap()
+        .remove("acceleration_energy")
+        .expect("manifests record the reading");
+    std::fs::write(&manifest, serde_json::to_string(&value).unwrap()).unwrap();
+
+    // Under today's default ("full") the old run is refused, naming the field.
+    let err = train_alone(config.clone(), Some(ckpt.clone()));
+    let text = err.to_string();
+    assert!(
+        matches!(err, learner::LearnerError::Resume { .. }),
+        "{text}"
+    );
+    assert!(text.contains("env.acceleration_energy"), "{text}");
+    // Saying "tangential" resumes it (and then finds no actor).
+    config.env.acceleration_energy = swarm_env::AccelerationEnergy::Tangential;
+    let err = train_alone(config, Some(ckpt));
+    assert!(
+        matches!(err, learner::LearnerError::NoActors { .. }),
+        "{err}"
+    );
+    let _ = std::fs::remove_dir_all(&out);
+}
