@@ -107,6 +107,9 @@ pub struct Summary {
     pub slots_per_episode: usize,
     /// Whether actions were sampled.
     pub stochastic: bool,
+    /// The scenario evaluated (T included), so a report draws the right area and names the
+    /// energy reading.
+    pub scenario: swarm_env::Config,
     /// Per metric (see `EpisodeMetrics::named_values`).
     pub metrics: std::collections::BTreeMap<String, Stat>,
 }
@@ -310,6 +313,7 @@ pub fn evaluate(opts: &EvalOptions) -> Result<Evaluation, LearnerError> {
             seed: opts.seed,
             slots_per_episode: env_config.slots_per_episode,
             stochastic: opts.stochastic,
+            scenario: env_config.clone(),
             metrics,
         },
         episodes,

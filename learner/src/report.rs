@@ -130,6 +130,8 @@ pub struct EvalRun {
     pub method: String,
     /// T.
     pub slots: usize,
+    /// The scenario evaluated (summary.json's `scenario`).
+    pub scenario: swarm_env::Config,
     /// summary.json.
     pub summary: serde_json::Value,
     /// episodes.csv.
@@ -146,6 +148,13 @@ impl EvalRun {
         })?;
         let summary: serde_json::Value = serde_json::from_str(&text)
             .map_err(|e| LearnerError::Config(format!("{}: {e}", path.display())))?;
+        let scenario: swarm_env::Config = serde_json::from_value(summary["scenario"].clone())
+            .map_err(|e| {
+                LearnerError::Config(format!(
+                    "{}: `scenario`: {e} (written by an older eval? evaluate again)",
+                    path.display()
+                ))
+            })?;
         let method = summary["method"].as_str().unwrap_or("?");
         // A sampling evaluation is its own series (`mahppo-sampled`), never pooled with the mode.
         let method = if summary["stochastic"].as_bool().unwrap_or(false) {
@@ -158,6 +167,7 @@ impl EvalRun {
             method,
             slots: summary["slots_per_episode"].as_u64().unwrap_or(0) as usize,
             episodes: Table::read(&dir.join("episodes.csv"))?,
+            scenario,
             summary,
         })
     }
@@ -189,6 +199,7 @@ impl EvalRun {
             dir: first.dir.clone(),
             method: first.method.clone(),
             slots: first.slots,
+            scenario: first.scenario.clone(),
             summary,
             episodes,
         }
@@ -884,7 +895,8 @@ pub fn write_report(input: &ReportInput, out: &Path) -> Result<Vec<String>, Lear
         let path = e.dir.join("trajectories.csv");
         if path.is_file() {
             let tracks = Tracks::read(&path, 0)?;
-            let env = swarm_env::Config::default();
+            // The evaluated scenario's area, not Table 1's.
+            let env = &e.scenario;
             let area = (env.area_x_m, env.area_y_m);
             let name = display_name(&e.method).to_string();
             render!(out.join("trajectory_top"), (900, 900), |root| top_view(

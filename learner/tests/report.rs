@@ -139,3 +139,41 @@ fn the_report_has_every_figure_and_table() {
     assert!(pos("Random") < pos("Heuristic"));
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn the_trajectory_figures_draw_the_evaluated_scenarios_area() {
+    let dir = std::env::temp_dir().join(format!("swarmrl-report-area-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let mut env = swarm_env::Config::default();
+    env.area_x_m = 3000.0;
+    env.area_y_m = 3000.0;
+    env.slots_per_episode = 10;
+    let e = eval::evaluate(&EvalOptions {
+        policy: PolicyChoice::Heuristic,
+        episodes: 1,
+        seed: 0,
+        env: Some(env.clone()),
+        slots: None,
+        stochastic: false,
+    })
+    .unwrap();
+    assert_eq!(e.summary.scenario, env);
+    eval::write(&e, &dir.join("eval")).unwrap();
+    let evals = vec![EvalRun::read(&dir.join("eval")).unwrap()];
+    assert_eq!(evals[0].scenario.area_x_m, 3000.0);
+    let out = dir.join("report");
+    write_report(
+        &ReportInput {
+            runs: Vec::new(),
+            evals,
+            notes: None,
+        },
+        &out,
+    )
+    .unwrap();
+    // Table 1's area is 1500 m: an axis that reaches 2500 m is the evaluated one.
+    let svg = std::fs::read_to_string(out.join("trajectory_top.svg")).unwrap();
+    let label = |value: &str| svg.lines().any(|l| l.trim() == value);
+    assert!(label("2500.0") && label("3000.0"), "no axis to 3000 m");
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -154,7 +154,15 @@ pub struct MahppoConfigError {
 impl MahppoConfig {
     /// ⌊K̄ M̄ / B⌋, minibatch steps per buffer (160 by default).
     pub fn minibatch_steps(&self) -> usize {
-        self.reuse * self.buffer_size / self.minibatch_size
+        self.minibatch_plan(self.buffer_size).1
+    }
+
+    /// The minibatch size and the number of minibatch steps of an update over `transitions`
+    /// (M̄ in the learner; fewer in small tests): B' = min(B, transitions) and ⌊K̄ · transitions
+    /// / B'⌋, so every transition is used K̄ times on average. `transitions` must be ≥ 1.
+    pub fn minibatch_plan(&self, transitions: usize) -> (usize, usize) {
+        let batch = self.minibatch_size.min(transitions);
+        (batch, self.reuse * transitions / batch)
     }
 
     /// Checks every field; the error names the first offending one.
@@ -233,7 +241,18 @@ impl MahppoConfig {
 
 #[cfg(test)]
 mod tests {
-    use super::Algo;
+    use super::{Algo, MahppoConfig};
+
+    #[test]
+    fn the_paper_takes_160_minibatch_steps_per_buffer() {
+        let c = MahppoConfig::default();
+        // ⌊K̄ M̄ / B⌋ = ⌊20 · 2048 / 256⌋ (SPEC §7).
+        assert_eq!(c.minibatch_steps(), 160);
+        assert_eq!(c.minibatch_plan(2048), (256, 160));
+        // A buffer smaller than B is one minibatch, used K̄ times.
+        assert_eq!(c.minibatch_plan(100), (100, 20));
+        assert_eq!(c.minibatch_plan(300), (256, 23));
+    }
 
     #[test]
     fn algo_names_are_the_config_file_spellings() {

@@ -368,8 +368,7 @@ impl Agent {
         let b_adv = Tensor::from_slice(&adv.iter().map(|&a| a as f32).collect::<Vec<_>>());
         let b_targets = Tensor::from_slice(&targets.iter().map(|&a| a as f32).collect::<Vec<_>>());
 
-        let batch = c.minibatch_size.min(rollout.len());
-        let steps = c.reuse * rollout.len() / batch;
+        let (batch, steps) = c.minibatch_plan(rollout.len());
         let mut order: Vec<i64> = (0..t_len).collect();
         let mut stats = UpdateStats::default();
         let mut cursor = order.len();
