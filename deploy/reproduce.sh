@@ -44,7 +44,7 @@ done
 start=$(date +%s)
 log() { echo "reproduce.sh [$(( $(date +%s) - start )) s]: $*" >&2; }
 ./deploy/setup-libtorch.sh
-cargo build --release --locked -p learner -p actor
+cargo build --release --locked -p learner -p actor -p experiments
 bin=target/release
 mkdir -p "$work" "$out"
 

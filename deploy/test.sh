@@ -22,3 +22,5 @@ fi
 cargo test --workspace --locked "$@"
 # Every benchmark once, as a smoke test (criterion's test mode; no timing).
 cargo test --workspace --benches --locked
+# Every command the README shows, in a cheap form (test build, a tiny run).
+./deploy/readme-commands.sh

@@ -1,6 +1,6 @@
 //! The swarmrl learner: gathers trajectory fragments from the actors, runs the MAHPPO-AM
 //! update (Algorithm 1) on every M̄ transitions, broadcasts the new weights, checkpoints and
-//! reports.
+//! writes the run's metrics. Evaluation and reports live in the `experiments` crate.
 //!
 //! # Synchronous rounds (default, as the paper)
 //! For policy version v the learner publishes the weights with a collection order of
@@ -15,11 +15,9 @@
 //! behaviour log-probs keep the ratio right), older ones are dropped and counted.
 #![deny(missing_docs)]
 
-pub mod eval;
 pub mod gather;
 pub mod output;
 pub mod port;
-pub mod report;
 pub mod train;
 
 use std::path::PathBuf;

@@ -11,9 +11,10 @@ use std::time::Duration;
 
 use anyhow::{bail, Context, Result};
 use clap::{Parser, ValueEnum};
-use learner::output::{resolve_checkpoint, run_dir_of};
+use learner::output::resolve_checkpoint;
 use learner::train::Progress;
 use learner::{Exit, LearnerError, TrainOptions};
+use mahppo::checkpoint::run_dir_of;
 use protocol::transport::inproc::InProcessHub;
 use protocol::transport::ipc::IpcLearner;
 use run_config::RunConfig;
@@ -232,6 +233,9 @@ async fn supervise_actor(
             .stdin(std::process::Stdio::null())
             .stdout(std::process::Stdio::null())
             .stderr(stderr)
+            // Its own process group: a Ctrl-C at the terminal reaches only the learner, which
+            // checkpoints and then shuts the actors down in order.
+            .process_group(0)
             .kill_on_drop(true)
             .spawn();
         let mut child = match spawned {

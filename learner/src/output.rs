@@ -174,7 +174,7 @@ impl RunDir {
     /// Deletes all but the newest `keep` checkpoints.
     pub fn prune_checkpoints(&self, keep: usize) -> Result<(), LearnerError> {
         let dir = self.path.join("checkpoints");
-        let mut all = list_checkpoints(&dir)?;
+        let mut all = mahppo::checkpoint::list(&dir)?;
         while all.len() > keep {
             let old = all.remove(0);
             fs::remove_dir_all(&old).map_err(io(&old))?;
@@ -183,50 +183,16 @@ impl RunDir {
     }
 }
 
-/// Checkpoint directories under `dir`, oldest first.
-pub fn list_checkpoints(dir: &Path) -> Result<Vec<PathBuf>, LearnerError> {
-    let mut all: Vec<PathBuf> = match fs::read_dir(dir) {
-        Ok(entries) => entries
-            .filter_map(|e| e.ok())
-            .map(|e| e.path())
-            .filter(|p| {
-                p.file_name()
-                    .and_then(|n| n.to_str())
-                    .is_some_and(|n| n.starts_with("update-"))
-                    && p.join("checkpoint.json").is_file()
-            })
-            .collect(),
-        Err(e) if e.kind() == std::io::ErrorKind::NotFound => Vec::new(),
-        Err(e) => return Err(io(dir)(e)),
-    };
-    all.sort();
-    Ok(all)
-}
-
 /// The checkpoint `path` names: a checkpoint directory itself, or a run directory (its newest
-/// checkpoint).
+/// checkpoint); a path that is neither is a [`LearnerError::Resume`].
 pub fn resolve_checkpoint(path: &Path) -> Result<PathBuf, LearnerError> {
-    if path.join("checkpoint.json").is_file() {
-        return Ok(path.to_path_buf());
-    }
-    if !path.exists() {
-        return Err(LearnerError::Resume {
-            path: path.to_path_buf(),
-            message: "does not exist".into(),
-        });
-    }
-    list_checkpoints(&path.join("checkpoints"))?
-        .pop()
-        .ok_or_else(|| LearnerError::Resume {
-            path: path.to_path_buf(),
-            message: "is neither a checkpoint (no checkpoint.json) nor a run directory with checkpoints/update-*".into(),
-        })
-}
-
-/// The run directory a checkpoint belongs to (`RUN/checkpoints/update-N` → `RUN`).
-pub fn run_dir_of(checkpoint: &Path) -> Option<PathBuf> {
-    let parent = checkpoint.parent()?;
-    (parent.file_name()? == "checkpoints").then(|| parent.parent().map(Path::to_path_buf))?
+    mahppo::checkpoint::resolve(path).map_err(|e| match e {
+        mahppo::checkpoint::CheckpointError::NotFound { path, reason } => LearnerError::Resume {
+            path,
+            message: reason.into(),
+        },
+        other => other.into(),
+    })
 }
 
 /// Opens a CSV for appending: creates it with `header`, or keeps the header and the rows whose

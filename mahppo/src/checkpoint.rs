@@ -76,6 +76,14 @@ pub enum CheckpointError {
         /// What does not match.
         message: String,
     },
+    /// The path names no checkpoint.
+    #[error("{path} {reason}")]
+    NotFound {
+        /// The path given.
+        path: PathBuf,
+        /// Why it is none: it does not exist, or holds no checkpoint.
+        reason: &'static str,
+    },
     /// The checkpoint is of other networks or another scenario.
     #[error("checkpoint {path} does not fit: {message}")]
     Incompatible {
@@ -259,4 +267,51 @@ pub fn load(agent: &mut Agent, dir: &Path) -> Result<Manifest, CheckpointError> 
     agent.adam.steps = manifest.adam_steps;
     agent.rng = manifest.rng.clone();
     Ok(manifest)
+}
+
+/// Checkpoint directories `update-*` under `dir` (a run's `checkpoints/`), oldest first; none
+/// if `dir` does not exist.
+pub fn list(dir: &Path) -> Result<Vec<PathBuf>, CheckpointError> {
+    let mut all: Vec<PathBuf> = match fs::read_dir(dir) {
+        Ok(entries) => entries
+            .filter_map(|e| e.ok())
+            .map(|e| e.path())
+            .filter(|p| {
+                p.file_name()
+                    .and_then(|n| n.to_str())
+                    .is_some_and(|n| n.starts_with("update-"))
+                    && p.join(MANIFEST).is_file()
+            })
+            .collect(),
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => Vec::new(),
+        Err(e) => return Err(io(dir)(e)),
+    };
+    all.sort();
+    Ok(all)
+}
+
+/// The checkpoint `path` names: a checkpoint directory itself, or a run directory (its newest
+/// checkpoint under `checkpoints/`).
+pub fn resolve(path: &Path) -> Result<PathBuf, CheckpointError> {
+    if path.join(MANIFEST).is_file() {
+        return Ok(path.to_path_buf());
+    }
+    if !path.exists() {
+        return Err(CheckpointError::NotFound {
+            path: path.to_path_buf(),
+            reason: "does not exist",
+        });
+    }
+    list(&path.join("checkpoints"))?
+        .pop()
+        .ok_or_else(|| CheckpointError::NotFound {
+            path: path.to_path_buf(),
+            reason: "is neither a checkpoint (no checkpoint.json) nor a run directory with checkpoints/update-*",
+        })
+}
+
+/// The run directory a checkpoint belongs to (`RUN/checkpoints/update-N` → `RUN`).
+pub fn run_dir_of(checkpoint: &Path) -> Option<PathBuf> {
+    let parent = checkpoint.parent()?;
+    (parent.file_name()? == "checkpoints").then(|| parent.parent().map(Path::to_path_buf))?
 }

@@ -6,7 +6,7 @@ use std::process::ExitCode;
 
 use anyhow::{Context, Result};
 use clap::Parser;
-use learner::report::{write_report, EvalRun, ReportInput, TrainingRun};
+use experiments::report::{write_report, EvalRun, ReportInput, TrainingRun};
 
 /// Draws the paper's Sec. IV figures and tables from training runs and evaluations.
 #[derive(Debug, Parser)]

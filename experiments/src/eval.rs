@@ -18,7 +18,7 @@ use swarm_env::policy::{HeuristicPolicy, Policy, RandomPolicy};
 use swarm_env::vec_env::episode_seed;
 use swarm_env::{EpisodeMetrics, JointAction, SwarmEnv};
 
-use crate::LearnerError;
+use crate::ExperimentError;
 
 /// Which policy to evaluate.
 #[derive(Debug, Clone, PartialEq)]
@@ -199,16 +199,14 @@ fn record_slot(out: &mut String, episode: usize, env: &SwarmEnv) {
 /// Builds the policy and its scenario.
 fn policy_of(
     opts: &EvalOptions,
-) -> Result<(Box<dyn Policy>, swarm_env::Config, String, String), LearnerError> {
-    let bad = |e: String| LearnerError::Config(e);
+) -> Result<(Box<dyn Policy>, swarm_env::Config, String, String), ExperimentError> {
     let deterministic = !opts.stochastic;
     match &opts.policy {
         PolicyChoice::Checkpoint(path) => {
-            let dir = crate::output::resolve_checkpoint(path)?;
+            let dir = mahppo::checkpoint::resolve(path)?;
             let manifest = mahppo::checkpoint::read_manifest(&dir)?;
             let env = opts.env.clone().unwrap_or_else(|| manifest.env.clone());
-            let mut agent =
-                Agent::new(&env, manifest.mahppo.clone()).map_err(|e| bad(e.to_string()))?;
+            let mut agent = Agent::new(&env, manifest.mahppo.clone())?;
             mahppo::checkpoint::load(&mut agent, &dir)?;
             let method = manifest.mahppo.algo.name().to_string();
             let policy = AgentPolicy {
@@ -225,7 +223,7 @@ fn policy_of(
                 seed: opts.seed,
                 ..mahppo::MahppoConfig::default()
             };
-            let agent = Agent::new(&env, config).map_err(|e| bad(e.to_string()))?;
+            let agent = Agent::new(&env, config)?;
             let policy = AgentPolicy {
                 agent,
                 name: "exploration".into(),
@@ -253,19 +251,16 @@ fn policy_of(
 }
 
 /// Runs the evaluation.
-pub fn evaluate(opts: &EvalOptions) -> Result<Evaluation, LearnerError> {
+pub fn evaluate(opts: &EvalOptions) -> Result<Evaluation, ExperimentError> {
     if opts.episodes == 0 {
-        return Err(LearnerError::Config("--episodes must be ≥ 1, got 0".into()));
+        return Err(ExperimentError::NoEpisodes);
     }
     let (mut policy, mut env_config, method, label) = policy_of(opts)?;
     if let Some(t) = opts.slots {
         env_config.slots_per_episode = t;
     }
-    env_config
-        .validate()
-        .map_err(|e| LearnerError::Config(e.to_string()))?;
-    let mut env =
-        SwarmEnv::new(env_config.clone()).map_err(|e| LearnerError::Config(e.to_string()))?;
+    env_config.validate()?;
+    let mut env = SwarmEnv::new(env_config.clone())?;
     let mut action = JointAction::idle(&env_config);
     let mut episodes = Vec::with_capacity(opts.episodes);
     let mut trajectories = format!("{TRAJECTORIES_HEADER}\n");
@@ -278,11 +273,13 @@ pub fn evaluate(opts: &EvalOptions) -> Result<Evaluation, LearnerError> {
         loop {
             policy.act(&observation, &mut action);
             let done = {
-                let t = env.step(&action).map_err(|e| {
-                    LearnerError::Config(format!(
-                        "policy {label} produced an invalid action in episode {episode}: {e}"
-                    ))
-                })?;
+                let t = env
+                    .step(&action)
+                    .map_err(|source| ExperimentError::InvalidAction {
+                        policy: label.clone(),
+                        episode,
+                        source,
+                    })?;
                 observation.copy_from_slice(t.observation);
                 t.done
             };
@@ -322,8 +319,8 @@ pub fn evaluate(opts: &EvalOptions) -> Result<Evaluation, LearnerError> {
 }
 
 /// Writes `summary.json`, `episodes.csv` and `trajectories.csv` into `dir`.
-pub fn write(evaluation: &Evaluation, dir: &Path) -> Result<(), LearnerError> {
-    let io = |path: PathBuf| move |source| LearnerError::Io { path, source };
+pub fn write(evaluation: &Evaluation, dir: &Path) -> Result<(), ExperimentError> {
+    let io = |path: PathBuf| move |source| ExperimentError::Io { path, source };
     std::fs::create_dir_all(dir).map_err(io(dir.to_path_buf()))?;
     let summary = serde_json::to_string_pretty(&evaluation.summary).expect("serialises");
     let p = dir.join("summary.json");

@@ -1,6 +1,6 @@
 //! Evaluation: agrees with swarm-env's own evaluator, is reproducible, writes complete files.
 
-use learner::eval::{self, EvalOptions, PolicyChoice};
+use experiments::eval::{self, EvalOptions, PolicyChoice};
 
 fn opts(policy: PolicyChoice) -> EvalOptions {
     EvalOptions {
@@ -112,7 +112,8 @@ fn zero_episodes_and_a_missing_checkpoint_are_clear_errors() {
         ..opts(PolicyChoice::Random)
     })
     .unwrap_err();
-    assert!(e.to_string().contains("--episodes"), "{e}");
+    assert!(matches!(e, experiments::ExperimentError::NoEpisodes), "{e}");
+    assert_eq!(e.to_string(), "episodes must be ≥ 1, got 0");
     let e = eval::evaluate(&opts(PolicyChoice::parse("/nonexistent/ckpt"))).unwrap_err();
     assert!(e.to_string().contains("/nonexistent/ckpt"), "{e}");
 }

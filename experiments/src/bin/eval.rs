@@ -7,7 +7,7 @@ use std::process::ExitCode;
 
 use anyhow::Result;
 use clap::Parser;
-use learner::eval::{self, EvalOptions, PolicyChoice};
+use experiments::eval::{self, EvalOptions, PolicyChoice};
 use run_config::RunConfig;
 
 /// Evaluates a trained checkpoint or a reference policy.
@@ -18,9 +18,9 @@ struct Args {
     /// `heuristic`.
     #[arg(long)]
     policy: String,
-    /// Episodes.
-    #[arg(long, default_value_t = 100)]
-    episodes: usize,
+    /// Evaluation episodes, 1 to 1,000,000 (each keeps its metrics and trajectory in memory).
+    #[arg(long, default_value_t = 100, value_parser = clap::value_parser!(u32).range(1..=1_000_000))]
+    episodes: u32,
     /// Seed of the evaluation episodes (and of the exploration networks).
     #[arg(long, default_value_t = 0)]
     seed: u64,
@@ -48,7 +48,7 @@ fn run(args: Args) -> Result<()> {
     mahppo::runtime::configure(1);
     let opts = EvalOptions {
         policy: PolicyChoice::parse(&args.policy),
-        episodes: args.episodes,
+        episodes: args.episodes as usize,
         seed: args.seed,
         env,
         slots: args.slots,

@@ -3,8 +3,8 @@
 
 use std::path::Path;
 
-use learner::eval::{self, EvalOptions, PolicyChoice};
-use learner::report::{write_report, EvalRun, ReportInput, TrainingRun};
+use experiments::eval::{self, EvalOptions, PolicyChoice};
+use experiments::report::{write_report, EvalRun, ReportInput, TrainingRun};
 
 fn write_run(dir: &Path, algo: &str, seed: u64, base: f64) {
     std::fs::create_dir_all(dir).unwrap();

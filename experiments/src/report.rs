@@ -16,7 +16,7 @@ use plotters::coord::types::RangedCoordf64;
 use plotters::coord::Shift;
 use plotters::prelude::*;
 
-use crate::LearnerError;
+use crate::ExperimentError;
 
 /// DejaVu Sans (Bitstream Vera licence, `assets/DejaVuSans-LICENSE.txt`), embedded so figures
 /// render the same on every machine, with or without system fonts.
@@ -36,11 +36,8 @@ pub struct Table {
 
 impl Table {
     /// Reads `path`.
-    pub fn read(path: &Path) -> Result<Self, LearnerError> {
-        let text = std::fs::read_to_string(path).map_err(|source| LearnerError::Io {
-            path: path.to_path_buf(),
-            source,
-        })?;
+    pub fn read(path: &Path) -> Result<Self, ExperimentError> {
+        let text = std::fs::read_to_string(path).map_err(ExperimentError::io(path))?;
         let mut lines = text.lines();
         let names: Vec<String> = lines
             .next()
@@ -103,9 +100,8 @@ pub struct TrainingRun {
 
 impl TrainingRun {
     /// Reads `dir` (config.toml, episodes.csv, metrics.csv).
-    pub fn read(dir: &Path) -> Result<Self, LearnerError> {
-        let config = run_config::RunConfig::from_file(&dir.join("config.toml"))
-            .map_err(|e| LearnerError::Config(e.to_string()))?;
+    pub fn read(dir: &Path) -> Result<Self, ExperimentError> {
+        let config = run_config::RunConfig::from_file(&dir.join("config.toml"))?;
         let episodes = Table::read(&dir.join("episodes.csv"))?;
         let metrics = Table::read(&dir.join("metrics.csv"))?;
         Ok(Self {
@@ -140,19 +136,19 @@ pub struct EvalRun {
 
 impl EvalRun {
     /// Reads `dir`.
-    pub fn read(dir: &Path) -> Result<Self, LearnerError> {
+    pub fn read(dir: &Path) -> Result<Self, ExperimentError> {
         let path = dir.join("summary.json");
-        let text = std::fs::read_to_string(&path).map_err(|source| LearnerError::Io {
+        let text = std::fs::read_to_string(&path).map_err(ExperimentError::io(&path))?;
+        let malformed = |message: String| ExperimentError::Malformed {
             path: path.clone(),
-            source,
-        })?;
-        let summary: serde_json::Value = serde_json::from_str(&text)
-            .map_err(|e| LearnerError::Config(format!("{}: {e}", path.display())))?;
+            message,
+        };
+        let summary: serde_json::Value =
+            serde_json::from_str(&text).map_err(|e| malformed(e.to_string()))?;
         let scenario: swarm_env::Config = serde_json::from_value(summary["scenario"].clone())
             .map_err(|e| {
-                LearnerError::Config(format!(
-                    "{}: `scenario`: {e} (written by an older eval? evaluate again)",
-                    path.display()
+                malformed(format!(
+                    "`scenario`: {e} (written by an older eval? evaluate again)"
                 ))
             })?;
         let method = summary["method"].as_str().unwrap_or("?");
@@ -545,7 +541,7 @@ pub struct Tracks {
 
 impl Tracks {
     /// Episode `episode` of a `trajectories.csv`.
-    pub fn read(path: &Path, episode: u64) -> Result<Self, LearnerError> {
+    pub fn read(path: &Path, episode: u64) -> Result<Self, ExperimentError> {
         let t = Table::read(path)?;
         let col = |n: &str| t.names.iter().position(|c| c == n);
         let (Some(ep), Some(idx), Some(x), Some(y), Some(h), Some(side)) = (
@@ -556,10 +552,10 @@ impl Tracks {
             col("h_m"),
             col("side_m"),
         ) else {
-            return Err(LearnerError::Config(format!(
-                "{}: not a trajectories.csv",
-                path.display()
-            )));
+            return Err(ExperimentError::Malformed {
+                path: path.to_path_buf(),
+                message: "not a trajectories.csv".into(),
+            });
         };
         let kinds = t.text.get("kind").cloned().unwrap_or_default();
         let mut tracks = Tracks::default();
@@ -777,12 +773,9 @@ fn rank(method: &str) -> usize {
 }
 
 /// Writes every figure and `report.md` into `out`; returns the figure stems written.
-pub fn write_report(input: &ReportInput, out: &Path) -> Result<Vec<String>, LearnerError> {
-    let fail = |what: &str, e: String| LearnerError::Config(format!("drawing {what}: {e}"));
-    std::fs::create_dir_all(out).map_err(|source| LearnerError::Io {
-        path: out.to_path_buf(),
-        source,
-    })?;
+pub fn write_report(input: &ReportInput, out: &Path) -> Result<Vec<String>, ExperimentError> {
+    let fail = |figure: &'static str, message: String| ExperimentError::Draw { figure, message };
+    std::fs::create_dir_all(out).map_err(ExperimentError::io(out))?;
     let _ = plotters::style::register_font(FONT_NAME, FontStyle::Normal, FONT);
     let mut figures = Vec::new();
     let size = (1100, 680);
@@ -919,7 +912,7 @@ pub fn write_report(input: &ReportInput, out: &Path) -> Result<Vec<String>, Lear
     }
     let md = markdown(input, &main, &sweep, &figures);
     let path = out.join("report.md");
-    std::fs::write(&path, md).map_err(|source| LearnerError::Io { path, source })?;
+    std::fs::write(&path, md).map_err(ExperimentError::io(&path))?;
     Ok(figures)
 }
 
@@ -932,7 +925,7 @@ fn markdown(
     let mut md = String::from("# Results: MAHPPO-AM and baselines on the paper's scenario\n\n");
     let _ = writeln!(
         md,
-        "Generated by `learner --bin report` from {} training run(s) and {} evaluation(s). \
+        "Generated by `cargo run --release -p experiments --bin report` from {} training run(s) and {} evaluation(s). \
          Evaluations: {} episodes per method (seeds disjoint from training), deterministic policies \
          (mode of each distribution); evaluations of one method and T (one per training \
          seed) are pooled; ± is the 95% confidence interval of the mean.\n",

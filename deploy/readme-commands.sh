@@ -1,0 +1,79 @@
+#!/usr/bin/env bash
+# Runs every command of the README's Training and Results sections in a cheap form: the same
+# binaries and scripts, in the test build (debug), on a tiny run (2 updates of 128 transitions,
+# small networks, 16-slot episodes), so a README command that stops working fails CI.
+# Called by deploy/test.sh after the tests; takes about a minute.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+
+work="$(mktemp -d "${TMPDIR:-/tmp}/swarmrl-readme.XXXXXX")"
+trap 'rm -rf "$work"' EXIT
+log="$work/commands.log"
+start=$(date +%s)
+step() { # description, command...
+  local what="$1"; shift
+  echo "readme-commands [$(( $(date +%s) - start )) s]: $what" >&2
+  if ! "$@" >>"$log" 2>&1; then
+    echo "readme-commands: FAILED: $*" >&2
+    tail -n 40 "$log" >&2
+    exit 1
+  fi
+}
+expect_updates() { # run dir, updates
+  local got
+  got="$(tail -n 1 "$1/metrics.csv" | cut -d, -f1)"
+  [ "$got" = "$2" ] || { echo "readme-commands: $1 ended at update '$got', expected $2" >&2; exit 1; }
+}
+
+cat >"$work/tiny.toml" <<'TOML'
+[env]
+slots_per_episode = 16
+
+[mahppo]
+actor_trunk = [32, 32]
+branch_width = 16
+critic_hidden = [32]
+buffer_size = 128
+minibatch_size = 64
+reuse = 2
+episodes = 16
+
+[run]
+envs_per_actor = 2
+fragment_steps = 16
+TOML
+
+export SWARMRL_PROFILE=dev
+# ./deploy/local.sh 2 [--algo hppo --seed 1 --out DIR]; then --resume DIR --episodes (more).
+step "local.sh 2 --algo hppo --seed 1 --out" \
+  ./deploy/local.sh 2 --config "$work/tiny.toml" --algo hppo --seed 1 --out "$work/hppo-1"
+expect_updates "$work/hppo-1" 2
+step "local.sh 2 --resume --episodes" ./deploy/local.sh 2 --resume "$work/hppo-1" --episodes 32
+expect_updates "$work/hppo-1" 4
+
+# cargo run -p learner -- --help / --config / --resume / --transport inproc --spawn-actors 2.
+step "cargo run -p learner -- --help" cargo run -q --locked -p learner -- --help
+step "cargo run -p learner -- --config" \
+  cargo run -q --locked -p learner -- --config "$work/tiny.toml" --out "$work/run" \
+  --service "swarmrl-readme-$$"
+expect_updates "$work/run" 2
+step "cargo run -p learner -- --resume" \
+  cargo run -q --locked -p learner -- --resume "$work/run" --episodes 32 --service "swarmrl-readme-$$"
+expect_updates "$work/run" 4
+step "cargo run -p learner -- --transport inproc --spawn-actors 2" \
+  cargo run -q --locked -p learner -- --transport inproc --spawn-actors 2 \
+  --config "$work/tiny.toml" --out "$work/inproc"
+expect_updates "$work/inproc" 2
+
+# The Results section: eval (a run, a baseline with --slots) and report.
+step "cargo run -p experiments --bin eval -- --policy RUN" \
+  cargo run -q --locked -p experiments --bin eval -- --policy "$work/run" --episodes 2 --seed 0 \
+  --out "$work/evals/mine"
+step "cargo run -p experiments --bin eval -- --policy heuristic --slots" \
+  cargo run -q --locked -p experiments --bin eval -- --policy heuristic --episodes 2 \
+  --out "$work/evals/heuristic" --slots 40
+step "cargo run -p experiments --bin report" \
+  cargo run -q --locked -p experiments --bin report -- --runs "$work/run" "$work/hppo-1" \
+  --evals "$work/evals/mine" "$work/evals/heuristic" --out "$work/report"
+[ -s "$work/report/report.md" ] || { echo "readme-commands: no report.md" >&2; exit 1; }
+echo "readme-commands: every README command ran" >&2

@@ -1,0 +1,78 @@
+//! Experiments on trained and reference policies, apart from training: [`eval`] runs a policy
+//! (a checkpoint, Exploration's untrained networks, swarm-env's random or heuristic policy) over
+//! evaluation episodes no training run sees, and [`report`] turns training runs and evaluations
+//! into the figures and tables of the paper's Section IV.
+//!
+//! Binaries: `eval` (`cargo run --release -p experiments --bin eval -- --help`) and `report`.
+#![deny(missing_docs)]
+
+pub mod eval;
+pub mod report;
+
+use std::path::PathBuf;
+
+/// An evaluation or a report could not be made.
+#[derive(Debug, thiserror::Error)]
+pub enum ExperimentError {
+    /// A file could not be read or written.
+    #[error("{path}: {source}")]
+    Io {
+        /// The file or directory.
+        path: PathBuf,
+        /// Why.
+        #[source]
+        source: std::io::Error,
+    },
+    /// A file holds something other than what this build writes.
+    #[error("{path}: {message}")]
+    Malformed {
+        /// The file.
+        path: PathBuf,
+        /// What does not fit.
+        message: String,
+    },
+    /// The checkpoint cannot be found or loaded.
+    #[error(transparent)]
+    Checkpoint(#[from] mahppo::checkpoint::CheckpointError),
+    /// The scenario is not valid.
+    #[error("scenario: {0}")]
+    Scenario(#[from] swarm_env::ConfigError),
+    /// The networks' hyperparameters are not valid.
+    #[error("networks: {0}")]
+    Networks(#[from] mahppo::config::MahppoConfigError),
+    /// A run's configuration file cannot be used.
+    #[error(transparent)]
+    RunConfig(#[from] run_config::RunConfigError),
+    /// An evaluation of no episodes.
+    #[error("episodes must be ≥ 1, got 0")]
+    NoEpisodes,
+    /// The policy's action was refused by the environment (a bug of that policy).
+    #[error("policy {policy} produced an invalid action in episode {episode}: {source}")]
+    InvalidAction {
+        /// The policy evaluated.
+        policy: String,
+        /// The evaluation episode.
+        episode: usize,
+        /// The environment's reason.
+        #[source]
+        source: swarm_env::StepError,
+    },
+    /// A figure could not be drawn.
+    #[error("drawing the {figure}: {message}")]
+    Draw {
+        /// Which figure.
+        figure: &'static str,
+        /// The drawing backend's error.
+        message: String,
+    },
+}
+
+impl ExperimentError {
+    /// Maps an I/O error on `path`.
+    pub(crate) fn io(path: &std::path::Path) -> impl FnOnce(std::io::Error) -> Self + '_ {
+        move |source| Self::Io {
+            path: path.to_path_buf(),
+            source,
+        }
+    }
+}
