@@ -25,8 +25,7 @@ use std::time::{Duration, Instant};
 use mahppo::ppo::Agent;
 use protocol::transport::{ActorPort, Received, TransportError};
 use protocol::{
-    Control, EpisodeRecord, Fragment, FragmentInfo, Message, Outgoing, RejectReason, WeightsInfo,
-    PROTOCOL_VERSION,
+    Control, Fragment, FragmentInfo, Message, Outgoing, RejectReason, WeightsInfo, PROTOCOL_VERSION,
 };
 use rand::SeedableRng;
 use rand_xoshiro::Xoshiro256PlusPlus;
@@ -92,15 +91,18 @@ pub struct ActorSummary {
 /// The actor cannot go on.
 #[derive(Debug, thiserror::Error)]
 pub enum ActorError {
-    /// The configuration cannot be used.
-    #[error("configuration: {0}")]
-    Config(String),
+    /// The scenario cannot be used.
+    #[error("scenario: {0}")]
+    Scenario(#[from] swarm_env::ConfigError),
+    /// The networks' hyperparameters cannot be used.
+    #[error("networks: {0}")]
+    Networks(#[from] mahppo::config::MahppoConfigError),
     /// The transport failed.
     #[error(transparent)]
     Transport(#[from] TransportError),
     /// The learner's weights are for other networks (a bug or a mixed-up run).
     #[error(
-        "weights of epoch {epoch} version {version} do not fit this actor's networks: {message}"
+        "weights of epoch {epoch} version {version} do not fit this actor's networks: {source}"
     )]
     Weights {
         /// Their epoch.
@@ -108,11 +110,12 @@ pub enum ActorError {
         /// Their version.
         version: u64,
         /// What does not match.
-        message: String,
+        #[source]
+        source: mahppo::weights::LayoutError,
     },
     /// The policy produced an action the environment refused (a bug).
     #[error("the policy produced an invalid action: {0}")]
-    Step(String),
+    Step(#[source] swarm_env::vec_env::VecStepError),
 }
 
 /// The seed of everything actor `actor_id` draws while it holds policy version `version`
@@ -138,10 +141,8 @@ pub fn run<P: ActorPort>(
 ) -> Result<ActorSummary, ActorError> {
     let config_hash = config.hash();
     let id = settings.actor_id;
-    let mut agent = Agent::new(&config.env, config.mahppo.clone())
-        .map_err(|e| ActorError::Config(e.to_string()))?;
-    let mut envs = VecEnv::new(&config.env, settings.num_envs, settings.seed)
-        .map_err(|e| ActorError::Config(e.to_string()))?;
+    let mut agent = Agent::new(&config.env, config.mahppo.clone())?;
+    let mut envs = VecEnv::new(&config.env, settings.num_envs, settings.seed)?;
     let mut rng = Xoshiro256PlusPlus::seed_from_u64(settings.seed);
     let mut params = vec![0.0f32; agent.weights_layout().len()];
     let mut summary = ActorSummary {
@@ -167,8 +168,12 @@ pub fn run<P: ActorPort>(
     let mut learner_unreachable = false;
     let mut warned: BTreeSet<RejectReason> = BTreeSet::new();
     let mut sequence = 0u64;
-    let shape = config.fragment_shape(settings.num_envs, settings.fragment_steps);
-    let mut fragment = Fragment::with_capacity(FragmentInfo::default(), shape);
+    let mut fragment = Fragment::with_capacity(
+        FragmentInfo::default(),
+        *agent.dims(),
+        settings.num_envs,
+        settings.fragment_steps,
+    );
 
     loop {
         if stop.load(Ordering::Relaxed) {
@@ -205,10 +210,10 @@ pub fn run<P: ActorPort>(
                     w.copy_into(&mut params);
                     agent
                         .import_weights(w.info.layout_hash, &params)
-                        .map_err(|e| ActorError::Weights {
+                        .map_err(|source| ActorError::Weights {
                             epoch: w.info.learner_epoch,
                             version: w.info.policy_version,
-                            message: e.to_string(),
+                            source,
                         })?;
                     summary.weights_received += 1;
                     if new_epoch && holding.is_some() {
@@ -310,7 +315,7 @@ pub fn run<P: ActorPort>(
             h.remaining -= steps;
         }
         summary.slots += steps * settings.num_envs as u64;
-        summary.episodes += fragment.episodes.len() as u64;
+        summary.episodes += fragment.batch.episodes.len() as u64;
         if port.send(&Outgoing::Fragment(&fragment))?.delivered() {
             summary.fragments_sent += 1;
             sequence += 1;
@@ -348,39 +353,10 @@ pub fn collect_fragment(
     rng: &mut Xoshiro256PlusPlus,
     fragment: &mut Fragment,
 ) -> Result<(), ActorError> {
-    let e = envs.num_envs();
-    fragment.clear();
-    fragment.shape.num_envs = e as u32;
-    fragment.shape.num_steps = steps as u32;
-    fragment.env_ids.extend(0..e as u32);
-    for _ in 0..steps {
-        let obs = envs.observations();
-        fragment.observations.extend(obs.iter().map(|&x| x as f32));
-        let sampled = agent.act(obs, false, rng);
-        let step = envs
-            .step(&sampled.actions)
-            .map_err(|err| ActorError::Step(err.to_string()))?;
-        fragment.assignments.extend_from_slice(&sampled.assignments);
-        fragment.continuous.extend_from_slice(&sampled.raw);
-        fragment.log_probs.extend_from_slice(&sampled.log_probs);
-        fragment.masks.extend_from_slice(&sampled.masks);
-        fragment
-            .rewards
-            .extend(step.rewards.iter().map(|&r| r as f32));
-        fragment
-            .dones
-            .extend(step.dones.iter().map(|&d| u8::from(d)));
-        fragment
-            .episodes
-            .extend(step.finished.iter().map(|f| EpisodeRecord {
-                env_id: f.env_index as u32,
-                episode: f.episode,
-                metrics: f.metrics,
-            }));
-    }
-    fragment
-        .bootstrap_observations
-        .extend(envs.observations().iter().map(|&x| x as f32));
+    fragment.clear(envs.num_envs());
+    fragment.env_ids.extend(0..envs.num_envs() as u32);
+    mahppo::ppo::collect_batch(agent, envs, steps, rng, &mut fragment.batch)
+        .map_err(ActorError::Step)?;
     debug_assert!(fragment.check_lengths().is_ok());
     Ok(())
 }

@@ -9,9 +9,9 @@
 
 use std::collections::BTreeMap;
 
-use mahppo::ppo::{Rollout, Segment, SegmentColumns};
-use mahppo::ActionLayout;
+use mahppo::ppo::Rollout;
 use protocol::{EpisodeRecord, Fragment};
+use trajectory::{cut, Dims, Segment};
 
 /// A finished episode with where it came from.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -67,7 +67,7 @@ impl Round {
         if self.fragments.contains_key(&key) {
             return false;
         }
-        let rows = fragment.shape.rows();
+        let rows = fragment.batch.transitions.len();
         self.rows += rows;
         *self
             .rows_by_version
@@ -94,26 +94,24 @@ impl Round {
     }
 
     /// Builds the rollout of the first M̄ rows (all of them if fewer).
-    pub fn finish(self, layout: ActionLayout) -> RoundOutcome {
-        let mut segments: Vec<SegmentBuf> = Vec::new();
+    pub fn finish(self, dims: Dims) -> RoundOutcome {
+        let mut segments: Vec<Segment> = Vec::new();
         let mut episodes = Vec::new();
-        // Per actor: the env segments being extended and the last sequence seen.
-        let mut open: Vec<SegmentBuf> = Vec::new();
-        let mut last: Option<(u32, u64, u32)> = None;
+        // The env segments of the actor being read, extended while its sequence continues.
+        let mut open: Vec<Segment> = Vec::new();
+        let mut last: Option<(u32, u64, usize)> = None;
         for ((actor, seq), f) in &self.fragments {
-            let continues =
-                last.is_some_and(|(a, s, e)| a == *actor && s + 1 == *seq && e == f.shape.num_envs);
+            let envs = f.batch.num_envs;
+            let continues = last.is_some_and(|(a, s, e)| a == *actor && s + 1 == *seq && e == envs);
             if !continues {
                 segments.append(&mut open);
-                open = (0..f.shape.num_envs)
-                    .map(|_| SegmentBuf::default())
-                    .collect();
+                open = vec![Segment::default(); envs];
             }
-            last = Some((*actor, *seq, f.shape.num_envs));
-            for (e, buf) in open.iter_mut().enumerate() {
-                buf.extend(f, e, &layout);
+            last = Some((*actor, *seq, envs));
+            for (e, segment) in open.iter_mut().enumerate() {
+                segment.extend_from_batch(&f.batch, e, f.info.policy_version, &dims);
             }
-            episodes.extend(f.episodes.iter().map(|&record| GatheredEpisode {
+            episodes.extend(f.batch.episodes.iter().map(|&record| GatheredEpisode {
                 actor_id: *actor,
                 policy_version: f.info.policy_version,
                 record,
@@ -121,16 +119,15 @@ impl Round {
         }
         segments.append(&mut open);
 
-        let mut rollout = Rollout::new(layout);
+        let mut rollout = Rollout::new(dims);
         let mut used_by_version = BTreeMap::new();
-        let mut room = self.target;
-        for seg in &segments {
-            if room == 0 {
-                break;
+        for (segment, steps) in cut(&segments, self.target) {
+            for &v in &segment.versions[..steps] {
+                *used_by_version.entry(v).or_default() += 1;
             }
-            let take = seg.columns.len().min(room);
-            room -= take;
-            seg.push_prefix(&mut rollout, take, &layout, &mut used_by_version);
+            // Cut inside a segment, the next step's observation bootstraps it.
+            let bootstrap = segment.observation_after(steps, &dims);
+            rollout.push_segment(&segment.transitions, steps, bootstrap);
         }
         RoundOutcome {
             rollout,
@@ -141,104 +138,42 @@ impl Round {
     }
 }
 
-/// One env's consecutive steps, gathered across fragments.
-#[derive(Debug, Default)]
-struct SegmentBuf {
-    columns: SegmentColumns,
-    /// Policy version of each step.
-    versions: Vec<u64>,
-    bootstrap: Vec<f32>,
-}
-
-impl SegmentBuf {
-    /// Appends env `e`'s rows of fragment `f` (rows s·E + e).
-    fn extend(&mut self, f: &Fragment, e: usize, l: &ActionLayout) {
-        let d = l.observation_len as usize;
-        let batch = Segment {
-            obs: &f.observations,
-            assignments: &f.assignments,
-            raw: &f.continuous,
-            log_probs: &f.log_probs,
-            masks: &f.masks,
-            rewards: &f.rewards,
-            dones: &f.dones,
-            bootstrap_obs: &f.bootstrap_observations,
-        };
-        let envs = f.shape.num_envs as usize;
-        for s in 0..f.shape.num_steps as usize {
-            self.columns.push_row(&batch, s * envs + e, l);
-            self.versions.push(f.info.policy_version);
-        }
-        self.bootstrap.clear();
-        self.bootstrap
-            .extend_from_slice(&f.bootstrap_observations[e * d..(e + 1) * d]);
-    }
-
-    /// Pushes the first `k` steps; the bootstrap is the observation after step k.
-    fn push_prefix(
-        &self,
-        rollout: &mut Rollout,
-        k: usize,
-        l: &ActionLayout,
-        used: &mut BTreeMap<u64, usize>,
-    ) {
-        let d = l.observation_len as usize;
-        let bootstrap = if k < self.columns.len() {
-            &self.columns.obs[k * d..(k + 1) * d]
-        } else {
-            &self.bootstrap[..]
-        };
-        for &v in &self.versions[..k] {
-            *used.entry(v).or_default() += 1;
-        }
-        rollout.push_segment(self.columns.prefix(k, bootstrap, l));
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
-    use protocol::{FragmentInfo, FragmentShape};
+    use protocol::FragmentInfo;
 
-    const LAYOUT: ActionLayout = ActionLayout {
-        num_agents: 1,
+    const DIMS: Dims = Dims {
+        num_uavs: 1,
         num_subcarriers: 1,
         num_users: 2,
         observation_len: 1,
     };
 
     /// A fragment whose observation of row (s, e) is `tag + 10 s + e`.
-    fn fragment(actor: u32, seq: u64, steps: u32, envs: u32, tag: f32) -> Fragment {
-        let shape = FragmentShape {
-            num_envs: envs,
-            num_steps: steps,
-            observation_len: 1,
-            num_agents: 1,
-            num_subcarriers: 1,
-            num_users: 2,
-            continuous_len: LAYOUT.continuous_len() as u32,
-        };
+    fn fragment(actor: u32, seq: u64, steps: usize, envs: usize, tag: f32) -> Fragment {
         let info = FragmentInfo {
             actor_id: actor,
             policy_version: 7,
             sequence: seq,
             ..FragmentInfo::default()
         };
-        let rows = shape.rows();
-        let mut f = Fragment::with_capacity(info, shape);
-        f.env_ids = (0..envs).collect();
+        let rows = steps * envs;
+        let mut f = Fragment::with_capacity(info, DIMS, envs, steps);
+        f.env_ids = (0..envs as u32).collect();
+        let t = &mut f.batch.transitions;
         for s in 0..steps {
             for e in 0..envs {
-                f.observations.push(tag + 10.0 * s as f32 + e as f32);
+                t.observations.push(tag + 10.0 * s as f32 + e as f32);
             }
         }
-        f.assignments = vec![2; rows];
-        f.continuous = vec![0.0; rows * LAYOUT.continuous_len() as usize];
-        f.log_probs = vec![-1.0; rows];
-        f.masks = vec![0; rows];
-        f.rewards = (0..rows).map(|r| r as f32).collect();
-        f.dones = vec![0; rows];
-        f.bootstrap_observations = (0..envs)
+        t.assignments = vec![2; rows];
+        t.continuous = vec![0.0; rows * DIMS.continuous_len()];
+        t.log_probs = vec![-1.0; rows];
+        t.masks = vec![0; rows];
+        t.rewards = (0..rows).map(|r| r as f32).collect();
+        t.dones = vec![0; rows];
+        f.batch.bootstrap_observations = (0..envs)
             .map(|e| tag + 10.0 * steps as f32 + e as f32)
             .collect();
         f.check_lengths().unwrap();
@@ -261,14 +196,14 @@ mod tests {
             b.accept(f);
         }
         assert!(!a.accept(frags[0].clone()), "duplicates are ignored");
-        let (ra, rb) = (a.finish(LAYOUT), b.finish(LAYOUT));
+        let (ra, rb) = (a.finish(DIMS), b.finish(DIMS));
         assert_eq!(ra, rb);
         let r = ra.rollout;
         assert_eq!(r.len(), 12);
         // Actor 0's env 0: steps of both fragments in one segment, then env 1, then actor 1.
-        assert_eq!(&r.obs[..4], &[0.0, 10.0, 20.0, 30.0]);
-        assert_eq!(&r.obs[4..8], &[1.0, 11.0, 21.0, 31.0]);
-        assert_eq!(&r.obs[8..10], &[100.0, 110.0]);
+        assert_eq!(&r.transitions.observations[..4], &[0.0, 10.0, 20.0, 30.0]);
+        assert_eq!(&r.transitions.observations[4..8], &[1.0, 11.0, 21.0, 31.0]);
+        assert_eq!(&r.transitions.observations[8..10], &[100.0, 110.0]);
         assert_eq!(r.segments.len(), 4);
         assert_eq!(r.segments[0].0, 0);
         assert_eq!(r.segments[0].1, 4);
@@ -288,12 +223,12 @@ mod tests {
         round.accept(fragment(0, 2, 4, 1, 50.0));
         assert!(round.is_complete());
         assert_eq!(round.missing(), 0);
-        let out = round.finish(LAYOUT);
+        let out = round.finish(DIMS);
         let r = out.rollout;
         assert_eq!(r.len(), 5);
         assert_eq!(out.slots, 6);
         assert_eq!(r.segments[0].2, vec![20.0], "gap: own bootstrap");
-        assert_eq!(&r.obs[2..5], &[50.0, 60.0, 70.0]);
+        assert_eq!(&r.transitions.observations[2..5], &[50.0, 60.0, 70.0]);
         assert_eq!(
             r.segments[1].2,
             vec![80.0],

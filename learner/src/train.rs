@@ -306,7 +306,7 @@ impl Learner<'_> {
     }
 
     fn save_checkpoint(&mut self) -> Result<PathBuf, LearnerError> {
-        let dir = self.run.checkpoint_dir(self.agent.updates);
+        let dir = self.run.checkpoint_dir(self.agent.updates());
         let mut counters = self.counters;
         counters.wall_s = self.wall_s();
         checkpoint::save(
@@ -317,7 +317,7 @@ impl Learner<'_> {
         )?;
         self.run
             .prune_checkpoints(self.opts.config.run.keep_checkpoints)?;
-        tracing::info!(path = %dir.display(), updates = self.agent.updates, "checkpoint written");
+        tracing::info!(path = %dir.display(), updates = self.agent.updates(), "checkpoint written");
         Ok(dir)
     }
 
@@ -473,7 +473,7 @@ impl Learner<'_> {
                         continue;
                     }
                     last_progress = Instant::now();
-                    let (actor, rows) = (f.info.actor_id, f.shape.rows());
+                    let (actor, rows) = (f.info.actor_id, f.batch.transitions.len());
                     if round.accept(*f) && v == version {
                         *delivered.entry(actor).or_default() += rows;
                     }
@@ -539,7 +539,7 @@ where
         counters = Counters::from_extra(&manifest.extra, &dir)?;
         tracing::info!(
             checkpoint = %dir.display(),
-            updates = agent.updates,
+            updates = agent.updates(),
             episodes = counters.episodes,
             "resuming"
         );
@@ -553,7 +553,7 @@ where
     let run = RunDir::open(
         &opts.out_dir,
         &cfg.to_toml_string(),
-        agent.updates + 1,
+        agent.updates() + 1,
         counters.episodes,
     )?;
     let port = PortThread::spawn(
@@ -594,7 +594,7 @@ where
                 break;
             }
         };
-        let outcome = round.finish(l.agent.nets.layout);
+        let outcome = round.finish(*l.agent.dims());
         let t0 = Instant::now();
         let stats = l.agent.update(&outcome.rollout);
         let update_s = t0.elapsed().as_secs_f64();
@@ -604,7 +604,7 @@ where
         l.counters.version += 1;
         let eps = &outcome.episodes;
         let row = MetricsRow {
-            update: l.agent.updates,
+            update: l.agent.updates(),
             policy_version: *versions.start(),
             env_steps: l.counters.env_steps,
             episodes: l.counters.episodes,
@@ -620,13 +620,13 @@ where
         };
         l.run.write_episodes(first_episode, row.update, eps)?;
         l.run.write_metrics(&row)?;
-        let r = &outcome.rollout;
-        let non_finite = !(r
-            .obs
+        let t = &outcome.rollout.transitions;
+        let non_finite = !(t
+            .observations
             .iter()
-            .chain(&r.raw)
-            .chain(&r.log_probs)
-            .chain(&r.rewards))
+            .chain(&t.continuous)
+            .chain(&t.log_probs)
+            .chain(&t.rewards))
         .all(|x| x.is_finite())
             || ![stats.pg_loss, stats.v_loss, stats.entropy, stats.approx_kl]
                 .iter()
@@ -638,13 +638,13 @@ where
             row,
             versions,
             used_by_version: outcome.used_by_version.clone(),
-            rows: r.len(),
+            rows: t.len(),
             episodes: outcome.episodes.clone(),
             non_finite,
         });
         reporter.update(&row, total);
         last = Some(row);
-        if l.agent.updates % cfg.run.checkpoint_every == 0 {
+        if l.agent.updates() % cfg.run.checkpoint_every == 0 {
             l.save_checkpoint()?;
         }
         if l.opts.stop.load(Ordering::Relaxed) {
@@ -655,7 +655,7 @@ where
     let checkpoint = l.save_checkpoint()?;
     let summary = |l: &Learner<'_>, exit| TrainSummary {
         exit,
-        updates: l.agent.updates,
+        updates: l.agent.updates(),
         episodes: l.counters.episodes,
         env_steps: l.counters.env_steps,
         last,

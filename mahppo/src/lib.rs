@@ -14,7 +14,10 @@
 
 pub mod adam;
 pub mod checkpoint;
-pub mod config;
+/// The hyperparameters (the `mahppo-config` crate, torch-free).
+pub mod config {
+    pub use mahppo_config::*;
+}
 pub mod network;
 pub mod policy;
 pub mod ppo;
@@ -23,3 +26,4 @@ pub mod weights;
 
 pub use config::{Algo, MahppoConfig};
 pub use network::{ActionLayout, Networks};
+pub use trajectory::Dims;

@@ -9,9 +9,11 @@
 use tch::nn;
 use tch::{Kind, Tensor};
 
+use trajectory::Dims;
+
 use crate::config::{Activation, Algo, LogStd, MahppoConfig};
 
-/// The action dimensions of one scenario.
+/// A scenario's [`Dims`] as the i64 sizes tensor shapes are built from.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct ActionLayout {
     /// M, agents.
@@ -25,13 +27,13 @@ pub struct ActionLayout {
 }
 
 impl ActionLayout {
-    /// The layout of a `swarm-env` scenario.
-    pub fn of(config: &swarm_env::Config) -> Self {
+    /// The tensor sizes of `dims`.
+    pub fn of(dims: &Dims) -> Self {
         Self {
-            num_agents: config.num_uavs as i64,
-            num_subcarriers: config.num_subcarriers as i64,
-            num_users: config.num_users as i64,
-            observation_len: config.observation_len() as i64,
+            num_agents: dims.num_uavs as i64,
+            num_subcarriers: dims.num_subcarriers as i64,
+            num_users: dims.num_users as i64,
+            observation_len: dims.observation_len as i64,
         }
     }
 

@@ -33,8 +33,8 @@ pub struct Sampled {
     pub actions: Vec<JointAction>,
     /// `[B, M, N]` choices, K = idle.
     pub assignments: Vec<u16>,
-    /// `[B, M, C]` raw continuous samples.
-    pub raw: Vec<f32>,
+    /// `[B, M, C]` raw continuous samples (before squashing).
+    pub continuous: Vec<f32>,
     /// `[B, M]` log-prob of each agent's whole action.
     pub log_probs: Vec<f32>,
     /// `[B, M, N, W]` taken-GU bitsets before each choice.
@@ -113,7 +113,7 @@ pub fn sample<R: Rng + ?Sized>(
     let mut out = Sampled {
         actions: Vec::with_capacity(b),
         assignments: Vec::with_capacity(b * m_agents * n_sub),
-        raw: Vec::with_capacity(b * m_agents * c_len),
+        continuous: Vec::with_capacity(b * m_agents * c_len),
         log_probs: Vec::with_capacity(b * m_agents),
         masks: Vec::with_capacity(b * m_agents * n_sub * words),
     };
@@ -171,7 +171,7 @@ pub fn sample<R: Rng + ?Sized>(
             }
             let c_base = (row * m_agents + m) * c_len;
             let s_base = (if log_std_rows == 1 { 0 } else { row } * m_agents + m) * c_len;
-            let start = out.raw.len();
+            let start = out.continuous.len();
             for c in 0..c_len {
                 let (mu, ls) = (f64::from(mean[c_base + c]), f64::from(log_std[s_base + c]));
                 let x = if deterministic {
@@ -182,9 +182,9 @@ pub fn sample<R: Rng + ?Sized>(
                 };
                 let z = (f64::from(x) - mu) * (-ls).exp();
                 log_prob += -0.5 * z * z - ls - HALF_LOG_2PI;
-                out.raw.push(x);
+                out.continuous.push(x);
             }
-            squash(&out.raw[start..], bounds, &mut uav);
+            squash(&out.continuous[start..], bounds, &mut uav);
             out.log_probs.push(log_prob as f32);
             joint.uavs.push(uav);
         }

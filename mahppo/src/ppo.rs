@@ -8,7 +8,6 @@
 use rand::seq::SliceRandom;
 use rand::SeedableRng;
 use rand_xoshiro::Xoshiro256PlusPlus;
-use swarm_env::mask::AssignmentMask;
 use tch::nn::VarStore;
 use tch::{Device, Kind, Tensor};
 
@@ -17,178 +16,63 @@ use crate::config::{Algo, CriticTarget, MahppoConfig, MahppoConfigError};
 use crate::network::{ActionLayout, Networks};
 use crate::policy::{self, allowed_mask, ActionBounds, Sampled};
 use crate::weights::{self, LayoutError, WeightsLayout};
+use trajectory::{Batch, Dims, EpisodeRecord, Segment, Transitions};
 
-/// Transitions for one update, grouped in segments of consecutive steps of one environment.
+/// The transitions of one update, grouped in segments of consecutive steps of one env.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Rollout {
-    layout: ActionLayout,
-    /// `[T, D]` observations.
-    pub obs: Vec<f32>,
-    /// `[T, M, N]` choices (K = idle).
-    pub assignments: Vec<u16>,
-    /// `[T, M, C]` raw continuous samples.
-    pub raw: Vec<f32>,
-    /// `[T, M]` behaviour log-probs.
-    pub log_probs: Vec<f32>,
-    /// `[T, M, N, W]` taken-GU bitsets.
-    pub masks: Vec<u64>,
-    /// `[T]` rewards.
-    pub rewards: Vec<f32>,
-    /// `[T]` episode-end flags.
-    pub dones: Vec<u8>,
-    /// Segment bounds `[start, end)` and the observation after each segment's last step.
+    dims: Dims,
+    /// The T transitions, segment after segment.
+    pub transitions: Transitions,
+    /// Segment bounds `[start, end)` in `transitions` and the observation after each
+    /// segment's last step.
     pub segments: Vec<(usize, usize, Vec<f32>)>,
 }
 
-/// One environment's consecutive steps, in the column layouts of [`Rollout`].
-#[derive(Debug, Clone, Copy)]
-pub struct Segment<'a> {
-    /// `[S, D]`.
-    pub obs: &'a [f32],
-    /// `[S, M, N]`.
-    pub assignments: &'a [u16],
-    /// `[S, M, C]`.
-    pub raw: &'a [f32],
-    /// `[S, M]`.
-    pub log_probs: &'a [f32],
-    /// `[S, M, N, W]`.
-    pub masks: &'a [u64],
-    /// `[S]`.
-    pub rewards: &'a [f32],
-    /// `[S]`.
-    pub dones: &'a [u8],
-    /// `[D]`, the observation after the last step.
-    pub bootstrap_obs: &'a [f32],
-}
-
-/// Owned columns of one environment's consecutive steps, in the layouts of [`Segment`], grown
-/// one step at a time from batches of several environments (an actor's step, a fragment).
-#[derive(Debug, Clone, Default, PartialEq)]
-pub struct SegmentColumns {
-    /// `[S, D]`.
-    pub obs: Vec<f32>,
-    /// `[S, M, N]`.
-    pub assignments: Vec<u16>,
-    /// `[S, M, C]`.
-    pub raw: Vec<f32>,
-    /// `[S, M]`.
-    pub log_probs: Vec<f32>,
-    /// `[S, M, N, W]`.
-    pub masks: Vec<u64>,
-    /// `[S]`.
-    pub rewards: Vec<f32>,
-    /// `[S]`.
-    pub dones: Vec<u8>,
-}
-
-impl SegmentColumns {
-    /// Steps held.
-    pub fn len(&self) -> usize {
-        self.rewards.len()
-    }
-
-    /// Whether it holds none.
-    pub fn is_empty(&self) -> bool {
-        self.rewards.is_empty()
-    }
-
-    /// Appends row `r` of `batch`, whose columns hold several rows in the same layouts (its
-    /// `bootstrap_obs` is not used).
-    pub fn push_row(&mut self, batch: &Segment<'_>, r: usize, layout: &ActionLayout) {
-        let (d, m, n, c, w) = dims(layout);
-        self.obs.extend_from_slice(&batch.obs[r * d..(r + 1) * d]);
-        self.assignments
-            .extend_from_slice(&batch.assignments[r * m * n..(r + 1) * m * n]);
-        self.raw
-            .extend_from_slice(&batch.raw[r * m * c..(r + 1) * m * c]);
-        self.log_probs
-            .extend_from_slice(&batch.log_probs[r * m..(r + 1) * m]);
-        self.masks
-            .extend_from_slice(&batch.masks[r * m * n * w..(r + 1) * m * n * w]);
-        self.rewards.push(batch.rewards[r]);
-        self.dones.push(batch.dones[r]);
-    }
-
-    /// The first `k` steps as a segment followed by `bootstrap_obs`.
-    pub fn prefix<'a>(
-        &'a self,
-        k: usize,
-        bootstrap_obs: &'a [f32],
-        layout: &ActionLayout,
-    ) -> Segment<'a> {
-        let (d, m, n, c, w) = dims(layout);
-        Segment {
-            obs: &self.obs[..k * d],
-            assignments: &self.assignments[..k * m * n],
-            raw: &self.raw[..k * m * c],
-            log_probs: &self.log_probs[..k * m],
-            masks: &self.masks[..k * m * n * w],
-            rewards: &self.rewards[..k],
-            dones: &self.dones[..k],
-            bootstrap_obs,
-        }
-    }
-}
-
-/// D, M, N, C and W (mask words) of `layout`.
-fn dims(l: &ActionLayout) -> (usize, usize, usize, usize, usize) {
-    (
-        l.observation_len as usize,
-        l.num_agents as usize,
-        l.num_subcarriers as usize,
-        l.continuous_len() as usize,
-        AssignmentMask::words_for(l.num_users as usize),
-    )
-}
-
 impl Rollout {
-    /// An empty rollout for `layout`.
-    pub fn new(layout: ActionLayout) -> Self {
+    /// An empty rollout of `dims`.
+    pub fn new(dims: Dims) -> Self {
         Self {
-            layout,
-            obs: Vec::new(),
-            assignments: Vec::new(),
-            raw: Vec::new(),
-            log_probs: Vec::new(),
-            masks: Vec::new(),
-            rewards: Vec::new(),
-            dones: Vec::new(),
+            dims,
+            transitions: Transitions::default(),
             segments: Vec::new(),
         }
     }
 
+    /// Its dimensions.
+    pub fn dims(&self) -> &Dims {
+        &self.dims
+    }
+
     /// Transitions held.
     pub fn len(&self) -> usize {
-        self.rewards.len()
+        self.transitions.len()
     }
 
     /// Whether it holds none.
     pub fn is_empty(&self) -> bool {
-        self.rewards.is_empty()
+        self.transitions.is_empty()
     }
 
-    /// Appends one environment's consecutive steps. Panics if the slices do not fit the layout
-    /// (the caller built them from the same layout).
-    pub fn push_segment(&mut self, s: Segment<'_>) {
-        let steps = s.rewards.len();
-        let (d, m, n, c, w) = dims(&self.layout);
-        assert_eq!(s.obs.len(), steps * d, "segment obs");
-        assert_eq!(s.assignments.len(), steps * m * n, "segment assignments");
-        assert_eq!(s.raw.len(), steps * m * c, "segment raw");
-        assert_eq!(s.log_probs.len(), steps * m, "segment log_probs");
-        assert_eq!(s.masks.len(), steps * m * n * w, "segment masks");
-        assert_eq!(s.dones.len(), steps, "segment dones");
-        assert_eq!(s.bootstrap_obs.len(), d, "segment bootstrap");
+    /// Appends the first `steps` steps of one env's consecutive `transitions` as a segment,
+    /// followed by `bootstrap_observation`. Panics if they do not fit the dimensions (the
+    /// caller built them from the same scenario).
+    pub fn push_segment(
+        &mut self,
+        transitions: &Transitions,
+        steps: usize,
+        bootstrap_observation: &[f32],
+    ) {
+        assert_eq!(
+            bootstrap_observation.len(),
+            self.dims.observation_len,
+            "segment bootstrap"
+        );
         let start = self.len();
-        self.obs.extend_from_slice(s.obs);
-        self.assignments.extend_from_slice(s.assignments);
-        self.raw.extend_from_slice(s.raw);
-        self.log_probs.extend_from_slice(s.log_probs);
-        self.masks.extend_from_slice(s.masks);
-        self.rewards.extend_from_slice(s.rewards);
-        self.dones.extend_from_slice(s.dones);
+        self.transitions
+            .extend_rows(transitions, 0..steps, &self.dims);
         self.segments
-            .push((start, start + steps, s.bootstrap_obs.to_vec()));
+            .push((start, start + steps, bootstrap_observation.to_vec()));
     }
 }
 
@@ -206,8 +90,8 @@ pub fn advantages(
     for (&(start, end, _), &bootstrap) in rollout.segments.iter().zip(bootstrap_values) {
         let (mut next_value, mut gae, mut ret) = (bootstrap, 0.0, bootstrap);
         for t in (start..end).rev() {
-            let nonterminal = 1.0 - f64::from(rollout.dones[t]);
-            let r = f64::from(rollout.rewards[t]);
+            let nonterminal = 1.0 - f64::from(rollout.transitions.dones[t]);
+            let r = f64::from(rollout.transitions.rewards[t]);
             let delta = r + gamma * next_value * nonterminal - values[t];
             gae = delta + gamma * lambda * nonterminal * gae;
             ret = r + gamma * nonterminal * ret;
@@ -242,20 +126,15 @@ pub struct UpdateStats {
 /// A MAHPPO-AM (or baseline) learner: networks, Adam and the update counter.
 #[derive(Debug)]
 pub struct Agent {
-    /// Hyperparameters.
-    pub config: MahppoConfig,
-    /// The parameters.
-    pub vs: VarStore,
-    /// The networks.
-    pub nets: Networks,
-    /// The optimiser.
-    pub adam: Adam,
-    /// Physical action ranges.
-    pub bounds: ActionBounds,
-    /// Updates done.
-    pub updates: u64,
+    pub(crate) config: MahppoConfig,
+    dims: Dims,
+    pub(crate) vs: VarStore,
+    nets: Networks,
+    pub(crate) adam: Adam,
+    bounds: ActionBounds,
+    pub(crate) updates: u64,
     /// Minibatch shuffling.
-    pub rng: Xoshiro256PlusPlus,
+    pub(crate) rng: Xoshiro256PlusPlus,
     weights_layout: WeightsLayout,
 }
 
@@ -265,8 +144,8 @@ impl Agent {
     pub fn new(env: &swarm_env::Config, config: MahppoConfig) -> Result<Self, MahppoConfigError> {
         config.validate()?;
         let vs = VarStore::new(Device::Cpu);
-        let layout = ActionLayout::of(env);
-        let nets = Networks::new(&vs, layout, &config);
+        let dims = Dims::of(env);
+        let nets = Networks::new(&vs, ActionLayout::of(&dims), &config);
         let weights_layout = WeightsLayout::of(&vs);
         // libtorch's global RNG is shared by every thread, so initialise from our own.
         initialise(&vs, &weights_layout, config.seed, config.initial_log_std);
@@ -288,12 +167,38 @@ impl Agent {
             rng: Xoshiro256PlusPlus::seed_from_u64(config.seed ^ 0x9e37_79b9_7f4a_7c15),
             bounds: ActionBounds::of(env),
             config,
+            dims,
             vs,
             nets,
             adam,
             updates: 0,
             weights_layout,
         })
+    }
+
+    /// The hyperparameters.
+    pub fn config(&self) -> &MahppoConfig {
+        &self.config
+    }
+
+    /// The scenario's dimensions.
+    pub fn dims(&self) -> &Dims {
+        &self.dims
+    }
+
+    /// The networks (for evaluating stored actions in tests and tools).
+    pub fn nets(&self) -> &Networks {
+        &self.nets
+    }
+
+    /// Updates done (the policy version of the current parameters).
+    pub fn updates(&self) -> u64 {
+        self.updates
+    }
+
+    /// Adam steps taken.
+    pub fn adam_steps(&self) -> u64 {
+        self.adam.steps
     }
 
     /// Samples joint actions for `obs` (`[B × D]`, f64 from the environment).
@@ -334,7 +239,8 @@ impl Agent {
             return UpdateStats::default();
         }
         // Values of every observation and bootstrap observation, then GAE on the host.
-        let b_obs = Tensor::from_slice(&rollout.obs).view([t_len, l.observation_len]);
+        let b_obs =
+            Tensor::from_slice(&rollout.transitions.observations).view([t_len, l.observation_len]);
         let boot: Vec<f32> = rollout
             .segments
             .iter()
@@ -355,16 +261,21 @@ impl Agent {
         // Flattened batch tensors.
         let b_assign = Tensor::from_slice(
             &rollout
+                .transitions
                 .assignments
                 .iter()
                 .map(|&a| i64::from(a))
                 .collect::<Vec<_>>(),
         )
         .view([t_len, l.num_agents, l.num_subcarriers]);
-        let b_raw =
-            Tensor::from_slice(&rollout.raw).view([t_len, l.num_agents, l.continuous_len()]);
-        let b_allowed = allowed_mask(&rollout.masks, &l);
-        let b_logp_old = Tensor::from_slice(&rollout.log_probs).view([t_len, l.num_agents]);
+        let b_continuous = Tensor::from_slice(&rollout.transitions.continuous).view([
+            t_len,
+            l.num_agents,
+            l.continuous_len(),
+        ]);
+        let b_allowed = allowed_mask(&rollout.transitions.masks, &l);
+        let b_logp_old =
+            Tensor::from_slice(&rollout.transitions.log_probs).view([t_len, l.num_agents]);
         let b_adv = Tensor::from_slice(&adv.iter().map(|&a| a as f32).collect::<Vec<_>>());
         let b_targets = Tensor::from_slice(&targets.iter().map(|&a| a as f32).collect::<Vec<_>>());
 
@@ -382,10 +293,10 @@ impl Agent {
             let mb_idx = Tensor::from_slice(&order[cursor..cursor + batch]);
             cursor += batch;
             let pick = |t: &Tensor| t.index_select(0, &mb_idx);
-            let (mb_obs, mb_assign, mb_raw, mb_allowed) = (
+            let (mb_obs, mb_assign, mb_continuous, mb_allowed) = (
                 pick(&b_obs),
                 pick(&b_assign),
-                pick(&b_raw),
+                pick(&b_continuous),
                 pick(&b_allowed),
             );
             let (mb_logp_old, mut mb_adv, mb_targets) =
@@ -394,7 +305,7 @@ impl Agent {
                 mb_adv = (&mb_adv - mb_adv.mean(Kind::Float)) / (mb_adv.std(true) + 1e-8);
             }
             let (new_logp, entropy, new_value) =
-                policy::evaluate(&self.nets, &mb_obs, &mb_assign, &mb_raw, &mb_allowed);
+                policy::evaluate(&self.nets, &mb_obs, &mb_assign, &mb_continuous, &mb_allowed);
             // Per-agent ratios [B, M] (MAHPPO-AM) or one joint ratio [B, 1] (HPPO).
             let log_ratio = match c.algo {
                 Algo::Hppo => (&new_logp - &mb_logp_old).sum_dim_intlist(-1, true, Kind::Float),
@@ -481,6 +392,44 @@ fn initialise(vs: &VarStore, layout: &WeightsLayout, seed: u64, initial_log_std:
     });
 }
 
+/// Steps every env of `envs` `steps` times with `agent`'s stochastic policy and writes the
+/// transitions into `batch` (rows step-major: row s·E + e), the observations after the last
+/// step and the episodes that finished. What an actor does between two fragments.
+pub fn collect_batch(
+    agent: &Agent,
+    envs: &mut swarm_env::VecEnv,
+    steps: usize,
+    rng: &mut Xoshiro256PlusPlus,
+    batch: &mut Batch,
+) -> Result<(), swarm_env::vec_env::VecStepError> {
+    batch.clear(envs.num_envs());
+    for _ in 0..steps {
+        let obs = envs.observations();
+        let t = &mut batch.transitions;
+        t.observations.extend(obs.iter().map(|&x| x as f32));
+        let sampled = agent.act(obs, false, rng);
+        let step = envs.step(&sampled.actions)?;
+        let t = &mut batch.transitions;
+        t.assignments.extend_from_slice(&sampled.assignments);
+        t.continuous.extend_from_slice(&sampled.continuous);
+        t.log_probs.extend_from_slice(&sampled.log_probs);
+        t.masks.extend_from_slice(&sampled.masks);
+        t.rewards.extend(step.rewards.iter().map(|&r| r as f32));
+        t.dones.extend(step.dones.iter().map(|&d| u8::from(d)));
+        batch
+            .episodes
+            .extend(step.finished.iter().map(|f| EpisodeRecord {
+                env_id: f.env_index as u32,
+                episode: f.episode,
+                metrics: f.metrics,
+            }));
+    }
+    batch
+        .bootstrap_observations
+        .extend(envs.observations().iter().map(|&x| x as f32));
+    Ok(())
+}
+
 /// Steps `envs` for `steps` slots with `agent`'s stochastic policy and returns the rollout
 /// (one segment per env) — the single-process path, also used by tests and benches.
 pub fn collect(
@@ -489,36 +438,18 @@ pub fn collect(
     steps: usize,
     rng: &mut Xoshiro256PlusPlus,
 ) -> Rollout {
-    let l = agent.nets.layout;
-    let d = l.observation_len as usize;
-    let mut per_env = vec![SegmentColumns::default(); envs.num_envs()];
-    for _ in 0..steps {
-        let obs: Vec<f32> = envs.observations().iter().map(|&x| x as f32).collect();
-        let sampled = agent.act(envs.observations(), false, rng);
-        let step = envs
-            .step(&sampled.actions)
-            .expect("the policy's actions are valid");
-        let rewards: Vec<f32> = step.rewards.iter().map(|&r| r as f32).collect();
-        let dones: Vec<u8> = step.dones.iter().map(|&x| u8::from(x)).collect();
-        let batch = Segment {
-            obs: &obs,
-            assignments: &sampled.assignments,
-            raw: &sampled.raw,
-            log_probs: &sampled.log_probs,
-            masks: &sampled.masks,
-            rewards: &rewards,
-            dones: &dones,
-            bootstrap_obs: &[],
-        };
-        for (i, cols) in per_env.iter_mut().enumerate() {
-            cols.push_row(&batch, i, &l);
-        }
-    }
-    let mut rollout = Rollout::new(l);
-    let obs = envs.observations();
-    for (i, cols) in per_env.iter().enumerate() {
-        let bootstrap: Vec<f32> = obs[i * d..(i + 1) * d].iter().map(|&x| x as f32).collect();
-        rollout.push_segment(cols.prefix(cols.len(), &bootstrap, &l));
+    let dims = *agent.dims();
+    let mut batch = Batch::with_capacity(&dims, envs.num_envs(), steps);
+    collect_batch(agent, envs, steps, rng, &mut batch).expect("the policy's actions are valid");
+    let mut rollout = Rollout::new(dims);
+    for env in 0..batch.num_envs {
+        let mut segment = Segment::default();
+        segment.extend_from_batch(&batch, env, 0, &dims);
+        rollout.push_segment(
+            &segment.transitions,
+            segment.len(),
+            &segment.bootstrap_observation,
+        );
     }
     rollout
 }

@@ -71,8 +71,8 @@ fn n_updates_save_load_n_more_equals_2n_uninterrupted() {
     assert_eq!(manifest.env, config);
     train(&mut c, &mut envs_b, &mut rng_b, n);
 
-    assert_eq!(c.updates, a.updates);
-    assert_eq!(c.adam.steps, a.adam.steps);
+    assert_eq!(c.updates(), a.updates());
+    assert_eq!(c.adam_steps(), a.adam_steps());
     let (wa, wc) = (a.export_weights(), c.export_weights());
     assert!(
         wa.iter().zip(&wc).all(|(x, y)| x.to_bits() == y.to_bits()),

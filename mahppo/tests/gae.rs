@@ -2,11 +2,12 @@
 //! segment, and a bootstrap at a segment cut.
 
 use mahppo::config::{CriticTarget, MahppoConfig};
-use mahppo::ppo::{advantages, Rollout, Segment};
-use mahppo::ActionLayout;
+use mahppo::ppo::{advantages, Rollout};
+use mahppo::Dims;
+use trajectory::Transitions;
 
-const LAYOUT: ActionLayout = ActionLayout {
-    num_agents: 1,
+const DIMS: Dims = Dims {
+    num_uavs: 1,
     num_subcarriers: 1,
     num_users: 2,
     observation_len: 1,
@@ -15,20 +16,17 @@ const LAYOUT: ActionLayout = ActionLayout {
 /// A segment of `rewards.len()` steps; only rewards, dones and the bootstrap matter to GAE.
 fn push(rollout: &mut Rollout, rewards: &[f32], dones: &[u8], bootstrap_obs: f32) {
     let steps = rewards.len();
-    let c = LAYOUT.continuous_len() as usize;
-    let (obs, assignments, raw) = (vec![0.0; steps], vec![2u16; steps], vec![0.0; steps * c]);
-    let (log_probs, masks) = (vec![0.0; steps], vec![0u64; steps]);
-    let bootstrap = [bootstrap_obs];
-    rollout.push_segment(Segment {
-        obs: &obs,
-        assignments: &assignments,
-        raw: &raw,
-        log_probs: &log_probs,
-        masks: &masks,
-        rewards,
-        dones,
-        bootstrap_obs: &bootstrap,
-    });
+    let t = Transitions {
+        observations: vec![0.0; steps],
+        assignments: vec![2; steps],
+        continuous: vec![0.0; steps * DIMS.continuous_len()],
+        log_probs: vec![0.0; steps],
+        masks: vec![0; steps],
+        rewards: rewards.to_vec(),
+        dones: dones.to_vec(),
+    };
+    t.check(&DIMS, steps).unwrap();
+    rollout.push_segment(&t, steps, &[bootstrap_obs]);
 }
 
 fn close(got: &[f64], expected: &[f64]) -> bool {
@@ -37,7 +35,7 @@ fn close(got: &[f64], expected: &[f64]) -> bool {
 
 #[test]
 fn gae_by_hand_across_a_done_and_a_segment_cut() {
-    let mut rollout = Rollout::new(LAYOUT);
+    let mut rollout = Rollout::new(DIMS);
     // Env 0: three steps, its episode ends after the second (done), a new one starts.
     push(&mut rollout, &[1.0, 2.0, 3.0], &[0, 1, 0], 0.0);
     // Env 1: two steps cut by the buffer (no done): bootstrapped from the next observation.

@@ -84,7 +84,7 @@ fn sampling_and_evaluation_log_probs_agree() {
         let obs = obs_batch(&config, 64, 4);
         let mut rng = Xoshiro256PlusPlus::seed_from_u64(5);
         let s = agent.act(&obs, false, &mut rng);
-        let l = agent.nets.layout;
+        let l = agent.nets().layout;
         let obs32: Vec<f32> = obs.iter().map(|&x| x as f32).collect();
         let t_obs = Tensor::from_slice(&obs32).view([64, l.observation_len]);
         let assign = Tensor::from_slice(
@@ -94,10 +94,10 @@ fn sampling_and_evaluation_log_probs_agree() {
                 .collect::<Vec<_>>(),
         )
         .view([64, l.num_agents, l.num_subcarriers]);
-        let raw = Tensor::from_slice(&s.raw).view([64, l.num_agents, l.continuous_len()]);
+        let raw = Tensor::from_slice(&s.continuous).view([64, l.num_agents, l.continuous_len()]);
         let allowed = allowed_mask(&s.masks, &l);
         let (logp, entropy, value) =
-            tch::no_grad(|| evaluate(&agent.nets, &t_obs, &assign, &raw, &allowed));
+            tch::no_grad(|| evaluate(agent.nets(), &t_obs, &assign, &raw, &allowed));
         let logp: Vec<f32> = Vec::try_from(logp.view(-1)).unwrap();
         for (a, b) in s.log_probs.iter().zip(&logp) {
             assert!(
@@ -122,7 +122,7 @@ fn masked_options_carry_no_probability_and_no_entropy() {
     tch::set_num_threads(1);
     let config = Config::default();
     let agent = Agent::new(&config, MahppoConfig::default()).unwrap();
-    let l = agent.nets.layout;
+    let l = agent.nets().layout;
     let obs = Tensor::zeros([1, l.observation_len], (Kind::Float, tch::Device::Cpu));
     // Every GU taken: only idle is allowed on every head.
     let all_taken = vec![(1u64 << 9) - 1; 9];
@@ -130,10 +130,10 @@ fn masked_options_carry_no_probability_and_no_entropy() {
     let assign = Tensor::full([1, 3, 3], 9, (Kind::Int64, tch::Device::Cpu));
     let raw = Tensor::zeros([1, 3, l.continuous_len()], (Kind::Float, tch::Device::Cpu));
     let (with_mask, entropy_masked, _) =
-        tch::no_grad(|| evaluate(&agent.nets, &obs, &assign, &raw, &allowed));
+        tch::no_grad(|| evaluate(agent.nets(), &obs, &assign, &raw, &allowed));
     let free = allowed_mask(&[0u64; 9], &l);
     let (without, entropy_free, _) =
-        tch::no_grad(|| evaluate(&agent.nets, &obs, &assign, &raw, &free));
+        tch::no_grad(|| evaluate(agent.nets(), &obs, &assign, &raw, &free));
     // Idle is certain under the full mask, so the discrete part adds 0 to the log-prob and the
     // entropy is the Gaussians' alone, strictly less than with every option open.
     let gaussian_only = (&with_mask - &without).double_value(&[0, 0]);

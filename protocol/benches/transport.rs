@@ -24,41 +24,40 @@ use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion, Through
 use protocol::header::HEADER_LEN;
 use protocol::transport::ipc::{IpcActor, IpcLearner, IpcSettings, DEFAULT_RECEIVE_SPIN};
 use protocol::transport::{ActorPort, LearnerPort, Received};
-use protocol::{
-    decode, Fragment, FragmentInfo, FragmentShape, Message, MessageHeader, Outgoing, WeightsInfo,
-};
+use protocol::{decode, Fragment, FragmentInfo, Message, MessageHeader, Outgoing, WeightsInfo};
+use trajectory::Dims;
 
 const HASH: u64 = 1;
 const WEIGHT_PARAMS: usize = 1_250_000 / 4;
 
 fn fragment() -> Fragment {
     // 4 envs × 193 steps of the default scenario: ≈ 256 KB.
-    let shape = FragmentShape {
-        num_envs: 4,
-        num_steps: 193,
-        observation_len: 37,
-        num_agents: 3,
+    let (num_envs, num_steps) = (4, 193);
+    let dims = Dims {
+        num_uavs: 3,
         num_subcarriers: 3,
         num_users: 9,
-        continuous_len: 7,
+        observation_len: 37,
     };
-    let rows = shape.rows();
+    let rows = num_envs * num_steps;
     let mut f = Fragment::with_capacity(
         FragmentInfo {
             config_hash: HASH,
             ..Default::default()
         },
-        shape,
+        dims,
+        num_envs,
+        num_steps,
     );
     f.env_ids = vec![0, 1, 2, 3];
-    f.observations = (0..rows * 37).map(|i| (i % 97) as f32 / 97.0).collect();
-    f.assignments = (0..rows * 9).map(|i| (i % 10) as u16).collect();
-    f.continuous = vec![0.3; rows * 21];
-    f.log_probs = vec![-2.0; rows * 3];
-    f.masks = vec![0b1_0110; rows * 9];
-    f.rewards = vec![0.05; rows];
-    f.dones = vec![0; rows];
-    f.bootstrap_observations = vec![0.5; 4 * 37];
+    f.batch.transitions.observations = (0..rows * 37).map(|i| (i % 97) as f32 / 97.0).collect();
+    f.batch.transitions.assignments = (0..rows * 9).map(|i| (i % 10) as u16).collect();
+    f.batch.transitions.continuous = vec![0.3; rows * 21];
+    f.batch.transitions.log_probs = vec![-2.0; rows * 3];
+    f.batch.transitions.masks = vec![0b1_0110; rows * 9];
+    f.batch.transitions.rewards = vec![0.05; rows];
+    f.batch.transitions.dones = vec![0; rows];
+    f.batch.bootstrap_observations = vec![0.5; 4 * 37];
     f.check_lengths().unwrap();
     f
 }

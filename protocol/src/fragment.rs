@@ -23,6 +23,8 @@
 //! agent, W = ⌈K / 64⌉ mask words.
 
 use swarm_env::{EpisodeMetrics, Interventions};
+pub use trajectory::EpisodeRecord;
+use trajectory::{Batch, ColumnLengthError, ColumnLens, Dims, Transitions};
 
 use crate::error::DecodeError;
 use crate::message::checksum_or;
@@ -33,43 +35,33 @@ pub const FRAGMENT_META_LEN: usize = 10 * 4 + 4 * 8;
 /// Bytes of one [`EpisodeRecord`] on the wire.
 pub const EPISODE_RECORD_LEN: usize = 4 + 4 + 8 + 6 * 8 + 5 * 8;
 
-/// The dimensions of a fragment.
+/// The dimensions of a fragment: E envs × S steps of a scenario's [`Dims`]. On the wire every
+/// count is a u32.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub struct FragmentShape {
     /// E, environments of the actor's shard.
-    pub num_envs: u32,
+    pub num_envs: usize,
     /// S, consecutive steps of every env.
-    pub num_steps: u32,
-    /// D, observation length.
-    pub observation_len: u32,
-    /// M, agents (UAVs).
-    pub num_agents: u32,
-    /// N, subcarriers per UAV (assignment heads per agent).
-    pub num_subcarriers: u32,
-    /// K, GUs; an assignment choice of K means idle.
-    pub num_users: u32,
-    /// C, raw continuous samples per agent.
-    pub continuous_len: u32,
+    pub num_steps: usize,
+    /// M, N, K, D (and C, W derived from them).
+    pub dims: Dims,
 }
 
 impl FragmentShape {
     /// S × E, the transitions in the fragment.
     pub fn rows(&self) -> usize {
-        self.num_steps as usize * self.num_envs as usize
-    }
-
-    /// W = ⌈K / 64⌉, u64 words of one mask.
-    pub fn mask_words(&self) -> usize {
-        (self.num_users as usize).div_ceil(64)
+        self.num_steps * self.num_envs
     }
 
     /// Payload bytes for a fragment of this shape with `episodes` finished episodes, or `None`
     /// if that overflows (a hostile header).
     pub fn payload_len(&self, episodes: usize) -> Option<usize> {
-        let c = self.column_lens()?;
+        let rows = self.num_steps.checked_mul(self.num_envs)?;
+        let c = ColumnLens::of(&self.dims, rows)?;
+        let bootstrap = self.num_envs.checked_mul(self.dims.observation_len)?;
         let bytes = [
             FRAGMENT_META_LEN,
-            c.env_ids.checked_mul(4)?,
+            self.num_envs.checked_mul(4)?,
             c.observations.checked_mul(4)?,
             c.assignments.checked_mul(2)?,
             c.continuous.checked_mul(4)?,
@@ -77,43 +69,11 @@ impl FragmentShape {
             c.masks.checked_mul(8)?,
             c.rewards.checked_mul(4)?,
             c.dones,
-            c.bootstrap.checked_mul(4)?,
+            bootstrap.checked_mul(4)?,
             episodes.checked_mul(EPISODE_RECORD_LEN)?,
         ];
         bytes.iter().try_fold(0usize, |acc, &b| acc.checked_add(b))
     }
-
-    /// Element counts of every column, checked for overflow.
-    fn column_lens(&self) -> Option<ColumnLens> {
-        let rows = (self.num_steps as usize).checked_mul(self.num_envs as usize)?;
-        let agents = self.num_agents as usize;
-        let heads = agents.checked_mul(self.num_subcarriers as usize)?;
-        Some(ColumnLens {
-            env_ids: self.num_envs as usize,
-            observations: rows.checked_mul(self.observation_len as usize)?,
-            assignments: rows.checked_mul(heads)?,
-            continuous: rows
-                .checked_mul(agents)?
-                .checked_mul(self.continuous_len as usize)?,
-            log_probs: rows.checked_mul(agents)?,
-            masks: rows.checked_mul(heads)?.checked_mul(self.mask_words())?,
-            rewards: rows,
-            dones: rows,
-            bootstrap: (self.num_envs as usize).checked_mul(self.observation_len as usize)?,
-        })
-    }
-}
-
-struct ColumnLens {
-    env_ids: usize,
-    observations: usize,
-    assignments: usize,
-    continuous: usize,
-    log_probs: usize,
-    masks: usize,
-    rewards: usize,
-    dones: usize,
-    bootstrap: usize,
 }
 
 /// Who collected a fragment, with which policy, in which order.
@@ -131,152 +91,98 @@ pub struct FragmentInfo {
     pub config_hash: u64,
 }
 
-/// An episode that finished inside a fragment.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct EpisodeRecord {
-    /// Which env of the shard.
-    pub env_id: u32,
-    /// That env's episode counter.
-    pub episode: u64,
-    /// Its metrics.
-    pub metrics: EpisodeMetrics,
-}
-
 /// A fragment with owned columns: what an actor fills and a learner gets from
 /// [`FragmentView::to_fragment`]. Column layouts are those of the module docs.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Fragment {
     /// Provenance.
     pub info: FragmentInfo,
-    /// Dimensions.
-    pub shape: FragmentShape,
-    /// E env ids.
+    /// The scenario's dimensions.
+    pub dims: Dims,
+    /// E env ids, the shard's env indices.
     pub env_ids: Vec<u32>,
-    /// rows × D observations.
-    pub observations: Vec<f32>,
-    /// rows × M × N assignment choices (K = idle).
-    pub assignments: Vec<u16>,
-    /// rows × M × C raw continuous samples.
-    pub continuous: Vec<f32>,
-    /// rows × M log-probs.
-    pub log_probs: Vec<f32>,
-    /// rows × M × N × W taken-GU bitsets.
-    pub masks: Vec<u64>,
-    /// rows rewards.
-    pub rewards: Vec<f32>,
-    /// rows done flags (0 or 1).
-    pub dones: Vec<u8>,
-    /// E × D observations after the last step.
-    pub bootstrap_observations: Vec<f32>,
-    /// Episodes that finished in the fragment.
-    pub episodes: Vec<EpisodeRecord>,
-}
-
-/// An owned fragment's columns do not match its shape.
-#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
-#[error("fragment column `{column}` has {actual} entries, its shape needs {expected}")]
-pub struct ColumnLengthError {
-    /// The column.
-    pub column: &'static str,
-    /// Entries the shape needs.
-    pub expected: usize,
-    /// Entries present.
-    pub actual: usize,
+    /// S × E transitions (row s·E + e), the bootstrap observations and finished episodes.
+    pub batch: Batch,
 }
 
 impl Fragment {
-    /// An empty fragment (all columns empty) with capacity for `shape`.
-    pub fn with_capacity(info: FragmentInfo, shape: FragmentShape) -> Self {
-        let c = shape.column_lens().expect("fragment shape fits in memory");
+    /// An empty fragment of `num_envs` envs with room for `num_steps` steps of `dims`.
+    pub fn with_capacity(
+        info: FragmentInfo,
+        dims: Dims,
+        num_envs: usize,
+        num_steps: usize,
+    ) -> Self {
         Self {
             info,
-            shape,
-            env_ids: Vec::with_capacity(c.env_ids),
-            observations: Vec::with_capacity(c.observations),
-            assignments: Vec::with_capacity(c.assignments),
-            continuous: Vec::with_capacity(c.continuous),
-            log_probs: Vec::with_capacity(c.log_probs),
-            masks: Vec::with_capacity(c.masks),
-            rewards: Vec::with_capacity(c.rewards),
-            dones: Vec::with_capacity(c.dones),
-            bootstrap_observations: Vec::with_capacity(c.bootstrap),
-            episodes: Vec::new(),
+            dims,
+            env_ids: Vec::with_capacity(num_envs),
+            batch: Batch::with_capacity(&dims, num_envs, num_steps),
         }
     }
 
-    /// Empties every column, keeping the capacity.
-    pub fn clear(&mut self) {
+    /// E × S and the dimensions.
+    pub fn shape(&self) -> FragmentShape {
+        FragmentShape {
+            num_envs: self.batch.num_envs,
+            num_steps: self.batch.steps(),
+            dims: self.dims,
+        }
+    }
+
+    /// Empties every column for `num_envs` envs, keeping the capacity.
+    pub fn clear(&mut self, num_envs: usize) {
         self.env_ids.clear();
-        self.observations.clear();
-        self.assignments.clear();
-        self.continuous.clear();
-        self.log_probs.clear();
-        self.masks.clear();
-        self.rewards.clear();
-        self.dones.clear();
-        self.bootstrap_observations.clear();
-        self.episodes.clear();
+        self.batch.clear(num_envs);
     }
 
-    /// Checks every column's length against the shape.
+    /// Checks every column's length against the shape (whole steps of every env).
     pub fn check_lengths(&self) -> Result<(), ColumnLengthError> {
-        let c = self.shape.column_lens().ok_or(ColumnLengthError {
-            column: "shape",
-            expected: usize::MAX,
-            actual: 0,
-        })?;
-        let columns = [
-            ("env_ids", c.env_ids, self.env_ids.len()),
-            ("observations", c.observations, self.observations.len()),
-            ("assignments", c.assignments, self.assignments.len()),
-            ("continuous", c.continuous, self.continuous.len()),
-            ("log_probs", c.log_probs, self.log_probs.len()),
-            ("masks", c.masks, self.masks.len()),
-            ("rewards", c.rewards, self.rewards.len()),
-            ("dones", c.dones, self.dones.len()),
-            (
-                "bootstrap_observations",
-                c.bootstrap,
-                self.bootstrap_observations.len(),
-            ),
-        ];
-        for (column, expected, actual) in columns {
-            if expected != actual {
-                return Err(ColumnLengthError {
-                    column,
-                    expected,
-                    actual,
-                });
-            }
+        if self.env_ids.len() != self.batch.num_envs {
+            return Err(ColumnLengthError {
+                column: "env_ids",
+                expected: self.batch.num_envs,
+                actual: self.env_ids.len(),
+            });
         }
-        Ok(())
+        let steps = self.batch.steps();
+        if steps * self.batch.num_envs != self.batch.transitions.len() {
+            return Err(ColumnLengthError {
+                column: "rewards",
+                expected: (steps + 1) * self.batch.num_envs,
+                actual: self.batch.transitions.len(),
+            });
+        }
+        self.batch.check(&self.dims, steps)
     }
 
     /// Payload bytes of this fragment (after [`Fragment::check_lengths`]).
     pub fn payload_len(&self) -> usize {
-        self.shape
-            .payload_len(self.episodes.len())
+        self.shape()
+            .payload_len(self.batch.episodes.len())
             .expect("a fragment that exists in memory has a representable size")
     }
 
     /// Writes the payload; `w` must be exactly [`Fragment::payload_len`] bytes and the columns
     /// must pass [`Fragment::check_lengths`].
     pub fn encode(&self, w: &mut PayloadWriter<'_>) {
-        let s = &self.shape;
+        let s = self.shape();
+        let d = &s.dims;
         let i = &self.info;
+        let wire = |v: usize| u32::try_from(v).expect("fragment dimensions fit in u32");
+        w.put_u32(i.actor_id);
         for v in [
-            i.actor_id,
             s.num_envs,
             s.num_steps,
-            s.observation_len,
-            s.num_agents,
-            s.num_subcarriers,
-            s.num_users,
-            s.continuous_len,
-            s.mask_words() as u32,
-            self.episodes.len() as u32,
+            d.observation_len,
+            d.num_uavs,
+            d.num_subcarriers,
+            d.num_users,
+            d.continuous_len(),
+            d.mask_words(),
+            self.batch.episodes.len(),
         ] {
-            w.put_u32(v);
+            w.put_u32(wire(v));
         }
         for v in [i.learner_epoch, i.policy_version, i.sequence, i.config_hash] {
             w.put_u64(v);
@@ -284,15 +190,16 @@ impl Fragment {
         for &id in &self.env_ids {
             w.put_u32(id);
         }
-        w.put_f32s(&self.observations);
-        w.put_u16s(&self.assignments);
-        w.put_f32s(&self.continuous);
-        w.put_f32s(&self.log_probs);
-        w.put_u64s(&self.masks);
-        w.put_f32s(&self.rewards);
-        w.put_bytes(&self.dones);
-        w.put_f32s(&self.bootstrap_observations);
-        for e in &self.episodes {
+        let t = &self.batch.transitions;
+        w.put_f32s(&t.observations);
+        w.put_u16s(&t.assignments);
+        w.put_f32s(&t.continuous);
+        w.put_f32s(&t.log_probs);
+        w.put_u64s(&t.masks);
+        w.put_f32s(&t.rewards);
+        w.put_bytes(&t.dones);
+        w.put_f32s(&self.batch.bootstrap_observations);
+        for e in &self.batch.episodes {
             encode_episode(e, w);
         }
     }
@@ -394,19 +301,27 @@ impl<'a> FragmentView<'a> {
                 actual: info.config_hash,
             });
         }
-        let shape = FragmentShape {
-            num_envs,
-            num_steps,
-            observation_len,
-            num_agents,
-            num_subcarriers,
-            num_users,
-            continuous_len,
+        let dims = Dims {
+            num_uavs: num_agents as usize,
+            num_subcarriers: num_subcarriers as usize,
+            num_users: num_users as usize,
+            observation_len: observation_len as usize,
         };
-        if mask_words as usize != shape.mask_words() {
+        let shape = FragmentShape {
+            num_envs: num_envs as usize,
+            num_steps: num_steps as usize,
+            dims,
+        };
+        if continuous_len as usize != dims.continuous_len() {
+            return Err(DecodeError::Layout(format!(
+                "fragment declares {continuous_len} continuous values per agent for N = {num_subcarriers}, expected {}",
+                dims.continuous_len()
+            )));
+        }
+        if mask_words as usize != dims.mask_words() {
             return Err(DecodeError::Layout(format!(
                 "fragment declares {mask_words} mask words for K = {num_users}, expected {}",
-                shape.mask_words()
+                dims.mask_words()
             )));
         }
         let num_episodes = num_episodes as usize;
@@ -419,13 +334,13 @@ impl<'a> FragmentView<'a> {
                 payload.len()
             )));
         }
-        let c = shape.column_lens().expect("payload_len succeeded");
+        let c = ColumnLens::of(&dims, shape.rows()).expect("payload_len succeeded");
         let mut take = |n: usize| r.take(n).map_err(truncated);
         Ok(Self {
             info,
             shape,
             num_episodes,
-            env_ids: take(c.env_ids * 4)?,
+            env_ids: take(shape.num_envs * 4)?,
             observations: take(c.observations * 4)?,
             assignments: take(c.assignments * 2)?,
             continuous: take(c.continuous * 4)?,
@@ -433,7 +348,7 @@ impl<'a> FragmentView<'a> {
             masks: take(c.masks * 8)?,
             rewards: take(c.rewards * 4)?,
             dones: take(c.dones)?,
-            bootstrap: take(c.bootstrap * 4)?,
+            bootstrap: take(shape.num_envs * dims.observation_len * 4)?,
             episodes: take(num_episodes * EPISODE_RECORD_LEN)?,
         })
     }
@@ -455,7 +370,7 @@ impl<'a> FragmentView<'a> {
         if let Some(e) = floats(scan, self.observations, "observations") {
             note(e);
         }
-        let k = self.shape.num_users;
+        let k = self.shape.dims.num_users as u32;
         let choices_ok = |b: &[u8]| {
             b.chunks_exact(2)
                 .all(|c| u32::from(u16::from_le_bytes([c[0], c[1]])) <= k)
@@ -473,7 +388,7 @@ impl<'a> FragmentView<'a> {
             note(e);
         }
         // Mask bits at or above K would name GUs that do not exist.
-        let words = self.shape.mask_words();
+        let words = self.shape.dims.mask_words();
         let tail_bits = k % 64;
         let mut word_index = 0usize;
         let masks_ok = |b: &[u8]| {
@@ -549,14 +464,7 @@ impl<'a> FragmentView<'a> {
             copy_f32s(bytes, &mut v);
             v
         };
-        Fragment {
-            info: self.info,
-            shape: self.shape,
-            env_ids: self
-                .env_ids
-                .chunks_exact(4)
-                .map(|c| u32::from_le_bytes(c.try_into().expect("4")))
-                .collect(),
+        let transitions = Transitions {
             observations: f32_col(self.observations),
             assignments: self
                 .assignments
@@ -572,8 +480,21 @@ impl<'a> FragmentView<'a> {
                 .collect(),
             rewards: f32_col(self.rewards),
             dones: self.dones.to_vec(),
-            bootstrap_observations: f32_col(self.bootstrap),
-            episodes: (0..self.num_episodes).map(|i| self.episode(i)).collect(),
+        };
+        Fragment {
+            info: self.info,
+            dims: self.shape.dims,
+            env_ids: self
+                .env_ids
+                .chunks_exact(4)
+                .map(|c| u32::from_le_bytes(c.try_into().expect("4")))
+                .collect(),
+            batch: Batch {
+                num_envs: self.shape.num_envs,
+                transitions,
+                bootstrap_observations: f32_col(self.bootstrap),
+                episodes: (0..self.num_episodes).map(|i| self.episode(i)).collect(),
+            },
         }
     }
 }

@@ -5,23 +5,22 @@ use std::time::{Duration, Instant};
 use proptest::prelude::*;
 use protocol::membership::{Membership, MembershipEvent};
 use protocol::{
-    decode, Control, DecodeError, EpisodeRecord, Fragment, FragmentInfo, FragmentShape, Message,
-    MessageHeader, Outgoing, RejectCounts, RejectReason, WeightsInfo, MAGIC, PROTOCOL_VERSION,
+    decode, Control, DecodeError, EpisodeRecord, Fragment, FragmentInfo, Message, MessageHeader,
+    Outgoing, RejectCounts, RejectReason, WeightsInfo, MAGIC, PROTOCOL_VERSION,
 };
 use swarm_env::{EpisodeMetrics, Interventions};
+use trajectory::Dims;
 
 const HASH: u64 = 0xabcdef;
 
 fn fragment() -> Fragment {
     // K = 70 users, so masks have two words and the tail-bit check is exercised.
-    let shape = FragmentShape {
-        num_envs: 3,
-        num_steps: 4,
-        observation_len: 6,
-        num_agents: 2,
+    let (num_envs, num_steps) = (3, 4);
+    let dims = Dims {
+        num_uavs: 2,
         num_subcarriers: 3,
         num_users: 70,
-        continuous_len: 7,
+        observation_len: 6,
     };
     let info = FragmentInfo {
         actor_id: 9,
@@ -30,20 +29,20 @@ fn fragment() -> Fragment {
         sequence: 17,
         config_hash: HASH,
     };
-    let rows = shape.rows();
-    let mut f = Fragment::with_capacity(info, shape);
+    let rows = num_envs * num_steps;
+    let mut f = Fragment::with_capacity(info, dims, num_envs, num_steps);
     f.env_ids = vec![0, 1, 2];
-    f.observations = (0..rows * 6).map(|i| (i as f32).sin()).collect();
-    f.assignments = (0..rows * 6).map(|i| (i % 71) as u16).collect();
-    f.continuous = (0..rows * 2 * 7).map(|i| i as f32 * -0.25).collect();
-    f.log_probs = (0..rows * 2).map(|i| -(i as f32) / 3.0).collect();
-    f.masks = (0..rows * 6 * 2)
+    f.batch.transitions.observations = (0..rows * 6).map(|i| (i as f32).sin()).collect();
+    f.batch.transitions.assignments = (0..rows * 6).map(|i| (i % 71) as u16).collect();
+    f.batch.transitions.continuous = (0..rows * 2 * 7).map(|i| i as f32 * -0.25).collect();
+    f.batch.transitions.log_probs = (0..rows * 2).map(|i| -(i as f32) / 3.0).collect();
+    f.batch.transitions.masks = (0..rows * 6 * 2)
         .map(|i| if i % 2 == 0 { u64::MAX } else { 0b11_1111 })
         .collect();
-    f.rewards = (0..rows).map(|i| i as f32 * 0.01).collect();
-    f.dones = (0..rows).map(|i| u8::from(i % 5 == 4)).collect();
-    f.bootstrap_observations = vec![0.5; 3 * 6];
-    f.episodes = vec![EpisodeRecord {
+    f.batch.transitions.rewards = (0..rows).map(|i| i as f32 * 0.01).collect();
+    f.batch.transitions.dones = (0..rows).map(|i| u8::from(i % 5 == 4)).collect();
+    f.batch.bootstrap_observations = vec![0.5; 3 * 6];
+    f.batch.episodes = vec![EpisodeRecord {
         env_id: 2,
         episode: 3,
         metrics: EpisodeMetrics {
@@ -116,9 +115,9 @@ fn every_message_round_trips() {
     };
     assert_eq!(view.to_fragment(), f);
     assert_eq!(view.num_episodes(), 1);
-    let mut obs = vec![0.0; f.observations.len()];
+    let mut obs = vec![0.0; f.batch.transitions.observations.len()];
     view.copy_observations(&mut obs);
-    assert_eq!(obs, f.observations);
+    assert_eq!(obs, f.batch.transitions.observations);
 
     let (h, p) = weights_msg();
     let Message::Weights(w) = decode(&h, &p, HASH).unwrap() else {
@@ -192,23 +191,23 @@ fn every_corruption_is_rejected_with_its_reason() {
         edit(&mut g);
         Outgoing::Fragment(&g).to_vec()
     };
-    let (h2, p2) = edit(&|g| g.observations[3] = f32::NAN);
+    let (h2, p2) = edit(&|g| g.batch.transitions.observations[3] = f32::NAN);
     check(&h2, &p2, RejectReason::Value);
-    let (h2, p2) = edit(&|g| g.rewards[0] = f32::INFINITY);
+    let (h2, p2) = edit(&|g| g.batch.transitions.rewards[0] = f32::INFINITY);
     check(&h2, &p2, RejectReason::Value);
-    let (h2, p2) = edit(&|g| g.continuous[5] = f32::NEG_INFINITY);
+    let (h2, p2) = edit(&|g| g.batch.transitions.continuous[5] = f32::NEG_INFINITY);
     check(&h2, &p2, RejectReason::Value);
-    let (h2, p2) = edit(&|g| g.log_probs[1] = f32::NAN);
+    let (h2, p2) = edit(&|g| g.batch.transitions.log_probs[1] = f32::NAN);
     check(&h2, &p2, RejectReason::Value);
-    let (h2, p2) = edit(&|g| g.bootstrap_observations[0] = f32::NAN);
+    let (h2, p2) = edit(&|g| g.batch.bootstrap_observations[0] = f32::NAN);
     check(&h2, &p2, RejectReason::Value);
-    let (h2, p2) = edit(&|g| g.assignments[2] = 71);
+    let (h2, p2) = edit(&|g| g.batch.transitions.assignments[2] = 71);
     check(&h2, &p2, RejectReason::Value);
-    let (h2, p2) = edit(&|g| g.dones[0] = 2);
+    let (h2, p2) = edit(&|g| g.batch.transitions.dones[0] = 2);
     check(&h2, &p2, RejectReason::Value);
-    let (h2, p2) = edit(&|g| g.masks[1] = 1 << 6);
+    let (h2, p2) = edit(&|g| g.batch.transitions.masks[1] = 1 << 6);
     check(&h2, &p2, RejectReason::Value);
-    let (h2, p2) = edit(&|g| g.episodes[0].metrics.energy_kj = f64::NAN);
+    let (h2, p2) = edit(&|g| g.batch.episodes[0].metrics.energy_kj = f64::NAN);
     check(&h2, &p2, RejectReason::Value);
     let (h2, p2) = edit(&|g| g.info.config_hash = HASH + 1);
     let e = check(&h2, &p2, RejectReason::Config);

@@ -9,7 +9,8 @@ use std::time::{Duration, Instant};
 use protocol::transport::inproc::InProcessHub;
 use protocol::transport::ipc::{IpcActor, IpcLearner, IpcSettings};
 use protocol::transport::{ActorPort, Delivery, LearnerPort, Received};
-use protocol::{Control, Fragment, FragmentInfo, FragmentShape, Message, Outgoing, WeightsInfo};
+use protocol::{Control, Fragment, FragmentInfo, Message, Outgoing, WeightsInfo};
+use trajectory::Dims;
 
 const CONFIG_HASH: u64 = 0x5eed_cafe;
 const WAIT: Duration = Duration::from_secs(5);
@@ -277,14 +278,12 @@ fn nobody_listening_is_reported<H: Harness>(h: H) {
 }
 
 fn sample_fragment(actor_id: u32, sequence: u64) -> Fragment {
-    let shape = FragmentShape {
-        num_envs: 2,
-        num_steps: 3,
-        observation_len: 5,
-        num_agents: 2,
+    let (num_envs, num_steps) = (2, 3);
+    let dims = Dims {
+        num_uavs: 2,
         num_subcarriers: 2,
         num_users: 4,
-        continuous_len: 3,
+        observation_len: 5,
     };
     let info = FragmentInfo {
         actor_id,
@@ -293,17 +292,17 @@ fn sample_fragment(actor_id: u32, sequence: u64) -> Fragment {
         sequence,
         config_hash: CONFIG_HASH,
     };
-    let rows = shape.rows();
-    let mut f = Fragment::with_capacity(info, shape);
+    let rows = num_envs * num_steps;
+    let mut f = Fragment::with_capacity(info, dims, num_envs, num_steps);
     f.env_ids = vec![0, 1];
-    f.observations = (0..rows * 5).map(|i| i as f32 / 7.0).collect();
-    f.assignments = (0..rows * 4).map(|i| (i % 5) as u16).collect();
-    f.continuous = (0..rows * 6).map(|i| -(i as f32)).collect();
-    f.log_probs = (0..rows * 2).map(|i| -0.1 * i as f32).collect();
-    f.masks = (0..rows * 4).map(|i| (i % 16) as u64).collect();
-    f.rewards = (0..rows).map(|i| i as f32).collect();
-    f.dones = (0..rows).map(|i| u8::from(i == rows - 1)).collect();
-    f.bootstrap_observations = vec![0.25; 10];
+    f.batch.transitions.observations = (0..rows * 5).map(|i| i as f32 / 7.0).collect();
+    f.batch.transitions.assignments = (0..rows * 4).map(|i| (i % 5) as u16).collect();
+    f.batch.transitions.continuous = (0..rows * 12).map(|i| -(i as f32)).collect();
+    f.batch.transitions.log_probs = (0..rows * 2).map(|i| -0.1 * i as f32).collect();
+    f.batch.transitions.masks = (0..rows * 4).map(|i| (i % 16) as u64).collect();
+    f.batch.transitions.rewards = (0..rows).map(|i| i as f32).collect();
+    f.batch.transitions.dones = (0..rows).map(|i| u8::from(i == rows - 1)).collect();
+    f.batch.bootstrap_observations = vec![0.25; 10];
     f.check_lengths().unwrap();
     f
 }

@@ -74,7 +74,7 @@ pub struct RunConfig {
     /// The scenario.
     pub env: swarm_env::Config,
     /// The algorithm's hyperparameters.
-    pub mahppo: mahppo::MahppoConfig,
+    pub mahppo: mahppo_config::MahppoConfig,
     /// The distributed run.
     pub run: RunSection,
 }
@@ -230,15 +230,10 @@ impl RunConfig {
 
     /// The shape of a fragment of `steps` steps from `num_envs` envs of this scenario.
     pub fn fragment_shape(&self, num_envs: usize, steps: usize) -> protocol::FragmentShape {
-        let layout = mahppo::ActionLayout::of(&self.env);
         protocol::FragmentShape {
-            num_envs: num_envs as u32,
-            num_steps: steps as u32,
-            observation_len: layout.observation_len as u32,
-            num_agents: layout.num_agents as u32,
-            num_subcarriers: layout.num_subcarriers as u32,
-            num_users: layout.num_users as u32,
-            continuous_len: layout.continuous_len() as u32,
+            num_envs,
+            num_steps: steps,
+            dims: trajectory::Dims::of(&self.env),
         }
     }
 }
@@ -317,7 +312,7 @@ mod tests {
         b.env.num_users = 10;
         assert_ne!(a.hash(), b.hash());
         let mut c = a.clone();
-        c.mahppo.algo = mahppo::Algo::Hppo;
+        c.mahppo.algo = mahppo_config::Algo::Hppo;
         assert_ne!(a.hash(), c.hash());
     }
 }

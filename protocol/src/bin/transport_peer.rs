@@ -14,9 +14,8 @@ use std::time::{Duration, Instant};
 use anyhow::{bail, Context, Result};
 use protocol::transport::ipc::{IpcActor, IpcSettings};
 use protocol::transport::{ActorPort, Received};
-use protocol::{
-    Control, Fragment, FragmentInfo, FragmentShape, Message, Outgoing, PROTOCOL_VERSION,
-};
+use protocol::{Control, Fragment, FragmentInfo, Message, Outgoing, PROTOCOL_VERSION};
+use trajectory::Dims;
 
 const HEARTBEAT_EVERY: Duration = Duration::from_millis(250);
 
@@ -70,26 +69,24 @@ fn say(line: &str) {
 }
 
 fn fragment(info: FragmentInfo) -> Fragment {
-    let shape = FragmentShape {
-        num_envs: 2,
-        num_steps: 8,
-        observation_len: 37,
-        num_agents: 3,
+    let (num_envs, num_steps) = (2, 8);
+    let dims = Dims {
+        num_uavs: 3,
         num_subcarriers: 3,
         num_users: 9,
-        continuous_len: 7,
+        observation_len: 37,
     };
-    let rows = shape.rows();
-    let mut f = Fragment::with_capacity(info, shape);
+    let rows = num_envs * num_steps;
+    let mut f = Fragment::with_capacity(info, dims, num_envs, num_steps);
     f.env_ids = vec![0, 1];
-    f.observations = (0..rows * 37).map(|i| (i % 100) as f32 / 100.0).collect();
-    f.assignments = (0..rows * 9).map(|i| (i % 10) as u16).collect();
-    f.continuous = vec![0.5; rows * 21];
-    f.log_probs = vec![-1.0; rows * 3];
-    f.masks = vec![0; rows * 9];
-    f.rewards = vec![0.1; rows];
-    f.dones = vec![0; rows];
-    f.bootstrap_observations = vec![0.5; 2 * 37];
+    f.batch.transitions.observations = (0..rows * 37).map(|i| (i % 100) as f32 / 100.0).collect();
+    f.batch.transitions.assignments = (0..rows * 9).map(|i| (i % 10) as u16).collect();
+    f.batch.transitions.continuous = vec![0.5; rows * 21];
+    f.batch.transitions.log_probs = vec![-1.0; rows * 3];
+    f.batch.transitions.masks = vec![0; rows * 9];
+    f.batch.transitions.rewards = vec![0.1; rows];
+    f.batch.transitions.dones = vec![0; rows];
+    f.batch.bootstrap_observations = vec![0.5; 2 * 37];
     f
 }
 

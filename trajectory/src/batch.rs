@@ -1,0 +1,78 @@
+//! E envs stepped together: what an actor fills and a fragment carries.
+
+use swarm_env::EpisodeMetrics;
+
+use crate::{ColumnLengthError, Dims, Transitions};
+
+/// An episode that finished inside a batch.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct EpisodeRecord {
+    /// Which env of the shard.
+    pub env_id: u32,
+    /// That env's episode counter.
+    pub episode: u64,
+    /// Its metrics.
+    pub metrics: EpisodeMetrics,
+}
+
+/// `num_envs` envs stepped the same number of slots S: `transitions` holds S × E rows, step
+/// major (row s·E + e); `bootstrap_observations` the E observations after the last step.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Batch {
+    /// E, the envs stepped together.
+    pub num_envs: usize,
+    /// S × E transitions, row s·E + e.
+    pub transitions: Transitions,
+    /// E × D observations after the last step, to bootstrap each env's values.
+    pub bootstrap_observations: Vec<f32>,
+    /// Episodes that finished during the S steps.
+    pub episodes: Vec<EpisodeRecord>,
+}
+
+impl Batch {
+    /// An empty batch of `num_envs` envs with room for `steps` steps.
+    pub fn with_capacity(dims: &Dims, num_envs: usize, steps: usize) -> Self {
+        Self {
+            num_envs,
+            transitions: Transitions::with_capacity(dims, num_envs * steps),
+            bootstrap_observations: Vec::with_capacity(num_envs * dims.observation_len),
+            episodes: Vec::new(),
+        }
+    }
+
+    /// S, the steps of every env.
+    pub fn steps(&self) -> usize {
+        self.transitions
+            .len()
+            .checked_div(self.num_envs)
+            .unwrap_or(0)
+    }
+
+    /// Empties it for `num_envs` envs, keeping the capacity.
+    pub fn clear(&mut self, num_envs: usize) {
+        self.num_envs = num_envs;
+        self.transitions.clear();
+        self.bootstrap_observations.clear();
+        self.episodes.clear();
+    }
+
+    /// Checks that it holds exactly `steps` steps of every env, and E bootstrap observations.
+    pub fn check(&self, dims: &Dims, steps: usize) -> Result<(), ColumnLengthError> {
+        self.transitions.check(dims, steps * self.num_envs)?;
+        let expected = self.num_envs * dims.observation_len;
+        if self.bootstrap_observations.len() != expected {
+            return Err(ColumnLengthError {
+                column: "bootstrap_observations",
+                expected,
+                actual: self.bootstrap_observations.len(),
+            });
+        }
+        Ok(())
+    }
+
+    /// The observation of env `env` after the last step.
+    pub fn bootstrap_observation(&self, env: usize, dims: &Dims) -> &[f32] {
+        let d = dims.observation_len;
+        &self.bootstrap_observations[env * d..(env + 1) * d]
+    }
+}

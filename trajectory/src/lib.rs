@@ -1,0 +1,24 @@
+//! The transitions of MAHPPO-AM (SPEC §7) as one column table, from the actor that collects
+//! them to the update that learns from them. Torch-free, so the protocol and the configuration
+//! need no libtorch.
+//!
+//! * [`Dims`] — M, N, K, the observation length D and the continuous width C of a scenario.
+//! * [`Transitions`] — rows of transitions in eight columns: observations, assignments,
+//!   continuous (raw samples), log-probs, masks, rewards, dones (the bootstrap observations
+//!   live beside them in a [`Batch`] or a [`Segment`]). Every crate uses these names.
+//! * [`Batch`] — E envs stepped S times together (rows step-major, row s·E + e), the observation
+//!   after the last step of each env and the episodes that finished: what an actor fills and a
+//!   protocol fragment carries.
+//! * [`Segment`] — one env's consecutive steps joined across batches, and [`cut`], which takes
+//!   segments in order until exactly M̄ transitions (the learner's round).
+#![deny(missing_docs)]
+
+mod batch;
+mod dims;
+mod segment;
+mod transitions;
+
+pub use batch::{Batch, EpisodeRecord};
+pub use dims::Dims;
+pub use segment::{cut, Segment};
+pub use transitions::{ColumnLengthError, ColumnLens, Transitions};

@@ -1,0 +1,207 @@
+//! Rows of transitions in columns.
+
+use std::ops::Range;
+
+use crate::Dims;
+
+/// Transitions in eight columns, one row per (env, slot). Row r of every column is the same
+/// transition; per-row widths come from [`Dims`].
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Transitions {
+    /// rows × D observations at decision time.
+    pub observations: Vec<f32>,
+    /// rows × M × N assignment choices, in (m, n) order; K = idle.
+    pub assignments: Vec<u16>,
+    /// rows × M × C raw continuous samples, before squashing into physical ranges.
+    pub continuous: Vec<f32>,
+    /// rows × M behaviour log-probs: the sum over one agent's branches.
+    pub log_probs: Vec<f32>,
+    /// rows × M × N × W taken-GU bitsets before each (m, n) choice (eq. 33), reused when the
+    /// update recomputes log-probs.
+    pub masks: Vec<u64>,
+    /// rows rewards r(t) = reward_scale · η(t).
+    pub rewards: Vec<f32>,
+    /// rows episode-end flags, 0 or 1: the episode ended with this transition.
+    pub dones: Vec<u8>,
+}
+
+/// Element counts of every column for some number of rows.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ColumnLens {
+    /// rows × D.
+    pub observations: usize,
+    /// rows × M × N.
+    pub assignments: usize,
+    /// rows × M × C.
+    pub continuous: usize,
+    /// rows × M.
+    pub log_probs: usize,
+    /// rows × M × N × W.
+    pub masks: usize,
+    /// rows.
+    pub rewards: usize,
+    /// rows.
+    pub dones: usize,
+}
+
+impl ColumnLens {
+    /// The counts for `rows` rows of `dims`, or `None` if one overflows `usize` (a hostile
+    /// header on the wire).
+    pub fn of(dims: &Dims, rows: usize) -> Option<Self> {
+        let heads = dims.num_uavs.checked_mul(dims.num_subcarriers)?;
+        Some(Self {
+            observations: rows.checked_mul(dims.observation_len)?,
+            assignments: rows.checked_mul(heads)?,
+            continuous: rows
+                .checked_mul(dims.num_uavs)?
+                .checked_mul(dims.continuous_len())?,
+            log_probs: rows.checked_mul(dims.num_uavs)?,
+            masks: rows.checked_mul(heads)?.checked_mul(dims.mask_words())?,
+            rewards: rows,
+            dones: rows,
+        })
+    }
+
+    /// `(column name, count)` in column order.
+    pub fn named(&self) -> [(&'static str, usize); 7] {
+        [
+            ("observations", self.observations),
+            ("assignments", self.assignments),
+            ("continuous", self.continuous),
+            ("log_probs", self.log_probs),
+            ("masks", self.masks),
+            ("rewards", self.rewards),
+            ("dones", self.dones),
+        ]
+    }
+}
+
+/// A column's length does not match the dimensions.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("column `{column}` has {actual} entries, its dimensions need {expected}")]
+pub struct ColumnLengthError {
+    /// The column.
+    pub column: &'static str,
+    /// Entries the dimensions need.
+    pub expected: usize,
+    /// Entries present.
+    pub actual: usize,
+}
+
+impl Transitions {
+    /// Empty columns with room for `rows` rows of `dims`.
+    pub fn with_capacity(dims: &Dims, rows: usize) -> Self {
+        let c = ColumnLens::of(dims, rows).expect("a buffer that fits in memory");
+        Self {
+            observations: Vec::with_capacity(c.observations),
+            assignments: Vec::with_capacity(c.assignments),
+            continuous: Vec::with_capacity(c.continuous),
+            log_probs: Vec::with_capacity(c.log_probs),
+            masks: Vec::with_capacity(c.masks),
+            rewards: Vec::with_capacity(c.rewards),
+            dones: Vec::with_capacity(c.dones),
+        }
+    }
+
+    /// Rows held.
+    pub fn len(&self) -> usize {
+        self.rewards.len()
+    }
+
+    /// Whether no row is held.
+    pub fn is_empty(&self) -> bool {
+        self.rewards.is_empty()
+    }
+
+    /// Empties every column, keeping the capacity.
+    pub fn clear(&mut self) {
+        self.observations.clear();
+        self.assignments.clear();
+        self.continuous.clear();
+        self.log_probs.clear();
+        self.masks.clear();
+        self.rewards.clear();
+        self.dones.clear();
+    }
+
+    /// Element counts of every column, in column order.
+    pub fn lens(&self) -> [(&'static str, usize); 7] {
+        [
+            ("observations", self.observations.len()),
+            ("assignments", self.assignments.len()),
+            ("continuous", self.continuous.len()),
+            ("log_probs", self.log_probs.len()),
+            ("masks", self.masks.len()),
+            ("rewards", self.rewards.len()),
+            ("dones", self.dones.len()),
+        ]
+    }
+
+    /// Checks that every column holds exactly `rows` rows of `dims`.
+    pub fn check(&self, dims: &Dims, rows: usize) -> Result<(), ColumnLengthError> {
+        let expected = ColumnLens::of(dims, rows).ok_or(ColumnLengthError {
+            column: "rows",
+            expected: usize::MAX,
+            actual: rows,
+        })?;
+        for ((column, want), (_, got)) in expected.named().into_iter().zip(self.lens()) {
+            if want != got {
+                return Err(ColumnLengthError {
+                    column,
+                    expected: want,
+                    actual: got,
+                });
+            }
+        }
+        Ok(())
+    }
+
+    /// Appends rows `rows` of `from` (same `dims`), in order.
+    pub fn extend_rows(&mut self, from: &Transitions, rows: Range<usize>, dims: &Dims) {
+        let w = RowWidths::of(dims);
+        let span = |width: usize| rows.start * width..rows.end * width;
+        self.observations
+            .extend_from_slice(&from.observations[span(w.observations)]);
+        self.assignments
+            .extend_from_slice(&from.assignments[span(w.assignments)]);
+        self.continuous
+            .extend_from_slice(&from.continuous[span(w.continuous)]);
+        self.log_probs
+            .extend_from_slice(&from.log_probs[span(w.log_probs)]);
+        self.masks.extend_from_slice(&from.masks[span(w.masks)]);
+        self.rewards.extend_from_slice(&from.rewards[rows.clone()]);
+        self.dones.extend_from_slice(&from.dones[rows]);
+    }
+
+    /// Appends row `row` of `from`.
+    pub fn push_row(&mut self, from: &Transitions, row: usize, dims: &Dims) {
+        self.extend_rows(from, row..row + 1, dims);
+    }
+
+    /// The observation of row `row`.
+    pub fn observation(&self, row: usize, dims: &Dims) -> &[f32] {
+        let d = dims.observation_len;
+        &self.observations[row * d..(row + 1) * d]
+    }
+}
+
+/// Elements of one row in every column.
+struct RowWidths {
+    observations: usize,
+    assignments: usize,
+    continuous: usize,
+    log_probs: usize,
+    masks: usize,
+}
+
+impl RowWidths {
+    fn of(dims: &Dims) -> Self {
+        Self {
+            observations: dims.observation_len,
+            assignments: dims.heads(),
+            continuous: dims.num_uavs * dims.continuous_len(),
+            log_probs: dims.num_uavs,
+            masks: dims.heads() * dims.mask_words(),
+        }
+    }
+}
