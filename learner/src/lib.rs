@@ -16,6 +16,8 @@
 #![deny(missing_docs)]
 
 pub mod gather;
+pub mod inbox;
+pub mod membership;
 pub mod output;
 pub mod port;
 pub mod train;

@@ -12,11 +12,9 @@ use std::path::{Path, PathBuf};
 use crate::gather::GatheredEpisode;
 use crate::LearnerError;
 
-/// Columns of `metrics.csv`.
-pub const METRICS_HEADER: &str = "update,policy_version,env_steps,episodes,mean_return,mean_final_fairness,mean_energy_kj,pg_loss,v_loss,entropy,approx_kl,clip_fraction,samples_per_s,gather_s,update_s,wall_s,actors";
-
-/// One row of `metrics.csv`.
-#[derive(Debug, Clone, Copy, PartialEq)]
+/// One row of `metrics.csv`; [`MetricsRow::columns`] names and formats every column, so the
+/// header and the rows cannot drift apart.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct MetricsRow {
     /// Updates done (1 for the first).
     pub update: u64,
@@ -46,29 +44,61 @@ pub struct MetricsRow {
     pub actors: usize,
 }
 
+/// One value of a CSV row.
+#[derive(Debug, Clone, Copy)]
+enum Cell {
+    /// A count.
+    Count(u64),
+    /// A learning quantity, written in full (shortest round-trip form).
+    Exact(f64),
+    /// A timing or rate, written with this many decimals.
+    Fixed(f64, usize),
+}
+
+impl std::fmt::Display for Cell {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match *self {
+            Cell::Count(n) => write!(f, "{n}"),
+            Cell::Exact(x) => write!(f, "{x}"),
+            Cell::Fixed(x, decimals) => write!(f, "{x:.decimals$}"),
+        }
+    }
+}
+
 impl MetricsRow {
-    fn csv(&self) -> String {
+    /// Every column in file order: its name and its value.
+    fn columns(&self) -> [(&'static str, Cell); 17] {
         let s = &self.stats;
-        format!(
-            "{},{},{},{},{},{},{},{},{},{},{},{},{:.1},{:.3},{:.3},{:.1},{}",
-            self.update,
-            self.policy_version,
-            self.env_steps,
-            self.episodes,
-            self.mean_return,
-            self.mean_final_fairness,
-            self.mean_energy_kj,
-            s.pg_loss,
-            s.v_loss,
-            s.entropy,
-            s.approx_kl,
-            s.clip_fraction,
-            self.samples_per_s,
-            self.gather_s,
-            self.update_s,
-            self.wall_s,
-            self.actors
-        )
+        [
+            ("update", Cell::Count(self.update)),
+            ("policy_version", Cell::Count(self.policy_version)),
+            ("env_steps", Cell::Count(self.env_steps)),
+            ("episodes", Cell::Count(self.episodes)),
+            ("mean_return", Cell::Exact(self.mean_return)),
+            ("mean_final_fairness", Cell::Exact(self.mean_final_fairness)),
+            ("mean_energy_kj", Cell::Exact(self.mean_energy_kj)),
+            ("pg_loss", Cell::Exact(s.pg_loss)),
+            ("v_loss", Cell::Exact(s.v_loss)),
+            ("entropy", Cell::Exact(s.entropy)),
+            ("approx_kl", Cell::Exact(s.approx_kl)),
+            ("clip_fraction", Cell::Exact(s.clip_fraction)),
+            ("samples_per_s", Cell::Fixed(self.samples_per_s, 1)),
+            ("gather_s", Cell::Fixed(self.gather_s, 3)),
+            ("update_s", Cell::Fixed(self.update_s, 3)),
+            ("wall_s", Cell::Fixed(self.wall_s, 1)),
+            ("actors", Cell::Count(self.actors as u64)),
+        ]
+    }
+
+    /// The header line of `metrics.csv`.
+    pub fn header() -> String {
+        let names: Vec<&str> = Self::default().columns().iter().map(|(n, _)| *n).collect();
+        names.join(",")
+    }
+
+    fn csv(&self) -> String {
+        let values: Vec<String> = self.columns().iter().map(|(_, v)| v.to_string()).collect();
+        values.join(",")
     }
 }
 
@@ -114,7 +144,11 @@ impl RunDir {
         let tmp = path.join(".config.toml.tmp");
         fs::write(&tmp, config_toml).map_err(io(&tmp))?;
         fs::rename(&tmp, &config_path).map_err(io(&config_path))?;
-        let metrics = open_csv(&path.join("metrics.csv"), METRICS_HEADER, keep_updates)?;
+        let metrics = open_csv(
+            &path.join("metrics.csv"),
+            &MetricsRow::header(),
+            keep_updates,
+        )?;
         let episodes = open_csv(
             &path.join("episodes.csv"),
             &episodes_header(),
@@ -225,4 +259,50 @@ fn open_csv(path: &Path, header: &str, keep: u64) -> Result<File, LearnerError> 
         fs::write(path, format!("{header}\n")).map_err(io(path))?;
     }
     OpenOptions::new().append(true).open(path).map_err(io(path))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::MetricsRow;
+
+    #[test]
+    fn the_metrics_header_and_a_row_come_from_one_table() {
+        // The columns the report and earlier runs read, in order.
+        assert_eq!(
+            MetricsRow::header(),
+            "update,policy_version,env_steps,episodes,mean_return,mean_final_fairness,\
+             mean_energy_kj,pg_loss,v_loss,entropy,approx_kl,clip_fraction,samples_per_s,\
+             gather_s,update_s,wall_s,actors"
+        );
+        let row = MetricsRow {
+            update: 3,
+            policy_version: 2,
+            env_steps: 6144,
+            episodes: 96,
+            mean_return: 3.25,
+            mean_final_fairness: 0.5,
+            mean_energy_kj: f64::NAN,
+            stats: mahppo::ppo::UpdateStats {
+                steps: 160,
+                pg_loss: -0.01,
+                v_loss: 0.2,
+                entropy: 11.5,
+                approx_kl: 0.0125,
+                clip_fraction: 0.25,
+            },
+            samples_per_s: 43210.26,
+            gather_s: 0.12345,
+            update_s: 1.0,
+            wall_s: 61.04,
+            actors: 2,
+        };
+        assert_eq!(
+            row.csv(),
+            "3,2,6144,96,3.25,0.5,NaN,-0.01,0.2,11.5,0.0125,0.25,43210.3,0.123,1.000,61.0,2"
+        );
+        assert_eq!(
+            row.csv().split(',').count(),
+            MetricsRow::header().split(',').count()
+        );
+    }
 }

@@ -8,8 +8,8 @@ use std::sync::Arc;
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
-use protocol::inbox::{Accepted, Inbox, InboxCounts};
-use protocol::membership::{Membership, MembershipEvent};
+use crate::inbox::{Accepted, Inbox, InboxCounts};
+use crate::membership::{Membership, MembershipEvent};
 use protocol::transport::{LearnerPort, TransportError};
 use protocol::{Control, Fragment, WeightsInfo};
 

@@ -8,10 +8,10 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
+use crate::inbox::InboxCounts;
+use crate::membership::MembershipEvent;
 use mahppo::checkpoint;
 use mahppo::ppo::Agent;
-use protocol::inbox::InboxCounts;
-use protocol::membership::MembershipEvent;
 use protocol::transport::{LearnerPort, TransportError};
 use protocol::{Control, WeightsInfo};
 use run_config::RunConfig;

@@ -12,8 +12,9 @@
 //! * [`transport`] — the [`LearnerPort`](transport::LearnerPort) and
 //!   [`ActorPort`](transport::ActorPort) traits with an iceoryx2 shared-memory implementation
 //!   between processes and an in-process one for tests and single-process runs.
-//! * [`membership`] — which actors are alive, from joins, heartbeats and silence;
-//!   [`inbox`] — the learner's validation, counting and epoch/lag filtering in one place.
+//!
+//! Which actors are members and which messages count is the learner's business
+//! (`learner::membership`, `learner::inbox`).
 //!
 //! # Example
 //! ```
@@ -36,8 +37,6 @@ pub mod control;
 pub mod error;
 pub mod fragment;
 pub mod header;
-pub mod inbox;
-pub mod membership;
 pub mod message;
 pub mod transport;
 pub mod weights;

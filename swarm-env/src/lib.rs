@@ -11,7 +11,8 @@
 //! * [`SwarmEnv`] — one episode, `reset(seed)` / `step(&JointAction)`; [`VecEnv`] — an actor's
 //!   shard of E envs with derived seeds and auto-reset.
 //! * [`policy`] — the non-learning [`RandomPolicy`] and [`HeuristicPolicy`]; [`evaluate()`].
-//! * [`reference`] — recomputes the values of `shared/reference/golden.json`.
+//! * `reference` (feature `reference`, off by default) — recomputes the values of
+//!   `shared/reference/golden.json`; test support and the `check_reference` example.
 //!
 //! # Example
 //! ```
@@ -50,6 +51,7 @@ pub mod observation;
 pub mod obstruction;
 pub mod policy;
 pub mod rate;
+#[cfg(feature = "reference")]
 pub mod reference;
 pub mod vec_env;
 

@@ -7,14 +7,15 @@
 use std::collections::BTreeSet;
 use std::time::Instant;
 
-use crate::control::Control;
-use crate::error::{RejectCounts, RejectReason};
-use crate::fragment::FragmentView;
+use protocol::transport::Received;
+use protocol::{Control, FragmentView, Message, RejectCounts, RejectReason};
+
 use crate::membership::{Membership, MembershipEvent};
-use crate::message::Message;
-use crate::transport::Received;
 
 /// A message the learner should act on.
+// A fragment view is a few slices and its shape, returned once per message: boxing it would
+// allocate per fragment to save a copy of some 300 bytes.
+#[allow(clippy::large_enum_variant)]
 #[derive(Debug)]
 pub enum Accepted<'a> {
     /// A fragment of this learner's epoch, no older than the allowed policy lag.

@@ -8,7 +8,7 @@
 use std::collections::BTreeMap;
 use std::time::{Duration, Instant};
 
-use crate::control::Control;
+use protocol::Control;
 
 /// What the learner knows of one actor.
 #[derive(Debug, Clone, PartialEq, Eq)]

@@ -1,4 +1,5 @@
-//! Real processes over iceoryx2: a learner (this test) and `transport-peer` actor processes.
+//! Real processes over iceoryx2: a learner (this test) and `transport_peer` actor processes
+//! (the example of that name, which `cargo test` builds next to the test binaries).
 //! One actor is killed with SIGKILL mid-stream; the learner carries on with the other, sees
 //! the dead one go silent, and the restarted actor rejoins. Then the learner itself restarts
 //! with a new epoch and the actors follow it; an actor of another config is rejected.
@@ -9,13 +10,26 @@ use std::process::{Child, Command, Stdio};
 use std::sync::mpsc;
 use std::time::{Duration, Instant};
 
-use protocol::inbox::{Accepted, Inbox};
-use protocol::membership::{Membership, MembershipEvent};
+use learner::inbox::{Accepted, Inbox};
+use learner::membership::{Membership, MembershipEvent};
 use protocol::transport::ipc::{IpcLearner, IpcSettings};
 use protocol::transport::LearnerPort;
 use protocol::{Control, RejectReason, WeightsInfo};
 
 const CONFIG_HASH: u64 = 77;
+
+/// The `transport_peer` example binary.
+fn peer_binary() -> std::path::PathBuf {
+    let exe = std::env::current_exe().unwrap();
+    let profile_dir = exe.parent().and_then(std::path::Path::parent).unwrap();
+    let bin = profile_dir.join("examples").join("transport_peer");
+    assert!(
+        bin.exists(),
+        "{} not built (cargo test builds examples)",
+        bin.display()
+    );
+    bin
+}
 
 struct Peer {
     child: Child,
@@ -24,7 +38,7 @@ struct Peer {
 
 impl Peer {
     fn spawn(prefix: &str, id: u32, config_hash: u64) -> Self {
-        let mut child = Command::new(env!("CARGO_BIN_EXE_transport-peer"))
+        let mut child = Command::new(peer_binary())
             .args([
                 "--prefix",
                 prefix,
