@@ -139,200 +139,298 @@ pub fn run<P: ActorPort>(
     settings: &ActorSettings,
     stop: &AtomicBool,
 ) -> Result<ActorSummary, ActorError> {
-    let config_hash = config.hash();
-    let id = settings.actor_id;
-    let mut agent = Agent::new(&config.env, config.mahppo.clone())?;
-    let mut envs = VecEnv::new(&config.env, settings.num_envs, settings.seed)?;
-    let mut rng = Xoshiro256PlusPlus::seed_from_u64(settings.seed);
-    let mut params = vec![0.0f32; agent.weights_layout().len()];
-    let mut summary = ActorSummary {
-        exit: Exit::Stopped,
-        fragments_sent: 0,
-        fragments_dropped: 0,
-        slots: 0,
-        episodes: 0,
-        weights_received: 0,
-        rejected: 0,
-    };
-    let join = Outgoing::control(&Control::Join {
-        protocol_version: PROTOCOL_VERSION,
-        config_hash,
-        actor_id: id,
-        process_id: std::process::id(),
-        num_envs: settings.num_envs as u32,
-    });
-    let mut holding: Option<Holding> = None;
-    let mut join_pending = true;
-    let mut last_join: Option<Instant> = None;
-    let mut last_heartbeat = Instant::now();
-    let mut learner_unreachable = false;
-    let mut warned: BTreeSet<RejectReason> = BTreeSet::new();
-    let mut sequence = 0u64;
-    let mut fragment = Fragment::with_capacity(
-        FragmentInfo::default(),
-        *agent.dims(),
-        settings.num_envs,
-        settings.fragment_steps,
-    );
-
+    let mut actor = ActorLoop::new(port, config, settings)?;
     loop {
         if stop.load(Ordering::Relaxed) {
-            let _ = port.send(&Outgoing::control(&Control::Leave { actor_id: id }));
-            return Ok(summary);
+            actor.leave();
+            return Ok(actor.summary);
         }
-        let collecting = !join_pending
-            && holding
+        if let Some(reason) = actor.take_messages()? {
+            actor.leave();
+            actor.summary.exit = Exit::Shutdown(reason);
+            return Ok(actor.summary);
+        }
+        actor.keep_joined()?;
+        if actor.collecting() {
+            actor.collect_and_send()?;
+        }
+    }
+}
+
+/// The actor's state between two turns of its loop.
+struct ActorLoop<'a, P> {
+    port: &'a mut P,
+    settings: &'a ActorSettings,
+    config_hash: u64,
+    agent: Agent,
+    envs: VecEnv,
+    /// The sampling RNG, reseeded with every new policy version.
+    rng: Xoshiro256PlusPlus,
+    /// Scratch for decoding weights.
+    params: Vec<f32>,
+    summary: ActorSummary,
+    holding: Option<Holding>,
+    /// A join is owed: at start, and to every new learner epoch.
+    join_pending: bool,
+    last_join: Option<Instant>,
+    last_heartbeat: Instant,
+    /// The learner did not receive the last message (warned once until it is back).
+    learner_unreachable: bool,
+    /// Rejection reasons already logged.
+    warned: BTreeSet<RejectReason>,
+    /// The next fragment's sequence number.
+    sequence: u64,
+    fragment: Fragment,
+}
+
+impl<'a, P: ActorPort> ActorLoop<'a, P> {
+    fn new(
+        port: &'a mut P,
+        config: &RunConfig,
+        settings: &'a ActorSettings,
+    ) -> Result<Self, ActorError> {
+        let agent = Agent::new(&config.env, config.mahppo.clone())?;
+        let envs = VecEnv::new(&config.env, settings.num_envs, settings.seed)?;
+        let fragment = Fragment::with_capacity(
+            FragmentInfo::default(),
+            *agent.dims(),
+            settings.num_envs,
+            settings.fragment_steps,
+        );
+        Ok(Self {
+            port,
+            settings,
+            config_hash: config.hash(),
+            params: vec![0.0f32; agent.weights_layout().len()],
+            agent,
+            envs,
+            rng: Xoshiro256PlusPlus::seed_from_u64(settings.seed),
+            summary: ActorSummary {
+                exit: Exit::Stopped,
+                fragments_sent: 0,
+                fragments_dropped: 0,
+                slots: 0,
+                episodes: 0,
+                weights_received: 0,
+                rejected: 0,
+            },
+            holding: None,
+            join_pending: true,
+            last_join: None,
+            last_heartbeat: Instant::now(),
+            learner_unreachable: false,
+            warned: BTreeSet::new(),
+            sequence: 0,
+            fragment,
+        })
+    }
+
+    fn id(&self) -> u32 {
+        self.settings.actor_id
+    }
+
+    /// Whether it is joined and holds weights with steps left to take.
+    fn collecting(&self) -> bool {
+        !self.join_pending
+            && self
+                .holding
                 .as_ref()
-                .is_some_and(|h| h.unbounded || h.remaining > 0);
-        // Between fragments: take whatever the learner sent; when idle, block for it.
-        let mut timeout = if collecting {
+                .is_some_and(|h| h.unbounded || h.remaining > 0)
+    }
+
+    fn leave(&mut self) {
+        let leave = Control::Leave {
+            actor_id: self.id(),
+        };
+        let _ = self.port.send(&Outgoing::control(&leave));
+    }
+
+    /// Takes whatever the learner sent (between fragments; when idle, blocks for it up to
+    /// the heartbeat period). Returns the reason if the learner shut the run down.
+    fn take_messages(&mut self) -> Result<Option<String>, ActorError> {
+        let mut timeout = if self.collecting() {
             Duration::ZERO
         } else {
-            settings.heartbeat.min(Duration::from_millis(100))
+            self.settings.heartbeat.min(Duration::from_millis(100))
         };
-        while let Some(received) = port.recv(timeout)? {
+        let (id, config_hash) = (self.id(), self.config_hash);
+        while let Some(received) = self.port.recv(timeout)? {
             timeout = Duration::ZERO;
             match received.decode(config_hash) {
                 Ok(Message::Weights(w)) => {
-                    let newer = match &holding {
-                        None => true,
-                        Some(h) => {
-                            h.info.learner_epoch != w.info.learner_epoch
-                                || w.info.policy_version > h.info.policy_version
-                        }
-                    };
-                    if !newer {
-                        continue;
-                    }
-                    let new_epoch = holding
-                        .as_ref()
-                        .is_none_or(|h| h.info.learner_epoch != w.info.learner_epoch);
-                    w.copy_into(&mut params);
-                    agent
-                        .import_weights(w.info.layout_hash, &params)
-                        .map_err(|source| ActorError::Weights {
-                            epoch: w.info.learner_epoch,
-                            version: w.info.policy_version,
-                            source,
-                        })?;
-                    summary.weights_received += 1;
-                    if new_epoch && holding.is_some() {
-                        tracing::info!(
-                            actor = id,
-                            epoch = w.info.learner_epoch,
-                            "a new learner: joining it"
-                        );
-                        join_pending = true;
-                        last_join = None;
-                    }
-                    if learner_unreachable {
-                        tracing::info!(actor = id, "the learner is back");
-                        learner_unreachable = false;
-                    }
-                    let seed = version_seed(settings.seed, id, w.info.policy_version);
-                    envs.reseed(seed);
-                    rng = Xoshiro256PlusPlus::seed_from_u64(seed ^ 0x5eed_ac70);
-                    tracing::debug!(
-                        actor = id,
-                        version = w.info.policy_version,
-                        steps = w.info.steps_per_env,
-                        "new weights"
-                    );
-                    holding = Some(Holding {
-                        info: w.info,
-                        remaining: w.info.steps_per_env,
-                        unbounded: w.info.steps_per_env == 0,
-                    });
+                    w.copy_into(&mut self.params);
+                    self.on_weights(w.info)?;
                 }
                 Ok(Message::Control(Control::Shutdown { reason, .. })) => {
                     tracing::info!(actor = id, %reason, "the learner shut the run down");
-                    let _ = port.send(&Outgoing::control(&Control::Leave { actor_id: id }));
-                    summary.exit = Exit::Shutdown(reason);
-                    return Ok(summary);
+                    return Ok(Some(reason));
                 }
                 Ok(other) => {
                     tracing::warn!(actor = id, kind = ?other_kind(&other), "unexpected message from the learner");
                 }
                 Err(e) => {
-                    summary.rejected += 1;
-                    if warned.insert(e.reason()) {
+                    self.summary.rejected += 1;
+                    if self.warned.insert(e.reason()) {
                         tracing::warn!(actor = id, error = %e, "rejected a message from the learner (further ones of this kind are only counted)");
                     }
                 }
             }
         }
+        Ok(None)
+    }
 
-        if join_pending && last_join.is_none_or(|t| t.elapsed() >= settings.heartbeat) {
-            last_join = Some(Instant::now());
-            if port.send(&join)?.delivered() {
-                join_pending = false;
+    /// Weights (already decoded into `params`): newer ones are imported, and reseed the
+    /// episode stream and the sampling RNG from (seed, actor id, version); a new learner
+    /// epoch is joined.
+    fn on_weights(&mut self, info: WeightsInfo) -> Result<(), ActorError> {
+        let id = self.id();
+        let (newer, new_epoch) = match &self.holding {
+            None => (true, true),
+            Some(h) => {
+                let other_epoch = h.info.learner_epoch != info.learner_epoch;
+                (
+                    other_epoch || info.policy_version > h.info.policy_version,
+                    other_epoch,
+                )
+            }
+        };
+        if !newer {
+            return Ok(());
+        }
+        self.agent
+            .import_weights(info.layout_hash, &self.params)
+            .map_err(|source| ActorError::Weights {
+                epoch: info.learner_epoch,
+                version: info.policy_version,
+                source,
+            })?;
+        self.summary.weights_received += 1;
+        if new_epoch && self.holding.is_some() {
+            tracing::info!(
+                actor = id,
+                epoch = info.learner_epoch,
+                "a new learner: joining it"
+            );
+            self.join_pending = true;
+            self.last_join = None;
+        }
+        if self.learner_unreachable {
+            tracing::info!(actor = id, "the learner is back");
+            self.learner_unreachable = false;
+        }
+        let seed = version_seed(self.settings.seed, id, info.policy_version);
+        self.envs.reseed(seed);
+        self.rng = Xoshiro256PlusPlus::seed_from_u64(seed ^ 0x5eed_ac70);
+        tracing::debug!(
+            actor = id,
+            version = info.policy_version,
+            steps = info.steps_per_env,
+            "new weights"
+        );
+        self.holding = Some(Holding {
+            info,
+            remaining: info.steps_per_env,
+            unbounded: info.steps_per_env == 0,
+        });
+        Ok(())
+    }
+
+    /// Sends the owed join (every heartbeat period until a learner takes it) and the
+    /// heartbeat that keeps this actor a member while it waits.
+    fn keep_joined(&mut self) -> Result<(), ActorError> {
+        let id = self.id();
+        let period = self.settings.heartbeat;
+        if self.join_pending && self.last_join.is_none_or(|t| t.elapsed() >= period) {
+            self.last_join = Some(Instant::now());
+            let join = Control::Join {
+                protocol_version: PROTOCOL_VERSION,
+                config_hash: self.config_hash,
+                actor_id: id,
+                process_id: std::process::id(),
+                num_envs: self.settings.num_envs as u32,
+            };
+            if self.port.send(&Outgoing::control(&join))?.delivered() {
+                self.join_pending = false;
                 tracing::info!(actor = id, "joined the learner");
             } else {
-                port.maintain()?;
+                self.port.maintain()?;
             }
         }
-        if last_heartbeat.elapsed() >= settings.heartbeat {
-            last_heartbeat = Instant::now();
-            let (learner_epoch, policy_version) = holding
+        if self.last_heartbeat.elapsed() >= period {
+            self.last_heartbeat = Instant::now();
+            let (learner_epoch, policy_version) = self
+                .holding
                 .as_ref()
                 .map_or((0, 0), |h| (h.info.learner_epoch, h.info.policy_version));
-            let heartbeat = Outgoing::control(&Control::Heartbeat {
+            let heartbeat = Control::Heartbeat {
                 actor_id: id,
                 learner_epoch,
                 policy_version,
-                fragments_sent: summary.fragments_sent,
-            });
-            if !port.send(&heartbeat)?.delivered() && !join_pending {
-                if !learner_unreachable {
-                    tracing::warn!(
-                        actor = id,
-                        "the learner is unreachable; waiting for a learner to publish weights"
-                    );
-                    learner_unreachable = true;
-                }
-                port.maintain()?;
+                fragments_sent: self.summary.fragments_sent,
+            };
+            if !self.port.send(&Outgoing::control(&heartbeat))?.delivered() && !self.join_pending {
+                self.unreachable("the learner is unreachable");
+                self.port.maintain()?;
             }
         }
-        if !collecting {
-            continue;
-        }
+        Ok(())
+    }
 
-        let h = holding.as_mut().expect("collecting implies weights");
+    fn unreachable(&mut self, what: &str) {
+        if !self.learner_unreachable {
+            tracing::warn!(
+                actor = self.id(),
+                "{what}; waiting for a learner to publish weights"
+            );
+            self.learner_unreachable = true;
+        }
+    }
+
+    /// Steps the shard for the next fragment of the current order and sends it.
+    fn collect_and_send(&mut self) -> Result<(), ActorError> {
+        let h = self.holding.as_mut().expect("collecting implies weights");
         let steps = if h.unbounded {
-            settings.fragment_steps as u64
+            self.settings.fragment_steps as u64
         } else {
-            h.remaining.min(settings.fragment_steps as u64)
+            h.remaining.min(self.settings.fragment_steps as u64)
         };
-        fragment.info = FragmentInfo {
-            actor_id: id,
+        self.fragment.info = FragmentInfo {
+            actor_id: self.settings.actor_id,
             learner_epoch: h.info.learner_epoch,
             policy_version: h.info.policy_version,
-            sequence,
-            config_hash,
+            sequence: self.sequence,
+            config_hash: self.config_hash,
         };
-        collect_fragment(&agent, &mut envs, steps as usize, &mut rng, &mut fragment)?;
         if !h.unbounded {
             h.remaining -= steps;
         }
-        summary.slots += steps * settings.num_envs as u64;
-        summary.episodes += fragment.batch.episodes.len() as u64;
-        if port.send(&Outgoing::Fragment(&fragment))?.delivered() {
-            summary.fragments_sent += 1;
-            sequence += 1;
+        collect_fragment(
+            &self.agent,
+            &mut self.envs,
+            steps as usize,
+            &mut self.rng,
+            &mut self.fragment,
+        )?;
+        self.summary.slots += steps * self.settings.num_envs as u64;
+        self.summary.episodes += self.fragment.batch.episodes.len() as u64;
+        if self
+            .port
+            .send(&Outgoing::Fragment(&self.fragment))?
+            .delivered()
+        {
+            self.summary.fragments_sent += 1;
+            self.sequence += 1;
         } else {
-            summary.fragments_dropped += 1;
-            if !learner_unreachable {
-                tracing::warn!(
-                    actor = id,
-                    "a fragment reached no learner; waiting for a learner to publish weights"
-                );
-                learner_unreachable = true;
-            }
+            self.summary.fragments_dropped += 1;
+            self.unreachable("a fragment reached no learner");
             // Nobody takes this epoch's data any more: wait for new weights.
-            h.remaining = 0;
-            h.unbounded = false;
-            port.maintain()?;
+            if let Some(h) = self.holding.as_mut() {
+                h.remaining = 0;
+                h.unbounded = false;
+            }
+            self.port.maintain()?;
         }
+        Ok(())
     }
 }
 

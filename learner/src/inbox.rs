@@ -1,5 +1,6 @@
 //! The learner's side of validation: decode, count rejections, track membership, and drop
-//! fragments of other learner epochs or too-old policy versions.
+//! fragments of other learner epochs. Which policy versions count is the training loop's one
+//! lag check (`train`), which knows the round's window exactly.
 //!
 //! Every rejection is logged once per reason and peer kind at `warn` (a misconfigured actor
 //! would otherwise flood the log) and counted; nothing received can make the learner panic.
@@ -18,7 +19,8 @@ use crate::membership::{Membership, MembershipEvent};
 #[allow(clippy::large_enum_variant)]
 #[derive(Debug)]
 pub enum Accepted<'a> {
-    /// A fragment of this learner's epoch, no older than the allowed policy lag.
+    /// A fragment of this learner's epoch (the training loop decides whether its policy
+    /// version is in the round's window).
     Fragment(FragmentView<'a>),
     /// A control message (join, heartbeat, leave).
     Control(Control),
@@ -31,8 +33,6 @@ pub struct InboxCounts {
     pub rejected: RejectCounts,
     /// Valid fragments from another learner epoch (collected before a learner restart).
     pub other_epoch: u64,
-    /// Valid fragments of this epoch whose policy is more than the allowed lag behind.
-    pub too_old: u64,
     /// Weights or shutdowns sent to the learner (only learners send those).
     pub misdirected: u64,
 }
@@ -42,9 +42,6 @@ pub struct InboxCounts {
 pub struct Inbox {
     config_hash: u64,
     learner_epoch: u64,
-    /// Current policy version; fragments older than `current − max_policy_lag` are dropped.
-    policy_version: u64,
-    max_policy_lag: u64,
     membership: Membership,
     counts: InboxCounts,
     warned: BTreeSet<RejectReason>,
@@ -52,23 +49,15 @@ pub struct Inbox {
 
 impl Inbox {
     /// An inbox for a learner of `learner_epoch` running the config with `config_hash`;
-    /// `membership` decides liveness. The policy lag starts at 0 (synchronous training).
+    /// `membership` decides liveness.
     pub fn new(config_hash: u64, learner_epoch: u64, membership: Membership) -> Self {
         Self {
             config_hash,
             learner_epoch,
-            policy_version: 0,
-            max_policy_lag: 0,
             membership,
             counts: InboxCounts::default(),
             warned: BTreeSet::new(),
         }
-    }
-
-    /// Sets the current policy version and how many versions old a fragment may be.
-    pub fn set_policy(&mut self, version: u64, max_policy_lag: u64) {
-        self.policy_version = version;
-        self.max_policy_lag = max_policy_lag;
     }
 
     /// Validates `received`; returns what to act on, or `None` (counted and, the first time
@@ -94,13 +83,6 @@ impl Inbox {
             Message::Fragment(view) => {
                 if view.info.learner_epoch != self.learner_epoch {
                     self.counts.other_epoch += 1;
-                    return None;
-                }
-                let oldest = self.policy_version.saturating_sub(self.max_policy_lag);
-                if view.info.policy_version < oldest
-                    || view.info.policy_version > self.policy_version
-                {
-                    self.counts.too_old += 1;
                     return None;
                 }
                 events.extend(self.membership.on_fragment(view.info.actor_id, now));

@@ -29,9 +29,18 @@ pub use train::{train, Exit, TrainOptions, TrainSummary, UpdateRecord};
 /// The learner cannot go on.
 #[derive(Debug, thiserror::Error)]
 pub enum LearnerError {
-    /// The configuration cannot be used.
-    #[error("configuration: {0}")]
-    Config(String),
+    /// The run configuration cannot be used.
+    #[error(transparent)]
+    RunConfig(#[from] run_config::RunConfigError),
+    /// The networks cannot be built from the hyperparameters.
+    #[error("networks: {0}")]
+    Networks(#[from] mahppo::config::MahppoConfigError),
+    /// A fresh run was asked for in a directory that already holds one.
+    #[error("{dir} already holds a run")]
+    RunExists {
+        /// The run directory.
+        dir: PathBuf,
+    },
     /// A file of the run directory could not be read or written.
     #[error("{path}: {source}")]
     Io {
@@ -55,7 +64,7 @@ pub enum LearnerError {
     #[error(transparent)]
     Transport(#[from] protocol::transport::TransportError),
     /// No actor was alive for too long; a checkpoint was written.
-    #[error("no actor alive for {waited_s:.0} s; checkpoint written to {checkpoint}. Start actors with `actor --id 0 --service {service} --config {config}` (or run `learner --spawn-actors N`), then `--resume {checkpoint}`")]
+    #[error("no actor alive for {waited_s:.0} s; checkpoint written to {checkpoint}")]
     NoActors {
         /// How long.
         waited_s: f64,

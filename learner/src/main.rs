@@ -409,9 +409,29 @@ async fn run(args: Args) -> Result<ExitCode> {
             Ok(ExitCode::SUCCESS)
         }
         Err(e @ LearnerError::NoActors { .. }) => {
+            let LearnerError::NoActors {
+                checkpoint,
+                service,
+                config,
+                ..
+            } = &e
+            else {
+                unreachable!()
+            };
             tracing::error!("{e}");
-            eprintln!("learner: error: {e}");
+            eprintln!(
+                "learner: error: {e}. Start actors with `actor --id 0 --service {service} --config {}` \
+                 (or run `learner --spawn-actors N`), then `--resume {}`",
+                config.display(),
+                checkpoint.display()
+            );
             Ok(ExitCode::from(3))
+        }
+        Err(LearnerError::RunExists { dir }) => {
+            bail!(
+                "{} already holds a run; resume it with --resume {0} or choose another --out",
+                dir.display()
+            )
         }
         Err(e) => Err(e.into()),
     }

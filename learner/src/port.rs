@@ -18,13 +18,6 @@ use protocol::{Control, Fragment, WeightsInfo};
 pub enum Command {
     /// Publish these weights.
     Publish(WeightsInfo, Arc<Vec<f32>>),
-    /// Accept fragments of versions `version − lag ..= version`.
-    SetPolicy {
-        /// The current version.
-        version: u64,
-        /// How far back.
-        lag: u64,
-    },
     /// Send a control message to every actor.
     Broadcast(Control),
 }
@@ -177,7 +170,6 @@ fn serve<P: LearnerPort>(
                 Ok(Command::Publish(info, params)) => {
                     port.publish_weights(info, &params)?;
                 }
-                Ok(Command::SetPolicy { version, lag }) => inbox.set_policy(version, lag),
                 Ok(Command::Broadcast(control)) => {
                     port.broadcast(&control)?;
                 }

@@ -261,12 +261,69 @@ struct Learner<'a> {
 }
 
 /// A complete round, the versions that had its parameters, and the seconds it took.
-type Gathered = (Round, std::ops::RangeInclusive<u64>, f64);
+struct Gathered {
+    round: Round,
+    versions: std::ops::RangeInclusive<u64>,
+    gather_s: f64,
+}
 
-/// Why gathering stopped early.
+/// Why training stops before E_p episodes.
 enum Interrupt {
+    /// The stop flag (SIGINT/SIGTERM).
     Stop,
+    /// No actor for this many seconds.
     NoActors(f64),
+}
+
+/// How gathering a round ended.
+enum GatherOutcome {
+    Complete(Gathered),
+    Interrupted(Interrupt),
+}
+
+/// One round in the making: its window of versions and, in synchronous mode, the collection
+/// order in force and what each actor owes and has delivered of it.
+struct Collection {
+    round: Round,
+    /// The round's first version; in synchronous mode every version since has its parameters.
+    first: u64,
+    started: Instant,
+    /// Steps per env of the current publication (synchronous mode).
+    order: u64,
+    expected: BTreeMap<u32, usize>,
+    delivered: BTreeMap<u32, usize>,
+    last_progress: Instant,
+}
+
+impl Collection {
+    fn new(first: u64, target: usize) -> Self {
+        Self {
+            round: Round::new(target),
+            first,
+            started: Instant::now(),
+            order: 0,
+            expected: BTreeMap::new(),
+            delivered: BTreeMap::new(),
+            last_progress: Instant::now(),
+        }
+    }
+
+    /// Whether every alive actor has delivered its share of the current order.
+    fn all_delivered(&self, members: &BTreeMap<u32, u32>) -> bool {
+        !members.is_empty()
+            && members.keys().all(|a| {
+                self.delivered.get(a).copied().unwrap_or(0)
+                    >= self.expected.get(a).copied().unwrap_or(usize::MAX)
+            })
+    }
+
+    fn finish(self, last_version: u64) -> Gathered {
+        Gathered {
+            gather_s: self.started.elapsed().as_secs_f64(),
+            versions: self.first..=last_version,
+            round: self.round,
+        }
+    }
 }
 
 impl Learner<'_> {
@@ -286,7 +343,7 @@ impl Learner<'_> {
         self.members.values().map(|&e| self.envs_of(e)).sum()
     }
 
-    fn publish(&mut self, version: u64, steps_per_env: u64, lag: u64) {
+    fn publish(&mut self, version: u64, steps_per_env: u64) {
         let info = WeightsInfo {
             learner_epoch: self.opts.learner_epoch,
             policy_version: version,
@@ -294,7 +351,6 @@ impl Learner<'_> {
             config_hash: self.opts.config.hash(),
             steps_per_env,
         };
-        self.port.send(Command::SetPolicy { version, lag });
         self.port.send(Command::Publish(
             info,
             Arc::new(self.agent.export_weights()),
@@ -398,112 +454,106 @@ impl Learner<'_> {
         Ok(None)
     }
 
-    /// Gathers one update's buffer. Returns the round, the window of versions with the current
-    /// parameters, and the gather time — or why it stopped.
-    fn gather(&mut self) -> Result<Result<Gathered, Interrupt>, LearnerError> {
+    /// Gathers one update's buffer: publishes the current weights, takes fragments until M̄
+    /// rows are in, republishes (synchronous mode) when the actors have delivered their order
+    /// or the round stalls.
+    fn gather(&mut self) -> Result<GatherOutcome, LearnerError> {
         let c = &self.opts.config;
-        let target = c.mahppo.buffer_size;
-        let sync = self.sync();
-        let start = Instant::now();
-        let first = self.counters.version;
-        let mut round = Round::new(target);
         let stall = Duration::from_secs_f64(c.run.stall_timeout_s);
-        // The current publication: its version, its order, what each actor owes and sent.
-        let mut order = 0u64;
-        let mut expected: BTreeMap<u32, usize> = BTreeMap::new();
-        let mut delivered: BTreeMap<u32, usize> = BTreeMap::new();
-        let mut last_progress = Instant::now();
-        let mut republish = true;
+        let mut col = Collection::new(self.counters.version, c.mahppo.buffer_size);
+        self.publish_order(&mut col);
         loop {
-            if republish {
-                republish = false;
-                let version = self.counters.version;
-                if sync {
-                    let envs = self.total_envs().max(1);
-                    order = round.missing().div_ceil(envs).max(1) as u64;
-                    expected = self
-                        .members
-                        .iter()
-                        .map(|(&a, &e)| (a, order as usize * self.envs_of(e)))
-                        .collect();
-                    delivered.clear();
-                    if version > first {
-                        tracing::info!(
-                            version,
-                            missing = round.missing(),
-                            steps_per_env = order,
-                            "asking the alive actors for the missing transitions"
-                        );
-                    }
-                    self.publish(version, order, version - first);
-                } else {
-                    self.publish(version, 0, c.run.max_policy_lag);
-                }
-                last_progress = Instant::now();
-            }
             if let Some(i) = self.interrupted() {
-                return Ok(Err(i));
+                return Ok(GatherOutcome::Interrupted(i));
             }
             let Some(event) = self.port.next_event(Duration::from_millis(100)) else {
-                if last_progress.elapsed() >= stall && !self.members.is_empty() {
+                if col.last_progress.elapsed() >= stall && !self.members.is_empty() {
                     tracing::warn!(
                         stalled_s = stall.as_secs_f64(),
-                        have = round.rows(),
-                        target,
+                        have = col.round.rows(),
+                        target = c.mahppo.buffer_size,
                         "no fragment for a while; publishing again"
                     );
-                    if sync {
+                    if self.sync() {
                         self.counters.version += 1;
                     }
-                    republish = true;
+                    self.publish_order(&mut col);
                 }
                 continue;
             };
-            let version = self.counters.version;
             match self.on_event(event)? {
                 Some(Event::Fragment(f)) => {
-                    let v = f.info.policy_version;
-                    let window_start = if sync {
-                        first
-                    } else {
-                        version.saturating_sub(c.run.max_policy_lag)
-                    };
-                    if v < window_start || v > version {
-                        self.stale += 1;
-                        continue;
-                    }
-                    last_progress = Instant::now();
-                    let (actor, rows) = (f.info.actor_id, f.batch.transitions.len());
-                    if round.accept(*f) && v == version {
-                        *delivered.entry(actor).or_default() += rows;
-                    }
-                    if round.is_complete() {
-                        let gather_s = start.elapsed().as_secs_f64();
-                        return Ok(Ok((round, first..=self.counters.version, gather_s)));
+                    if self.take_fragment(&mut col, *f) {
+                        return Ok(GatherOutcome::Complete(col.finish(self.counters.version)));
                     }
                 }
                 Some(Event::Membership {
                     event: MembershipEvent::Joined { actor_id, .. },
                     ..
-                }) if sync => {
+                }) if self.sync() => {
                     // A joiner gets the latest weights and their order.
                     let e = self.envs_of(*self.members.get(&actor_id).unwrap_or(&0));
-                    expected.insert(actor_id, order as usize * e);
-                    delivered.remove(&actor_id);
+                    col.expected.insert(actor_id, col.order as usize * e);
+                    col.delivered.remove(&actor_id);
                 }
                 _ => {}
             }
-            if sync && !round.is_complete() && !self.members.is_empty() {
-                let all_done = self.members.keys().all(|a| {
-                    delivered.get(a).copied().unwrap_or(0)
-                        >= expected.get(a).copied().unwrap_or(usize::MAX)
-                });
-                if all_done {
-                    self.counters.version += 1;
-                    republish = true;
-                }
+            if self.sync() && col.all_delivered(&self.members) {
+                self.counters.version += 1;
+                self.publish_order(&mut col);
             }
         }
+    }
+
+    /// Publishes the current version: in synchronous mode with the order of ⌈missing / ΣE⌉
+    /// steps per env, each alive actor owing its share; asynchronous actors keep stepping.
+    fn publish_order(&mut self, col: &mut Collection) {
+        let version = self.counters.version;
+        if self.sync() {
+            let envs = self.total_envs().max(1);
+            col.order = col.round.missing().div_ceil(envs).max(1) as u64;
+            col.expected = self
+                .members
+                .iter()
+                .map(|(&a, &e)| (a, col.order as usize * self.envs_of(e)))
+                .collect();
+            col.delivered.clear();
+            if version > col.first {
+                tracing::info!(
+                    version,
+                    missing = col.round.missing(),
+                    steps_per_env = col.order,
+                    "asking the alive actors for the missing transitions"
+                );
+            }
+            self.publish(version, col.order);
+        } else {
+            self.publish(version, 0);
+        }
+        col.last_progress = Instant::now();
+    }
+
+    /// Takes a fragment into the round if its policy version is in the round's window — the
+    /// one lag check: synchronous, any version since the round began (all have its
+    /// parameters); asynchronous, at most `max_policy_lag` behind. Returns whether the round
+    /// is complete.
+    fn take_fragment(&mut self, col: &mut Collection, f: protocol::Fragment) -> bool {
+        let (version, v) = (self.counters.version, f.info.policy_version);
+        let oldest = if self.sync() {
+            col.first
+        } else {
+            version.saturating_sub(self.opts.config.run.max_policy_lag)
+        };
+        if v < oldest || v > version {
+            self.stale += 1;
+            return false;
+        }
+        col.last_progress = Instant::now();
+        let (actor, rows) = (f.info.actor_id, f.batch.transitions.len());
+        if col.round.accept(f) && v == version {
+            *col.delivered.entry(actor).or_default() += rows;
+        }
+        col.round.is_complete()
     }
 
     fn shut_down(&mut self, reason: &str) {
@@ -525,101 +575,126 @@ where
     P: LearnerPort,
     F: FnOnce() -> Result<P, TransportError> + Send + 'static,
 {
-    let cfg = &opts.config;
-    cfg.validate("the run configuration")
-        .map_err(|e| LearnerError::Config(e.to_string()))?;
-    let mut agent = Agent::new(&cfg.env, cfg.mahppo.clone())
-        .map_err(|e| LearnerError::Config(e.to_string()))?;
-    let mut counters = Counters::default();
-    if let Some(path) = &opts.resume {
-        let dir = resolve_checkpoint(path)?;
-        let manifest = checkpoint::read_manifest(&dir)?;
-        check_compatible(&manifest, cfg, &dir)?;
-        checkpoint::load(&mut agent, &dir)?;
-        counters = Counters::from_extra(&manifest.extra, &dir)?;
-        tracing::info!(
-            checkpoint = %dir.display(),
-            updates = agent.updates(),
-            episodes = counters.episodes,
-            "resuming"
-        );
-    } else if opts.out_dir.join("metrics.csv").exists() {
-        return Err(LearnerError::Config(format!(
-            "{} already holds a run; resume it with --resume {0} or choose another --out",
-            opts.out_dir.display()
-        )));
-    }
-    mahppo::runtime::configure(cfg.run.learner_threads as i32);
-    let run = RunDir::open(
-        &opts.out_dir,
-        &cfg.to_toml_string(),
-        agent.updates() + 1,
-        counters.episodes,
-    )?;
-    let port = PortThread::spawn(
-        open,
-        cfg.hash(),
-        opts.learner_epoch,
-        Duration::from_secs_f64(cfg.run.actor_timeout_s),
-    )?;
-    let total = cfg.mahppo.episodes as u64;
-    let reporter = Reporter::new(opts.progress, total, counters.episodes);
-    let mut l = Learner {
-        opts: &opts,
-        agent,
-        port,
-        run,
-        counters,
-        members: BTreeMap::new(),
-        started: Instant::now(),
-        counts: InboxCounts::default(),
-        stale: 0,
-        alone_since: None,
-    };
-    tracing::info!(
-        out = %l.run.path.display(),
-        algo = ?cfg.mahppo.algo,
-        buffer = cfg.mahppo.buffer_size,
-        episodes = total,
-        sync = l.sync(),
-        "learner started; waiting for actors"
-    );
+    let mut l = Learner::start(&opts, open)?;
+    let total = opts.config.mahppo.episodes as u64;
+    let reporter = Reporter::new(opts.progress, total, l.counters.episodes);
     let mut last: Option<MetricsRow> = None;
     let mut interrupt = l.wait_for_actors()?;
     while interrupt.is_none() && l.counters.episodes < total {
-        let (round, versions, gather_s) = match l.gather()? {
-            Ok(g) => g,
-            Err(i) => {
+        let gathered = match l.gather()? {
+            GatherOutcome::Complete(g) => g,
+            GatherOutcome::Interrupted(i) => {
                 interrupt = Some(i);
                 break;
             }
         };
-        let outcome = round.finish(*l.agent.dims());
+        let record = l.learn(gathered)?;
+        observer(&record);
+        reporter.update(&record.row, total);
+        last = Some(record.row);
+        if l.agent.updates() % opts.config.run.checkpoint_every == 0 {
+            l.save_checkpoint()?;
+        }
+        if opts.stop.load(Ordering::Relaxed) {
+            interrupt = Some(Interrupt::Stop);
+        }
+    }
+    reporter.finish();
+    l.stop(interrupt, last)
+}
+
+impl<'a> Learner<'a> {
+    /// Validates the configuration, resumes the checkpoint if asked, opens the run directory
+    /// and the transport thread.
+    fn start<P, F>(opts: &'a TrainOptions, open: F) -> Result<Self, LearnerError>
+    where
+        P: LearnerPort,
+        F: FnOnce() -> Result<P, TransportError> + Send + 'static,
+    {
+        let cfg = &opts.config;
+        cfg.validate("the run configuration")?;
+        let mut agent = Agent::new(&cfg.env, cfg.mahppo.clone())?;
+        let mut counters = Counters::default();
+        if let Some(path) = &opts.resume {
+            let dir = resolve_checkpoint(path)?;
+            let manifest = checkpoint::read_manifest(&dir)?;
+            check_compatible(&manifest, cfg, &dir)?;
+            checkpoint::load(&mut agent, &dir)?;
+            counters = Counters::from_extra(&manifest.extra, &dir)?;
+            tracing::info!(
+                checkpoint = %dir.display(),
+                updates = agent.updates(),
+                episodes = counters.episodes,
+                "resuming"
+            );
+        } else if opts.out_dir.join("metrics.csv").exists() {
+            return Err(LearnerError::RunExists {
+                dir: opts.out_dir.clone(),
+            });
+        }
+        mahppo::runtime::configure(cfg.run.learner_threads as i32);
+        let run = RunDir::open(
+            &opts.out_dir,
+            &cfg.to_toml_string(),
+            agent.updates() + 1,
+            counters.episodes,
+        )?;
+        let port = PortThread::spawn(
+            open,
+            cfg.hash(),
+            opts.learner_epoch,
+            Duration::from_secs_f64(cfg.run.actor_timeout_s),
+        )?;
+        tracing::info!(
+            out = %run.path.display(),
+            algo = ?cfg.mahppo.algo,
+            buffer = cfg.mahppo.buffer_size,
+            episodes = cfg.mahppo.episodes,
+            sync = cfg.run.max_policy_lag == 0,
+            "learner started; waiting for actors"
+        );
+        Ok(Self {
+            opts,
+            agent,
+            port,
+            run,
+            counters,
+            members: BTreeMap::new(),
+            started: Instant::now(),
+            counts: InboxCounts::default(),
+            stale: 0,
+            alone_since: None,
+        })
+    }
+
+    /// Runs the update on a gathered round and writes its metrics and episodes.
+    fn learn(&mut self, g: Gathered) -> Result<UpdateRecord, LearnerError> {
+        let outcome = g.round.finish(*self.agent.dims());
         let t0 = Instant::now();
-        let stats = l.agent.update(&outcome.rollout);
+        let stats = self.agent.update(&outcome.rollout);
         let update_s = t0.elapsed().as_secs_f64();
-        let first_episode = l.counters.episodes;
-        l.counters.env_steps += outcome.slots as u64;
-        l.counters.episodes += outcome.episodes.len() as u64;
-        l.counters.version += 1;
+        let first_episode = self.counters.episodes;
+        self.counters.env_steps += outcome.slots as u64;
+        self.counters.episodes += outcome.episodes.len() as u64;
+        self.counters.version += 1;
         let eps = &outcome.episodes;
         let row = MetricsRow {
-            update: l.agent.updates(),
-            policy_version: *versions.start(),
-            env_steps: l.counters.env_steps,
-            episodes: l.counters.episodes,
+            update: self.agent.updates(),
+            policy_version: *g.versions.start(),
+            env_steps: self.counters.env_steps,
+            episodes: self.counters.episodes,
             mean_return: mean(eps.iter().map(|e| e.record.metrics.episode_return)),
             mean_final_fairness: mean(eps.iter().map(|e| e.record.metrics.final_fairness)),
             mean_energy_kj: mean(eps.iter().map(|e| e.record.metrics.energy_kj)),
             stats,
-            samples_per_s: outcome.slots as f64 / gather_s.max(1e-9),
-            gather_s,
+            samples_per_s: outcome.slots as f64 / g.gather_s.max(1e-9),
+            gather_s: g.gather_s,
             update_s,
-            wall_s: l.wall_s(),
-            actors: l.members.len(),
+            wall_s: self.wall_s(),
+            actors: self.members.len(),
         };
-        l.run.write_episodes(first_episode, row.update, eps)?;
-        l.run.write_metrics(&row)?;
+        self.run.write_episodes(first_episode, row.update, eps)?;
+        self.run.write_metrics(&row)?;
         let t = &outcome.rollout.transitions;
         let non_finite = !(t
             .observations
@@ -634,64 +709,63 @@ where
         if non_finite {
             tracing::error!(update = row.update, "NaN or infinity in the update");
         }
-        observer(&UpdateRecord {
+        Ok(UpdateRecord {
             row,
-            versions,
-            used_by_version: outcome.used_by_version.clone(),
+            versions: g.versions,
+            used_by_version: outcome.used_by_version,
             rows: t.len(),
-            episodes: outcome.episodes.clone(),
+            episodes: outcome.episodes,
             non_finite,
-        });
-        reporter.update(&row, total);
-        last = Some(row);
-        if l.agent.updates() % cfg.run.checkpoint_every == 0 {
-            l.save_checkpoint()?;
-        }
-        if l.opts.stop.load(Ordering::Relaxed) {
-            interrupt = Some(Interrupt::Stop);
-        }
+        })
     }
-    reporter.finish();
-    let checkpoint = l.save_checkpoint()?;
-    let summary = |l: &Learner<'_>, exit| TrainSummary {
-        exit,
-        updates: l.agent.updates(),
-        episodes: l.counters.episodes,
-        env_steps: l.counters.env_steps,
-        last,
-        checkpoint: checkpoint.clone(),
-        dropped: l.counts,
-        stale_fragments: l.stale,
-    };
-    match interrupt {
-        None => {
-            l.shut_down("training finished");
-            let s = summary(&l, Exit::Finished);
-            l.port.close();
-            tracing::info!(
-                updates = s.updates,
-                episodes = s.episodes,
-                "training finished"
-            );
-            Ok(s)
-        }
-        Some(Interrupt::Stop) => {
-            l.shut_down("the learner was interrupted");
-            let s = summary(&l, Exit::Interrupted);
-            l.port.close();
-            tracing::info!(checkpoint = %s.checkpoint.display(), "interrupted; resume with --resume");
-            Ok(s)
-        }
-        Some(Interrupt::NoActors(waited_s)) => {
-            l.shut_down("no actors");
-            let config = l.run.path.join("config.toml");
-            l.port.close();
-            Err(LearnerError::NoActors {
+
+    /// Writes the final checkpoint, shuts the actors down and says how the run ended.
+    fn stop(
+        mut self,
+        interrupt: Option<Interrupt>,
+        last: Option<MetricsRow>,
+    ) -> Result<TrainSummary, LearnerError> {
+        let checkpoint = self.save_checkpoint()?;
+        let reason = match interrupt {
+            None => "training finished",
+            Some(Interrupt::Stop) => "the learner was interrupted",
+            Some(Interrupt::NoActors(_)) => "no actors",
+        };
+        self.shut_down(reason);
+        let summary = TrainSummary {
+            exit: match interrupt {
+                Some(Interrupt::Stop) => Exit::Interrupted,
+                _ => Exit::Finished,
+            },
+            updates: self.agent.updates(),
+            episodes: self.counters.episodes,
+            env_steps: self.counters.env_steps,
+            last,
+            checkpoint,
+            dropped: self.counts,
+            stale_fragments: self.stale,
+        };
+        let config = self.run.path.join("config.toml");
+        self.port.close();
+        match interrupt {
+            None => {
+                tracing::info!(
+                    updates = summary.updates,
+                    episodes = summary.episodes,
+                    "training finished"
+                );
+                Ok(summary)
+            }
+            Some(Interrupt::Stop) => {
+                tracing::info!(checkpoint = %summary.checkpoint.display(), "interrupted; resume with --resume");
+                Ok(summary)
+            }
+            Some(Interrupt::NoActors(waited_s)) => Err(LearnerError::NoActors {
                 waited_s,
-                checkpoint,
-                service: opts.service.clone(),
+                checkpoint: summary.checkpoint,
+                service: self.opts.service.clone(),
                 config,
-            })
+            }),
         }
     }
 }

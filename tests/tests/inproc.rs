@@ -270,7 +270,7 @@ fn asynchronous_rounds_use_only_fragments_within_the_policy_lag() {
 }
 
 #[test]
-fn with_no_actor_the_learner_checkpoints_and_fails_with_instructions() {
+fn with_no_actor_the_learner_checkpoints_and_fails_naming_the_service() {
     let mut config = small_config(24);
     config.run.no_actor_timeout_s = 0.5;
     let out = scratch("alone");
@@ -293,10 +293,11 @@ fn with_no_actor_the_learner_checkpoints_and_fails_with_instructions() {
         matches!(err, learner::LearnerError::NoActors { .. }),
         "{text}"
     );
-    assert!(
-        text.contains("no actor alive") && text.contains("actor --id 0 --service svc-alone"),
-        "{text}"
-    );
+    assert!(text.contains("no actor alive"), "{text}");
+    let learner::LearnerError::NoActors { service, .. } = &err else {
+        unreachable!()
+    };
+    assert_eq!(service, "svc-alone", "the binary's hint names the service");
     assert!(out
         .join("checkpoints/update-000000/checkpoint.json")
         .is_file());
