@@ -483,7 +483,8 @@ impl Learner<'_> {
             };
             match self.on_event(event)? {
                 Some(Event::Fragment(f)) => {
-                    if self.take_fragment(&mut col, *f) {
+                    let complete = self.take_fragment(&mut col, *f);
+                    if complete {
                         return Ok(GatherOutcome::Complete(col.finish(self.counters.version)));
                     }
                 }
