@@ -774,108 +774,27 @@ fn rank(method: &str) -> usize {
 
 /// Writes every figure and `report.md` into `out`; returns the figure stems written.
 pub fn write_report(input: &ReportInput, out: &Path) -> Result<Vec<String>, ExperimentError> {
-    let fail = |figure: &'static str, message: String| ExperimentError::Draw { figure, message };
     std::fs::create_dir_all(out).map_err(ExperimentError::io(out))?;
     let _ = plotters::style::register_font(FONT_NAME, FontStyle::Normal, FONT);
     let mut figures = Vec::new();
-    let size = (1100, 680);
-
     if !input.runs.is_empty() {
-        let runs = &input.runs;
-        render!(out.join("training_return"), size, |root| training_curves(
-            root, runs
-        ))
+        render!(out.join("training_return"), FIGURE_SIZE, |root| {
+            training_curves(root, &input.runs)
+        })
         .map_err(|e| fail("training curves", e))?;
         figures.push("training_return".to_string());
     }
-    // The main evaluations: T = the scenario's default (the most common T), one per method.
-    let main_t = {
-        let mut counts: BTreeMap<usize, usize> = BTreeMap::new();
-        for e in &input.evals {
-            *counts.entry(e.slots).or_default() += 1;
-        }
-        counts
-            .into_iter()
-            .max_by_key(|&(t, c)| (c, t == 60))
-            .map_or(60, |(t, _)| t)
-    };
-    // One pooled evaluation per (method, T).
-    let mut groups: BTreeMap<(usize, String, usize), Vec<&EvalRun>> = BTreeMap::new();
-    for e in &input.evals {
-        groups
-            .entry((rank(&e.method), e.method.clone(), e.slots))
-            .or_default()
-            .push(e);
-    }
-    let pooled: Vec<EvalRun> = groups.values().map(|g| EvalRun::pool(g)).collect();
+    let pooled = pool_by_method_and_t(&input.evals);
+    let main_t = most_common_t(&input.evals);
     let main: Vec<&EvalRun> = pooled.iter().filter(|e| e.slots == main_t).collect();
     if !main.is_empty() {
-        let learned: Vec<&EvalRun> = main
-            .iter()
-            .copied()
-            .filter(|e| matches!(e.method.as_str(), "mahppo" | "hppo" | "exploration"))
-            .collect();
-        let hist_set = if learned.is_empty() {
-            main.clone()
-        } else {
-            learned
-        };
-        render!(out.join("hist_return"), size, |root| histogram(
-            root,
-            &hist_set,
-            "return",
-            "Evaluation: total return per episode",
-            "total return"
-        ))
-        .map_err(|e| fail("return histogram", e))?;
-        render!(out.join("hist_energy"), size, |root| histogram(
-            root,
-            &hist_set,
-            "energy_kj",
-            "Evaluation: energy per episode",
-            "energy (kJ)"
-        ))
-        .map_err(|e| fail("energy histogram", e))?;
-        let fairness: Vec<(String, RGBColor, Vec<f64>)> = main
-            .iter()
-            .map(|e| {
-                (
-                    display_name(&e.method).to_string(),
-                    color_of(&e.method),
-                    e.episodes.column("final_fairness").unwrap_or_default(),
-                )
-            })
-            .collect();
-        render!(out.join("cdf_fairness"), size, |root| cdf(
-            root,
-            &fairness,
-            "Evaluation: CDF of the final fairness index",
-            "Jain's fairness index"
-        ))
-        .map_err(|e| fail("fairness CDF", e))?;
+        distribution_figures(&main, out)?;
         figures.extend(["hist_return", "hist_energy", "cdf_fairness"].map(String::from));
     }
     // The T sweep: MAHPPO-AM evaluations at several T.
     let sweep: Vec<&EvalRun> = pooled.iter().filter(|e| e.method == "mahppo").collect();
     if sweep.len() > 1 {
-        let series: Vec<(String, RGBColor, Vec<f64>)> = sweep
-            .iter()
-            .enumerate()
-            .map(|(i, e)| {
-                (
-                    format!("T = {} s", e.slots),
-                    T_COLORS[i % T_COLORS.len()],
-                    e.episodes.column("energy_efficiency").unwrap_or_default(),
-                )
-            })
-            .collect();
-        render!(out.join("cdf_energy_efficiency"), size, |root| cdf(
-            root,
-            &series,
-            "MAHPPO-AM: CDF of the energy efficiency for several T",
-            "energy efficiency (bit/Hz/J)"
-        ))
-        .map_err(|e| fail("energy-efficiency CDF", e))?;
+        sweep_figure(&sweep, out)?;
         figures.push("cdf_energy_efficiency".into());
     }
     // Trajectories of episode 0 of the best learned evaluation.
@@ -885,28 +804,7 @@ pub fn write_report(input: &ReportInput, out: &Path) -> Result<Vec<String>, Expe
         .or_else(|| main.first())
         .copied();
     if let Some(e) = traj_eval {
-        let path = e.dir.join("trajectories.csv");
-        if path.is_file() {
-            let tracks = Tracks::read(&path, 0)?;
-            // The evaluated scenario's area, not Table 1's.
-            let env = &e.scenario;
-            let area = (env.area_x_m, env.area_y_m);
-            let name = display_name(&e.method).to_string();
-            render!(out.join("trajectory_top"), (900, 900), |root| top_view(
-                root,
-                &tracks,
-                area,
-                &format!("{name}: evaluation episode 0 from above")
-            ))
-            .map_err(|er| fail("top view", er))?;
-            render!(out.join("trajectory_3d"), (1000, 800), |root| view_3d(
-                root,
-                &tracks,
-                area,
-                env.ceiling_m,
-                &format!("{name}: evaluation episode 0 in 3D (x, h, y)")
-            ))
-            .map_err(|er| fail("3D view", er))?;
+        if trajectory_figures(e, out)? {
             figures.extend(["trajectory_top", "trajectory_3d"].map(String::from));
         }
     }
@@ -916,13 +814,155 @@ pub fn write_report(input: &ReportInput, out: &Path) -> Result<Vec<String>, Expe
     Ok(figures)
 }
 
+/// Pixels of the charts (the trajectory views have their own).
+const FIGURE_SIZE: (u32, u32) = (1100, 680);
+
+fn fail(figure: &'static str, message: String) -> ExperimentError {
+    ExperimentError::Draw { figure, message }
+}
+
+/// The T of the main evaluations: the most common one (60 on a tie).
+fn most_common_t(evals: &[EvalRun]) -> usize {
+    let mut counts: BTreeMap<usize, usize> = BTreeMap::new();
+    for e in evals {
+        *counts.entry(e.slots).or_default() += 1;
+    }
+    counts
+        .into_iter()
+        .max_by_key(|&(t, c)| (c, t == 60))
+        .map_or(60, |(t, _)| t)
+}
+
+/// One pooled evaluation per (method, T), in the report's method order.
+fn pool_by_method_and_t(evals: &[EvalRun]) -> Vec<EvalRun> {
+    let mut groups: BTreeMap<(usize, String, usize), Vec<&EvalRun>> = BTreeMap::new();
+    for e in evals {
+        groups
+            .entry((rank(&e.method), e.method.clone(), e.slots))
+            .or_default()
+            .push(e);
+    }
+    groups.values().map(|g| EvalRun::pool(g)).collect()
+}
+
+/// Return and energy histograms (of the learned methods, if any) and the fairness CDF.
+fn distribution_figures(main: &[&EvalRun], out: &Path) -> Result<(), ExperimentError> {
+    let learned: Vec<&EvalRun> = main
+        .iter()
+        .copied()
+        .filter(|e| matches!(e.method.as_str(), "mahppo" | "hppo" | "exploration"))
+        .collect();
+    let hist_set = if learned.is_empty() {
+        main.to_vec()
+    } else {
+        learned
+    };
+    render!(out.join("hist_return"), FIGURE_SIZE, |root| histogram(
+        root,
+        &hist_set,
+        "return",
+        "Evaluation: total return per episode",
+        "total return"
+    ))
+    .map_err(|e| fail("return histogram", e))?;
+    render!(out.join("hist_energy"), FIGURE_SIZE, |root| histogram(
+        root,
+        &hist_set,
+        "energy_kj",
+        "Evaluation: energy per episode",
+        "energy (kJ)"
+    ))
+    .map_err(|e| fail("energy histogram", e))?;
+    let fairness: Vec<(String, RGBColor, Vec<f64>)> = main
+        .iter()
+        .map(|e| {
+            (
+                display_name(&e.method).to_string(),
+                color_of(&e.method),
+                e.episodes.column("final_fairness").unwrap_or_default(),
+            )
+        })
+        .collect();
+    render!(out.join("cdf_fairness"), FIGURE_SIZE, |root| cdf(
+        root,
+        &fairness,
+        "Evaluation: CDF of the final fairness index",
+        "Jain's fairness index"
+    ))
+    .map_err(|e| fail("fairness CDF", e))
+}
+
+/// The CDF of MAHPPO-AM's energy efficiency at every evaluated T.
+fn sweep_figure(sweep: &[&EvalRun], out: &Path) -> Result<(), ExperimentError> {
+    let series: Vec<(String, RGBColor, Vec<f64>)> = sweep
+        .iter()
+        .enumerate()
+        .map(|(i, e)| {
+            (
+                format!("T = {} s", e.slots),
+                T_COLORS[i % T_COLORS.len()],
+                e.episodes.column("energy_efficiency").unwrap_or_default(),
+            )
+        })
+        .collect();
+    render!(out.join("cdf_energy_efficiency"), FIGURE_SIZE, |root| cdf(
+        root,
+        &series,
+        "MAHPPO-AM: CDF of the energy efficiency for several T",
+        "energy efficiency (bit/Hz/J)"
+    ))
+    .map_err(|e| fail("energy-efficiency CDF", e))
+}
+
+/// Top and 3D views of episode 0 of `e`, drawn on the evaluated scenario's area; `false` if
+/// the evaluation has no trajectories.
+fn trajectory_figures(e: &EvalRun, out: &Path) -> Result<bool, ExperimentError> {
+    let path = e.dir.join("trajectories.csv");
+    if !path.is_file() {
+        return Ok(false);
+    }
+    let tracks = Tracks::read(&path, 0)?;
+    let env = &e.scenario;
+    let area = (env.area_x_m, env.area_y_m);
+    let name = display_name(&e.method).to_string();
+    render!(out.join("trajectory_top"), (900, 900), |root| top_view(
+        root,
+        &tracks,
+        area,
+        &format!("{name}: evaluation episode 0 from above")
+    ))
+    .map_err(|er| fail("top view", er))?;
+    render!(out.join("trajectory_3d"), (1000, 800), |root| view_3d(
+        root,
+        &tracks,
+        area,
+        env.ceiling_m,
+        &format!("{name}: evaluation episode 0 in 3D (x, h, y)")
+    ))
+    .map_err(|er| fail("3D view", er))?;
+    Ok(true)
+}
+
 fn markdown(
     input: &ReportInput,
     main: &[&EvalRun],
     sweep: &[&EvalRun],
     figures: &[String],
 ) -> String {
-    let mut md = String::from("# Results: MAHPPO-AM and baselines on the paper's scenario\n\n");
+    let mut md = String::new();
+    header_md(&mut md, input, main);
+    paper_md(&mut md, main);
+    every_metric_md(&mut md, main);
+    verdicts_md(&mut md, main);
+    sweep_md(&mut md, sweep);
+    runs_md(&mut md, &input.runs);
+    figures_md(&mut md, figures);
+    md
+}
+
+/// Title, provenance, the energy reading and the findings.
+fn header_md(md: &mut String, input: &ReportInput, main: &[&EvalRun]) {
+    md.push_str("# Results: MAHPPO-AM and baselines on the paper's scenario\n\n");
     let _ = writeln!(
         md,
         "Generated by `cargo run --release -p experiments --bin report` from {} training run(s) and {} evaluation(s). \
@@ -933,11 +973,22 @@ fn markdown(
         input.evals.len(),
         main.first().and_then(|e| e.summary["episodes"].as_u64()).unwrap_or(0)
     );
+    if let Some(e) = main.first() {
+        let _ = writeln!(
+            md,
+            "Energy reading (SPEC §5): `acceleration_energy = \"{}\"`.\n",
+            e.scenario.acceleration_energy.name()
+        );
+    }
     if let Some(notes) = &input.notes {
         md.push_str("## Findings\n\n");
         md.push_str(notes.trim());
         md.push_str("\n\n");
     }
+}
+
+/// The paper's Section IV table beside ours.
+fn paper_md(md: &mut String, main: &[&EvalRun]) {
     md.push_str("## Paper vs this project\n\n| method | return (paper) | return (ours) | fairness (paper) | fairness (ours) | energy kJ (paper) | energy kJ (ours) |\n|---|---|---|---|---|---|---|\n");
     for m in METHOD_ORDER {
         let paper = PAPER.iter().find(|p| p.0 == m);
@@ -967,7 +1018,10 @@ fn markdown(
         );
     }
     md.push_str("\nFairness is Jain's index at the end of the episode (eq. 11), energy the swarm's propulsion energy per episode.\n\n");
+}
 
+/// Every metric of every pooled evaluation.
+fn every_metric_md(md: &mut String, main: &[&EvalRun]) {
     md.push_str("## Evaluation, every metric\n\n| method | T | return | final fairness | mean fairness | energy (kJ) | energy efficiency (bit/Hz/J) | sum rate | interventions |\n|---|---|---|---|---|---|---|---|---|\n");
     for e in main {
         let f = |metric: &str, d: usize| {
@@ -988,6 +1042,10 @@ fn markdown(
             f("interventions_total", 1)
         );
     }
+}
+
+/// MAHPPO-AM against the heuristic (return) and HPPO (energy).
+fn verdicts_md(md: &mut String, main: &[&EvalRun]) {
     if let (Some(mahppo), Some(heuristic)) = (
         main.iter().find(|e| e.method == "mahppo"),
         main.iter().find(|e| e.method == "heuristic"),
@@ -1019,6 +1077,10 @@ fn markdown(
             if a < b { "less" } else { "more" }
         );
     }
+}
+
+/// Energy efficiency against T (Table II).
+fn sweep_md(md: &mut String, sweep: &[&EvalRun]) {
     if !sweep.is_empty() {
         md.push_str("\n## Energy efficiency vs T (MAHPPO-AM)\n\n| T (s) | ours (bit/Hz/J) | paper (kbit/J) |\n|---|---|---|\n");
         for e in sweep {
@@ -1031,9 +1093,13 @@ fn markdown(
         }
         md.push_str("\nOurs is SPEC §6's η per unit bandwidth (bit/Hz/J); the paper reports kbit/J, so compare the shape across T, not the values.\n");
     }
-    if !input.runs.is_empty() {
+}
+
+/// The training runs.
+fn runs_md(md: &mut String, runs: &[TrainingRun]) {
+    if !runs.is_empty() {
         md.push_str("\n## Training runs\n\n| method | seed | episodes | mean return, first 100 | mean return, last 100 | wall time (s) | run |\n|---|---|---|---|---|---|---|\n");
-        let mut runs: Vec<&TrainingRun> = input.runs.iter().collect();
+        let mut runs: Vec<&TrainingRun> = runs.iter().collect();
         runs.sort_by_key(|r| (rank(&r.method), r.seed));
         for r in runs {
             let n = r.returns.len();
@@ -1053,6 +1119,10 @@ fn markdown(
             );
         }
     }
+}
+
+/// The figures with their captions.
+fn figures_md(md: &mut String, figures: &[String]) {
     md.push_str("\n## Figures\n\n");
     let captions: BTreeMap<&str, &str> = [
         ("training_return", "Training curves (Fig. 3)"),
@@ -1078,7 +1148,6 @@ fn markdown(
             "### {caption}\n\n![{caption}]({f}.png)\n\n([SVG]({f}.svg))\n"
         );
     }
-    md
 }
 
 #[cfg(test)]
