@@ -13,9 +13,7 @@ use mahppo::ppo::Agent;
 use rand::SeedableRng;
 use rand_xoshiro::Xoshiro256PlusPlus;
 use serde::Serialize;
-use swarm_env::evaluate::EVALUATION_STREAM;
 use swarm_env::policy::{HeuristicPolicy, Policy, RandomPolicy};
-use swarm_env::vec_env::episode_seed;
 use swarm_env::{EpisodeMetrics, JointAction, SwarmEnv};
 
 use crate::ExperimentError;
@@ -196,10 +194,18 @@ fn record_slot(out: &mut String, episode: usize, env: &SwarmEnv) {
     }
 }
 
+/// What is evaluated: the policy, its scenario and its names.
+struct Subject {
+    policy: Box<dyn Policy>,
+    scenario: swarm_env::Config,
+    /// `mahppo`, `hppo`, `exploration`, `random` or `heuristic`.
+    method: String,
+    /// The checkpoint's path, or the method.
+    label: String,
+}
+
 /// Builds the policy and its scenario.
-fn policy_of(
-    opts: &EvalOptions,
-) -> Result<(Box<dyn Policy>, swarm_env::Config, String, String), ExperimentError> {
+fn policy_of(opts: &EvalOptions) -> Result<Subject, ExperimentError> {
     let deterministic = !opts.stochastic;
     match &opts.policy {
         PolicyChoice::Checkpoint(path) => {
@@ -215,7 +221,12 @@ fn policy_of(
                 deterministic,
                 rng: Xoshiro256PlusPlus::seed_from_u64(0),
             };
-            Ok((Box::new(policy), env, method, dir.display().to_string()))
+            Ok(Subject {
+                policy: Box::new(policy),
+                scenario: env,
+                method,
+                label: dir.display().to_string(),
+            })
         }
         PolicyChoice::Exploration => {
             let env = opts.env.clone().unwrap_or_default();
@@ -230,22 +241,32 @@ fn policy_of(
                 deterministic,
                 rng: Xoshiro256PlusPlus::seed_from_u64(0),
             };
-            Ok((
-                Box::new(policy),
-                env,
-                "exploration".into(),
-                "exploration".into(),
-            ))
+            Ok(Subject {
+                policy: Box::new(policy),
+                scenario: env,
+                method: "exploration".into(),
+                label: "exploration".into(),
+            })
         }
         PolicyChoice::Random => {
             let env = opts.env.clone().unwrap_or_default();
             let p = RandomPolicy::new(&env, opts.seed);
-            Ok((Box::new(p), env, "random".into(), "random".into()))
+            Ok(Subject {
+                policy: Box::new(p),
+                scenario: env,
+                method: "random".into(),
+                label: "random".into(),
+            })
         }
         PolicyChoice::Heuristic => {
             let env = opts.env.clone().unwrap_or_default();
             let p = HeuristicPolicy::new(&env);
-            Ok((Box::new(p), env, "heuristic".into(), "heuristic".into()))
+            Ok(Subject {
+                policy: Box::new(p),
+                scenario: env,
+                method: "heuristic".into(),
+                label: "heuristic".into(),
+            })
         }
     }
 }
@@ -255,44 +276,32 @@ pub fn evaluate(opts: &EvalOptions) -> Result<Evaluation, ExperimentError> {
     if opts.episodes == 0 {
         return Err(ExperimentError::NoEpisodes);
     }
-    let (mut policy, mut env_config, method, label) = policy_of(opts)?;
+    let Subject {
+        mut policy,
+        scenario: mut env_config,
+        method,
+        label,
+    } = policy_of(opts)?;
     if let Some(t) = opts.slots {
         env_config.slots_per_episode = t;
     }
     env_config.validate()?;
-    let mut env = SwarmEnv::new(env_config.clone())?;
-    let mut action = JointAction::idle(&env_config);
-    let mut episodes = Vec::with_capacity(opts.episodes);
     let mut trajectories = format!("{TRAJECTORIES_HEADER}\n");
-    for episode in 0..opts.episodes {
-        let env_seed = episode_seed(opts.seed, EVALUATION_STREAM, episode as u64);
-        let mut observation = env.reset(env_seed).to_vec();
-        // The same policy seeding as swarm_env::evaluate, so its figures match.
-        policy.reset(env_seed.rotate_left(17) ^ 0x5eed);
-        record_slot(&mut trajectories, episode, &env);
-        loop {
-            policy.act(&observation, &mut action);
-            let done = {
-                let t = env
-                    .step(&action)
-                    .map_err(|source| ExperimentError::InvalidAction {
-                        policy: label.clone(),
-                        episode,
-                        source,
-                    })?;
-                observation.copy_from_slice(t.observation);
-                t.done
-            };
-            record_slot(&mut trajectories, episode, &env);
-            if done {
-                break;
-            }
+    let total = opts.episodes;
+    let mut on_slot = |episode: usize, env: &SwarmEnv| {
+        record_slot(&mut trajectories, episode, env);
+        if env.is_done() && (episode + 1) % 25 == 0 {
+            tracing::info!(episode = episode + 1, of = total, "evaluating");
         }
-        episodes.push(env.episode_metrics());
-        if (episode + 1) % 25 == 0 {
-            tracing::info!(episode = episode + 1, of = opts.episodes, "evaluating");
-        }
-    }
+    };
+    let evaluation = swarm_env::evaluate_observed(
+        policy.as_mut(),
+        &env_config,
+        opts.episodes,
+        opts.seed,
+        &mut on_slot,
+    )?;
+    let episodes = evaluation.episodes;
     let names = EpisodeMetrics::default().named_values().map(|(n, _)| n);
     let metrics = names
         .iter()

@@ -46,17 +46,9 @@ pub enum ExperimentError {
     /// An evaluation of no episodes.
     #[error("episodes must be ≥ 1, got 0")]
     NoEpisodes,
-    /// The policy's action was refused by the environment (a bug of that policy).
-    #[error("policy {policy} produced an invalid action in episode {episode}: {source}")]
-    InvalidAction {
-        /// The policy evaluated.
-        policy: String,
-        /// The evaluation episode.
-        episode: usize,
-        /// The environment's reason.
-        #[source]
-        source: swarm_env::StepError,
-    },
+    /// The evaluation loop stopped (an invalid action of the policy: a bug of that policy).
+    #[error(transparent)]
+    Evaluate(#[from] swarm_env::evaluate::EvaluateError),
     /// A figure could not be drawn.
     #[error("drawing the {figure}: {message}")]
     Draw {

@@ -99,6 +99,18 @@ pub fn evaluate(
     episodes: usize,
     seed: u64,
 ) -> Result<Evaluation, EvaluateError> {
+    evaluate_observed(policy, config, episodes, seed, &mut |_, _| {})
+}
+
+/// [`evaluate`], calling `on_slot(episode, &env)` after every reset (slot 0) and every step,
+/// so a caller can record trajectories or show progress without a loop of its own.
+pub fn evaluate_observed(
+    policy: &mut dyn Policy,
+    config: &Config,
+    episodes: usize,
+    seed: u64,
+    on_slot: &mut dyn FnMut(usize, &SwarmEnv),
+) -> Result<Evaluation, EvaluateError> {
     if episodes == 0 {
         return Err(EvaluateError::NoEpisodes);
     }
@@ -109,6 +121,7 @@ pub fn evaluate(
         let env_seed = episode_seed(seed, EVALUATION_STREAM, episode as u64);
         let mut observation = env.reset(env_seed).to_vec();
         policy.reset(env_seed.rotate_left(17) ^ 0x5eed);
+        on_slot(episode, &env);
         loop {
             policy.act(&observation, &mut action);
             let slot = env.slot() + 1;
@@ -118,10 +131,14 @@ pub fn evaluate(
                 slot,
                 source,
             })?;
-            if t.done {
+            let done = t.done;
+            if !done {
+                observation.copy_from_slice(t.observation);
+            }
+            on_slot(episode, &env);
+            if done {
                 break;
             }
-            observation.copy_from_slice(t.observation);
         }
         results.push(env.episode_metrics());
         tracing::debug!(episode, "evaluation episode done");

@@ -59,7 +59,7 @@ pub use action::{ActionError, JointAction, UavAction};
 pub use config::{Config, ConfigError};
 pub use energy::{AccelerationEnergy, EnergyReading};
 pub use env::{EpisodeMetrics, SlotInfo, StepError, SwarmEnv, Transition};
-pub use evaluate::{evaluate, Evaluation, MetricSummary};
+pub use evaluate::{evaluate, evaluate_observed, Evaluation, MetricSummary};
 pub use mask::AssignmentMask;
 pub use mobility::Interventions;
 pub use policy::{HeuristicPolicy, Policy, RandomPolicy};
