@@ -48,7 +48,7 @@ impl PolicyChoice {
 pub struct EvalOptions {
     /// The policy.
     pub policy: PolicyChoice,
-    /// Episodes.
+    /// Number of evaluation episodes.
     pub episodes: usize,
     /// Seed of the evaluation episodes (and of Exploration's networks).
     pub seed: u64,
@@ -63,7 +63,7 @@ pub struct EvalOptions {
 /// Mean, standard deviation, 95% confidence interval of the mean, minimum and maximum.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct Stat {
-    /// Mean.
+    /// Mean over the episodes.
     pub mean: f64,
     /// Sample standard deviation (n − 1).
     pub std: f64,
@@ -97,11 +97,11 @@ pub struct Summary {
     pub method: String,
     /// What was evaluated (the checkpoint's path, or the method).
     pub policy: String,
-    /// Episodes.
+    /// Number of evaluation episodes.
     pub episodes: usize,
-    /// Seed.
+    /// The training seed (`[mahppo] seed`).
     pub seed: u64,
-    /// T.
+    /// T, slots per episode of the evaluated scenario.
     pub slots_per_episode: usize,
     /// Whether actions were sampled.
     pub stochastic: bool,

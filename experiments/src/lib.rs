@@ -19,14 +19,14 @@ pub enum ExperimentError {
     Io {
         /// The file or directory.
         path: PathBuf,
-        /// Why.
+        /// The underlying error.
         #[source]
         source: std::io::Error,
     },
     /// A file holds something other than what this build writes.
     #[error("{path}: {message}")]
     Malformed {
-        /// The file.
+        /// The file or directory involved.
         path: PathBuf,
         /// What does not fit.
         message: String,

@@ -86,11 +86,11 @@ impl Table {
 /// A training run directory.
 #[derive(Debug, Clone)]
 pub struct TrainingRun {
-    /// Where.
+    /// The directory read.
     pub dir: PathBuf,
     /// `mahppo`, `hppo` or `exploration`.
     pub method: String,
-    /// Its seed.
+    /// The training seed (`[mahppo] seed`).
     pub seed: u64,
     /// Return of every training episode, in order.
     pub returns: Vec<f64>,
@@ -120,11 +120,11 @@ impl TrainingRun {
 /// An evaluation directory (written by `eval`).
 #[derive(Debug, Clone)]
 pub struct EvalRun {
-    /// Where.
+    /// The directory read.
     pub dir: PathBuf,
-    /// The method.
+    /// `mahppo`, `hppo`, `exploration`, `random`, `heuristic`, or one of those with `-sampled`.
     pub method: String,
-    /// T.
+    /// T, slots per episode of the evaluated scenario.
     pub slots: usize,
     /// The scenario evaluated (summary.json's `scenario`).
     pub scenario: swarm_env::Config,

@@ -16,11 +16,11 @@ use trajectory::{cut, Dims, Segment};
 /// A finished episode with where it came from.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct GatheredEpisode {
-    /// The actor.
+    /// The actor id it was given (`--id`), unique within the run.
     pub actor_id: u32,
     /// The policy version it was played with (its last slot's).
     pub policy_version: u64,
-    /// The record.
+    /// The episode's env, counter and metrics.
     pub record: EpisodeRecord,
 }
 

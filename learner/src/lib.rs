@@ -44,9 +44,9 @@ pub enum LearnerError {
     /// A file of the run directory could not be read or written.
     #[error("{path}: {source}")]
     Io {
-        /// The file.
+        /// The file or directory involved.
         path: PathBuf,
-        /// Why.
+        /// The underlying error.
         source: std::io::Error,
     },
     /// The run cannot be resumed from there.
@@ -54,7 +54,7 @@ pub enum LearnerError {
     Resume {
         /// The checkpoint or run directory.
         path: PathBuf,
-        /// Why.
+        /// What is wrong.
         message: String,
     },
     /// Writing or reading a checkpoint failed.

@@ -32,19 +32,19 @@ pub struct ActorState {
 pub enum MembershipEvent {
     /// A new actor, or one heard from again after being lost or leaving.
     Joined {
-        /// Its id.
+        /// The actor id it was given (`--id`), unique within the run.
         actor_id: u32,
         /// Whether it had been a member before.
         rejoined: bool,
     },
     /// An actor said it is leaving.
     Left {
-        /// Its id.
+        /// The actor id it was given (`--id`), unique within the run.
         actor_id: u32,
     },
     /// An actor has been silent for longer than the timeout.
     Lost {
-        /// Its id.
+        /// The actor id it was given (`--id`), unique within the run.
         actor_id: u32,
         /// How long it has been silent.
         silent_for: Duration,

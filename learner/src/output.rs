@@ -117,7 +117,7 @@ fn episodes_header() -> String {
 /// The open run directory.
 #[derive(Debug)]
 pub struct RunDir {
-    /// Its path.
+    /// The file or directory involved.
     pub path: PathBuf,
     metrics: File,
     episodes: File,

@@ -25,7 +25,7 @@ pub enum Command {
 /// An alive actor.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Member {
-    /// Its id.
+    /// The actor id it was given (`--id`), unique within the run.
     pub actor_id: u32,
     /// Its shard size (from its join; 0 if unknown).
     pub num_envs: u32,

@@ -55,23 +55,23 @@ pub enum CheckpointError {
     /// Reading or writing a file failed.
     #[error("checkpoint {path}: {source}")]
     Io {
-        /// The file.
+        /// The file or directory involved.
         path: PathBuf,
-        /// Why.
+        /// The underlying error.
         source: std::io::Error,
     },
     /// The manifest does not parse.
     #[error("checkpoint {path}: {message}")]
     Manifest {
-        /// The file.
+        /// The file or directory involved.
         path: PathBuf,
-        /// Why.
+        /// What is wrong.
         message: String,
     },
     /// The tensors file is truncated or corrupted.
     #[error("checkpoint {path}: {message}")]
     Corrupt {
-        /// The file.
+        /// The file or directory involved.
         path: PathBuf,
         /// What does not match.
         message: String,

@@ -15,9 +15,9 @@ pub enum DecodeError {
     /// The sender speaks another protocol version (built from other sources).
     #[error("protocol version {actual}, this process speaks {expected}: rebuild both from the same sources")]
     VersionMismatch {
-        /// Ours.
+        /// The protocol version this process speaks.
         expected: u16,
-        /// Theirs.
+        /// The version in the sender's header.
         actual: u16,
     },
     /// The header's kind is not one of [`crate::MessageKind`].
@@ -74,9 +74,9 @@ pub enum DecodeError {
     /// The sender runs another configuration.
     #[error("config hash {actual:#018x}, this run's is {expected:#018x}: the peer was started with another config")]
     ConfigMismatch {
-        /// Ours.
+        /// The hash of this process's run configuration.
         expected: u64,
-        /// Theirs.
+        /// The hash in the sender's message.
         actual: u64,
     },
     /// A control payload is not valid bincode for [`crate::Control`].

@@ -95,7 +95,7 @@ pub struct FragmentInfo {
 /// [`FragmentView::to_fragment`]. Column layouts are those of the module docs.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Fragment {
-    /// Provenance.
+    /// Who collected it (actor, sequence) and with which weights (epoch, version, config hash).
     pub info: FragmentInfo,
     /// The scenario's dimensions.
     pub dims: Dims,
@@ -235,9 +235,9 @@ fn encode_episode(e: &EpisodeRecord, w: &mut PayloadWriter<'_>) {
 /// A validated fragment payload, borrowed from the transport's buffer.
 #[derive(Debug, Clone, Copy)]
 pub struct FragmentView<'a> {
-    /// Provenance.
+    /// Who collected it (actor, sequence) and with which weights (epoch, version, config hash).
     pub info: FragmentInfo,
-    /// Dimensions.
+    /// E envs × S steps of the scenario's dimensions.
     pub shape: FragmentShape,
     num_episodes: usize,
     env_ids: &'a [u8],

@@ -85,15 +85,15 @@ pub enum RunConfigError {
     /// The file could not be read.
     #[error("cannot read {path}: {source}")]
     Io {
-        /// The file.
+        /// The file or directory involved.
         path: PathBuf,
-        /// Why.
+        /// The underlying error.
         source: std::io::Error,
     },
     /// The file is not valid TOML for a run configuration.
     #[error("{origin}: {message}")]
     Parse {
-        /// The file.
+        /// The file it came from (or a description such as `the configuration`).
         origin: String,
         /// The parser's message (it names the line and the key).
         message: String,
@@ -101,7 +101,7 @@ pub enum RunConfigError {
     /// A field holds a value that cannot be used.
     #[error("{origin}: [{section}] {message}")]
     Invalid {
-        /// The file.
+        /// The file it came from (or a description such as `the configuration`).
         origin: String,
         /// `env`, `mahppo` or `run`.
         section: &'static str,

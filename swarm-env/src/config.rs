@@ -161,7 +161,7 @@ pub enum ConfigError {
     /// The config file could not be read.
     #[error("config file {path}: {source}")]
     Io {
-        /// The file.
+        /// The file or directory involved.
         path: PathBuf,
         /// The I/O error.
         source: std::io::Error,

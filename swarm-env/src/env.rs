@@ -109,7 +109,7 @@ pub enum StepError {
     /// All T slots of the episode are done; `reset` first.
     #[error("the episode is over after {slots} slots; call reset")]
     EpisodeOver {
-        /// T.
+        /// T, slots per episode of the evaluated scenario.
         slots: usize,
     },
 }

@@ -37,7 +37,7 @@ pub struct FinishedEpisode {
     pub episode: u64,
     /// The seed the episode was reset with.
     pub seed: u64,
-    /// Its metrics.
+    /// The episode's metrics (return, fairness, energy, ...).
     pub metrics: EpisodeMetrics,
 }
 
@@ -57,7 +57,7 @@ pub enum VecStepError {
     Env {
         /// Which env.
         env_index: usize,
-        /// Why.
+        /// The underlying error.
         source: StepError,
     },
 }

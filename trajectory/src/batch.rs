@@ -11,7 +11,7 @@ pub struct EpisodeRecord {
     pub env_id: u32,
     /// That env's episode counter.
     pub episode: u64,
-    /// Its metrics.
+    /// The episode's metrics (return, fairness, energy, ...).
     pub metrics: EpisodeMetrics,
 }
 
