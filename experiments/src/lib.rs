@@ -7,6 +7,7 @@
 #![deny(missing_docs)]
 
 pub mod eval;
+pub mod method;
 pub mod report;
 
 use std::path::PathBuf;

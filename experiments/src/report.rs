@@ -16,6 +16,7 @@ use plotters::coord::types::RangedCoordf64;
 use plotters::coord::Shift;
 use plotters::prelude::*;
 
+use crate::method::{Kind, Method};
 use crate::ExperimentError;
 
 /// DejaVu Sans (Bitstream Vera licence, `assets/DejaVuSans-LICENSE.txt`), embedded so figures
@@ -88,8 +89,8 @@ impl Table {
 pub struct TrainingRun {
     /// The directory read.
     pub dir: PathBuf,
-    /// `mahppo`, `hppo` or `exploration`.
-    pub method: String,
+    /// The algorithm trained.
+    pub method: Method,
     /// The training seed (`[mahppo] seed`).
     pub seed: u64,
     /// Return of every training episode, in order.
@@ -106,7 +107,7 @@ impl TrainingRun {
         let metrics = Table::read(&dir.join("metrics.csv"))?;
         Ok(Self {
             dir: dir.to_path_buf(),
-            method: config.mahppo.algo.name().to_string(),
+            method: Method::of(config.mahppo.algo.into()),
             seed: config.mahppo.seed,
             returns: episodes.column("return").unwrap_or_default(),
             wall_s: metrics
@@ -122,8 +123,8 @@ impl TrainingRun {
 pub struct EvalRun {
     /// The directory read.
     pub dir: PathBuf,
-    /// `mahppo`, `hppo`, `exploration`, `random`, `heuristic`, or one of those with `-sampled`.
-    pub method: String,
+    /// The policy evaluated and whether its actions were sampled.
+    pub method: Method,
     /// T, slots per episode of the evaluated scenario.
     pub slots: usize,
     /// The scenario evaluated (summary.json's `scenario`).
@@ -151,13 +152,11 @@ impl EvalRun {
                     "`scenario`: {e} (written by an older eval? evaluate again)"
                 ))
             })?;
-        let method = summary["method"].as_str().unwrap_or("?");
-        // A sampling evaluation is its own series (`mahppo-sampled`), never pooled with the mode.
-        let method = if summary["stochastic"].as_bool().unwrap_or(false) {
-            format!("{method}-sampled")
-        } else {
-            method.to_string()
-        };
+        // A sampling evaluation is its own series, never pooled with the mode.
+        let name = summary["method"].as_str().unwrap_or("");
+        let sampled = summary["stochastic"].as_bool().unwrap_or(false);
+        let method = Method::parse(name, sampled)
+            .ok_or_else(|| malformed(format!("`method`: unknown method {name:?}")))?;
         Ok(Self {
             dir: dir.to_path_buf(),
             method,
@@ -193,7 +192,7 @@ impl EvalRun {
         summary["pooled_evaluations"] = serde_json::json!(evals.len());
         EvalRun {
             dir: first.dir.clone(),
-            method: first.method.clone(),
+            method: first.method,
             slots: first.slots,
             scenario: first.scenario.clone(),
             summary,
@@ -211,31 +210,16 @@ impl EvalRun {
     }
 }
 
-/// The paper's name of a method.
-pub fn display_name(method: &str) -> &str {
-    match method {
-        "mahppo" => "MAHPPO-AM",
-        "hppo" => "HPPO",
-        "exploration" => "Exploration",
-        "random" => "Random",
-        "heuristic" => "Heuristic",
-        "mahppo-sampled" => "MAHPPO-AM (sampled)",
-        "hppo-sampled" => "HPPO (sampled)",
-        "exploration-sampled" => "Exploration (sampled)",
-        other => other,
-    }
-}
-
-fn color_of(method: &str) -> RGBColor {
-    match method {
-        "mahppo" => RGBColor(31, 119, 180),
-        "hppo" => RGBColor(255, 127, 14),
-        "exploration" => RGBColor(44, 160, 44),
-        "random" => RGBColor(127, 127, 127),
-        "heuristic" => RGBColor(214, 39, 40),
-        "mahppo-sampled" => RGBColor(23, 190, 207),
-        "hppo-sampled" => RGBColor(188, 189, 34),
-        _ => RGBColor(148, 103, 189),
+fn color_of(method: &Method) -> RGBColor {
+    match (method.kind, method.sampled) {
+        (Kind::Mahppo, false) => RGBColor(31, 119, 180),
+        (Kind::Hppo, false) => RGBColor(255, 127, 14),
+        (Kind::Exploration, false) => RGBColor(44, 160, 44),
+        (Kind::Random, _) => RGBColor(127, 127, 127),
+        (Kind::Heuristic, _) => RGBColor(214, 39, 40),
+        (Kind::Mahppo, true) => RGBColor(23, 190, 207),
+        (Kind::Hppo, true) => RGBColor(188, 189, 34),
+        (Kind::Exploration, true) => RGBColor(148, 103, 189),
     }
 }
 
@@ -353,10 +337,10 @@ fn training_curves<DB: DrawingBackend>(
     root: &DrawingArea<DB, Shift>,
     runs: &[TrainingRun],
 ) -> DrawResult {
-    let mut by_method: BTreeMap<&str, Vec<Vec<f64>>> = BTreeMap::new();
+    let mut by_method: BTreeMap<Method, Vec<Vec<f64>>> = BTreeMap::new();
     for r in runs {
         by_method
-            .entry(r.method.as_str())
+            .entry(r.method)
             .or_default()
             .push(smooth5(&r.returns));
     }
@@ -405,11 +389,11 @@ fn training_curves<DB: DrawingBackend>(
         let label = if curves.len() > 1 {
             format!(
                 "{} (mean of {} seeds, band: min–max)",
-                display_name(method),
+                method.display_name(),
                 curves.len()
             )
         } else {
-            display_name(method).to_string()
+            method.display_name()
         };
         chart
             .draw_series(LineSeries::new(
@@ -443,14 +427,9 @@ fn histogram<DB: DrawingBackend>(
     title: &str,
     x_desc: &str,
 ) -> DrawResult {
-    let columns: Vec<(&str, Vec<f64>)> = evals
+    let columns: Vec<(Method, Vec<f64>)> = evals
         .iter()
-        .map(|e| {
-            (
-                e.method.as_str(),
-                e.episodes.column(metric).unwrap_or_default(),
-            )
-        })
+        .map(|e| (e.method, e.episodes.column(metric).unwrap_or_default()))
         .collect();
     let (lo, hi) = bounds(columns.iter().flat_map(|(_, c)| c.iter().copied()));
     let bins = 30usize;
@@ -481,7 +460,7 @@ fn histogram<DB: DrawingBackend>(
             .map_err(err)?
             .label(format!(
                 "{} (mean {:.2})",
-                display_name(method),
+                method.display_name(),
                 values.iter().sum::<f64>() / values.len().max(1) as f64
             ))
             .legend(move |(x, y)| {
@@ -742,10 +721,10 @@ pub struct ReportInput {
 }
 
 /// The paper's Sec. IV figures: (method, mean return, mean fairness, mean energy kJ).
-pub const PAPER: [(&str, f64, f64, f64); 3] = [
-    ("mahppo", 4.60, 0.9888, 14.88),
-    ("hppo", 2.82, 0.9887, 19.86),
-    ("exploration", 2.80, 0.9808, 19.88),
+pub const PAPER: [(Kind, f64, f64, f64); 3] = [
+    (Kind::Mahppo, 4.60, 0.9888, 14.88),
+    (Kind::Hppo, 2.82, 0.9887, 19.86),
+    (Kind::Exploration, 2.80, 0.9808, 19.88),
 ];
 
 /// The paper's Table 2: energy efficiency (kbit/J) for T = 40 … 80.
@@ -757,20 +736,9 @@ pub const PAPER_EE: [(usize, f64); 5] = [
     (80, 0.0979),
 ];
 
-const METHOD_ORDER: [&str; 5] = ["mahppo", "hppo", "exploration", "random", "heuristic"];
-
-/// Report order: the paper's methods, then ours; a sampled evaluation after its method.
-fn rank(method: &str) -> usize {
-    let (base, sampled) = match method.strip_suffix("-sampled") {
-        Some(b) => (b, 1),
-        None => (method, 0),
-    };
-    2 * METHOD_ORDER
-        .iter()
-        .position(|m| *m == base)
-        .unwrap_or(METHOD_ORDER.len())
-        + sampled
-}
+const MAHPPO: Method = Method::of(Kind::Mahppo);
+const HPPO: Method = Method::of(Kind::Hppo);
+const HEURISTIC: Method = Method::of(Kind::Heuristic);
 
 /// Writes every figure and `report.md` into `out`; returns the figure stems written.
 pub fn write_report(input: &ReportInput, out: &Path) -> Result<Vec<String>, ExperimentError> {
@@ -792,7 +760,7 @@ pub fn write_report(input: &ReportInput, out: &Path) -> Result<Vec<String>, Expe
         figures.extend(["hist_return", "hist_energy", "cdf_fairness"].map(String::from));
     }
     // The T sweep: MAHPPO-AM evaluations at several T.
-    let sweep: Vec<&EvalRun> = pooled.iter().filter(|e| e.method == "mahppo").collect();
+    let sweep: Vec<&EvalRun> = pooled.iter().filter(|e| e.method == MAHPPO).collect();
     if sweep.len() > 1 {
         sweep_figure(&sweep, out)?;
         figures.push("cdf_energy_efficiency".into());
@@ -800,7 +768,7 @@ pub fn write_report(input: &ReportInput, out: &Path) -> Result<Vec<String>, Expe
     // Trajectories of episode 0 of the best learned evaluation.
     let traj_eval = main
         .iter()
-        .find(|e| e.method == "mahppo")
+        .find(|e| e.method == MAHPPO)
         .or_else(|| main.first())
         .copied();
     if let Some(e) = traj_eval {
@@ -835,12 +803,9 @@ fn most_common_t(evals: &[EvalRun]) -> usize {
 
 /// One pooled evaluation per (method, T), in the report's method order.
 fn pool_by_method_and_t(evals: &[EvalRun]) -> Vec<EvalRun> {
-    let mut groups: BTreeMap<(usize, String, usize), Vec<&EvalRun>> = BTreeMap::new();
+    let mut groups: BTreeMap<(Method, usize), Vec<&EvalRun>> = BTreeMap::new();
     for e in evals {
-        groups
-            .entry((rank(&e.method), e.method.clone(), e.slots))
-            .or_default()
-            .push(e);
+        groups.entry((e.method, e.slots)).or_default().push(e);
     }
     groups.values().map(|g| EvalRun::pool(g)).collect()
 }
@@ -850,7 +815,7 @@ fn distribution_figures(main: &[&EvalRun], out: &Path) -> Result<(), ExperimentE
     let learned: Vec<&EvalRun> = main
         .iter()
         .copied()
-        .filter(|e| matches!(e.method.as_str(), "mahppo" | "hppo" | "exploration"))
+        .filter(|e| e.method.kind.is_learned() && !e.method.sampled)
         .collect();
     let hist_set = if learned.is_empty() {
         main.to_vec()
@@ -877,7 +842,7 @@ fn distribution_figures(main: &[&EvalRun], out: &Path) -> Result<(), ExperimentE
         .iter()
         .map(|e| {
             (
-                display_name(&e.method).to_string(),
+                e.method.display_name(),
                 color_of(&e.method),
                 e.episodes.column("final_fairness").unwrap_or_default(),
             )
@@ -924,7 +889,7 @@ fn trajectory_figures(e: &EvalRun, out: &Path) -> Result<bool, ExperimentError> 
     let tracks = Tracks::read(&path, 0)?;
     let env = &e.scenario;
     let area = (env.area_x_m, env.area_y_m);
-    let name = display_name(&e.method).to_string();
+    let name = e.method.display_name();
     render!(out.join("trajectory_top"), (900, 900), |root| top_view(
         root,
         &tracks,
@@ -990,13 +955,13 @@ fn header_md(md: &mut String, input: &ReportInput, main: &[&EvalRun]) {
 /// The paper's Section IV table beside ours.
 fn paper_md(md: &mut String, main: &[&EvalRun]) {
     md.push_str("## Paper vs this project\n\n| method | return (paper) | return (ours) | fairness (paper) | fairness (ours) | energy kJ (paper) | energy kJ (ours) |\n|---|---|---|---|---|---|---|\n");
-    for m in METHOD_ORDER {
-        let paper = PAPER.iter().find(|p| p.0 == m);
-        let ours = main.iter().find(|e| e.method == m);
+    for kind in Kind::ALL {
+        let paper = PAPER.iter().find(|p| p.0 == kind);
+        let ours = main.iter().find(|e| e.method == Method::of(kind));
         if paper.is_none() && ours.is_none() {
             continue;
         }
-        let p = |f: fn(&(&str, f64, f64, f64)) -> f64, digits: usize| {
+        let p = |f: fn(&(Kind, f64, f64, f64)) -> f64, digits: usize| {
             paper.map_or("—".to_string(), |p| format!("{:.*}", digits, f(p)))
         };
         let o = |metric: &str, digits: usize| {
@@ -1008,7 +973,7 @@ fn paper_md(md: &mut String, main: &[&EvalRun]) {
         let _ = writeln!(
             md,
             "| {} | {} | {} | {} | {} | {} | {} |",
-            display_name(m),
+            kind.display_name(),
             p(|p| p.1, 2),
             o("return", 2),
             p(|p| p.2, 4),
@@ -1031,7 +996,7 @@ fn every_metric_md(md: &mut String, main: &[&EvalRun]) {
         let _ = writeln!(
             md,
             "| {} | {} | {} | {} | {} | {} | {} | {} | {} |",
-            display_name(&e.method),
+            e.method.display_name(),
             e.slots,
             f("return", 3),
             f("final_fairness", 4),
@@ -1047,8 +1012,8 @@ fn every_metric_md(md: &mut String, main: &[&EvalRun]) {
 /// MAHPPO-AM against the heuristic (return) and HPPO (energy).
 fn verdicts_md(md: &mut String, main: &[&EvalRun]) {
     if let (Some(mahppo), Some(heuristic)) = (
-        main.iter().find(|e| e.method == "mahppo"),
-        main.iter().find(|e| e.method == "heuristic"),
+        main.iter().find(|e| e.method == MAHPPO),
+        main.iter().find(|e| e.method == HEURISTIC),
     ) {
         let (a, ac) = mahppo.stat("return");
         let (b, bc) = heuristic.stat("return");
@@ -1065,8 +1030,8 @@ fn verdicts_md(md: &mut String, main: &[&EvalRun]) {
         );
     }
     if let (Some(mahppo), Some(hppo)) = (
-        main.iter().find(|e| e.method == "mahppo"),
-        main.iter().find(|e| e.method == "hppo"),
+        main.iter().find(|e| e.method == MAHPPO),
+        main.iter().find(|e| e.method == HPPO),
     ) {
         let (a, _) = mahppo.stat("energy_kj");
         let (b, _) = hppo.stat("energy_kj");
@@ -1100,14 +1065,14 @@ fn runs_md(md: &mut String, runs: &[TrainingRun]) {
     if !runs.is_empty() {
         md.push_str("\n## Training runs\n\n| method | seed | episodes | mean return, first 100 | mean return, last 100 | wall time (s) | run |\n|---|---|---|---|---|---|---|\n");
         let mut runs: Vec<&TrainingRun> = runs.iter().collect();
-        runs.sort_by_key(|r| (rank(&r.method), r.seed));
+        runs.sort_by_key(|r| (r.method, r.seed));
         for r in runs {
             let n = r.returns.len();
             let mean = |s: &[f64]| s.iter().sum::<f64>() / s.len().max(1) as f64;
             let _ = writeln!(
                 md,
                 "| {} | {} | {n} | {:.3} | {:.3} | {:.0} | `{}` |",
-                display_name(&r.method),
+                r.method.display_name(),
                 r.seed,
                 mean(&r.returns[..n.min(100)]),
                 mean(&r.returns[n.saturating_sub(100)..]),

@@ -4,6 +4,7 @@
 use std::path::Path;
 
 use experiments::eval::{self, EvalOptions, PolicyChoice};
+use experiments::method::{Kind, Method};
 use experiments::report::{write_report, EvalRun, ReportInput, TrainingRun};
 
 fn write_run(dir: &Path, algo: &str, seed: u64, base: f64) {
@@ -37,7 +38,7 @@ fn the_report_has_every_figure_and_table() {
         runs.push(TrainingRun::read(&d).unwrap());
     }
     assert_eq!(runs[0].returns.len(), 300);
-    assert_eq!(runs[2].method, "hppo");
+    assert_eq!(runs[2].method, Method::of(Kind::Hppo));
 
     // A checkpoint of untrained MAHPPO-AM networks stands in for a trained one.
     let env = swarm_env::Config::default();
@@ -79,7 +80,13 @@ fn the_report_has_every_figure_and_table() {
     .unwrap();
     eval::write(&sampled, &dir.join("eval/sampled")).unwrap();
     evals.push(EvalRun::read(&dir.join("eval/sampled")).unwrap());
-    assert_eq!(evals.last().unwrap().method, "mahppo-sampled");
+    assert_eq!(
+        evals.last().unwrap().method,
+        Method {
+            kind: Kind::Mahppo,
+            sampled: true
+        }
+    );
     let out = dir.join("report");
     let figures = write_report(
         &ReportInput {

@@ -278,27 +278,7 @@ async fn run(args: Args) -> Result<ExitCode> {
     let terminal = std::io::stderr().is_terminal();
     init_logging(&out, terminal)?;
     let stop = Arc::new(AtomicBool::new(false));
-    {
-        let stop = Arc::clone(&stop);
-        tokio::spawn(async move {
-            use tokio::signal::unix::{signal, SignalKind};
-            let (Ok(mut int), Ok(mut term)) = (
-                signal(SignalKind::interrupt()),
-                signal(SignalKind::terminate()),
-            ) else {
-                tracing::error!("cannot install signal handlers");
-                return;
-            };
-            loop {
-                tokio::select! { _ = int.recv() => {}, _ = term.recv() => {} }
-                if stop.swap(true, Ordering::Relaxed) {
-                    eprintln!("learner: second interrupt, exiting now");
-                    std::process::exit(130);
-                }
-                tracing::warn!("interrupted: abandoning the current round, writing a checkpoint (interrupt again to exit at once)");
-            }
-        });
-    }
+    handle_signals(Arc::clone(&stop));
     let opts = TrainOptions {
         config: config.clone(),
         out_dir: out.clone(),
@@ -314,30 +294,7 @@ async fn run(args: Args) -> Result<ExitCode> {
     let result = match args.transport {
         Transport::Iceoryx2 => {
             if args.spawn_actors > 0 {
-                let own = std::env::current_exe()?;
-                let (bin, prefix) = match &args.actor_bin {
-                    Some(b) if b.is_file() => (b.clone(), None),
-                    Some(b) => bail!(
-                        "--actor-bin {}: no such file; build it with cargo build --release -p actor",
-                        b.display()
-                    ),
-                    None => {
-                        let next_to = own
-                            .parent()
-                            .context("the learner's executable has no directory")?
-                            .join("actor");
-                        if next_to.is_file() {
-                            (next_to, None)
-                        } else {
-                            // `cargo run -p learner` builds no actor binary: run this
-                            // executable in its actor mode instead.
-                            tracing::info!(
-                                "no actor binary next to the learner; starting actors as `learner actor ...`"
-                            );
-                            (own.clone(), Some("actor"))
-                        }
-                    }
-                };
+                let (bin, prefix) = actor_command(&args)?;
                 // The learner writes the resolved config before it opens the transport, so
                 // the actors, which read it, are started once it exists.
                 let config_path = out.join("config.toml");
@@ -387,6 +344,61 @@ async fn run(args: Args) -> Result<ExitCode> {
     for t in threads {
         let _ = t.join();
     }
+    report(result, &out)
+}
+
+/// SIGINT / SIGTERM set `stop` (the run checkpoints and ends); a second one exits at once.
+fn handle_signals(stop: Arc<AtomicBool>) {
+    tokio::spawn(async move {
+        use tokio::signal::unix::{signal, SignalKind};
+        let (Ok(mut int), Ok(mut term)) = (
+            signal(SignalKind::interrupt()),
+            signal(SignalKind::terminate()),
+        ) else {
+            tracing::error!("cannot install signal handlers");
+            return;
+        };
+        loop {
+            tokio::select! { _ = int.recv() => {}, _ = term.recv() => {} }
+            if stop.swap(true, Ordering::Relaxed) {
+                eprintln!("learner: second interrupt, exiting now");
+                std::process::exit(130);
+            }
+            tracing::warn!("interrupted: abandoning the current round, writing a checkpoint (interrupt again to exit at once)");
+        }
+    });
+}
+
+/// The executable actors are started as: `--actor-bin`, the `actor` binary next to this one,
+/// or this executable in its actor mode (`learner actor ...`, what `cargo run -p learner`
+/// has, since it builds no actor binary).
+fn actor_command(args: &Args) -> Result<(PathBuf, Option<&'static str>)> {
+    let own = std::env::current_exe()?;
+    match &args.actor_bin {
+        Some(b) if b.is_file() => Ok((b.clone(), None)),
+        Some(b) => bail!(
+            "--actor-bin {}: no such file; build it with cargo build --release -p actor",
+            b.display()
+        ),
+        None => {
+            let next_to = own
+                .parent()
+                .context("the learner's executable has no directory")?
+                .join("actor");
+            if next_to.is_file() {
+                Ok((next_to, None))
+            } else {
+                tracing::info!(
+                    "no actor binary next to the learner; starting actors as `learner actor ...`"
+                );
+                Ok((own, Some("actor")))
+            }
+        }
+    }
+}
+
+/// Says how the run ended, with the hints a person at the command line needs.
+fn report(result: Result<learner::TrainSummary, LearnerError>, out: &Path) -> Result<ExitCode> {
     match result {
         Ok(summary) => {
             let last = summary.last.map_or(String::new(), |r| {
