@@ -94,13 +94,9 @@ impl PortThread {
                     let _ = event_tx.send(Event::Failed(e));
                 }
             })
-            .map_err(|e| TransportError::Setup {
-                what: "transport thread".into(),
-                detail: e.to_string(),
-            })?;
-        ready_rx.recv().map_err(|_| TransportError::Setup {
-            what: "transport thread".into(),
-            detail: "ended before opening the port".into(),
+            .map_err(|e| TransportError::setup("transport thread", e))?;
+        ready_rx.recv().map_err(|_| {
+            TransportError::setup("transport thread", "ended before opening the port")
         })??;
         Ok(Self {
             commands,
@@ -119,8 +115,9 @@ impl PortThread {
         match self.events.recv_timeout(timeout) {
             Ok(e) => Some(e),
             Err(RecvTimeoutError::Timeout) => None,
-            Err(RecvTimeoutError::Disconnected) => Some(Event::Failed(TransportError::Receive(
-                "the transport thread ended".into(),
+            Err(RecvTimeoutError::Disconnected) => Some(Event::Failed(TransportError::receive(
+                "events",
+                "the transport thread ended",
             ))),
         }
     }

@@ -20,7 +20,6 @@
 //! each endpoint in the thread that uses it. No signal handlers are installed
 //! ([`SignalHandlingMode::Disabled`]); binaries handle SIGINT/SIGTERM themselves.
 
-use std::fmt::Display;
 use std::time::{Duration, Instant};
 
 use iceoryx2::port::listener::Listener;
@@ -108,11 +107,8 @@ impl IpcSettings {
     }
 }
 
-fn setup_error(what: impl Display, detail: impl Display) -> TransportError {
-    TransportError::Setup {
-        what: what.to_string(),
-        detail: detail.to_string(),
-    }
+fn setup_error(what: impl Into<String>, source: impl Into<super::Cause>) -> TransportError {
+    TransportError::setup(what, source)
 }
 
 /// The five services of a run.
@@ -257,7 +253,7 @@ fn send_message(
     let len = message.payload_len();
     let mut sample = publisher
         .loan_slice_uninit(len)
-        .map_err(|e| TransportError::Send(format!("loan of {len} bytes: {e}")))?;
+        .map_err(|e| TransportError::send(format!("loan of {len} bytes"), e))?;
     let (header, _) = message.write(sample.payload_mut());
     *sample.user_header_mut() = header;
     // SAFETY: `Outgoing::write` filled every byte of the payload (`PayloadWriter::finish`
@@ -265,11 +261,11 @@ fn send_message(
     let sample = unsafe { sample.assume_init() };
     let receivers = sample
         .send()
-        .map_err(|e| TransportError::Send(e.to_string()))?;
+        .map_err(|e| TransportError::send("sample", e))?;
     if receivers > 0 {
         notifier
             .notify()
-            .map_err(|e| TransportError::Send(format!("notify: {e}")))?;
+            .map_err(|e| TransportError::send("notify", e))?;
     }
     Ok(Delivery::from_count(receivers))
 }
@@ -302,7 +298,7 @@ fn receive(subscriber: &Sub) -> Result<Option<IpcReceived>, TransportError> {
     subscriber
         .receive()
         .map(|s| s.map(IpcReceived))
-        .map_err(|e| TransportError::Receive(e.to_string()))
+        .map_err(|e| TransportError::receive("sample", e))
 }
 
 /// Polls `try_receive` for up to `spin`, then waits on `listener` until `timeout`, checking
@@ -331,7 +327,7 @@ fn receive_blocking(
         }
         listener
             .timed_wait(|_| {}, deadline - now)
-            .map_err(|e| TransportError::Receive(format!("wait: {e}")))?;
+            .map_err(|e| TransportError::receive("wait", e))?;
     }
 }
 
@@ -387,7 +383,7 @@ impl LearnerPort for IpcLearner {
         // Connect subscribers that appeared since the last tick before sending.
         self.weights
             .update_connections()
-            .map_err(|e| TransportError::Send(format!("{e:?}")))?;
+            .map_err(|e| TransportError::send("update connections", format!("{e:?}")))?;
         send_message(
             &self.weights,
             &self.down_notifier,
@@ -398,7 +394,7 @@ impl LearnerPort for IpcLearner {
     fn broadcast(&mut self, control: &Control) -> Result<Delivery, TransportError> {
         self.down
             .update_connections()
-            .map_err(|e| TransportError::Send(format!("{e:?}")))?;
+            .map_err(|e| TransportError::send("update connections", format!("{e:?}")))?;
         send_message(&self.down, &self.down_notifier, &Outgoing::control(control))
     }
 
@@ -413,10 +409,10 @@ impl LearnerPort for IpcLearner {
         // A late-joining actor only gets the weights history once the publisher has seen it.
         self.weights
             .update_connections()
-            .map_err(|e| TransportError::Send(format!("{e:?}")))?;
+            .map_err(|e| TransportError::send("update connections", format!("{e:?}")))?;
         self.down
             .update_connections()
-            .map_err(|e| TransportError::Send(format!("{e:?}")))?;
+            .map_err(|e| TransportError::send("update connections", format!("{e:?}")))?;
         Ok(())
     }
 }
@@ -471,7 +467,7 @@ impl ActorPort for IpcActor {
         {
             self.up
                 .update_connections()
-                .map_err(|e| TransportError::Send(format!("{e:?}")))?;
+                .map_err(|e| TransportError::send("update connections", format!("{e:?}")))?;
             self.connections_checked = Some(Instant::now());
         }
         let delivery = send_message(&self.up, &self.up_notifier, message)?;

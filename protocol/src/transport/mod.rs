@@ -61,23 +61,66 @@ impl Delivery {
     }
 }
 
+/// The underlying error of a transport failure: iceoryx2's own error where it implements
+/// `Error`, its debug text where it does not.
+pub type Cause = Box<dyn std::error::Error + Send + Sync + 'static>;
+
 /// The transport failed (not a bad message: those are [`DecodeError`]s).
-#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[derive(Debug, thiserror::Error)]
 pub enum TransportError {
     /// A node, service or port could not be created or opened.
-    #[error("cannot set up {what}: {detail}")]
+    #[error("cannot set up {what}: {source}")]
     Setup {
         /// Which part (`service swarmrl/x/up`, `publisher`, ...).
         what: String,
-        /// The underlying error.
-        detail: String,
+        /// Why.
+        #[source]
+        source: Cause,
     },
     /// Sending failed.
-    #[error("send failed: {0}")]
-    Send(String),
+    #[error("send failed ({what}): {source}")]
+    Send {
+        /// The step that failed (`loan of 262144 bytes`, `notify`, ...).
+        what: String,
+        /// Why.
+        #[source]
+        source: Cause,
+    },
     /// Receiving or waiting failed.
-    #[error("receive failed: {0}")]
-    Receive(String),
+    #[error("receive failed ({what}): {source}")]
+    Receive {
+        /// The step that failed.
+        what: String,
+        /// Why.
+        #[source]
+        source: Cause,
+    },
+}
+
+impl TransportError {
+    /// A [`TransportError::Setup`] of `what`.
+    pub fn setup(what: impl Into<String>, source: impl Into<Cause>) -> Self {
+        Self::Setup {
+            what: what.into(),
+            source: source.into(),
+        }
+    }
+
+    /// A [`TransportError::Send`] in step `what`.
+    pub fn send(what: impl Into<String>, source: impl Into<Cause>) -> Self {
+        Self::Send {
+            what: what.into(),
+            source: source.into(),
+        }
+    }
+
+    /// A [`TransportError::Receive`] in step `what`.
+    pub fn receive(what: impl Into<String>, source: impl Into<Cause>) -> Self {
+        Self::Receive {
+            what: what.into(),
+            source: source.into(),
+        }
+    }
 }
 
 /// The learner's end.
