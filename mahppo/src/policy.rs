@@ -130,40 +130,14 @@ pub fn sample<R: Rng + ?Sized>(
             for n in 0..n_sub {
                 out.masks.extend_from_slice(mask.taken_bits());
                 let base = ((row * m_agents + m) * n_sub + n) * options;
-                let l = &logits[base..base + options];
-                let allowed = |o: usize| o == k || mask.is_available(o);
-                let max = (0..options)
-                    .filter(|&o| allowed(o))
-                    .fold(f64::NEG_INFINITY, |a, o| a.max(f64::from(l[o])));
-                let mut total = 0.0;
-                for (o, p) in probs.iter_mut().enumerate() {
-                    *p = if allowed(o) {
-                        (f64::from(l[o]) - max).exp()
-                    } else {
-                        0.0
-                    };
-                    total += *p;
-                }
-                let choice = if deterministic {
-                    (0..options)
-                        .filter(|&o| allowed(o))
-                        .max_by(|&a, &b| l[a].total_cmp(&l[b]).then(b.cmp(&a)))
-                        .expect("idle is allowed")
-                } else {
-                    let mut u = rng.random::<f64>() * total;
-                    let mut pick = k;
-                    for (o, &p) in probs.iter().enumerate() {
-                        if p > 0.0 {
-                            pick = o;
-                            if u < p {
-                                break;
-                            }
-                            u -= p;
-                        }
-                    }
-                    pick
-                };
-                log_prob += f64::from(l[choice]) - max - total.ln();
+                let (choice, lp) = choose_option(
+                    &logits[base..base + options],
+                    &mask,
+                    deterministic,
+                    &mut probs,
+                    rng,
+                );
+                log_prob += lp;
                 let option = (choice < k).then_some(choice);
                 mask.choose(option).expect("chosen among allowed options");
                 uav.assignment[n] = option;
@@ -172,18 +146,14 @@ pub fn sample<R: Rng + ?Sized>(
             let c_base = (row * m_agents + m) * c_len;
             let s_base = (if log_std_rows == 1 { 0 } else { row } * m_agents + m) * c_len;
             let start = out.continuous.len();
-            for c in 0..c_len {
-                let (mu, ls) = (f64::from(mean[c_base + c]), f64::from(log_std[s_base + c]));
-                let x = if deterministic {
-                    mu as f32
-                } else {
-                    let eps: f64 = StandardNormal.sample(rng);
-                    (mu + ls.exp() * eps) as f32
-                };
-                let z = (f64::from(x) - mu) * (-ls).exp();
-                log_prob += -0.5 * z * z - ls - HALF_LOG_2PI;
-                out.continuous.push(x);
-            }
+            sample_gaussians(
+                &mean[c_base..c_base + c_len],
+                &log_std[s_base..s_base + c_len],
+                deterministic,
+                rng,
+                &mut out.continuous,
+                &mut log_prob,
+            );
             squash(&out.continuous[start..], bounds, &mut uav);
             out.log_probs.push(log_prob as f32);
             joint.uavs.push(uav);
@@ -191,6 +161,78 @@ pub fn sample<R: Rng + ?Sized>(
         out.actions.push(joint);
     }
     out
+}
+
+/// One assignment head: the option chosen among those `mask` allows (idle, the last, always),
+/// by its masked softmax or, `deterministic`, its largest logit; and its log-probability.
+/// `probs` is scratch of K + 1 entries.
+fn choose_option<R: Rng + ?Sized>(
+    l: &[f32],
+    mask: &AssignmentMask,
+    deterministic: bool,
+    probs: &mut [f64],
+    rng: &mut R,
+) -> (usize, f64) {
+    let options = l.len();
+    let k = options - 1;
+    let allowed = |o: usize| o == k || mask.is_available(o);
+    let max = (0..options)
+        .filter(|&o| allowed(o))
+        .fold(f64::NEG_INFINITY, |a, o| a.max(f64::from(l[o])));
+    let mut total = 0.0;
+    for (o, p) in probs.iter_mut().enumerate() {
+        *p = if allowed(o) {
+            (f64::from(l[o]) - max).exp()
+        } else {
+            0.0
+        };
+        total += *p;
+    }
+    let choice = if deterministic {
+        (0..options)
+            .filter(|&o| allowed(o))
+            .max_by(|&a, &b| l[a].total_cmp(&l[b]).then(b.cmp(&a)))
+            .expect("idle is allowed")
+    } else {
+        let mut u = rng.random::<f64>() * total;
+        let mut pick = k;
+        for (o, &p) in probs.iter().enumerate() {
+            if p > 0.0 {
+                pick = o;
+                if u < p {
+                    break;
+                }
+                u -= p;
+            }
+        }
+        pick
+    };
+    (choice, f64::from(l[choice]) - max - total.ln())
+}
+
+/// One agent's C raw continuous samples from N(mean, exp(log_std)²) (the means themselves when
+/// `deterministic`), appended to `out`; each one's log-density is added to `log_prob` in turn
+/// (the order of the sum is part of the recorded log-probability's exact value).
+fn sample_gaussians<R: Rng + ?Sized>(
+    mean: &[f32],
+    log_std: &[f32],
+    deterministic: bool,
+    rng: &mut R,
+    out: &mut Vec<f32>,
+    log_prob: &mut f64,
+) {
+    for (&mu, &ls) in mean.iter().zip(log_std) {
+        let (mu, ls) = (f64::from(mu), f64::from(ls));
+        let x = if deterministic {
+            mu as f32
+        } else {
+            let eps: f64 = StandardNormal.sample(rng);
+            (mu + ls.exp() * eps) as f32
+        };
+        let z = (f64::from(x) - mu) * (-ls).exp();
+        *log_prob += -0.5 * z * z - ls - HALF_LOG_2PI;
+        out.push(x);
+    }
 }
 
 /// Expands taken-GU bitsets `[B, M, N, W]` into the allowed-options mask `[B, M, N, K + 1]`

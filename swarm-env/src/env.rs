@@ -264,12 +264,20 @@ impl SwarmEnv {
         }
     }
 
-    /// Steps a checked action.
+    /// Steps a checked action, in SPEC §6's order: GUs move, UAVs move, then the channel, rates,
+    /// fairness and energy at the new positions.
     pub(crate) fn advance(&mut self, action: &JointAction) {
-        let c = &self.config;
         self.slot += 1;
+        self.move_users();
+        self.move_uavs(action);
+        self.draw_channel();
+        self.score(action);
+        self.write_observation();
+    }
 
-        // 1. GUs move (uniform step, reflected at the edges).
+    /// GUs move (uniform step, reflected at the edges); which are obstructed follows.
+    fn move_users(&mut self) {
+        let c = &self.config;
         for p in &mut self.user_positions_m {
             let step_m = self.rng.random::<f64>() * c.gu_max_step_m;
             let heading = self.rng.random::<f64>() * std::f64::consts::TAU;
@@ -280,8 +288,11 @@ impl SwarmEnv {
             &self.user_positions_m,
             &mut self.info.obstructed,
         );
+    }
 
-        // 2. UAVs move under the hard constraints.
+    /// UAVs move under the hard constraints (SPEC §2); the velocities before are kept for the
+    /// energy.
+    fn move_uavs(&mut self, action: &JointAction) {
         self.prev_velocities_mps
             .copy_from_slice(&self.uav_velocities_mps);
         let commands = action.uavs.iter().map(|u| MotionCommand {
@@ -296,8 +307,11 @@ impl SwarmEnv {
             &self.limits,
             &mut self.info.interventions,
         );
+    }
 
-        // 3. Channel gains at the new positions, fading drawn per pair (SPEC §3).
+    /// Channel gains at the new positions, fading drawn per pair (SPEC §3).
+    fn draw_channel(&mut self) {
+        let c = &self.config;
         let k_users = c.num_users;
         let extra_db = c.obstruction.extra_loss_db;
         for (m, q) in self.uav_positions_m.iter().enumerate() {
@@ -311,8 +325,12 @@ impl SwarmEnv {
                 *gain = fading * loss_db_to_gain(loss_db);
             }
         }
+    }
 
-        // 4. Rates, cumulative fairness, energy, reward (SPEC §4–6).
+    /// Rates, cumulative fairness, energy and the reward of the slot (SPEC §4–6), into `info`
+    /// and the episode sums.
+    fn score(&mut self, action: &JointAction) {
+        let c = &self.config;
         for (m, uav) in action.uavs.iter().enumerate() {
             let n = c.num_subcarriers;
             self.assignment[m * n..(m + 1) * n].copy_from_slice(&uav.assignment);
@@ -365,7 +383,6 @@ impl SwarmEnv {
         for i in &info.interventions {
             sums.interventions.add(i);
         }
-        self.write_observation();
     }
 
     fn write_observation(&mut self) {
