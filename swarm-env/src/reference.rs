@@ -283,12 +283,8 @@ pub fn check(file: &ReferenceFile) -> Result<Vec<SectionReport>, ShapeError> {
     Ok(reports)
 }
 
-fn check_slot(
-    i: usize,
-    c: &SlotCase,
-    airframe: &Airframe,
-    t: &mut Tracker,
-) -> Result<(), ShapeError> {
+/// Checks that the lists of slot case `i` fit together; returns (M, K, N).
+fn slot_shape(i: usize, c: &SlotCase) -> Result<(usize, usize, usize), ShapeError> {
     let shape = |message: String| ShapeError { case: i, message };
     let (m_uavs, k_users) = (c.uav_pos.len(), c.user_pos.len());
     let n_sub = c.assign_user_by_uav_channel.first().map_or(0, Vec::len);
@@ -316,6 +312,17 @@ fn check_slot(
     {
         return Err(shape("velocity and rate lists do not match M and K".into()));
     }
+    Ok((m_uavs, k_users, n_sub))
+}
+
+fn check_slot(
+    i: usize,
+    c: &SlotCase,
+    airframe: &Airframe,
+    t: &mut Tracker,
+) -> Result<(), ShapeError> {
+    let shape = |message: String| ShapeError { case: i, message };
+    let (m_uavs, k_users, n_sub) = slot_shape(i, c)?;
     let mut assignment = Vec::with_capacity(m_uavs * n_sub);
     for (m, row) in c.assign_user_by_uav_channel.iter().enumerate() {
         for (n, &u) in row.iter().enumerate() {
