@@ -229,18 +229,13 @@ impl Agent {
         weights::import(&self.vs, &self.weights_layout, layout_hash, values)
     }
 
-    /// One PPO update on `rollout` (none for Exploration): ⌊K̄ T / B⌋ minibatch steps.
-    pub fn update(&mut self, rollout: &Rollout) -> UpdateStats {
-        let c = self.config.clone();
+    /// The whole rollout as tensors for the minibatches, with GAE advantages and critic
+    /// targets from V of every observation and of every segment's bootstrap observation.
+    fn update_batch(&self, rollout: &Rollout) -> UpdateBatch {
         let l = self.nets.layout;
         let t_len = rollout.len() as i64;
-        if c.algo == Algo::Exploration || rollout.is_empty() {
-            self.updates += 1;
-            return UpdateStats::default();
-        }
-        // Values of every observation and bootstrap observation, then GAE on the host.
-        let b_obs =
-            Tensor::from_slice(&rollout.transitions.observations).view([t_len, l.observation_len]);
+        let t = &rollout.transitions;
+        let obs = Tensor::from_slice(&t.observations).view([t_len, l.observation_len]);
         let boot: Vec<f32> = rollout
             .segments
             .iter()
@@ -248,7 +243,7 @@ impl Agent {
             .collect();
         let boot = Tensor::from_slice(&boot).view([-1, l.observation_len]);
         let (values, boot_values) =
-            tch::no_grad(|| (self.nets.value(&b_obs), self.nets.value(&boot)));
+            tch::no_grad(|| (self.nets.value(&obs), self.nets.value(&boot)));
         let to_f64 = |t: Tensor| -> Vec<f64> {
             Vec::<f32>::try_from(t)
                 .expect("f32")
@@ -256,28 +251,40 @@ impl Agent {
                 .map(f64::from)
                 .collect()
         };
-        let (adv, targets) = advantages(rollout, &to_f64(values), &to_f64(boot_values), &c);
+        let (adv, targets) =
+            advantages(rollout, &to_f64(values), &to_f64(boot_values), &self.config);
+        let f32s = |v: &[f64]| Tensor::from_slice(&v.iter().map(|&a| a as f32).collect::<Vec<_>>());
+        UpdateBatch {
+            assignments: Tensor::from_slice(
+                &t.assignments
+                    .iter()
+                    .map(|&a| i64::from(a))
+                    .collect::<Vec<_>>(),
+            )
+            .view([t_len, l.num_agents, l.num_subcarriers]),
+            continuous: Tensor::from_slice(&t.continuous).view([
+                t_len,
+                l.num_agents,
+                l.continuous_len(),
+            ]),
+            allowed: allowed_mask(&t.masks, &l),
+            log_probs_old: Tensor::from_slice(&t.log_probs).view([t_len, l.num_agents]),
+            advantages: f32s(&adv),
+            targets: f32s(&targets),
+            obs,
+        }
+    }
 
-        // Flattened batch tensors.
-        let b_assign = Tensor::from_slice(
-            &rollout
-                .transitions
-                .assignments
-                .iter()
-                .map(|&a| i64::from(a))
-                .collect::<Vec<_>>(),
-        )
-        .view([t_len, l.num_agents, l.num_subcarriers]);
-        let b_continuous = Tensor::from_slice(&rollout.transitions.continuous).view([
-            t_len,
-            l.num_agents,
-            l.continuous_len(),
-        ]);
-        let b_allowed = allowed_mask(&rollout.transitions.masks, &l);
-        let b_logp_old =
-            Tensor::from_slice(&rollout.transitions.log_probs).view([t_len, l.num_agents]);
-        let b_adv = Tensor::from_slice(&adv.iter().map(|&a| a as f32).collect::<Vec<_>>());
-        let b_targets = Tensor::from_slice(&targets.iter().map(|&a| a as f32).collect::<Vec<_>>());
+    /// One PPO update on `rollout` (none for Exploration): ⌊K̄ T / B⌋ minibatch steps, every
+    /// loss term (eq. 36–41) written out here.
+    pub fn update(&mut self, rollout: &Rollout) -> UpdateStats {
+        let c = self.config.clone();
+        let t_len = rollout.len() as i64;
+        if c.algo == Algo::Exploration || rollout.is_empty() {
+            self.updates += 1;
+            return UpdateStats::default();
+        }
+        let all = self.update_batch(rollout);
 
         let (batch, steps) = c.minibatch_plan(rollout.len());
         let mut order: Vec<i64> = (0..t_len).collect();
@@ -290,26 +297,27 @@ impl Agent {
                 order.shuffle(&mut self.rng);
                 cursor = 0;
             }
-            let mb_idx = Tensor::from_slice(&order[cursor..cursor + batch]);
+            let mb = all.rows(&Tensor::from_slice(&order[cursor..cursor + batch]));
             cursor += batch;
-            let pick = |t: &Tensor| t.index_select(0, &mb_idx);
-            let (mb_obs, mb_assign, mb_continuous, mb_allowed) = (
-                pick(&b_obs),
-                pick(&b_assign),
-                pick(&b_continuous),
-                pick(&b_allowed),
+            let (mb_logp_old, mut mb_adv, mb_targets) = (
+                &mb.log_probs_old,
+                mb.advantages.shallow_clone(),
+                &mb.targets,
             );
-            let (mb_logp_old, mut mb_adv, mb_targets) =
-                (pick(&b_logp_old), pick(&b_adv), pick(&b_targets));
             if c.normalize_advantages && batch > 1 {
                 mb_adv = (&mb_adv - mb_adv.mean(Kind::Float)) / (mb_adv.std(true) + 1e-8);
             }
-            let (new_logp, entropy, new_value) =
-                policy::evaluate(&self.nets, &mb_obs, &mb_assign, &mb_continuous, &mb_allowed);
+            let (new_logp, entropy, new_value) = policy::evaluate(
+                &self.nets,
+                &mb.obs,
+                &mb.assignments,
+                &mb.continuous,
+                &mb.allowed,
+            );
             // Per-agent ratios [B, M] (MAHPPO-AM) or one joint ratio [B, 1] (HPPO).
             let log_ratio = match c.algo {
-                Algo::Hppo => (&new_logp - &mb_logp_old).sum_dim_intlist(-1, true, Kind::Float),
-                _ => &new_logp - &mb_logp_old,
+                Algo::Hppo => (&new_logp - mb_logp_old).sum_dim_intlist(-1, true, Kind::Float),
+                _ => &new_logp - mb_logp_old,
             };
             let ratio = log_ratio.exp();
             let mb_adv = mb_adv.unsqueeze(-1);
@@ -319,7 +327,7 @@ impl Agent {
             let pg_loss = pg_loss_unclipped
                 .maximum(&pg_loss_clipped)
                 .mean(Kind::Float);
-            let v_loss = (&new_value - &mb_targets).square().mean(Kind::Float);
+            let v_loss = (&new_value - mb_targets).square().mean(Kind::Float);
             let entropy_loss = entropy.mean(Kind::Float);
             let loss = &pg_loss - c.entropy_coef * &entropy_loss + c.value_coef * &v_loss;
 
@@ -341,17 +349,58 @@ impl Agent {
                     .double_value(&[]);
             });
         }
-        if steps > 0 {
-            let n = steps as f64;
-            stats.pg_loss /= n;
-            stats.v_loss /= n;
-            stats.entropy /= n;
-            stats.approx_kl /= n;
-            stats.clip_fraction /= n;
-        }
-        stats.steps = steps;
+        stats.average_over(steps);
         self.updates += 1;
         stats
+    }
+}
+
+impl UpdateStats {
+    /// From sums over `steps` minibatch steps to their means.
+    fn average_over(&mut self, steps: usize) {
+        if steps > 0 {
+            let n = steps as f64;
+            self.pg_loss /= n;
+            self.v_loss /= n;
+            self.entropy /= n;
+            self.approx_kl /= n;
+            self.clip_fraction /= n;
+        }
+        self.steps = steps;
+    }
+}
+
+/// A rollout as the update's tensors (first dimension: the T transitions).
+struct UpdateBatch {
+    /// `[T, D]`.
+    obs: Tensor,
+    /// `[T, M, N]` choices as i64.
+    assignments: Tensor,
+    /// `[T, M, C]` raw continuous samples.
+    continuous: Tensor,
+    /// `[T, M, N, K + 1]` options allowed by the stored masks.
+    allowed: Tensor,
+    /// `[T, M]` behaviour log-probs.
+    log_probs_old: Tensor,
+    /// `[T]` GAE advantages.
+    advantages: Tensor,
+    /// `[T]` critic targets.
+    targets: Tensor,
+}
+
+impl UpdateBatch {
+    /// The rows `index` (a minibatch) of every tensor.
+    fn rows(&self, index: &Tensor) -> UpdateBatch {
+        let pick = |t: &Tensor| t.index_select(0, index);
+        UpdateBatch {
+            obs: pick(&self.obs),
+            assignments: pick(&self.assignments),
+            continuous: pick(&self.continuous),
+            allowed: pick(&self.allowed),
+            log_probs_old: pick(&self.log_probs_old),
+            advantages: pick(&self.advantages),
+            targets: pick(&self.targets),
+        }
     }
 }
 
