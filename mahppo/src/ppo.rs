@@ -431,9 +431,18 @@ fn initialise(vs: &VarStore, layout: &WeightsLayout, seed: u64, initial_log_std:
                         .copied()
                         .unwrap_or(shape[shape.len() - 1]) as f64)
                         .sqrt();
-                (0..n)
+                let mut v: Vec<f32> = (0..n)
                     .map(|_| rng.random_range(-bound..bound) as f32)
-                    .collect()
+                    .collect();
+                // State-dependent log-std heads start at `initial_log_std` for every state, as
+                // the state-independent parameter does: the bias at it, the weights 100×
+                // smaller (drawn all the same, so every other tensor gets the same values).
+                if name.ends_with("_log_std.bias") {
+                    v.fill(initial_log_std as f32);
+                } else if name.ends_with("_log_std.weight") {
+                    v.iter_mut().for_each(|x| *x *= 0.01);
+                }
+                v
             };
             let mut t = vars[name].shallow_clone();
             t.copy_(&Tensor::from_slice(&values).view(shape.as_slice()));

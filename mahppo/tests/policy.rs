@@ -7,7 +7,7 @@ use swarm_env::action::validate;
 use swarm_env::mask::{check_assignment, AssignmentMask};
 use swarm_env::{Config, VecEnv};
 
-use mahppo::config::{Algo, MahppoConfig};
+use mahppo::config::{Algo, LogStd, MahppoConfig};
 use mahppo::policy::{allowed_mask, evaluate};
 use mahppo::ppo::{collect, Agent};
 use tch::{Kind, Tensor};
@@ -271,4 +271,28 @@ fn same_seed_same_first_update_and_exploration_never_learns() {
     let (b, a, s) = run(Algo::Hppo);
     assert_ne!(a, b);
     assert!(s.approx_kl.is_finite());
+}
+
+#[test]
+fn both_log_std_parametrisations_start_at_the_initial_log_std() {
+    tch::set_num_threads(1);
+    let config = Config::default();
+    let obs: Vec<f32> = obs_batch(&config, 64, 9)
+        .iter()
+        .map(|&x| x as f32)
+        .collect();
+    let obs = Tensor::from_slice(&obs).view([64, config.observation_len() as i64]);
+    for log_std in [LogStd::StateIndependent, LogStd::StateDependent] {
+        let mahppo = MahppoConfig {
+            log_std,
+            initial_log_std: -1.25,
+            ..small(Algo::Mahppo)
+        };
+        let agent = Agent::new(&config, mahppo).unwrap();
+        let (_, _, ls) = tch::no_grad(|| agent.nets().policy(&obs));
+        let ls: Vec<f32> = Vec::try_from(ls.contiguous().view(-1)).unwrap();
+        let worst = ls.iter().map(|&x| (x + 1.25).abs()).fold(0.0f32, f32::max);
+        // State-dependent: bias at −1.25, weights 1/100 of ±1/√width, |trunk output| ≤ 1.
+        assert!(worst < 0.05, "{log_std:?}: log-std {worst} away from −1.25");
+    }
 }
