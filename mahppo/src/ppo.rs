@@ -39,11 +39,6 @@ impl Rollout {
         }
     }
 
-    /// Its dimensions.
-    pub fn dims(&self) -> &Dims {
-        &self.dims
-    }
-
     /// Transitions held.
     pub fn len(&self) -> usize {
         self.transitions.len()
