@@ -30,8 +30,23 @@ pub struct MetricsRow {
     pub mean_final_fairness: f64,
     /// Their mean energy (kJ).
     pub mean_energy_kj: f64,
+    /// Their mean of f̂(t) over slots.
+    pub mean_fairness: f64,
+    /// Their mean UAV altitude (m).
+    pub mean_altitude_m: f64,
+    /// Their mean UAV speed (m/s).
+    pub mean_speed_mps: f64,
+    /// Their mean fraction of idle assignment draws.
+    pub idle_fraction: f64,
+    /// Their mean number of GUs never served in an episode.
+    pub unserved_users: f64,
     /// Update statistics.
     pub stats: mahppo::ppo::UpdateStats,
+    /// Adam's learning rate in this update.
+    pub learning_rate: f64,
+    /// Policy lag of the update's transitions (weights versions behind the learner's):
+    /// min, mean, max; all 0 when synchronous.
+    pub policy_lag: [f64; 3],
     /// Slots per second while gathering.
     pub samples_per_s: f64,
     /// Seconds spent gathering.
@@ -67,8 +82,9 @@ impl std::fmt::Display for Cell {
 
 impl MetricsRow {
     /// Every column in file order: its name and its value.
-    fn columns(&self) -> [(&'static str, Cell); 17] {
+    fn columns(&self) -> [(&'static str, Cell); 27] {
         let s = &self.stats;
+        let [lag_min, lag_mean, lag_max] = self.policy_lag;
         [
             ("update", Cell::Count(self.update)),
             ("policy_version", Cell::Count(self.policy_version)),
@@ -77,16 +93,26 @@ impl MetricsRow {
             ("mean_return", Cell::Exact(self.mean_return)),
             ("mean_final_fairness", Cell::Exact(self.mean_final_fairness)),
             ("mean_energy_kj", Cell::Exact(self.mean_energy_kj)),
+            ("mean_fairness", Cell::Exact(self.mean_fairness)),
+            ("mean_altitude_m", Cell::Exact(self.mean_altitude_m)),
+            ("mean_speed_mps", Cell::Exact(self.mean_speed_mps)),
+            ("idle_fraction", Cell::Exact(self.idle_fraction)),
+            ("unserved_users", Cell::Exact(self.unserved_users)),
             ("pg_loss", Cell::Exact(s.pg_loss)),
             ("v_loss", Cell::Exact(s.v_loss)),
             ("entropy", Cell::Exact(s.entropy)),
             ("approx_kl", Cell::Exact(s.approx_kl)),
             ("clip_fraction", Cell::Exact(s.clip_fraction)),
+            ("explained_variance", Cell::Exact(s.explained_variance)),
+            ("learning_rate", Cell::Exact(self.learning_rate)),
             ("samples_per_s", Cell::Fixed(self.samples_per_s, 1)),
             ("gather_s", Cell::Fixed(self.gather_s, 3)),
             ("update_s", Cell::Fixed(self.update_s, 3)),
             ("wall_s", Cell::Fixed(self.wall_s, 1)),
             ("actors", Cell::Count(self.actors as u64)),
+            ("policy_lag_min", Cell::Exact(lag_min)),
+            ("policy_lag_mean", Cell::Exact(lag_mean)),
+            ("policy_lag_max", Cell::Exact(lag_max)),
         ]
     }
 
@@ -267,12 +293,15 @@ mod tests {
 
     #[test]
     fn the_metrics_header_and_a_row_come_from_one_table() {
-        // The columns the report and earlier runs read, in order.
+        // The columns the report and earlier runs read, in order (the first seven as before
+        // the diagnostics, so scripts reading `episodes` as column 4 keep working).
         assert_eq!(
             MetricsRow::header(),
             "update,policy_version,env_steps,episodes,mean_return,mean_final_fairness,\
-             mean_energy_kj,pg_loss,v_loss,entropy,approx_kl,clip_fraction,samples_per_s,\
-             gather_s,update_s,wall_s,actors"
+             mean_energy_kj,mean_fairness,mean_altitude_m,mean_speed_mps,idle_fraction,\
+             unserved_users,pg_loss,v_loss,entropy,approx_kl,clip_fraction,explained_variance,\
+             learning_rate,samples_per_s,gather_s,update_s,wall_s,actors,policy_lag_min,\
+             policy_lag_mean,policy_lag_max"
         );
         let row = MetricsRow {
             update: 3,
@@ -282,6 +311,11 @@ mod tests {
             mean_return: 3.25,
             mean_final_fairness: 0.5,
             mean_energy_kj: f64::NAN,
+            mean_fairness: 0.75,
+            mean_altitude_m: 44.5,
+            mean_speed_mps: 9.5,
+            idle_fraction: 0.125,
+            unserved_users: 1.5,
             stats: mahppo::ppo::UpdateStats {
                 steps: 160,
                 pg_loss: -0.01,
@@ -289,7 +323,10 @@ mod tests {
                 entropy: 11.5,
                 approx_kl: 0.0125,
                 clip_fraction: 0.25,
+                explained_variance: 0.5,
             },
+            learning_rate: 1e-4,
+            policy_lag: [0.0, 0.5, 1.0],
             samples_per_s: 43210.26,
             gather_s: 0.12345,
             update_s: 1.0,
@@ -298,7 +335,8 @@ mod tests {
         };
         assert_eq!(
             row.csv(),
-            "3,2,6144,96,3.25,0.5,NaN,-0.01,0.2,11.5,0.0125,0.25,43210.3,0.123,1.000,61.0,2"
+            "3,2,6144,96,3.25,0.5,NaN,0.75,44.5,9.5,0.125,1.5,-0.01,0.2,11.5,0.0125,0.25,0.5,\
+             0.0001,43210.3,0.123,1.000,61.0,2,0,0.5,1"
         );
         assert_eq!(
             row.csv().split(',').count(),

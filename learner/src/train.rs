@@ -187,6 +187,25 @@ fn check_compatible(
     }
 }
 
+/// Min, mean and max of `latest` − v over the transitions, `used_by_version` counting them
+/// by the weights version v that collected them.
+fn policy_lag(latest: u64, used_by_version: &BTreeMap<u64, usize>) -> [f64; 3] {
+    let lags = || used_by_version.keys().map(|&v| latest.saturating_sub(v) as f64);
+    let total: usize = used_by_version.values().sum();
+    if total == 0 {
+        return [f64::NAN; 3];
+    }
+    let sum: f64 = used_by_version
+        .iter()
+        .map(|(&v, &n)| latest.saturating_sub(v) as f64 * n as f64)
+        .sum();
+    [
+        lags().fold(f64::INFINITY, f64::min),
+        sum / total as f64,
+        lags().fold(f64::NEG_INFINITY, f64::max),
+    ]
+}
+
 fn mean(values: impl Iterator<Item = f64>) -> f64 {
     let (sum, n) = values.fold((0.0, 0usize), |(s, n), v| (s + v, n + 1));
     if n == 0 {
@@ -671,6 +690,10 @@ impl<'a> Learner<'a> {
     /// Runs the update on a gathered round and writes its metrics and episodes.
     fn learn(&mut self, g: Gathered) -> Result<UpdateRecord, LearnerError> {
         let outcome = g.round.finish(*self.agent.dims());
+        let learning_rate = self
+            .agent
+            .schedule_learning_rate(self.counters.episodes as usize);
+        let policy_lag = policy_lag(self.counters.version, &outcome.used_by_version);
         let t0 = Instant::now();
         let stats = self.agent.update(&outcome.rollout);
         let update_s = t0.elapsed().as_secs_f64();
@@ -687,7 +710,14 @@ impl<'a> Learner<'a> {
             mean_return: mean(eps.iter().map(|e| e.record.metrics.episode_return)),
             mean_final_fairness: mean(eps.iter().map(|e| e.record.metrics.final_fairness)),
             mean_energy_kj: mean(eps.iter().map(|e| e.record.metrics.energy_kj)),
+            mean_fairness: mean(eps.iter().map(|e| e.record.metrics.mean_fairness)),
+            mean_altitude_m: mean(eps.iter().map(|e| e.record.metrics.mean_altitude_m)),
+            mean_speed_mps: mean(eps.iter().map(|e| e.record.metrics.mean_speed_mps)),
+            idle_fraction: mean(eps.iter().map(|e| e.record.metrics.idle_fraction)),
+            unserved_users: mean(eps.iter().map(|e| e.record.metrics.unserved_users as f64)),
             stats,
+            learning_rate,
+            policy_lag,
             samples_per_s: outcome.slots as f64 / g.gather_s.max(1e-9),
             gather_s: g.gather_s,
             update_s,

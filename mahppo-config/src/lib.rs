@@ -56,6 +56,65 @@ pub enum CriticTarget {
     Gae,
 }
 
+/// How the weights start (beyond the paper, which does not say).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Init {
+    /// PyTorch's `nn.Linear` default: weights and biases uniform in ±1/√fan_in (default).
+    Uniform,
+    /// CleanRL's: orthogonal weights with gain √2 in hidden layers, 0.01 on the policy heads
+    /// and 1 on the critic's output; biases 0.
+    Orthogonal,
+}
+
+/// How the raw Gaussian azimuth sample x becomes θ ∈ [0, 2π).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Azimuth {
+    /// θ = 2π σ(x) (default): the circle mapped onto an interval, so headings near 0 need a
+    /// saturated mean and turning round is a jump.
+    Sigmoid,
+    /// θ = π x mod 2π (beyond the paper): a Gaussian on the unbounded angle, wrapped; every
+    /// heading is reached by a small change of the mean.
+    Circular,
+}
+
+/// How the raw power samples become the N transmit powers.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum PowerShares {
+    /// p_max · softmax over N + 1 shares, the last unused (default), so Σ p ≤ p_max; an
+    /// untrained policy wastes about 1/(N + 1) of the budget.
+    WithIdle,
+    /// p_max · softmax over the N subcarriers only (beyond the paper): the whole budget is
+    /// always spent. The (N + 1)-th raw value stays in the layout but is not sampled (it
+    /// takes its mean) and counts in neither log-probability nor entropy.
+    Subcarriers,
+}
+
+/// How raw Gaussian samples are squashed into their physical ranges.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Squash {
+    /// Sigmoid and softmax (default): a range's ends are reached only asymptotically.
+    Sigmoid,
+    /// Clipped Gaussians scaled linearly, as much hybrid-PPO code does: u = clip((x + 1)/2,
+    /// 0, 1) per value; powers p_max · u_n, scaled down to p_max when their sum exceeds it.
+    /// A reading of the paper (issue 12), not a recommendation.
+    Clip,
+}
+
+/// How the learning rate moves over a run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum LrSchedule {
+    /// The same for every update (default, the paper's).
+    Constant,
+    /// Linear decay to 0 over the E_p episodes (beyond the paper; CleanRL's `anneal_lr`):
+    /// rate · (1 − episodes done / E_p).
+    Linear,
+}
+
 /// MAHPPO-AM hyperparameters.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -108,6 +167,16 @@ pub struct MahppoConfig {
     pub critic_target: CriticTarget,
     /// Seed of network initialisation and minibatch shuffling; default 0.
     pub seed: u64,
+    /// Weight initialisation; default `uniform`.
+    pub init: Init,
+    /// Azimuth parametrisation; default `sigmoid` (2π σ(x)).
+    pub azimuth: Azimuth,
+    /// Power shares; default `with_idle` (N + 1 shares).
+    pub power_shares: PowerShares,
+    /// Squashing of the continuous actions; default `sigmoid`.
+    pub action_squash: Squash,
+    /// Learning-rate schedule; default `constant`.
+    pub lr_schedule: LrSchedule,
 }
 
 impl Default for MahppoConfig {
@@ -137,6 +206,11 @@ impl Default for MahppoConfig {
             max_grad_norm: 0.5,
             critic_target: CriticTarget::Gae,
             seed: 0,
+            init: Init::Uniform,
+            azimuth: Azimuth::Sigmoid,
+            power_shares: PowerShares::WithIdle,
+            action_squash: Squash::Sigmoid,
+            lr_schedule: LrSchedule::Constant,
         }
     }
 }
@@ -155,6 +229,17 @@ impl MahppoConfig {
     /// ⌊K̄ M̄ / B⌋, minibatch steps per buffer (160 by default).
     pub fn minibatch_steps(&self) -> usize {
         self.minibatch_plan(self.buffer_size).1
+    }
+
+    /// The Adam learning rate of an update taken after `episodes_done` of the E_p episodes.
+    pub fn learning_rate_at(&self, episodes_done: usize) -> f64 {
+        match self.lr_schedule {
+            LrSchedule::Constant => self.learning_rate,
+            LrSchedule::Linear => {
+                let left = 1.0 - episodes_done as f64 / self.episodes as f64;
+                self.learning_rate * left.max(0.0)
+            }
+        }
     }
 
     /// The minibatch size and the number of minibatch steps of an update over `transitions`
@@ -252,6 +337,21 @@ mod tests {
         // A buffer smaller than B is one minibatch, used K̄ times.
         assert_eq!(c.minibatch_plan(100), (100, 20));
         assert_eq!(c.minibatch_plan(300), (256, 23));
+    }
+
+    #[test]
+    fn the_linear_schedule_decays_to_zero_over_the_episodes() {
+        let constant = MahppoConfig::default();
+        assert_eq!(constant.learning_rate_at(1500), 1e-4);
+        let linear = MahppoConfig {
+            lr_schedule: super::LrSchedule::Linear,
+            episodes: 2000,
+            ..MahppoConfig::default()
+        };
+        assert_eq!(linear.learning_rate_at(0), 1e-4);
+        assert!((linear.learning_rate_at(500) - 0.75e-4).abs() < 1e-18);
+        // A run extended past E_p by hand learns no further rather than going negative.
+        assert_eq!(linear.learning_rate_at(2500), 0.0);
     }
 
     #[test]

@@ -82,6 +82,11 @@ impl Adam {
         }
     }
 
+    /// Sets the learning rate of the next steps (a schedule's value).
+    pub fn set_learning_rate(&mut self, lr: f64) {
+        self.lr = lr;
+    }
+
     /// Total number of parameter values.
     pub fn len(&self) -> i64 {
         self.sizes.iter().sum::<usize>() as i64

@@ -11,7 +11,7 @@ use tch::{Kind, Tensor};
 
 use trajectory::Dims;
 
-use crate::config::{Activation, Algo, LogStd, MahppoConfig};
+use crate::config::{Activation, Algo, LogStd, MahppoConfig, PowerShares};
 
 /// A scenario's [`Dims`] as the i64 sizes tensor shapes are built from.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -293,6 +293,9 @@ pub struct Networks {
     pub critic: Critic,
     /// The action dimensions.
     pub layout: ActionLayout,
+    /// The raw continuous value that is not part of the action (the idle power share N under
+    /// `power_shares = "subcarriers"`), if any.
+    pub unused_continuous: Option<usize>,
 }
 
 impl Networks {
@@ -307,7 +310,19 @@ impl Networks {
             actor: Actor::new(&(&root / "actor"), layout, config, groups, agents),
             critic: Critic::new(&(&root / "critic"), layout, config),
             layout,
+            unused_continuous: (config.power_shares == PowerShares::Subcarriers)
+                .then_some(layout.num_subcarriers as usize),
         }
+    }
+
+    /// 1 for each of the C raw continuous values in the action, 0 for the unused one; `None`
+    /// when all are used.
+    pub fn used_continuous(&self) -> Option<Tensor> {
+        self.unused_continuous.map(|i| {
+            let mut used = vec![1.0f32; self.layout.continuous_len() as usize];
+            used[i] = 0.0;
+            Tensor::from_slice(&used)
+        })
     }
 
     /// Every UAV's policy outputs: logits `[B, M, N, K + 1]`, means `[B, M, C]`, log-stds
@@ -322,9 +337,19 @@ impl Networks {
     }
 }
 
-/// Log-density of raw Gaussian samples, summed over the last dim: `[B, M]`.
-pub fn gaussian_log_prob(x: &Tensor, mean: &Tensor, log_std: &Tensor) -> Tensor {
+/// Log-density of raw Gaussian samples, summed over the last dim (over the values `used`
+/// marks with 1, if given): `[B, M]`.
+pub fn gaussian_log_prob(
+    x: &Tensor,
+    mean: &Tensor,
+    log_std: &Tensor,
+    used: Option<&Tensor>,
+) -> Tensor {
     let z = (x - mean) * (-log_std).exp();
     let half_log_2pi = 0.5 * (2.0 * std::f64::consts::PI).ln();
-    ((z.square() * -0.5) - log_std - half_log_2pi).sum_dim_intlist(-1, false, Kind::Float)
+    let mut terms = (z.square() * -0.5) - log_std - half_log_2pi;
+    if let Some(used) = used {
+        terms = terms * used;
+    }
+    terms.sum_dim_intlist(-1, false, Kind::Float)
 }

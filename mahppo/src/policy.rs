@@ -11,7 +11,7 @@
 //! into the physical range ([`squash`]) is part of how the environment reads the action, the
 //! same for the old and the new policy, so it cancels in the PPO ratio.
 
-use std::f64::consts::{FRAC_PI_3, TAU};
+use std::f64::consts::{FRAC_PI_3, PI, TAU};
 
 use rand::Rng;
 use rand_distr::{Distribution, StandardNormal};
@@ -19,6 +19,7 @@ use swarm_env::mask::AssignmentMask;
 use swarm_env::{JointAction, UavAction};
 use tch::{Kind, Tensor};
 
+use crate::config::{Azimuth, MahppoConfig, PowerShares, Squash};
 use crate::network::{gaussian_log_prob, ActionLayout, Networks};
 
 /// Logit given to masked-out options in evaluation: finite, so 0 · logit stays 0 in the entropy.
@@ -41,21 +42,48 @@ pub struct Sampled {
     pub masks: Vec<u64>,
 }
 
-/// The physical ranges the raw samples are squashed into.
+/// How raw samples become physical actions: the ranges they are squashed into and the
+/// parametrisation options of [`MahppoConfig`].
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ActionBounds {
     /// p_max (W).
     pub p_max_w: f64,
     /// v_max (m/s).
     pub v_max_mps: f64,
+    /// Azimuth parametrisation.
+    pub azimuth: Azimuth,
+    /// Which raw values share the power budget.
+    pub power_shares: PowerShares,
+    /// Sigmoid/softmax or clipped-linear squashing.
+    pub squash: Squash,
 }
 
 impl ActionBounds {
-    /// The bounds of a `swarm-env` scenario.
-    pub fn of(config: &swarm_env::Config) -> Self {
+    /// The bounds of a `swarm-env` scenario under `config`'s parametrisation.
+    pub fn new(env: &swarm_env::Config, config: &MahppoConfig) -> Self {
         Self {
-            p_max_w: config.p_max_w,
-            v_max_mps: config.v_max_mps,
+            p_max_w: env.p_max_w,
+            v_max_mps: env.v_max_mps,
+            azimuth: config.azimuth,
+            power_shares: config.power_shares,
+            squash: config.action_squash,
+        }
+    }
+
+    /// The raw power shares squashed: N + 1 (the last unused) or N.
+    fn shares(&self, n: usize) -> usize {
+        match self.power_shares {
+            PowerShares::WithIdle => n + 1,
+            PowerShares::Subcarriers => n,
+        }
+    }
+
+    /// A raw value onto [0, 1].
+    fn unit(&self, x: f32) -> f64 {
+        let x = f64::from(x);
+        match self.squash {
+            Squash::Sigmoid => sigmoid(x),
+            Squash::Clip => (0.5 * (x + 1.0)).clamp(0.0, 1.0),
         }
     }
 }
@@ -65,25 +93,44 @@ fn sigmoid(x: f64) -> f64 {
 }
 
 /// Squashes one agent's raw continuous values (N + 1 power shares, speed, azimuth, polar) into
-/// the physical ranges of SPEC §2/§4: powers p_max · softmax (the last share unused, so
-/// Σ p ≤ p_max), speed v_max · σ(x) ∈ [0, v_max], azimuth 2π · σ(x) wrapped into [0, 2π),
-/// polar π/3 + (π/3) σ(x) ∈ [π/3, 2π/3].
+/// the physical ranges of SPEC §2/§4. By default: powers p_max · softmax over the N + 1 shares
+/// (the last unused, so Σ p ≤ p_max), speed v_max · σ(x) ∈ [0, v_max], azimuth 2π · σ(x)
+/// wrapped into [0, 2π), polar π/3 + (π/3) σ(x) ∈ [π/3, 2π/3]; `bounds` holds the
+/// alternatives (softmax over N shares, θ = π x mod 2π, clip((x + 1)/2, 0, 1) for σ).
 pub fn squash(raw: &[f32], bounds: &ActionBounds, uav: &mut UavAction) {
     let n = uav.power_w.len();
-    let shares = &raw[..n + 1];
-    let max = shares
-        .iter()
-        .fold(f64::NEG_INFINITY, |m, &s| m.max(f64::from(s)));
-    let total: f64 = shares.iter().map(|&s| (f64::from(s) - max).exp()).sum();
-    for (p, &s) in uav.power_w.iter_mut().zip(shares) {
-        *p = bounds.p_max_w * (f64::from(s) - max).exp() / total;
+    let shares = &raw[..bounds.shares(n)];
+    match bounds.squash {
+        Squash::Sigmoid => {
+            let max = shares
+                .iter()
+                .fold(f64::NEG_INFINITY, |m, &s| m.max(f64::from(s)));
+            let total: f64 = shares.iter().map(|&s| (f64::from(s) - max).exp()).sum();
+            for (p, &s) in uav.power_w.iter_mut().zip(shares) {
+                *p = bounds.p_max_w * (f64::from(s) - max).exp() / total;
+            }
+        }
+        Squash::Clip => {
+            let total: f64 = shares.iter().map(|&s| bounds.unit(s)).sum();
+            let scale = bounds.p_max_w / total.max(1.0);
+            for (p, &s) in uav.power_w.iter_mut().zip(shares) {
+                *p = scale * bounds.unit(s);
+            }
+        }
     }
-    let [speed, azimuth, polar] =
-        [raw[n + 1], raw[n + 2], raw[n + 3]].map(|x| sigmoid(f64::from(x)));
-    uav.speed_mps = bounds.v_max_mps * speed;
+    let [speed, azimuth, polar] = [raw[n + 1], raw[n + 2], raw[n + 3]];
+    uav.speed_mps = bounds.v_max_mps * bounds.unit(speed);
     // σ rounds to exactly 1 for large inputs; 2π is the same direction as 0.
-    uav.azimuth_rad = (TAU * azimuth).rem_euclid(TAU);
-    uav.polar_rad = FRAC_PI_3 + FRAC_PI_3 * polar;
+    uav.azimuth_rad = match bounds.azimuth {
+        Azimuth::Sigmoid => TAU * bounds.unit(azimuth),
+        Azimuth::Circular => PI * f64::from(azimuth),
+    }
+    .rem_euclid(TAU);
+    // rem_euclid can round up to exactly 2π for tiny negative angles.
+    if uav.azimuth_rad >= TAU {
+        uav.azimuth_rad = 0.0;
+    }
+    uav.polar_rad = FRAC_PI_3 + FRAC_PI_3 * bounds.unit(polar);
 }
 
 /// Samples (or, with `deterministic`, takes the mode of) the joint action for each row of
@@ -150,6 +197,7 @@ pub fn sample<R: Rng + ?Sized>(
                 &mean[c_base..c_base + c_len],
                 &log_std[s_base..s_base + c_len],
                 deterministic,
+                nets.unused_continuous,
                 rng,
                 &mut out.continuous,
                 &mut log_prob,
@@ -212,16 +260,22 @@ fn choose_option<R: Rng + ?Sized>(
 
 /// One agent's C raw continuous samples from N(mean, exp(log_std)²) (the means themselves when
 /// `deterministic`), appended to `out`; each one's log-density is added to `log_prob` in turn
-/// (the order of the sum is part of the recorded log-probability's exact value).
+/// (the order of the sum is part of the recorded log-probability's exact value). The value
+/// `unused` (if any) is not part of the action: it takes its mean and adds nothing.
 fn sample_gaussians<R: Rng + ?Sized>(
     mean: &[f32],
     log_std: &[f32],
     deterministic: bool,
+    unused: Option<usize>,
     rng: &mut R,
     out: &mut Vec<f32>,
     log_prob: &mut f64,
 ) {
-    for (&mu, &ls) in mean.iter().zip(log_std) {
+    for (i, (&mu, &ls)) in mean.iter().zip(log_std).enumerate() {
+        if unused == Some(i) {
+            out.push(mu);
+            continue;
+        }
         let (mu, ls) = (f64::from(mu), f64::from(ls));
         let x = if deterministic {
             mu as f32
@@ -275,9 +329,13 @@ pub fn evaluate(
     let discrete_entropy =
         -(log_p.exp() * &log_p).sum_dim_intlist([-1, -2].as_slice(), false, Kind::Float);
     let log_std = log_std.expand_as(&mean);
-    let continuous_log_prob = gaussian_log_prob(raw, &mean, &log_std);
-    let continuous_entropy =
-        (&log_std + (0.5 + HALF_LOG_2PI)).sum_dim_intlist(-1, false, Kind::Float);
+    let used = nets.used_continuous();
+    let continuous_log_prob = gaussian_log_prob(raw, &mean, &log_std, used.as_ref());
+    let mut entropy_terms = &log_std + (0.5 + HALF_LOG_2PI);
+    if let Some(used) = &used {
+        entropy_terms = entropy_terms * used;
+    }
+    let continuous_entropy = entropy_terms.sum_dim_intlist(-1, false, Kind::Float);
     let value = nets.value(obs);
     (
         discrete_log_prob + continuous_log_prob,

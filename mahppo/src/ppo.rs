@@ -7,12 +7,13 @@
 
 use rand::seq::SliceRandom;
 use rand::SeedableRng;
+use rand_distr::{Distribution, StandardNormal};
 use rand_xoshiro::Xoshiro256PlusPlus;
 use tch::nn::VarStore;
 use tch::{Device, Kind, Tensor};
 
 use crate::adam::Adam;
-use crate::config::{Algo, CriticTarget, MahppoConfig, MahppoConfigError};
+use crate::config::{Algo, CriticTarget, Init, MahppoConfig, MahppoConfigError};
 use crate::network::{ActionLayout, Networks};
 use crate::policy::{self, allowed_mask, ActionBounds, Sampled};
 use crate::weights::{self, LayoutError, WeightsLayout};
@@ -116,6 +117,10 @@ pub struct UpdateStats {
     pub approx_kl: f64,
     /// Fraction of ratios outside [1 − ε, 1 + ε].
     pub clip_fraction: f64,
+    /// How much of the critic targets' variance the critic explained before the update,
+    /// 1 − Var(target − V) / Var(target) (1 = perfect, ≤ 0 = no better than a constant; NaN
+    /// when the targets do not vary).
+    pub explained_variance: f64,
 }
 
 /// A MAHPPO-AM (or baseline) learner: networks, Adam and the update counter.
@@ -143,7 +148,7 @@ impl Agent {
         let nets = Networks::new(&vs, ActionLayout::of(&dims), &config);
         let weights_layout = WeightsLayout::of(&vs);
         // libtorch's global RNG is shared by every thread, so initialise from our own.
-        initialise(&vs, &weights_layout, config.seed, config.initial_log_std);
+        initialise(&vs, &weights_layout, &config);
         // Adam's parameter order is the layout order, so checkpoints line up.
         let vars = vs.variables();
         let params = weights_layout
@@ -160,7 +165,7 @@ impl Agent {
         );
         Ok(Self {
             rng: Xoshiro256PlusPlus::seed_from_u64(config.seed ^ 0x9e37_79b9_7f4a_7c15),
-            bounds: ActionBounds::of(env),
+            bounds: ActionBounds::new(env, &config),
             config,
             dims,
             vs,
@@ -194,6 +199,14 @@ impl Agent {
     /// Adam steps taken.
     pub fn adam_steps(&self) -> u64 {
         self.adam.steps
+    }
+
+    /// Sets the learning rate of the next update to the schedule's value after
+    /// `episodes_done` episodes ([`MahppoConfig::learning_rate_at`]) and returns it.
+    pub fn schedule_learning_rate(&mut self, episodes_done: usize) -> f64 {
+        let lr = self.config.learning_rate_at(episodes_done);
+        self.adam.set_learning_rate(lr);
+        lr
     }
 
     /// Samples joint actions for `obs` (`[B × D]`, f64 from the environment).
@@ -246,8 +259,8 @@ impl Agent {
                 .map(f64::from)
                 .collect()
         };
-        let (adv, targets) =
-            advantages(rollout, &to_f64(values), &to_f64(boot_values), &self.config);
+        let values = to_f64(values);
+        let (adv, targets) = advantages(rollout, &values, &to_f64(boot_values), &self.config);
         let f32s = |v: &[f64]| Tensor::from_slice(&v.iter().map(|&a| a as f32).collect::<Vec<_>>());
         UpdateBatch {
             assignments: Tensor::from_slice(
@@ -265,6 +278,7 @@ impl Agent {
             allowed: allowed_mask(&t.masks, &l),
             log_probs_old: Tensor::from_slice(&t.log_probs).view([t_len, l.num_agents]),
             advantages: f32s(&adv),
+            explained_variance: explained_variance(&values, &targets),
             targets: f32s(&targets),
             obs,
         }
@@ -345,6 +359,7 @@ impl Agent {
             });
         }
         stats.average_over(steps);
+        stats.explained_variance = all.explained_variance;
         self.updates += 1;
         stats
     }
@@ -365,6 +380,21 @@ impl UpdateStats {
     }
 }
 
+/// 1 − Var(y − ŷ) / Var(y), as CleanRL logs it; NaN when y is constant.
+pub fn explained_variance(predicted: &[f64], target: &[f64]) -> f64 {
+    let var = |x: &mut dyn Iterator<Item = f64>| {
+        let v: Vec<f64> = x.collect();
+        let mean = v.iter().sum::<f64>() / v.len() as f64;
+        v.iter().map(|a| (a - mean).powi(2)).sum::<f64>() / v.len() as f64
+    };
+    let var_y = var(&mut target.iter().copied());
+    if var_y == 0.0 || target.is_empty() {
+        return f64::NAN;
+    }
+    let var_residual = var(&mut target.iter().zip(predicted).map(|(y, p)| y - p));
+    1.0 - var_residual / var_y
+}
+
 /// A rollout as the update's tensors (first dimension: the T transitions).
 struct UpdateBatch {
     /// `[T, D]`.
@@ -381,6 +411,8 @@ struct UpdateBatch {
     advantages: Tensor,
     /// `[T]` critic targets.
     targets: Tensor,
+    /// 1 − Var(targets − V) / Var(targets) of the critic before the update.
+    explained_variance: f64,
 }
 
 impl UpdateBatch {
@@ -395,15 +427,17 @@ impl UpdateBatch {
             log_probs_old: pick(&self.log_probs_old),
             advantages: pick(&self.advantages),
             targets: pick(&self.targets),
+            explained_variance: self.explained_variance,
         }
     }
 }
 
-/// Sets every parameter from a seeded RNG in layout order, as PyTorch's `nn.Linear` default
-/// does from its own: weights and biases uniform in ±1/√fan_in; log-stds `initial_log_std`.
-fn initialise(vs: &VarStore, layout: &WeightsLayout, seed: u64, initial_log_std: f64) {
-    use rand::Rng;
-    let mut rng = Xoshiro256PlusPlus::seed_from_u64(seed);
+/// Sets every parameter from a seeded RNG in layout order: by default as PyTorch's
+/// `nn.Linear` does from its own (weights and biases uniform in ±1/√fan_in), with
+/// `init = "orthogonal"` as CleanRL does; log-stds `initial_log_std` either way.
+fn initialise(vs: &VarStore, layout: &WeightsLayout, config: &MahppoConfig) {
+    let mut rng = Xoshiro256PlusPlus::seed_from_u64(config.seed);
+    let initial_log_std = config.initial_log_std as f32;
     let fan_in: std::collections::HashMap<&str, i64> = layout
         .entries
         .iter()
@@ -416,33 +450,73 @@ fn initialise(vs: &VarStore, layout: &WeightsLayout, seed: u64, initial_log_std:
     tch::no_grad(|| {
         for (name, shape) in &layout.entries {
             let n = shape.iter().product::<i64>() as usize;
-            let values: Vec<f32> = if name.ends_with("log_std") {
-                vec![initial_log_std as f32; n]
+            let mut values = if name.ends_with("log_std") {
+                vec![initial_log_std; n]
             } else {
-                let prefix = name.rsplit_once('.').map_or(name.as_str(), |(p, _)| p);
-                let bound = 1.0
-                    / (fan_in
-                        .get(prefix)
-                        .copied()
-                        .unwrap_or(shape[shape.len() - 1]) as f64)
-                        .sqrt();
-                let mut v: Vec<f32> = (0..n)
-                    .map(|_| rng.random_range(-bound..bound) as f32)
-                    .collect();
-                // State-dependent log-std heads start at `initial_log_std` for every state, as
-                // the state-independent parameter does: the bias at it, the weights 100×
-                // smaller (drawn all the same, so every other tensor gets the same values).
-                if name.ends_with("_log_std.bias") {
-                    v.fill(initial_log_std as f32);
-                } else if name.ends_with("_log_std.weight") {
-                    v.iter_mut().for_each(|x| *x *= 0.01);
+                match config.init {
+                    Init::Uniform => {
+                        let prefix = name.rsplit_once('.').map_or(name.as_str(), |(p, _)| p);
+                        let fan_in = fan_in.get(prefix).copied();
+                        uniform_values(fan_in.unwrap_or(shape[shape.len() - 1]), n, &mut rng)
+                    }
+                    Init::Orthogonal => orthogonal_values(name, shape, &mut rng),
                 }
-                v
             };
+            // State-dependent log-std heads start at `initial_log_std` for every state, as the
+            // state-independent parameter does: the bias at it, the weights 100× smaller
+            // (drawn all the same, so every other tensor gets the same values).
+            if name.ends_with("_log_std.bias") {
+                values.fill(initial_log_std);
+            } else if name.ends_with("_log_std.weight") {
+                values.iter_mut().for_each(|x| *x *= 0.01);
+            }
             let mut t = vars[name].shallow_clone();
             t.copy_(&Tensor::from_slice(&values).view(shape.as_slice()));
         }
     });
+}
+
+/// `nn.Linear`'s default: uniform in ±1/√fan_in, the fan-in `in` of the layer's `[G, in, out]`
+/// weight for the weight and for its bias.
+fn uniform_values(fan_in: i64, n: usize, rng: &mut Xoshiro256PlusPlus) -> Vec<f32> {
+    use rand::Rng;
+    let bound = 1.0 / (fan_in as f64).sqrt();
+    (0..n).map(|_| rng.random_range(-bound..bound) as f32).collect()
+}
+
+/// CleanRL's `layer_init`: for each group an orthogonal `[in, out]` weight (QR of a Gaussian
+/// matrix, signs fixed by R's diagonal as `torch.nn.init.orthogonal_`), times the gain of the
+/// layer's role; biases 0.
+fn orthogonal_values(name: &str, shape: &[i64], rng: &mut Xoshiro256PlusPlus) -> Vec<f32> {
+    let n = shape.iter().product::<i64>() as usize;
+    if name.ends_with(".bias") {
+        return vec![0.0; n];
+    }
+    let (groups, rows, cols) = (shape[0], shape[1], shape[2]);
+    let gain = if name.starts_with("critic.out") {
+        1.0
+    } else if name.contains("trunk") || name.contains("branches") || name.contains("hidden") {
+        std::f64::consts::SQRT_2
+    } else {
+        // The five policy heads (and the state-dependent log-std heads, scaled again above).
+        0.01
+    };
+    let mut values = Vec::with_capacity(n);
+    for _ in 0..groups {
+        let gaussian: Vec<f32> = (0..rows * cols)
+            .map(|_| StandardNormal.sample(rng))
+            .collect();
+        // QR wants the tall orientation; a wide matrix is the transpose of a tall one.
+        let tall = rows >= cols;
+        let a = Tensor::from_slice(&gaussian).view([rows, cols]);
+        let a = if tall { a } else { a.tr() };
+        let (q, r) = Tensor::linalg_qr(&a, "reduced");
+        let q = q * r.diagonal(0, 0, 1).sign().unsqueeze(0);
+        let q = if tall { q } else { q.tr() };
+        let q: Vec<f32> = Vec::try_from((q * gain).contiguous().view(-1)).expect("f32");
+        values.extend(q);
+    }
+    values
 }
 
 /// Steps every env of `envs` `steps` times with `agent`'s stochastic policy and writes the

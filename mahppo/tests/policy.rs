@@ -296,3 +296,216 @@ fn both_log_std_parametrisations_start_at_the_initial_log_std() {
         assert!(worst < 0.05, "{log_std:?}: log-std {worst} away from −1.25");
     }
 }
+
+/// Every parametrisation option beyond the paper, one at a time.
+fn option_configs() -> Vec<(&'static str, MahppoConfig)> {
+    use mahppo::config::{Azimuth, Init, PowerShares, Squash};
+    let base = MahppoConfig::default;
+    vec![
+        (
+            "power_shares = subcarriers",
+            MahppoConfig {
+                power_shares: PowerShares::Subcarriers,
+                ..base()
+            },
+        ),
+        (
+            "azimuth = circular",
+            MahppoConfig {
+                azimuth: Azimuth::Circular,
+                ..base()
+            },
+        ),
+        (
+            "action_squash = clip",
+            MahppoConfig {
+                action_squash: Squash::Clip,
+                ..base()
+            },
+        ),
+        (
+            "init = orthogonal",
+            MahppoConfig {
+                init: Init::Orthogonal,
+                ..base()
+            },
+        ),
+        (
+            "all, HPPO",
+            MahppoConfig {
+                algo: Algo::Hppo,
+                power_shares: PowerShares::Subcarriers,
+                azimuth: Azimuth::Circular,
+                action_squash: Squash::Clip,
+                init: Init::Orthogonal,
+                ..base()
+            },
+        ),
+    ]
+}
+
+#[test]
+fn every_option_samples_valid_actions_whose_log_probs_evaluate_exactly() {
+    tch::set_num_threads(1);
+    let config = Config::default();
+    let obs = obs_batch(&config, 64, 4);
+    let mut mask = AssignmentMask::new(config.num_users);
+    for (name, mahppo) in option_configs() {
+        let subcarriers_only = mahppo.power_shares == mahppo::config::PowerShares::Subcarriers;
+        // Softmax over the N shares spends the whole budget (clipping may spend less).
+        let full_budget =
+            subcarriers_only && mahppo.action_squash == mahppo::config::Squash::Sigmoid;
+        let agent = Agent::new(&config, mahppo).unwrap();
+        let mut rng = Xoshiro256PlusPlus::seed_from_u64(5);
+        let s = agent.act(&obs, false, &mut rng);
+        for a in &s.actions {
+            validate(a, &config, &mut mask).unwrap_or_else(|e| panic!("{name}: {e}"));
+            if full_budget {
+                for u in &a.uavs {
+                    let total: f64 = u.power_w.iter().sum();
+                    assert!((total - config.p_max_w).abs() < 1e-9, "{name}: Σp = {total}");
+                }
+            }
+        }
+        let l = agent.nets().layout;
+        let obs32: Vec<f32> = obs.iter().map(|&x| x as f32).collect();
+        let t_obs = Tensor::from_slice(&obs32).view([64, l.observation_len]);
+        let assign: Vec<i64> = s.assignments.iter().map(|&a| i64::from(a)).collect();
+        let assign = Tensor::from_slice(&assign).view([64, l.num_agents, l.num_subcarriers]);
+        let raw = Tensor::from_slice(&s.continuous).view([64, l.num_agents, l.continuous_len()]);
+        let allowed = allowed_mask(&s.masks, &l);
+        let (logp, _, _) = tch::no_grad(|| evaluate(agent.nets(), &t_obs, &assign, &raw, &allowed));
+        let logp: Vec<f32> = Vec::try_from(logp.view(-1)).unwrap();
+        for (a, b) in s.log_probs.iter().zip(&logp) {
+            assert!(
+                (a - b).abs() <= 1e-5 * b.abs().max(1.0),
+                "{name}: sampled {a} vs evaluated {b}"
+            );
+        }
+        if subcarriers_only {
+            // The unused share is its mean, not a draw: the mode has the same value there.
+            let mode = agent.act(&obs, true, &mut rng);
+            let n = config.num_subcarriers;
+            let c = l.continuous_len() as usize;
+            for (i, (x, y)) in s.continuous.iter().zip(&mode.continuous).enumerate() {
+                if i % c == n {
+                    assert_eq!(x, y, "{name}: unused share sampled");
+                }
+            }
+        }
+    }
+}
+
+#[test]
+fn squashing_options_by_hand() {
+    use mahppo::config::{Azimuth, PowerShares, Squash};
+    use mahppo::policy::{squash, ActionBounds};
+    use std::f64::consts::{FRAC_PI_2, PI};
+    let env = Config::default();
+    let bounds = |power_shares, azimuth, action_squash| {
+        ActionBounds::new(
+            &env,
+            &MahppoConfig {
+                power_shares,
+                azimuth,
+                action_squash,
+                ..MahppoConfig::default()
+            },
+        )
+    };
+    let mut uav = swarm_env::UavAction::idle(3);
+    // Raw: shares (0, 0, 0, 0), speed, azimuth, polar.
+    let raw = [0.0f32, 0.0, 0.0, 0.0, 0.0, -0.25, 0.0];
+    squash(&raw, &bounds(PowerShares::WithIdle, Azimuth::Sigmoid, Squash::Sigmoid), &mut uav);
+    assert!(uav.power_w.iter().all(|&p| (p - 0.25).abs() < 1e-15), "1/(N+1) each");
+    assert!((uav.speed_mps - 10.0).abs() < 1e-12);
+    squash(&raw, &bounds(PowerShares::Subcarriers, Azimuth::Circular, Squash::Sigmoid), &mut uav);
+    assert!(uav.power_w.iter().all(|&p| (p - 1.0 / 3.0).abs() < 1e-15), "1/N each");
+    // θ = π · (−0.25) mod 2π = 7π/4.
+    assert!((uav.azimuth_rad - 1.75 * PI).abs() < 1e-7);
+    // Clip: u = clip((x + 1)/2, 0, 1); shares 0.5 each sum to 2 > 1, scaled to p_max.
+    let raw = [0.0f32, 0.0, -3.0, 0.0, 3.0, 0.0, -1.0];
+    squash(&raw, &bounds(PowerShares::WithIdle, Azimuth::Sigmoid, Squash::Clip), &mut uav);
+    assert!((uav.power_w[0] - 1.0 / 3.0).abs() < 1e-12 && uav.power_w[2] == 0.0);
+    assert_eq!(uav.speed_mps, 20.0, "x = 3 clips to v_max");
+    assert!((uav.azimuth_rad - PI).abs() < 1e-12, "x = 0 → half the circle");
+    assert!((uav.polar_rad - std::f64::consts::FRAC_PI_3).abs() < 1e-12);
+    let raw = [-1.0f32, -0.8, -1.0, -1.0, -1.0, 0.5, 0.0];
+    squash(&raw, &bounds(PowerShares::Subcarriers, Azimuth::Sigmoid, Squash::Clip), &mut uav);
+    // Shares (0, 0.1, 0): under the budget, kept as they are.
+    assert!((uav.power_w[1] - 0.1).abs() < 1e-7 && uav.power_w[0] == 0.0);
+    assert_eq!(uav.speed_mps, 0.0);
+    assert!((uav.polar_rad - FRAC_PI_2).abs() < 1e-12);
+}
+
+#[test]
+fn orthogonal_initialisation_has_cleanrl_gains() {
+    let config = Config::default();
+    let agent = Agent::new(
+        &config,
+        MahppoConfig {
+            init: mahppo::config::Init::Orthogonal,
+            ..MahppoConfig::default()
+        },
+    )
+    .unwrap();
+    let layout = agent.weights_layout().clone();
+    let weights = agent.export_weights();
+    let mut offset = 0;
+    let mut seen = 0;
+    for (name, shape) in &layout.entries {
+        let n = shape.iter().product::<i64>() as usize;
+        let values = &weights[offset..offset + n];
+        offset += n;
+        if name.ends_with(".bias") && !name.contains("log_std") {
+            assert!(values.iter().all(|&v| v == 0.0), "{name}");
+            continue;
+        }
+        let gain = match name.as_str() {
+            "actor.trunk.l0.weight" | "critic.hidden.l1.weight" => 2f64.sqrt(),
+            "actor.speed.weight" => 0.01,
+            "critic.out.weight" => 1.0,
+            _ => continue,
+        };
+        seen += 1;
+        // Group 0's [in, out] matrix W: the smaller Gram matrix (W Wᵀ or Wᵀ W) is gain² I.
+        let (rows, cols) = (shape[1] as usize, shape[2] as usize);
+        let w = |i: usize, j: usize| f64::from(values[i * cols + j]);
+        let small = rows.min(cols);
+        for a in 0..small {
+            for b in 0..small {
+                let dot: f64 = if rows <= cols {
+                    (0..cols).map(|j| w(a, j) * w(b, j)).sum()
+                } else {
+                    (0..rows).map(|i| w(i, a) * w(i, b)).sum()
+                };
+                let expected = if a == b { gain * gain } else { 0.0 };
+                assert!((dot - expected).abs() < 1e-4 * gain * gain, "{name} ({a}, {b}): {dot}");
+            }
+        }
+    }
+    assert_eq!(seen, 4);
+}
+
+#[test]
+fn the_linear_schedule_reaches_adam() {
+    let config = Config::default();
+    let mut agent = Agent::new(
+        &config,
+        MahppoConfig {
+            lr_schedule: mahppo::config::LrSchedule::Linear,
+            episodes: 100,
+            ..small(Algo::Mahppo)
+        },
+    )
+    .unwrap();
+    assert_eq!(agent.schedule_learning_rate(75), 0.25e-4);
+    // At rate 0 an update changes no weight.
+    assert_eq!(agent.schedule_learning_rate(100), 0.0);
+    let before = agent.export_weights();
+    let mut envs = VecEnv::new(&config, 2, 1).unwrap();
+    let mut rng = Xoshiro256PlusPlus::seed_from_u64(1);
+    let rollout = collect(&agent, &mut envs, 32, &mut rng);
+    agent.update(&rollout);
+    assert_eq!(agent.export_weights(), before);
+}

@@ -33,7 +33,7 @@ use crate::wire::{all_finite_f32, copy_f32s, PayloadWriter, Reader, Scan};
 /// Bytes of the fixed part of a fragment payload.
 pub const FRAGMENT_META_LEN: usize = 10 * 4 + 4 * 8;
 /// Bytes of one [`EpisodeRecord`] on the wire.
-pub const EPISODE_RECORD_LEN: usize = 4 + 4 + 8 + 6 * 8 + 5 * 8;
+pub const EPISODE_RECORD_LEN: usize = 4 + 4 + 8 + 9 * 8 + 6 * 8;
 
 /// The dimensions of a fragment: E envs × S steps of a scenario's [`Dims`]. On the wire every
 /// count is a u32.
@@ -210,14 +210,7 @@ fn encode_episode(e: &EpisodeRecord, w: &mut PayloadWriter<'_>) {
     w.put_u32(e.env_id);
     w.put_u32(m.slots as u32);
     w.put_u64(e.episode);
-    for v in [
-        m.episode_return,
-        m.final_fairness,
-        m.mean_fairness,
-        m.energy_kj,
-        m.sum_rate,
-        m.energy_efficiency,
-    ] {
+    for v in episode_reals(m) {
         w.put_f64(v);
     }
     let i = &m.interventions;
@@ -227,9 +220,25 @@ fn encode_episode(e: &EpisodeRecord, w: &mut PayloadWriter<'_>) {
         i.box_clipped,
         i.separation_halved,
         i.separation_stopped,
+        m.unserved_users,
     ] {
         w.put_u64(v);
     }
+}
+
+/// The real-valued metrics of an episode record, in wire order.
+fn episode_reals(m: &EpisodeMetrics) -> [f64; 9] {
+    [
+        m.episode_return,
+        m.final_fairness,
+        m.mean_fairness,
+        m.energy_kj,
+        m.sum_rate,
+        m.energy_efficiency,
+        m.mean_altitude_m,
+        m.mean_speed_mps,
+        m.idle_fraction,
+    ]
 }
 
 /// A validated fragment payload, borrowed from the transport's buffer.
@@ -426,15 +435,7 @@ impl<'a> FragmentView<'a> {
         scan.skip(self.episodes);
         for e in 0..self.num_episodes {
             let m = self.episode(e).metrics;
-            let floats = [
-                m.episode_return,
-                m.final_fairness,
-                m.mean_fairness,
-                m.energy_kj,
-                m.sum_rate,
-                m.energy_efficiency,
-            ];
-            if floats.iter().any(|v| !v.is_finite()) {
+            if episode_reals(&m).iter().any(|v| !v.is_finite()) {
                 note(finite("episodes"));
             }
         }
@@ -503,7 +504,7 @@ fn read_episode(r: &mut Reader<'_>) -> Result<EpisodeRecord, crate::wire::Trunca
     let env_id = r.u32()?;
     let slots = r.u32()? as usize;
     let episode = r.u64()?;
-    let mut f = [0.0; 6];
+    let mut f = [0.0; 9];
     for v in &mut f {
         *v = f64::from_bits(r.u64()?);
     }
@@ -514,6 +515,7 @@ fn read_episode(r: &mut Reader<'_>) -> Result<EpisodeRecord, crate::wire::Trunca
         separation_halved: r.u64()?,
         separation_stopped: r.u64()?,
     };
+    let unserved_users = r.u64()?;
     Ok(EpisodeRecord {
         env_id,
         episode,
@@ -526,6 +528,10 @@ fn read_episode(r: &mut Reader<'_>) -> Result<EpisodeRecord, crate::wire::Trunca
             sum_rate: f[4],
             energy_efficiency: f[5],
             interventions,
+            mean_altitude_m: f[6],
+            mean_speed_mps: f[7],
+            idle_fraction: f[8],
+            unserved_users,
         },
     })
 }

@@ -57,6 +57,10 @@ fn fragment() -> Fragment {
                 separation_halved: 4,
                 separation_stopped: 5,
             },
+            mean_altitude_m: 52.5,
+            mean_speed_mps: 9.75,
+            idle_fraction: 0.25,
+            unserved_users: 2,
         },
     }];
     f.check_lengths().unwrap();

@@ -100,6 +100,10 @@ pub struct Config {
     pub descent_recovers_energy: bool,
     /// Factor on the reward η(t) (SPEC §6); default 1.
     pub reward_scale: f64,
+    /// `true` appends K + M·K entries to the observation (beyond the paper; default `false`,
+    /// SPEC §6's 2K + 6M + 1): each GU's served share R̄_k / max_j R̄_j and each UAV–GU
+    /// distance over the area's diagonal, so a policy can see who is under-served and near.
+    pub observation_extras: bool,
 }
 
 impl Default for Config {
@@ -134,6 +138,7 @@ impl Default for Config {
             acceleration_energy: AccelerationEnergy::Full,
             descent_recovers_energy: false,
             reward_scale: 1.0,
+            observation_extras: false,
         }
     }
 }
@@ -283,7 +288,8 @@ impl Config {
         crate::channel::dbm_to_w(self.noise_dbm)
     }
 
-    /// Length of the observation vector, 2K + 6M + 1 (SPEC §6).
+    /// Length of the observation vector, 2K + 6M + 1 (SPEC §6), plus K + M·K with
+    /// `observation_extras`.
     pub fn observation_len(&self) -> usize {
         crate::observation::ObservationLayout::new(self).len()
     }

@@ -64,11 +64,19 @@ pub struct EpisodeMetrics {
     pub energy_efficiency: f64,
     /// Motion interventions over the episode, by kind, all UAVs.
     pub interventions: Interventions,
+    /// Mean UAV altitude h over UAVs and slots (m).
+    pub mean_altitude_m: f64,
+    /// Mean UAV speed |v| over UAVs and slots (m/s).
+    pub mean_speed_mps: f64,
+    /// Fraction of the M·N·T subcarrier assignments left idle.
+    pub idle_fraction: f64,
+    /// GUs that got no rate in the whole episode.
+    pub unserved_users: u64,
 }
 
 impl EpisodeMetrics {
     /// The scalar metrics by name, for summaries and CSV.
-    pub fn named_values(&self) -> [(&'static str, f64); 12] {
+    pub fn named_values(&self) -> [(&'static str, f64); 16] {
         let i = &self.interventions;
         [
             ("return", self.episode_return),
@@ -83,6 +91,10 @@ impl EpisodeMetrics {
             ("box_clipped", i.box_clipped as f64),
             ("separation_halved", i.separation_halved as f64),
             ("separation_stopped", i.separation_stopped as f64),
+            ("mean_altitude_m", self.mean_altitude_m),
+            ("mean_speed_mps", self.mean_speed_mps),
+            ("idle_fraction", self.idle_fraction),
+            ("unserved_users", self.unserved_users as f64),
         ]
     }
 }
@@ -123,6 +135,11 @@ struct EpisodeSums {
     sum_rate: f64,
     fair_rate: f64,
     interventions: Interventions,
+    /// Σ over slots and UAVs of h (m) and |v| (m/s).
+    altitude_m: f64,
+    speed_mps: f64,
+    /// Idle subcarrier assignments.
+    idle: u64,
 }
 
 /// One UAV swarm serving moving GUs, stepped one slot at a time.
@@ -383,6 +400,11 @@ impl SwarmEnv {
         for i in &info.interventions {
             sums.interventions.add(i);
         }
+        for (q, v) in self.uav_positions_m.iter().zip(&self.uav_velocities_mps) {
+            sums.altitude_m += q.z;
+            sums.speed_mps += v.norm();
+        }
+        sums.idle += action.assignment().filter(Option::is_none).count() as u64;
     }
 
     fn write_observation(&mut self) {
@@ -391,6 +413,7 @@ impl SwarmEnv {
             uav_positions_m: &self.uav_positions_m,
             uav_velocities_mps: &self.uav_velocities_mps,
             slot: self.slot,
+            cumulative_rates: &self.cumulative_rates,
         };
         write_observation(&self.config, &state, &mut self.observation);
     }
@@ -402,8 +425,9 @@ impl SwarmEnv {
 
     /// The metrics of the episode so far (of the whole episode once it is done).
     pub fn episode_metrics(&self) -> EpisodeMetrics {
-        let s = &self.sums;
+        let (s, c) = (&self.sums, &self.config);
         let slots = self.slot;
+        let per = |sum: f64, count: usize| if count > 0 { sum / count as f64 } else { 0.0 };
         EpisodeMetrics {
             slots,
             episode_return: s.episode_return,
@@ -421,6 +445,10 @@ impl SwarmEnv {
                 0.0
             },
             interventions: s.interventions,
+            mean_altitude_m: per(s.altitude_m, slots * c.num_uavs),
+            mean_speed_mps: per(s.speed_mps, slots * c.num_uavs),
+            idle_fraction: per(s.idle as f64, slots * c.num_uavs * c.num_subcarriers),
+            unserved_users: self.cumulative_rates.iter().filter(|&&r| r == 0.0).count() as u64,
         }
     }
 

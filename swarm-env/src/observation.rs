@@ -20,6 +20,8 @@ pub struct ObservationLayout {
     pub num_users: usize,
     /// M.
     pub num_uavs: usize,
+    /// Whether the served shares and distances follow.
+    pub extras: bool,
 }
 
 impl ObservationLayout {
@@ -28,12 +30,18 @@ impl ObservationLayout {
         Self {
             num_users: config.num_users,
             num_uavs: config.num_uavs,
+            extras: config.observation_extras,
         }
     }
 
-    /// 2K + 6M + 1.
+    /// 2K + 6M + 1, plus K + M·K with the extras.
     pub fn len(&self) -> usize {
-        2 * self.num_users + 6 * self.num_uavs + 1
+        let paper = 2 * self.num_users + 6 * self.num_uavs + 1;
+        if self.extras {
+            paper + self.num_users + self.num_uavs * self.num_users
+        } else {
+            paper
+        }
     }
 
     /// Never empty (there is always the time entry); for clippy's `len_without_is_empty`.
@@ -60,6 +68,16 @@ impl ObservationLayout {
     pub fn time(&self) -> usize {
         2 * self.num_users + 6 * self.num_uavs
     }
+
+    /// Offset of GU k's served share (extras only).
+    pub fn served_share(&self, k: usize) -> usize {
+        self.time() + 1 + k
+    }
+
+    /// Offset of the distance of UAV m to GU k (extras only).
+    pub fn distance(&self, m: usize, k: usize) -> usize {
+        self.time() + 1 + self.num_users + m * self.num_users + k
+    }
 }
 
 /// The physical state an observation is made from.
@@ -72,9 +90,12 @@ pub struct ObservedState<'a> {
     pub uav_velocities_mps: &'a [Vector3<f64>],
     /// Slots elapsed in the episode.
     pub slot: usize,
+    /// R̄_k, the cumulative rates so far (read only with `observation_extras`).
+    pub cumulative_rates: &'a [f64],
 }
 
-/// Writes the normalised observation of `state` into `out` (length 2K + 6M + 1).
+/// Writes the normalised observation of `state` into `out` (length
+/// [`ObservationLayout::len`]).
 pub fn write_observation(config: &Config, state: &ObservedState<'_>, out: &mut [f64]) {
     let layout = ObservationLayout::new(config);
     debug_assert_eq!(out.len(), layout.len());
@@ -101,6 +122,28 @@ pub fn write_observation(config: &Config, state: &ObservedState<'_>, out: &mut [
         out[o + 2] = v.z * inv_v;
     }
     out[layout.time()] = state.slot as f64 / config.slots_per_episode as f64;
+    if layout.extras {
+        write_extras(config, &layout, state, out);
+    }
+}
+
+fn write_extras(
+    config: &Config,
+    layout: &ObservationLayout,
+    state: &ObservedState<'_>,
+    out: &mut [f64],
+) {
+    let max_rate = state.cumulative_rates.iter().fold(0.0f64, |a, &r| a.max(r));
+    for (k, &r) in state.cumulative_rates.iter().enumerate() {
+        out[layout.served_share(k)] = if max_rate > 0.0 { r / max_rate } else { 0.0 };
+    }
+    let inv_diagonal = 1.0 / config.area_x_m.hypot(config.area_y_m);
+    for (m, q) in state.uav_positions_m.iter().enumerate() {
+        for (k, w) in state.user_positions_m.iter().enumerate() {
+            let distance_m = Vector3::new(q.x - w[0], q.y - w[1], q.z).norm();
+            out[layout.distance(m, k)] = distance_m * inv_diagonal;
+        }
+    }
 }
 
 /// Reads GU k's position (m) back from an observation.

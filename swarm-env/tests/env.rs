@@ -97,6 +97,47 @@ fn observation_layout_and_reset_state() {
     assert_eq!(t.info.slot, 1);
 }
 
+#[test]
+fn observation_extras_append_served_shares_and_distances() {
+    let paper = Config::default();
+    let mut config = paper.clone();
+    config.observation_extras = true;
+    // 2K + 6M + 1 = 37, then K = 9 served shares and M·K = 27 distances.
+    assert_eq!(config.observation_len(), 37 + 9 + 27);
+    let (with, _) = record_episode(&config, 8, 3);
+    let (without, _) = record_episode(&paper, 8, 3);
+    let diagonal_m = 1500f64.hypot(1500.0);
+    let mut env = SwarmEnv::new(config.clone()).unwrap();
+    let obs = env.reset(8).to_vec();
+    // Before any slot nothing is served: every share is 0.
+    assert!(obs[37..46].iter().all(|&s| s == 0.0));
+    // UAV 0 at (375, 375, 60), by hand.
+    for (k, w) in env.user_positions_m().iter().enumerate() {
+        let d = ((375.0 - w[0]).powi(2) + (375.0 - w[1]).powi(2) + 3600.0).sqrt();
+        assert!((obs[46 + k] - d / diagonal_m).abs() < 1e-15, "GU {k}");
+    }
+    let mut cumulative = [0.0f64; 9];
+    let mut policy = RandomPolicy::new(&config, 3);
+    let mut action = JointAction::idle(&config);
+    for (t, (a, b)) in with.iter().zip(&without).enumerate() {
+        // The extras change what is seen, never the dynamics: the paper's entries are equal.
+        assert_eq!(&a[..37], &b[..], "slot {t}");
+        if t == 0 {
+            continue;
+        }
+        policy.act(env.observation(), &mut action);
+        let step = env.step(&action).unwrap();
+        for (c, r) in cumulative.iter_mut().zip(&step.info.user_rates) {
+            *c += r;
+        }
+        let max = cumulative.iter().fold(0.0f64, |m, &r| m.max(r));
+        for k in 0..9 {
+            assert!((a[37 + k] - cumulative[k] / max).abs() < 1e-12, "slot {t}, GU {k}");
+        }
+        assert_eq!(a[37..46].iter().fold(0.0f64, |m, &s| m.max(s)), 1.0);
+    }
+}
+
 /// E_m(t) of one 1 s slot under `acceleration` with the Table 1 airframe (J).
 fn slot_energy_j(
     v: [f64; 3],
@@ -205,6 +246,11 @@ fn a_hovering_silent_swarm_gets_zero_reward_and_hover_energy() {
     assert!((m.energy_kj - 3.0 * 60.0 * 70.560532426638 / 1000.0).abs() < 1e-9);
     assert_eq!(m.sum_rate, 0.0);
     assert_eq!(m.interventions.total(), 0);
+    // Diagnostics: hovering at q(0)'s 60 m, at rest, every draw idle, nobody served.
+    assert!((m.mean_altitude_m - 60.0).abs() < 1e-9);
+    assert_eq!(m.mean_speed_mps, 0.0);
+    assert_eq!(m.idle_fraction, 1.0);
+    assert_eq!(m.unserved_users, 9);
     assert_eq!(
         env.step(&action).unwrap_err(),
         StepError::EpisodeOver { slots: 60 },
