@@ -29,15 +29,18 @@ pub enum PolicyChoice {
     Random,
     /// swarm-env's hand-made reference: k-means cluster cover, best-SINR assignment.
     Heuristic,
+    /// The same, circling each centroid at the cruise speed instead of hovering.
+    HeuristicLoiter,
 }
 
 impl PolicyChoice {
-    /// `exploration`, `random`, `heuristic`, or a path.
+    /// `exploration`, `random`, `heuristic`, `heuristic-loiter`, or a path.
     pub fn parse(text: &str) -> Self {
         match text {
             "exploration" => Self::Exploration,
             "random" => Self::Random,
             "heuristic" => Self::Heuristic,
+            "heuristic-loiter" => Self::HeuristicLoiter,
             path => Self::Checkpoint(PathBuf::from(path)),
         }
     }
@@ -198,7 +201,7 @@ fn record_slot(out: &mut String, episode: usize, env: &SwarmEnv) {
 struct Subject {
     policy: Box<dyn Policy>,
     scenario: swarm_env::Config,
-    /// `mahppo`, `hppo`, `exploration`, `random` or `heuristic`.
+    /// `mahppo`, `hppo`, `exploration`, `random`, `heuristic` or `heuristic-loiter`.
     method: String,
     /// The checkpoint's path, or the method.
     label: String,
@@ -258,14 +261,18 @@ fn policy_of(opts: &EvalOptions) -> Result<Subject, ExperimentError> {
                 label: "random".into(),
             })
         }
-        PolicyChoice::Heuristic => {
+        PolicyChoice::Heuristic | PolicyChoice::HeuristicLoiter => {
             let env = opts.env.clone().unwrap_or_default();
-            let p = HeuristicPolicy::new(&env);
+            let p = match opts.policy {
+                PolicyChoice::HeuristicLoiter => HeuristicPolicy::loiter(&env),
+                _ => HeuristicPolicy::new(&env),
+            };
+            let name = p.name().to_string();
             Ok(Subject {
                 policy: Box::new(p),
                 scenario: env,
-                method: "heuristic".into(),
-                label: "heuristic".into(),
+                method: name.clone(),
+                label: name,
             })
         }
     }

@@ -15,16 +15,19 @@ pub enum Kind {
     Random,
     /// swarm-env's k-means heuristic.
     Heuristic,
+    /// The k-means heuristic circling its centroids instead of hovering.
+    HeuristicLoiter,
 }
 
 impl Kind {
     /// Every kind, in report order.
-    pub const ALL: [Kind; 5] = [
+    pub const ALL: [Kind; 6] = [
         Kind::Mahppo,
         Kind::Hppo,
         Kind::Exploration,
         Kind::Random,
         Kind::Heuristic,
+        Kind::HeuristicLoiter,
     ];
 
     /// The name in files (`summary.json`'s `method`, `[mahppo] algo`).
@@ -35,6 +38,7 @@ impl Kind {
             Kind::Exploration => "exploration",
             Kind::Random => "random",
             Kind::Heuristic => "heuristic",
+            Kind::HeuristicLoiter => "heuristic-loiter",
         }
     }
 
@@ -46,6 +50,7 @@ impl Kind {
             Kind::Exploration => "Exploration",
             Kind::Random => "Random",
             Kind::Heuristic => "Heuristic",
+            Kind::HeuristicLoiter => "Heuristic-loiter",
         }
     }
 
@@ -123,7 +128,7 @@ mod tests {
         all.sort();
         let names: Vec<String> = all.iter().map(Method::display_name).collect();
         assert_eq!(names[..3], ["MAHPPO-AM", "MAHPPO-AM (sampled)", "HPPO"]);
-        assert_eq!(names.last().unwrap(), "Heuristic (sampled)");
+        assert_eq!(names.last().unwrap(), "Heuristic-loiter (sampled)");
         assert_eq!(
             Method::parse("hppo", true).unwrap().display_name(),
             "HPPO (sampled)"

@@ -217,6 +217,7 @@ fn color_of(method: &Method) -> RGBColor {
         (Kind::Exploration, false) => RGBColor(44, 160, 44),
         (Kind::Random, _) => RGBColor(127, 127, 127),
         (Kind::Heuristic, _) => RGBColor(214, 39, 40),
+        (Kind::HeuristicLoiter, _) => RGBColor(140, 86, 75),
         (Kind::Mahppo, true) => RGBColor(23, 190, 207),
         (Kind::Hppo, true) => RGBColor(188, 189, 34),
         (Kind::Exploration, true) => RGBColor(148, 103, 189),

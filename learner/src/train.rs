@@ -190,7 +190,11 @@ fn check_compatible(
 /// Min, mean and max of `latest` − v over the transitions, `used_by_version` counting them
 /// by the weights version v that collected them.
 fn policy_lag(latest: u64, used_by_version: &BTreeMap<u64, usize>) -> [f64; 3] {
-    let lags = || used_by_version.keys().map(|&v| latest.saturating_sub(v) as f64);
+    let lags = || {
+        used_by_version
+            .keys()
+            .map(|&v| latest.saturating_sub(v) as f64)
+    };
     let total: usize = used_by_version.values().sum();
     if total == 0 {
         return [f64::NAN; 3];

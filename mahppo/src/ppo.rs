@@ -481,7 +481,9 @@ fn initialise(vs: &VarStore, layout: &WeightsLayout, config: &MahppoConfig) {
 fn uniform_values(fan_in: i64, n: usize, rng: &mut Xoshiro256PlusPlus) -> Vec<f32> {
     use rand::Rng;
     let bound = 1.0 / (fan_in as f64).sqrt();
-    (0..n).map(|_| rng.random_range(-bound..bound) as f32).collect()
+    (0..n)
+        .map(|_| rng.random_range(-bound..bound) as f32)
+        .collect()
 }
 
 /// CleanRL's `layer_init`: for each group an orthogonal `[in, out]` weight (QR of a Gaussian

@@ -363,7 +363,10 @@ fn every_option_samples_valid_actions_whose_log_probs_evaluate_exactly() {
             if full_budget {
                 for u in &a.uavs {
                     let total: f64 = u.power_w.iter().sum();
-                    assert!((total - config.p_max_w).abs() < 1e-9, "{name}: Σp = {total}");
+                    assert!(
+                        (total - config.p_max_w).abs() < 1e-9,
+                        "{name}: Σp = {total}"
+                    );
                 }
             }
         }
@@ -416,22 +419,47 @@ fn squashing_options_by_hand() {
     let mut uav = swarm_env::UavAction::idle(3);
     // Raw: shares (0, 0, 0, 0), speed, azimuth, polar.
     let raw = [0.0f32, 0.0, 0.0, 0.0, 0.0, -0.25, 0.0];
-    squash(&raw, &bounds(PowerShares::WithIdle, Azimuth::Sigmoid, Squash::Sigmoid), &mut uav);
-    assert!(uav.power_w.iter().all(|&p| (p - 0.25).abs() < 1e-15), "1/(N+1) each");
+    squash(
+        &raw,
+        &bounds(PowerShares::WithIdle, Azimuth::Sigmoid, Squash::Sigmoid),
+        &mut uav,
+    );
+    assert!(
+        uav.power_w.iter().all(|&p| (p - 0.25).abs() < 1e-15),
+        "1/(N+1) each"
+    );
     assert!((uav.speed_mps - 10.0).abs() < 1e-12);
-    squash(&raw, &bounds(PowerShares::Subcarriers, Azimuth::Circular, Squash::Sigmoid), &mut uav);
-    assert!(uav.power_w.iter().all(|&p| (p - 1.0 / 3.0).abs() < 1e-15), "1/N each");
+    squash(
+        &raw,
+        &bounds(PowerShares::Subcarriers, Azimuth::Circular, Squash::Sigmoid),
+        &mut uav,
+    );
+    assert!(
+        uav.power_w.iter().all(|&p| (p - 1.0 / 3.0).abs() < 1e-15),
+        "1/N each"
+    );
     // θ = π · (−0.25) mod 2π = 7π/4.
     assert!((uav.azimuth_rad - 1.75 * PI).abs() < 1e-7);
     // Clip: u = clip((x + 1)/2, 0, 1); shares 0.5 each sum to 2 > 1, scaled to p_max.
     let raw = [0.0f32, 0.0, -3.0, 0.0, 3.0, 0.0, -1.0];
-    squash(&raw, &bounds(PowerShares::WithIdle, Azimuth::Sigmoid, Squash::Clip), &mut uav);
+    squash(
+        &raw,
+        &bounds(PowerShares::WithIdle, Azimuth::Sigmoid, Squash::Clip),
+        &mut uav,
+    );
     assert!((uav.power_w[0] - 1.0 / 3.0).abs() < 1e-12 && uav.power_w[2] == 0.0);
     assert_eq!(uav.speed_mps, 20.0, "x = 3 clips to v_max");
-    assert!((uav.azimuth_rad - PI).abs() < 1e-12, "x = 0 → half the circle");
+    assert!(
+        (uav.azimuth_rad - PI).abs() < 1e-12,
+        "x = 0 → half the circle"
+    );
     assert!((uav.polar_rad - std::f64::consts::FRAC_PI_3).abs() < 1e-12);
     let raw = [-1.0f32, -0.8, -1.0, -1.0, -1.0, 0.5, 0.0];
-    squash(&raw, &bounds(PowerShares::Subcarriers, Azimuth::Sigmoid, Squash::Clip), &mut uav);
+    squash(
+        &raw,
+        &bounds(PowerShares::Subcarriers, Azimuth::Sigmoid, Squash::Clip),
+        &mut uav,
+    );
     // Shares (0, 0.1, 0): under the budget, kept as they are.
     assert!((uav.power_w[1] - 0.1).abs() < 1e-7 && uav.power_w[0] == 0.0);
     assert_eq!(uav.speed_mps, 0.0);
@@ -480,7 +508,10 @@ fn orthogonal_initialisation_has_cleanrl_gains() {
                     (0..rows).map(|i| w(i, a) * w(i, b)).sum()
                 };
                 let expected = if a == b { gain * gain } else { 0.0 };
-                assert!((dot - expected).abs() < 1e-4 * gain * gain, "{name} ({a}, {b}): {dot}");
+                assert!(
+                    (dot - expected).abs() < 1e-4 * gain * gain,
+                    "{name} ({a}, {b}): {dot}"
+                );
             }
         }
     }

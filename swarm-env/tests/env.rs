@@ -132,7 +132,10 @@ fn observation_extras_append_served_shares_and_distances() {
         }
         let max = cumulative.iter().fold(0.0f64, |m, &r| m.max(r));
         for k in 0..9 {
-            assert!((a[37 + k] - cumulative[k] / max).abs() < 1e-12, "slot {t}, GU {k}");
+            assert!(
+                (a[37 + k] - cumulative[k] / max).abs() < 1e-12,
+                "slot {t}, GU {k}"
+            );
         }
         assert_eq!(a[37..46].iter().fold(0.0f64, |m, &s| m.max(s)), 1.0);
     }
@@ -689,6 +692,15 @@ fn evaluation_is_reproducible_and_the_heuristic_beats_random() {
     );
     // Cruising near 10 m/s costs less than hovering (70.6 J/s): below 3 × 60 × 70.6 J.
     assert!(mean(&h1, "energy_kj") < 12.7);
+    // Circling instead of hovering: never at rest, less energy, more return per joule.
+    let loiter = run(&mut HeuristicPolicy::loiter(&config));
+    assert_eq!(HeuristicPolicy::loiter(&config).name(), "heuristic-loiter");
+    assert!(
+        mean(&loiter, "mean_speed_mps") > 9.0,
+        "cruising, not hovering"
+    );
+    assert!(mean(&loiter, "energy_kj") < mean(&h1, "energy_kj"));
+    assert!(mean(&loiter, "return") > mean(&h1, "return"));
     let ret = h1.metric("return").unwrap();
     assert!(ret.min <= ret.mean && ret.mean <= ret.max && ret.std > 0.0);
     let by_hand = h1.episodes.iter().map(|e| e.episode_return).sum::<f64>() / 12.0;

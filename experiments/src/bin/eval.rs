@@ -1,4 +1,4 @@
-//! `eval --policy CKPT|exploration|random|heuristic --episodes 100 --seed 0 --out DIR
+//! `eval --policy CKPT|exploration|random|heuristic|heuristic-loiter --episodes 100 --seed 0 --out DIR
 //! [--config FILE] [--slots T] [--stochastic]`: evaluates a policy on episodes no training
 //! run uses and writes DIR/summary.json, DIR/episodes.csv and DIR/trajectories.csv.
 
@@ -15,7 +15,7 @@ use run_config::RunConfig;
 #[command(version, about)]
 struct Args {
     /// A checkpoint (or run directory: its newest checkpoint), or `exploration`, `random`,
-    /// `heuristic`.
+    /// `heuristic`, `heuristic-loiter`.
     #[arg(long)]
     policy: String,
     /// Evaluation episodes, 1 to 1,000,000 (each keeps its metrics and trajectory in memory).

@@ -21,6 +21,20 @@ const LLOYD_ITERATIONS: usize = 8;
 /// Spacing of the altitudes tried by the altitude search (m).
 const ALTITUDE_STEP_M: f64 = 10.0;
 
+/// Radius of the loitering circle (m): at 10 m/s the heading turns 0.2 rad a slot, a
+/// centripetal 2 m/s², so circling costs far less thrust than hovering under either energy
+/// reading while staying within 50 m of the centroid.
+pub const LOITER_RADIUS_M: f64 = 50.0;
+
+/// What a UAV does once it is over its centroid.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Motion {
+    /// Hover there (`heuristic`).
+    Hover,
+    /// Circle it at the cruise speed with this radius (`heuristic-loiter`).
+    Loiter { radius_m: f64 },
+}
+
 /// UAV m flies at the energy-optimal cruise speed towards the centroid of its k-means cluster of
 /// GUs (clusters seeded at the UAVs' initial positions, so cluster m stays UAV m's), at the
 /// altitude that maximises the expected rate of its cluster under the mean path loss; each slot
@@ -31,9 +45,14 @@ const ALTITUDE_STEP_M: f64 = 10.0;
 /// It is correct under both energy readings (SPEC §5) but not indifferent to them: it turns to
 /// follow its moving centroid, which costs thrust under `acceleration_energy = "full"` (11.1 kJ
 /// per episode over 100 evaluation episodes, against 10.2 kJ under `"tangential"`).
+///
+/// [`HeuristicPolicy::loiter`] is the same policy except that it never hovers: it circles its
+/// centroid at the cruise speed ([`LOITER_RADIUS_M`]), since flying at 10 m/s costs about 40%
+/// of hovering's power (issue 12's stronger reference).
 #[derive(Debug, Clone)]
 pub struct HeuristicPolicy {
     config: Config,
+    motion: Motion,
     layout: ObservationLayout,
     noise_w: f64,
     cruise_speed_mps: f64,
@@ -58,6 +77,7 @@ impl HeuristicPolicy {
         }
         altitudes_m.push(config.h_max_m);
         Self {
+            motion: Motion::Hover,
             layout: ObservationLayout::new(config),
             noise_w: config.noise_w(),
             cruise_speed_mps: ENERGY_OPTIMAL_CRUISE_MPS.min(config.v_max_mps),
@@ -70,6 +90,16 @@ impl HeuristicPolicy {
             mask: AssignmentMask::new(config.num_users),
             initialised: false,
             config: config.clone(),
+        }
+    }
+
+    /// The heuristic that circles its centroid instead of hovering (`heuristic-loiter`).
+    pub fn loiter(config: &Config) -> Self {
+        Self {
+            motion: Motion::Loiter {
+                radius_m: LOITER_RADIUS_M,
+            },
+            ..Self::new(config)
         }
     }
 
@@ -138,9 +168,73 @@ impl HeuristicPolicy {
     }
 }
 
+/// Azimuth of the horizontal direction (x, y), in [0, 2π).
+fn azimuth_rad(x: f64, y: f64) -> f64 {
+    let azimuth = y.atan2(x).rem_euclid(TAU);
+    if azimuth < TAU {
+        azimuth
+    } else {
+        0.0
+    }
+}
+
+/// The polar angle that climbs (or descends) `dz_m` this slot at `speed_mps` as far as
+/// φ ∈ [π/3, 2π/3] (30° from the horizontal) allows.
+fn polar_for_climb(dz_m: f64, speed_mps: f64, slot_s: f64) -> f64 {
+    if speed_mps <= 0.0 {
+        return FRAC_PI_2;
+    }
+    (dz_m / (speed_mps * slot_s))
+        .clamp(-0.5, 0.5)
+        .acos()
+        .clamp(FRAC_PI_3, 2.0 * FRAC_PI_3)
+}
+
+/// (speed, azimuth, polar) straight to `target`, at most `cruise_mps`, stopping on it.
+fn fly_to(q: Vector3<f64>, target: Vector3<f64>, cruise_mps: f64, slot_s: f64) -> (f64, f64, f64) {
+    let delta = target - q;
+    let distance_m = delta.norm();
+    if distance_m < 1e-6 {
+        return (0.0, 0.0, FRAC_PI_2);
+    }
+    let speed = cruise_mps.min(distance_m / slot_s);
+    // The UAV cannot fly steeper than 30° from the horizontal (φ ∈ [π/3, 2π/3]).
+    let polar = (delta.z / distance_m)
+        .acos()
+        .clamp(FRAC_PI_3, 2.0 * FRAC_PI_3);
+    (speed, azimuth_rad(delta.x, delta.y), polar)
+}
+
+/// (speed, azimuth, polar) of a UAV circling `target` counter-clockwise at `cruise_mps` on a
+/// circle of `radius_m`: the heading blends the tangent with the radial direction by the
+/// distance off the circle, so far away it flies in, inside it spirals out.
+fn circle(
+    q: Vector3<f64>,
+    target: Vector3<f64>,
+    radius_m: f64,
+    cruise_mps: f64,
+    slot_s: f64,
+) -> (f64, f64, f64) {
+    let (dx, dy) = (target.x - q.x, target.y - q.y);
+    let d = dx.hypot(dy);
+    let polar = polar_for_climb(target.z - q.z, cruise_mps, slot_s);
+    if d < 1e-6 {
+        // On the centre: leave along x, the circle takes over next slot.
+        return (cruise_mps, 0.0, polar);
+    }
+    let inward = (dx / d, dy / d);
+    let tangent = (inward.1, -inward.0);
+    let pull = ((d - radius_m) / radius_m).clamp(-1.0, 4.0);
+    let heading = (tangent.0 + pull * inward.0, tangent.1 + pull * inward.1);
+    (cruise_mps, azimuth_rad(heading.0, heading.1), polar)
+}
+
 impl Policy for HeuristicPolicy {
     fn name(&self) -> &str {
-        "heuristic"
+        match self.motion {
+            Motion::Hover => "heuristic",
+            Motion::Loiter { .. } => "heuristic-loiter",
+        }
     }
 
     fn reset(&mut self, _seed: u64) {
@@ -168,23 +262,18 @@ impl Policy for HeuristicPolicy {
             let q = self.uavs_m[m];
             let centroid = self.centroids_m[m];
             let h = self.best_altitude_m(m, centroid, q.z);
-            let delta = Vector3::new(centroid[0], centroid[1], h) - q;
-            let distance_m = delta.norm();
+            let target = Vector3::new(centroid[0], centroid[1], h);
             let uav = &mut action.uavs[m];
-            if distance_m < 1e-6 {
-                (uav.speed_mps, uav.azimuth_rad, uav.polar_rad) = (0.0, 0.0, FRAC_PI_2);
-            } else {
-                uav.speed_mps = self.cruise_speed_mps.min(distance_m / self.config.slot_s);
-                let mut azimuth = delta.y.atan2(delta.x);
-                if azimuth < 0.0 {
-                    azimuth += TAU;
-                }
-                uav.azimuth_rad = if azimuth < TAU { azimuth } else { 0.0 };
-                // The UAV cannot fly steeper than 30° from the horizontal (φ ∈ [π/3, 2π/3]).
-                uav.polar_rad = (delta.z / distance_m)
-                    .acos()
-                    .clamp(FRAC_PI_3, 2.0 * FRAC_PI_3);
-            }
+            (uav.speed_mps, uav.azimuth_rad, uav.polar_rad) = match self.motion {
+                Motion::Hover => fly_to(q, target, self.cruise_speed_mps, self.config.slot_s),
+                Motion::Loiter { radius_m } => circle(
+                    q,
+                    target,
+                    radius_m,
+                    self.cruise_speed_mps,
+                    self.config.slot_s,
+                ),
+            };
         }
 
         // Assignment: greedy best expected SINR, (m, n) in index order, under the mask.
@@ -225,5 +314,31 @@ impl Policy for HeuristicPolicy {
                 uav.power_w[n] = if choice.is_some() { p } else { 0.0 };
             }
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use std::f64::consts::{FRAC_PI_2, PI};
+
+    use nalgebra::Vector3;
+
+    use super::{circle, fly_to};
+
+    #[test]
+    fn loitering_flies_the_tangent_on_the_circle_and_heads_in_from_afar() {
+        let centre = Vector3::new(100.0, 100.0, 60.0);
+        // On the circle east of the centre: counter-clockwise is due north (π/2), level.
+        let (v, az, polar) = circle(Vector3::new(150.0, 100.0, 60.0), centre, 50.0, 10.0, 1.0);
+        assert_eq!(v, 10.0);
+        assert!((az - FRAC_PI_2).abs() < 1e-12 && (polar - FRAC_PI_2).abs() < 1e-12);
+        // 250 m east (pull clamped to 4): mostly west, a little north: atan2(1, −4).
+        let (_, az, _) = circle(Vector3::new(350.0, 100.0, 60.0), centre, 50.0, 10.0, 1.0);
+        assert!((az - 1f64.atan2(-4.0)).abs() < 1e-12);
+        // On the centre itself it leaves along x; 20 m below its altitude it climbs at 30°.
+        let (_, az, polar) = circle(Vector3::new(100.0, 100.0, 40.0), centre, 50.0, 10.0, 1.0);
+        assert!(az == 0.0 && (polar - PI / 3.0).abs() < 1e-12);
+        // The hovering heuristic stops on its target.
+        assert_eq!(fly_to(centre, centre, 10.0, 1.0).0, 0.0);
     }
 }
