@@ -57,6 +57,9 @@ pub struct EvalOptions {
     pub seed: u64,
     /// The scenario [default: the checkpoint's, or Table 1].
     pub env: Option<swarm_env::Config>,
+    /// Exploration's hyperparameters (its networks and how their outputs become actions)
+    /// [default: the paper's]; the seed is always `seed`.
+    pub exploration: Option<mahppo::MahppoConfig>,
     /// Override T, slots per episode.
     pub slots: Option<usize>,
     /// Sample actions instead of taking each distribution's mode.
@@ -235,7 +238,7 @@ fn policy_of(opts: &EvalOptions) -> Result<Subject, ExperimentError> {
             let env = opts.env.clone().unwrap_or_default();
             let config = mahppo::MahppoConfig {
                 seed: opts.seed,
-                ..mahppo::MahppoConfig::default()
+                ..opts.exploration.clone().unwrap_or_default()
             };
             let agent = Agent::new(&env, config)?;
             let policy = AgentPolicy {

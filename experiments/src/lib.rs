@@ -3,12 +3,17 @@
 //! evaluation episodes no training run sees, and [`report`] turns training runs and evaluations
 //! into the figures and tables of the paper's Section IV.
 //!
-//! Binaries: `eval` (`cargo run --release -p experiments --bin eval -- --help`) and `report`.
+//! into the figures and tables of the paper's Section IV; [`table`] tabulates labelled
+//! evaluations for the learning study.
+//!
+//! Binaries: `eval` (`cargo run --release -p experiments --bin eval -- --help`), `report` and
+//! `study-table`.
 #![deny(missing_docs)]
 
 pub mod eval;
 pub mod method;
 pub mod report;
+pub mod table;
 
 use std::path::PathBuf;
 

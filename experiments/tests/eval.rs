@@ -8,6 +8,7 @@ fn opts(policy: PolicyChoice) -> EvalOptions {
         episodes: 4,
         seed: 3,
         env: None,
+        exploration: None,
         slots: Some(12),
         stochastic: false,
     }
@@ -25,6 +26,10 @@ fn heuristic_and_random_match_swarm_env_evaluate() {
         (
             PolicyChoice::Random,
             Box::new(swarm_env::RandomPolicy::new(&config, 3)),
+        ),
+        (
+            PolicyChoice::parse("heuristic-loiter"),
+            Box::new(swarm_env::HeuristicPolicy::loiter(&config)),
         ),
     ] {
         let ours = eval::evaluate(&opts(choice)).unwrap();

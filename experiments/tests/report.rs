@@ -61,6 +61,7 @@ fn the_report_has_every_figure_and_table() {
             episodes: 3,
             seed: 0,
             env: None,
+            exploration: None,
             slots,
             stochastic: false,
         })
@@ -74,6 +75,7 @@ fn the_report_has_every_figure_and_table() {
         episodes: 3,
         seed: 0,
         env: None,
+        exploration: None,
         slots: None,
         stochastic: true,
     })
@@ -160,6 +162,7 @@ fn the_trajectory_figures_draw_the_evaluated_scenarios_area() {
         episodes: 1,
         seed: 0,
         env: Some(env.clone()),
+        exploration: None,
         slots: None,
         stochastic: false,
     })

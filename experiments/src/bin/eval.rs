@@ -27,7 +27,8 @@ struct Args {
     /// Output directory.
     #[arg(long)]
     out: PathBuf,
-    /// A run configuration whose [env] is the scenario [default: the checkpoint's, or Table 1].
+    /// A run configuration whose [env] is the scenario [default: the checkpoint's, or Table 1]
+    /// and whose [mahppo] builds Exploration's networks.
     #[arg(long)]
     config: Option<PathBuf>,
     /// T, slots per episode (overrides the scenario's).
@@ -39,18 +40,20 @@ struct Args {
 }
 
 fn run(args: Args) -> Result<()> {
-    let env = args
+    let config = args
         .config
         .as_deref()
         .map(RunConfig::from_file)
-        .transpose()?
-        .map(|c| c.env);
+        .transpose()?;
+    let env = config.as_ref().map(|c| c.env.clone());
+    let exploration = config.map(|c| c.mahppo);
     mahppo::runtime::configure(1);
     let opts = EvalOptions {
         policy: PolicyChoice::parse(&args.policy),
         episodes: args.episodes as usize,
         seed: args.seed,
         env,
+        exploration,
         slots: args.slots,
         stochastic: args.stochastic,
     };

@@ -1,0 +1,273 @@
+#!/usr/bin/env bash
+# ./deploy/study.sh [--stages LIST] [--seeds N] [--eval-episodes K] [--actors A] [--work DIR] [--out DIR]
+#
+# Issue 12's learning study, unattended and resumable: re-run the same command and finished
+# runs and evaluations are skipped, an interrupted run resumes from its newest checkpoint.
+# Stages, run in the order given (default: references,paper,ablation,tuned,hppo,readings):
+#   references  heuristic, heuristic-loiter, random, Exploration (no training);
+#   paper       the paper's configuration (deploy/default.toml), N seeds (default 3) to 20k
+#               episodes, evaluated at 2k, 6k, 10k and 20k episodes;
+#   ablation    each option beyond the paper alone, seed 0, 10k episodes; compared with the
+#               paper run's 10k checkpoint (same seed, same schedule up to there);
+#   tuned       deploy/tuned.toml (the combination the ablation supports), N seeds to 20k,
+#               evaluated at the same milestones;
+#   hppo        HPPO under the paper's and the tuned configuration, seed 0, 20k episodes;
+#   readings    Exploration under the readings that could explain the paper's Exploration
+#               (clipped-linear actions, the printed signed climb term, tangential energy).
+# Every evaluation: K episodes (default 100) on evaluation seeds no training sees, the mode of
+# each distribution and sampling. Tables (mean ± 95% CI, seeds pooled) go to DIR (default
+# docs/results/study): references.md, paper.md, ablation.md, tuned.md, hppo.md, readings.md,
+# with each run's metrics.csv and config.toml under DIR/runs/.
+# The study runs on the binaries of the checkout it is started from, copied to WORK/bin, so
+# rebuilding the tree while it runs changes nothing. Cost on 2 cores: about 8 min per 10k
+# episodes; the default plan is 3 × 20k + 7 × 10k + 3 × 20k + 2 × 20k ≈ 3 h 20 min of training.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+
+die() { echo "study.sh: error: $*" >&2; exit 2; }
+stages=references,paper,ablation,tuned,hppo,readings
+seeds=3 eval_episodes=100 actors=2 work=runs/study out=docs/results/study
+while [ $# -gt 0 ]; do
+  case "$1" in
+    --stages) stages="${2:?}"; shift 2 ;;
+    --seeds) seeds="${2:?}"; shift 2 ;;
+    --eval-episodes) eval_episodes="${2:?}"; shift 2 ;;
+    --actors) actors="${2:?}"; shift 2 ;;
+    --work) work="${2:?}"; shift 2 ;;
+    --out) out="${2:?}"; shift 2 ;;
+    -h|--help) sed -n 2,23p "$0"; exit 0 ;;
+    *) die "unknown argument '$1' (see --help)" ;;
+  esac
+done
+for v in "$seeds" "$eval_episodes" "$actors"; do
+  [[ "$v" =~ ^[0-9]+$ ]] && [ "$v" -ge 1 ] || die "counts must be numbers ≥ 1, got '$v'"
+done
+IFS=, read -r -a stage_list <<<"$stages"
+for s in "${stage_list[@]}"; do
+  case "$s" in references|paper|ablation|tuned|hppo|readings) ;;
+    *) die "unknown stage '$s' (references, paper, ablation, tuned, hppo, readings)" ;; esac
+done
+
+start=$(date +%s)
+log() { echo "study.sh [$(( $(date +%s) - start )) s]: $*" >&2; }
+./deploy/setup-libtorch.sh
+cargo build --release --locked -p learner -p actor -p experiments
+bin="$work/bin"
+mkdir -p "$bin" "$work/configs" "$work/eval" "$out/runs"
+for b in learner actor eval study-table; do
+  cp "target/release/$b" "$bin/$b.new" && mv "$bin/$b.new" "$bin/$b"
+done
+
+# A study configuration: the paper's, every checkpoint kept (the milestones are evaluated from
+# them), plus the TOML lines given for [env] and [mahppo] ("" for none).
+write_config() { # name, env lines, mahppo lines
+  printf '# %s (written by deploy/study.sh; every field not here is the paper'"'"'s)\n[env]\n%b\n[mahppo]\n%b\n[run]\nkeep_checkpoints = 100000\n' \
+    "$1" "$2" "$3" >"$work/configs/$1.toml"
+}
+# The tuned configuration is deploy/tuned.toml with the study's [run] section.
+write_tuned() {
+  [ -f deploy/tuned.toml ] || die "deploy/tuned.toml is missing: choose it from $out/ablation.md"
+  { grep -v '^\[run\]' deploy/tuned.toml | sed '/^keep_checkpoints/d'
+    printf '\n[run]\nkeep_checkpoints = 100000\n'; } >"$work/configs/tuned.toml"
+}
+
+finished_episodes() {
+  [ -f "$1/metrics.csv" ] || { echo 0; return; }
+  tail -n 1 "$1/metrics.csv" | awk -F, 'NR == 1 && $4 ~ /^[0-9]+$/ { print $4; exit } { print 0 }'
+}
+
+# Trains (or resumes) run directory $1 from config $2 with seed $3 and algorithm $4 to $5 episodes.
+train() {
+  local dir="$1" config="$2" seed="$3" algo="$4" episodes="$5" done_eps
+  done_eps=$(finished_episodes "$dir")
+  if [ "$done_eps" -ge "$episodes" ]; then
+    log "$(basename "$dir"): trained ($done_eps episodes)"
+  elif ls "$dir"/checkpoints/update-* >/dev/null 2>&1; then
+    log "$(basename "$dir"): resuming at $done_eps of $episodes episodes"
+    "$bin/learner" --spawn-actors "$actors" --service "swarmrl-study-$$" --resume "$dir" \
+      --episodes "$episodes" >>"$dir.out" 2>&1
+  else
+    log "$(basename "$dir"): training to $episodes episodes"
+    rm -rf "$dir"
+    "$bin/learner" --spawn-actors "$actors" --service "swarmrl-study-$$" --config "$config" \
+      --algo "$algo" --seed "$seed" --episodes "$episodes" --out "$dir" >"$dir.out" 2>&1
+  fi
+  mkdir -p "$out/runs/$(basename "$dir")"
+  cp "$dir/metrics.csv" "$dir/config.toml" "$out/runs/$(basename "$dir")/"
+}
+
+# The first checkpoint of run $1 with at least $2 episodes (the last one if none has).
+checkpoint_at() {
+  local c eps last=""
+  for c in "$1"/checkpoints/update-*; do
+    eps=$(sed -n 's/.*"episodes": *\([0-9]*\).*/\1/p' "$c/checkpoint.json" | head -n 1)
+    last="$c"
+    [ "${eps:-0}" -ge "$2" ] && { echo "$c"; return; }
+  done
+  echo "$last"
+}
+
+# Evaluates (mode and sampled) into $work/eval/$1[-sampled] with the eval arguments after it.
+evaluate() {
+  local name="$1"; shift
+  local e="$work/eval/$name"
+  [ -f "$e/episodes.csv" ] || "$bin/eval" --episodes "$eval_episodes" --seed 0 --out "$e" "$@" \
+    2>>"$work/eval.log"
+  e="$work/eval/$name-sampled"
+  [ -f "$e/episodes.csv" ] || "$bin/eval" --episodes "$eval_episodes" --seed 0 --out "$e" \
+    --stochastic "$@" 2>>"$work/eval.log"
+}
+
+# Evaluates run $1 at every milestone episode count given after it, as $work/eval/<run>-<k>k.
+evaluate_milestones() {
+  local dir="$1" m; shift
+  for m in "$@"; do
+    evaluate "$(basename "$dir")-$((m / 1000))k" --policy "$(checkpoint_at "$dir" "$m")"
+  done
+}
+
+# "label=eval dirs of every seed joined by +", for run prefix $1, suffix $2, label $3.
+row_over_seeds() {
+  local dirs=() s
+  for ((s = 0; s < seeds; s++)); do
+    [ -f "$work/eval/$1-seed$s-$2/episodes.csv" ] && dirs+=("$work/eval/$1-seed$s-$2")
+  done
+  [ ${#dirs[@]} -gt 0 ] || return 0
+  local IFS=+
+  echo "$3 (${#dirs[@]} seeds)=${dirs[*]}"
+}
+
+table() { # out file, rows...
+  local file="$1" args=(); shift
+  local r
+  for r in "$@"; do [ -n "$r" ] && args+=(--row "$r"); done
+  [ ${#args[@]} -gt 0 ] && "$bin/study-table" "${args[@]}" --out "$out/$file"
+  log "wrote $out/$file"
+}
+
+references_rows() {
+  local p
+  for p in heuristic heuristic-loiter random exploration; do
+    echo "$p=$work/eval/$p"
+    echo "$p (sampled)=$work/eval/$p-sampled"
+  done
+}
+
+milestones=(2000 6000 10000 20000)
+stage_references() {
+  local p
+  for p in heuristic heuristic-loiter random exploration; do
+    evaluate "$p" --policy "$p"
+  done
+  mapfile -t rows < <(references_rows)
+  table references.md "${rows[@]}"
+}
+
+# Trains and evaluates $1 (paper|tuned) with algorithm $2 for the seeds given after them.
+train_config() {
+  local name="$1" algo="$2" s; shift 2
+  for s in "$@"; do
+    train "$work/$name-seed$s" "$work/configs/$name.toml" "$s" "$algo" 20000
+    evaluate_milestones "$work/$name-seed$s" "${milestones[@]}"
+  done
+}
+
+milestone_rows() { # run prefix, label
+  local m
+  for m in "${milestones[@]}"; do
+    row_over_seeds "$1" "$((m / 1000))k" "$2, $((m / 1000))k episodes"
+    row_over_seeds "$1" "$((m / 1000))k-sampled" "$2, $((m / 1000))k episodes, sampled"
+  done
+}
+
+stage_paper() {
+  write_config paper "" ""
+  train_config paper mahppo $(seq 0 $((seeds - 1)))
+  mapfile -t rows < <(milestone_rows paper "paper"; references_rows)
+  table paper.md "${rows[@]}"
+}
+
+# Each option alone: name, [env] lines, [mahppo] lines.
+ablations=(
+  "extras|observation_extras = true|"
+  "gamma099||gamma = 0.99"
+  "orthogonal||init = \"orthogonal\""
+  "circular||azimuth = \"circular\""
+  "subcarriers||power_shares = \"subcarriers\""
+  "linear-lr||lr_schedule = \"linear\""
+  "state-dependent||log_std = \"state_dependent\""
+)
+stage_ablation() {
+  local a name env mahppo rows=()
+  # The paper run at 10k is the baseline (same seed; a constant rate, so the same schedule).
+  write_config paper "" ""
+  train "$work/paper-seed0" "$work/configs/paper.toml" 0 mahppo 20000
+  evaluate_milestones "$work/paper-seed0" 10000
+  rows+=("paper (seed 0)=$work/eval/paper-seed0-10k" "paper (seed 0), sampled=$work/eval/paper-seed0-10k-sampled")
+  for a in "${ablations[@]}"; do
+    IFS='|' read -r name env mahppo <<<"$a"
+    write_config "$name" "$env" "$mahppo"
+    train "$work/ablation-$name" "$work/configs/$name.toml" 0 mahppo 10000
+    evaluate "ablation-$name-10k" --policy "$work/ablation-$name"
+    rows+=("+ ${env}${mahppo}=$work/eval/ablation-$name-10k"
+      "+ ${env}${mahppo}, sampled=$work/eval/ablation-$name-10k-sampled")
+  done
+  table ablation.md "${rows[@]}"
+}
+
+stage_tuned() {
+  write_tuned
+  train_config tuned mahppo $(seq 0 $((seeds - 1)))
+  mapfile -t rows < <(milestone_rows tuned "tuned"; milestone_rows paper "paper"; references_rows)
+  table tuned.md "${rows[@]}"
+}
+
+stage_hppo() {
+  local name
+  write_config paper "" ""
+  write_tuned
+  for name in paper tuned; do
+    train "$work/hppo-$name-seed0" "$work/configs/$name.toml" 0 hppo 20000
+    evaluate_milestones "$work/hppo-$name-seed0" 2000 20000
+  done
+  table hppo.md \
+    "$(row_over_seeds paper 20k "MAHPPO-AM, paper, 20k")" \
+    "$(row_over_seeds paper 20k-sampled "MAHPPO-AM, paper, 20k, sampled")" \
+    "HPPO, paper, 20k (seed 0)=$work/eval/hppo-paper-seed0-20k" \
+    "HPPO, paper, 20k (seed 0), sampled=$work/eval/hppo-paper-seed0-20k-sampled" \
+    "$(row_over_seeds tuned 20k "MAHPPO-AM, tuned, 20k")" \
+    "$(row_over_seeds tuned 20k-sampled "MAHPPO-AM, tuned, 20k, sampled")" \
+    "HPPO, tuned, 20k (seed 0)=$work/eval/hppo-tuned-seed0-20k" \
+    "HPPO, tuned, 20k (seed 0), sampled=$work/eval/hppo-tuned-seed0-20k-sampled"
+}
+
+# Readings of the paper's Exploration: name, [env] lines, [mahppo] lines.
+readings=(
+  "reading-paper||"
+  "reading-clip||action_squash = \"clip\""
+  "reading-signed-climb|descent_recovers_energy = true|"
+  "reading-clip-signed-climb|descent_recovers_energy = true|action_squash = \"clip\""
+  "reading-tangential|acceleration_energy = \"tangential\"|"
+  "reading-tangential-clip|acceleration_energy = \"tangential\"|action_squash = \"clip\""
+)
+stage_readings() {
+  local r name env mahppo rows=()
+  for r in "${readings[@]}"; do
+    IFS='|' read -r name env mahppo <<<"$r"
+    write_config "$name" "$env" "$mahppo"
+    evaluate "exploration-$name" --policy exploration --config "$work/configs/$name.toml"
+    local what="${env}${mahppo:+${env:+, }$mahppo}"
+    rows+=("Exploration, ${what:-our reading}=$work/eval/exploration-$name"
+      "Exploration, ${what:-our reading}, sampled=$work/eval/exploration-$name-sampled")
+  done
+  local args=()
+  for r in "${rows[@]}"; do args+=(--row "$r"); done
+  "$bin/study-table" "${args[@]}" --versus-paper-exploration --out "$out/readings.md"
+  log "wrote $out/readings.md"
+}
+
+for s in "${stage_list[@]}"; do
+  log "stage $s"
+  "stage_$s"
+done
+log "done (wall time $(( $(date +%s) - start )) s): tables in $out"

@@ -1,0 +1,50 @@
+//! `study-table --row LABEL=EVAL_DIR[+EVAL_DIR...] ... [--versus-paper-exploration] [--out FILE]`
+//!
+//! Writes the markdown table of labelled evaluations (issue 12's study): every metric of their
+//! pooled `episodes.csv` as mean ± 95% CI, one row per `--row`, in the order given.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use anyhow::{Context, Result};
+use clap::Parser;
+use experiments::table::{markdown, parse_row, Row};
+
+/// Tabulates evaluations as markdown.
+#[derive(Debug, Parser)]
+#[command(version, about)]
+struct Args {
+    /// A row: its label and the evaluation directories (holding episodes.csv) pooled in it.
+    #[arg(long = "row", value_parser = parse_row, required = true)]
+    rows: Vec<(String, Vec<PathBuf>)>,
+    /// Add each row's distance to the paper's Exploration (19.88 kJ, final fairness 0.98).
+    #[arg(long)]
+    versus_paper_exploration: bool,
+    /// Write here instead of standard output.
+    #[arg(long)]
+    out: Option<PathBuf>,
+}
+
+fn run(args: Args) -> Result<()> {
+    let rows = args
+        .rows
+        .iter()
+        .map(|(label, dirs)| Row::read(label, dirs))
+        .collect::<Result<Vec<_>, _>>()?;
+    let table = markdown(&rows, args.versus_paper_exploration);
+    match args.out {
+        Some(path) => std::fs::write(&path, table).with_context(|| path.display().to_string())?,
+        None => print!("{table}"),
+    }
+    Ok(())
+}
+
+fn main() -> ExitCode {
+    match run(Args::parse()) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("study-table: error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}

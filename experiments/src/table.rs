@@ -1,0 +1,173 @@
+//! The study's tables (issue 12): one row per labelled group of evaluations (e.g. one per
+//! seed, pooled), every metric as its mean over all their episodes ± the half-width of its 95%
+//! confidence interval, 1.96 · s / √n, read from the evaluations' `episodes.csv`.
+
+use std::path::{Path, PathBuf};
+
+use crate::report::Table;
+use crate::ExperimentError;
+
+/// The metrics a study table shows, in column order: `episodes.csv` name and heading.
+pub const COLUMNS: [(&str, &str); 9] = [
+    ("return", "return"),
+    ("final_fairness", "final f̂"),
+    ("mean_fairness", "mean f̂"),
+    ("energy_kj", "energy (kJ)"),
+    ("energy_efficiency", "EE (bit/Hz/J)"),
+    ("mean_altitude_m", "altitude (m)"),
+    ("mean_speed_mps", "speed (m/s)"),
+    ("idle_fraction", "idle draws"),
+    ("unserved_users", "unserved GUs"),
+];
+
+/// The paper's Exploration (Sec. IV): final fairness 0.98 and 19.88 kJ per episode.
+pub const PAPER_EXPLORATION: (f64, f64) = (0.98, 19.88);
+
+/// One labelled group of evaluations, their episodes pooled.
+#[derive(Debug, Clone)]
+pub struct Row {
+    /// What the row is (`paper, 2k episodes`, ...).
+    pub label: String,
+    /// Evaluation directories pooled.
+    pub dirs: Vec<PathBuf>,
+    episodes: Vec<Table>,
+}
+
+impl Row {
+    /// Reads `episodes.csv` of every directory in `dirs`.
+    pub fn read(label: &str, dirs: &[PathBuf]) -> Result<Self, ExperimentError> {
+        let episodes = dirs
+            .iter()
+            .map(|d| Table::read(&d.join("episodes.csv")))
+            .collect::<Result<Vec<_>, _>>()?;
+        Ok(Self {
+            label: label.to_string(),
+            dirs: dirs.to_vec(),
+            episodes,
+        })
+    }
+
+    /// Episodes pooled.
+    pub fn len(&self) -> usize {
+        self.episodes
+            .iter()
+            .map(|t| t.column("return").map_or(0, |c| c.len()))
+            .sum()
+    }
+
+    /// Whether no episode was read.
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// Mean and 95% CI half-width of `metric` over the pooled episodes; `None` if an
+    /// evaluation lacks the column (one written before the metric existed).
+    pub fn stat(&self, metric: &str) -> Option<(f64, f64)> {
+        let mut values = Vec::new();
+        for t in &self.episodes {
+            values.extend(t.column(metric)?);
+        }
+        if values.is_empty() {
+            return None;
+        }
+        let n = values.len() as f64;
+        let mean = values.iter().sum::<f64>() / n;
+        let var = if values.len() > 1 {
+            values.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (n - 1.0)
+        } else {
+            0.0
+        };
+        Some((mean, 1.96 * var.sqrt() / n.sqrt()))
+    }
+}
+
+/// `LABEL=DIR[+DIR...]` as given on the command line (split at the last `=`, so a label may
+/// hold one: `+ gamma = 0.99=runs/study/eval/ablation-gamma099-10k`).
+pub fn parse_row(arg: &str) -> Result<(String, Vec<PathBuf>), String> {
+    match arg.rsplit_once('=') {
+        Some((label, dirs)) if !label.is_empty() && !dirs.is_empty() => Ok((
+            label.to_string(),
+            dirs.split('+').map(PathBuf::from).collect(),
+        )),
+        _ => Err(format!(
+            "expected LABEL=EVAL_DIR[+EVAL_DIR...], got '{arg}'"
+        )),
+    }
+}
+
+/// Whether `dir` holds a finished evaluation.
+pub fn is_evaluation(dir: &Path) -> bool {
+    dir.join("episodes.csv").is_file()
+}
+
+fn cell(stat: Option<(f64, f64)>) -> String {
+    match stat {
+        Some((mean, ci)) if mean.abs() >= 100.0 => format!("{mean:.1} ± {ci:.1}"),
+        Some((mean, ci)) if mean.abs() >= 1.0 => format!("{mean:.2} ± {ci:.2}"),
+        Some((mean, ci)) => format!("{mean:.3} ± {ci:.3}"),
+        None => "—".into(),
+    }
+}
+
+/// The markdown table of `rows`; with `versus_paper_exploration`, two more columns give each
+/// row's distance to the paper's Exploration (energy ratio − 1, fairness difference).
+pub fn markdown(rows: &[Row], versus_paper_exploration: bool) -> String {
+    let mut head: Vec<&str> = vec!["policy"];
+    head.extend(COLUMNS.iter().map(|(_, h)| *h));
+    if versus_paper_exploration {
+        head.extend(["energy vs paper's 19.88 kJ", "final f̂ − paper's 0.98"]);
+    }
+    let mut out = format!("| {} |\n", head.join(" | "));
+    out.push_str(&format!("|{}\n", "---|".repeat(head.len())));
+    for row in rows {
+        let mut cells = vec![row.label.clone()];
+        cells.extend(COLUMNS.iter().map(|(name, _)| cell(row.stat(name))));
+        if versus_paper_exploration {
+            let (fairness, energy) = PAPER_EXPLORATION;
+            cells.push(match row.stat("energy_kj") {
+                Some((e, _)) => format!("{:+.0}%", 100.0 * (e / energy - 1.0)),
+                None => "—".into(),
+            });
+            cells.push(match row.stat("final_fairness") {
+                Some((f, _)) => format!("{:+.3}", f - fairness),
+                None => "—".into(),
+            });
+        }
+        out.push_str(&format!("| {} |\n", cells.join(" | ")));
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn rows_pool_episodes_with_their_ci_and_the_distance_to_the_paper() {
+        let dir = std::env::temp_dir().join(format!("swarmrl-table-{}", std::process::id()));
+        let (a, b) = (dir.join("a"), dir.join("b"));
+        for (d, rows) in [(&a, "1,10,0.5\n"), (&b, "2,14,0.48\n3,6,0.49\n")] {
+            std::fs::create_dir_all(d).unwrap();
+            let text = format!("episode,energy_kj,final_fairness\n{rows}");
+            std::fs::write(d.join("episodes.csv"), text).unwrap();
+        }
+        let row = Row::read("exploration, clip", &[a.clone(), b.clone()]).unwrap();
+        assert_eq!(row.len(), 0, "no return column");
+        // Energy 10, 14, 6: mean 10, s = 4, CI 1.96 · 4 / √3 = 4.526.
+        let (mean, ci) = row.stat("energy_kj").unwrap();
+        assert!((mean - 10.0).abs() < 1e-12 && (ci - 1.96 * 4.0 / 3f64.sqrt()).abs() < 1e-12);
+        let table = markdown(&[row], true);
+        let line = table.lines().nth(2).unwrap();
+        assert!(line.starts_with("| exploration, clip | — | 0.490 ± 0.011 | — | 10.00 ± 4.53 |"));
+        // 10 / 19.88 − 1 = −50%; 0.49 − 0.98 = −0.490.
+        assert!(line.ends_with("| -50% | -0.490 |"), "{line}");
+        assert_eq!(
+            parse_row("x=a+b").unwrap(),
+            ("x".into(), vec![PathBuf::from("a"), PathBuf::from("b")])
+        );
+        assert_eq!(parse_row("+ γ = 0.99=d").unwrap().0, "+ γ = 0.99");
+        assert!(parse_row("nolabel").is_err());
+        assert!(Row::read("x", &[dir.join("missing")]).is_err());
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+}
