@@ -100,7 +100,8 @@ train() {
 checkpoint_at() {
   local c eps last=""
   for c in "$1"/checkpoints/update-*; do
-    eps=$(sed -n 's/.*"episodes": *\([0-9]*\).*/\1/p' "$c/checkpoint.json" | head -n 1)
+    # The learner's counter in "extra" (the [mahppo] section has an "episodes" too: E_p).
+    eps=$(sed -n '/"extra"/,$ s/.*"episodes": *\([0-9]*\).*/\1/p' "$c/checkpoint.json" | head -n 1)
     last="$c"
     [ "${eps:-0}" -ge "$2" ] && { echo "$c"; return; }
   done

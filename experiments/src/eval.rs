@@ -300,7 +300,7 @@ pub fn evaluate(opts: &EvalOptions) -> Result<Evaluation, ExperimentError> {
     let total = opts.episodes;
     let mut on_slot = |episode: usize, env: &SwarmEnv| {
         record_slot(&mut trajectories, episode, env);
-        if env.is_done() && (episode + 1) % 25 == 0 {
+        if env.is_done() && (episode + 1).is_multiple_of(25) {
             tracing::info!(episode = episode + 1, of = total, "evaluating");
         }
     };
@@ -339,6 +339,7 @@ pub fn evaluate(opts: &EvalOptions) -> Result<Evaluation, ExperimentError> {
 
 /// Writes `summary.json`, `episodes.csv` and `trajectories.csv` into `dir`.
 pub fn write(evaluation: &Evaluation, dir: &Path) -> Result<(), ExperimentError> {
+    crate::check_output_dir(dir)?;
     let io = |path: PathBuf| move |source| ExperimentError::Io { path, source };
     std::fs::create_dir_all(dir).map_err(io(dir.to_path_buf()))?;
     let summary = serde_json::to_string_pretty(&evaluation.summary).expect("serialises");

@@ -49,6 +49,12 @@ pub enum ExperimentError {
     /// A run's configuration file cannot be used.
     #[error(transparent)]
     RunConfig(#[from] run_config::RunConfigError),
+    /// An output directory that is a training run's (its files are the learner's).
+    #[error("{path} is a training run directory; write evaluations and reports elsewhere, e.g. {}", path.join("eval").display())]
+    IntoRunDirectory {
+        /// The directory refused.
+        path: PathBuf,
+    },
     /// An evaluation of no episodes.
     #[error("episodes must be ≥ 1, got 0")]
     NoEpisodes,
@@ -63,6 +69,16 @@ pub enum ExperimentError {
         /// The drawing backend's error.
         message: String,
     },
+}
+
+/// Refuses `out` if it is a training run's directory.
+pub fn check_output_dir(out: &std::path::Path) -> Result<(), ExperimentError> {
+    if mahppo::checkpoint::is_run_dir(out) {
+        return Err(ExperimentError::IntoRunDirectory {
+            path: out.to_path_buf(),
+        });
+    }
+    Ok(())
 }
 
 impl ExperimentError {

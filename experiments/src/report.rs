@@ -743,6 +743,7 @@ const HEURISTIC: Method = Method::of(Kind::Heuristic);
 
 /// Writes every figure and `report.md` into `out`; returns the figure stems written.
 pub fn write_report(input: &ReportInput, out: &Path) -> Result<Vec<String>, ExperimentError> {
+    crate::check_output_dir(out)?;
     std::fs::create_dir_all(out).map_err(ExperimentError::io(out))?;
     let _ = plotters::style::register_font(FONT_NAME, FontStyle::Normal, FONT);
     let mut figures = Vec::new();

@@ -122,3 +122,35 @@ fn zero_episodes_and_a_missing_checkpoint_are_clear_errors() {
     let e = eval::evaluate(&opts(PolicyChoice::parse("/nonexistent/ckpt"))).unwrap_err();
     assert!(e.to_string().contains("/nonexistent/ckpt"), "{e}");
 }
+
+#[test]
+fn evaluations_and_reports_never_write_into_a_run_directory() {
+    let dir = std::env::temp_dir().join(format!("swarmrl-eval-into-run-{}", std::process::id()));
+    let run = dir.join("run");
+    std::fs::create_dir_all(run.join("checkpoints")).unwrap();
+    std::fs::write(run.join("episodes.csv"), "the run's own rows\n").unwrap();
+    let e = eval::evaluate(&opts(PolicyChoice::Random)).unwrap();
+    let err = eval::write(&e, &run).unwrap_err();
+    assert!(
+        matches!(err, experiments::ExperimentError::IntoRunDirectory { .. }),
+        "{err}"
+    );
+    assert!(err.to_string().contains("training run directory"), "{err}");
+    // Before: the run's episodes.csv was replaced by evaluation rows.
+    assert_eq!(
+        std::fs::read_to_string(run.join("episodes.csv")).unwrap(),
+        "the run's own rows\n"
+    );
+    assert!(!run.join("summary.json").exists());
+    let input = experiments::report::ReportInput {
+        runs: Vec::new(),
+        evals: Vec::new(),
+        notes: None,
+    };
+    let err = experiments::report::write_report(&input, &run).unwrap_err();
+    assert!(
+        matches!(err, experiments::ExperimentError::IntoRunDirectory { .. }),
+        "{err}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}

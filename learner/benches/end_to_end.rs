@@ -45,6 +45,7 @@ fn rounds(actors: u32) -> (u64, Duration) {
         service: "bench".into(),
         stop,
         progress: Progress::Log,
+        run_lock: None,
     };
     let mut gather = Duration::ZERO;
     let learner_hub = hub.clone();

@@ -19,6 +19,7 @@ pub mod gather;
 pub mod inbox;
 pub mod membership;
 pub mod output;
+pub mod ownership;
 pub mod port;
 pub mod train;
 
@@ -40,6 +41,14 @@ pub enum LearnerError {
     RunExists {
         /// The run directory.
         dir: PathBuf,
+    },
+    /// Another learner process owns the run directory.
+    #[error("{dir} is in use by another learner (pid {}); stop it first, or choose another --out", owner.map_or("unknown".to_string(), |p| p.to_string()))]
+    RunLocked {
+        /// The run directory.
+        dir: PathBuf,
+        /// The owner's pid, as its lock file says.
+        owner: Option<u32>,
     },
     /// A file of the run directory could not be read or written.
     #[error("{path}: {source}")]

@@ -12,6 +12,7 @@ use std::time::Duration;
 use anyhow::{bail, Context, Result};
 use clap::{Parser, ValueEnum};
 use learner::output::resolve_checkpoint;
+use learner::ownership::RunLock;
 use learner::train::Progress;
 use learner::{Exit, LearnerError, TrainOptions};
 use mahppo::checkpoint::run_dir_of;
@@ -217,6 +218,7 @@ async fn supervise_actor(
     mut done: watch::Receiver<bool>,
 ) {
     let mut restarts = 0u32;
+    let learner_pid = std::process::id() as libc::pid_t;
     loop {
         let stderr = match File::options().create(true).append(true).open(&log) {
             Ok(f) => f,
@@ -225,7 +227,8 @@ async fn supervise_actor(
                 return;
             }
         };
-        let spawned = tokio::process::Command::new(&bin)
+        let mut command = tokio::process::Command::new(&bin);
+        let spawned = command
             .args(prefix)
             .args(["--id", &id.to_string(), "--service", &service])
             .arg("--config")
@@ -236,8 +239,9 @@ async fn supervise_actor(
             // Its own process group: a Ctrl-C at the terminal reaches only the learner, which
             // checkpoints and then shuts the actors down in order.
             .process_group(0)
-            .kill_on_drop(true)
-            .spawn();
+            .kill_on_drop(true);
+        // SAFETY: the hook only calls async-signal-safe functions (prctl, getppid, _exit).
+        let spawned = unsafe { spawned.pre_exec(move || die_with_parent(learner_pid)) }.spawn();
         let mut child = match spawned {
             Ok(c) => c,
             Err(e) => {
@@ -245,7 +249,7 @@ async fn supervise_actor(
                 return;
             }
         };
-        tracing::info!(actor = id, pid = child.id(), log = %log.display(), "actor process started");
+        tracing::info!(actor = id, pid = child.id().unwrap_or(0), log = %log.display(), "actor process started");
         tokio::select! {
             status = child.wait() => {
                 // A clean exit is the learner's shutdown (or a signal the actor handled).
@@ -273,13 +277,29 @@ async fn supervise_actor(
     }
 }
 
+/// In a spawned actor between fork and exec: it gets SIGTERM (and leaves) when the learner
+/// dies, however it dies, so no actor outlives its learner; if the learner is already gone,
+/// it does not start at all.
+fn die_with_parent(learner_pid: libc::pid_t) -> std::io::Result<()> {
+    // SAFETY: prctl(PR_SET_PDEATHSIG) and getppid have no memory-safety preconditions.
+    if unsafe { libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM) } != 0 {
+        return Err(std::io::Error::last_os_error());
+    }
+    if unsafe { libc::getppid() } != learner_pid {
+        return Err(std::io::Error::other(
+            "the learner exited before its actor started",
+        ));
+    }
+    Ok(())
+}
+
 async fn run(args: Args) -> Result<ExitCode> {
+    if args.transport == Transport::Inproc && args.spawn_actors == 0 {
+        bail!("--transport inproc runs the actors as threads of the learner: --spawn-actors must be ≥ 1 (external actors need --transport iceoryx2)");
+    }
     let (config, checkpoint, out) = resolve(&args)?;
-    let terminal = std::io::stderr().is_terminal();
-    init_logging(&out, terminal)?;
     let stop = Arc::new(AtomicBool::new(false));
-    handle_signals(Arc::clone(&stop));
-    let opts = TrainOptions {
+    let mut opts = TrainOptions {
         config: config.clone(),
         out_dir: out.clone(),
         resume: checkpoint,
@@ -287,7 +307,19 @@ async fn run(args: Args) -> Result<ExitCode> {
         service: args.service.clone(),
         stop: Arc::clone(&stop),
         progress: Progress::Auto,
+        run_lock: None,
     };
+    // Everything that can refuse the start is checked before anything is written to `out`:
+    // the configuration, the checkpoint (read in full), a fresh start into an existing run,
+    // and another learner owning the directory.
+    let claimed = learner::train::preflight(&opts).and_then(|()| RunLock::acquire(&out));
+    match claimed {
+        Ok(lock) => opts.run_lock = Some(Arc::new(lock)),
+        Err(e) => return report(Err(e), &out),
+    }
+    let terminal = std::io::stderr().is_terminal();
+    init_logging(&out, terminal)?;
+    handle_signals(Arc::clone(&stop));
     let (done_tx, done_rx) = watch::channel(false);
     let mut supervisors = Vec::new();
     let mut threads = Vec::new();

@@ -6,7 +6,7 @@
 //! so the files read as one uninterrupted run.
 
 use std::fs::{self, File, OpenOptions};
-use std::io::{BufRead, BufReader, Write};
+use std::io::Write;
 use std::path::{Path, PathBuf};
 
 use crate::gather::GatheredEpisode;
@@ -166,6 +166,7 @@ impl RunDir {
         keep_episodes: u64,
     ) -> Result<Self, LearnerError> {
         fs::create_dir_all(path.join("checkpoints")).map_err(io(path))?;
+        sweep_temporaries(path)?;
         let config_path = path.join("config.toml");
         let tmp = path.join(".config.toml.tmp");
         fs::write(&tmp, config_toml).map_err(io(&tmp))?;
@@ -190,7 +191,10 @@ impl RunDir {
     /// Appends an update's row.
     pub fn write_metrics(&mut self, row: &MetricsRow) -> Result<(), LearnerError> {
         let path = self.path.join("metrics.csv");
-        writeln!(self.metrics, "{}", row.csv()).map_err(io(&path))?;
+        // One write of the whole row: a crash leaves it complete or torn at the end, and a
+        // torn last row is dropped on resume.
+        let line = format!("{}\n", row.csv());
+        self.metrics.write_all(line.as_bytes()).map_err(io(&path))?;
         self.metrics.flush().map_err(io(&path))
     }
 
@@ -255,29 +259,45 @@ pub fn resolve_checkpoint(path: &Path) -> Result<PathBuf, LearnerError> {
     })
 }
 
-/// Opens a CSV for appending: creates it with `header`, or keeps the header and the rows whose
-/// first field (update number or episode number) is below `keep`.
-fn open_csv(path: &Path, header: &str, keep: u64) -> Result<File, LearnerError> {
-    if path.exists() {
-        let file = File::open(path).map_err(io(path))?;
-        let mut kept = String::new();
-        for (i, line) in BufReader::new(file).lines().enumerate() {
-            let line = line.map_err(io(path))?;
-            if i == 0 {
-                if line != header {
-                    return Err(LearnerError::Resume {
-                        path: path.to_path_buf(),
-                        message: format!("has other columns than this build writes: {line:?}"),
-                    });
-                }
+/// Removes what an interrupted write left (a crash or a full disk): checkpoint directories
+/// being written or replaced (`checkpoints/.update-*.tmp-*`, `.old-*`) and temporary files
+/// (`.config.toml.tmp`, `*.csv.tmp`). Only the run's owner calls it, so none is in use.
+fn sweep_temporaries(run: &Path) -> Result<(), LearnerError> {
+    for dir in [run.to_path_buf(), run.join("checkpoints")] {
+        for entry in fs::read_dir(&dir).map_err(io(&dir))? {
+            let entry = entry.map_err(io(&dir))?;
+            let name = entry.file_name().to_string_lossy().into_owned();
+            let stale = (name.starts_with('.')
+                && (name.contains(".tmp") || name.contains(".old-")))
+                || name.ends_with(".csv.tmp");
+            if !stale {
                 continue;
             }
-            let first: Option<u64> = line.split(',').next().and_then(|f| f.parse().ok());
-            if first.is_some_and(|n| n < keep) {
-                kept.push_str(&line);
-                kept.push('\n');
-            }
+            let p = entry.path();
+            tracing::info!(path = %p.display(), "removing what an interrupted write left");
+            let removed = if p.is_dir() {
+                fs::remove_dir_all(&p)
+            } else {
+                fs::remove_file(&p)
+            };
+            removed.map_err(io(&p))?;
         }
+    }
+    Ok(())
+}
+
+/// Opens a CSV for appending: creates it with `header`, or keeps the header and the rows whose
+/// first field (update number or episode number) is below `keep`. A torn last row (a crash or a
+/// full disk mid-write: no final newline, or too few cells) is dropped. A file of an earlier
+/// build whose columns are all among `header`'s is carried over column by column, the new
+/// columns `NaN`; any other header is refused.
+fn open_csv(path: &Path, header: &str, keep: u64) -> Result<File, LearnerError> {
+    if path.exists() {
+        let text = fs::read_to_string(path).map_err(io(path))?;
+        let kept = kept_rows(&text, header, keep).map_err(|message| LearnerError::Resume {
+            path: path.to_path_buf(),
+            message,
+        })?;
         let tmp = path.with_extension("csv.tmp");
         fs::write(&tmp, format!("{header}\n{kept}")).map_err(io(&tmp))?;
         fs::rename(&tmp, path).map_err(io(path))?;
@@ -287,9 +307,59 @@ fn open_csv(path: &Path, header: &str, keep: u64) -> Result<File, LearnerError> 
     OpenOptions::new().append(true).open(path).map_err(io(path))
 }
 
+/// The rows of CSV `text` to keep under `header` (see [`open_csv`]), newline-terminated.
+fn kept_rows(text: &str, header: &str, keep: u64) -> Result<String, String> {
+    let mut lines: Vec<&str> = text.split('\n').collect();
+    // The piece after the last newline is empty, or a torn row: never complete.
+    lines.pop();
+    let Some((&old_header, rows)) = lines.split_first() else {
+        return Ok(String::new());
+    };
+    let new: Vec<&str> = header.split(',').collect();
+    let old: Vec<&str> = old_header.split(',').collect();
+    let position: Vec<usize> = old
+        .iter()
+        .map(|name| new.iter().position(|n| n == name))
+        .collect::<Option<_>>()
+        .ok_or_else(|| format!("has other columns than this build writes: {old_header:?}"))?;
+    let mut kept = String::new();
+    for line in rows {
+        let cells: Vec<&str> = line.split(',').collect();
+        let first: Option<u64> = cells[0].parse().ok();
+        if cells.len() != old.len() || first.is_none_or(|n| n >= keep) {
+            continue;
+        }
+        let mut out = vec!["NaN"; new.len()];
+        for (cell, &p) in cells.iter().zip(&position) {
+            out[p] = cell;
+        }
+        kept.push_str(&out.join(","));
+        kept.push('\n');
+    }
+    Ok(kept)
+}
+
 #[cfg(test)]
 mod tests {
-    use super::MetricsRow;
+    use super::{kept_rows, MetricsRow};
+
+    #[test]
+    fn resumed_csvs_drop_torn_and_later_rows_and_carry_old_columns_over() {
+        let header = "update,a,b";
+        // Rows 1 and 2 kept, 3 is after the checkpoint, the last is torn (no newline).
+        let text = "update,a,b\n1,0.5,x\n2,0.25,y\n3,1,z\n4,0.1";
+        assert_eq!(kept_rows(text, header, 3).unwrap(), "1,0.5,x\n2,0.25,y\n");
+        // Torn with its newline but too few cells.
+        assert_eq!(kept_rows("update,a,b\n1,0.5\n", header, 9).unwrap(), "");
+        // An earlier build without `a`: carried over, `a` NaN.
+        assert_eq!(
+            kept_rows("update,b\n1,x\n", header, 9).unwrap(),
+            "1,NaN,x\n"
+        );
+        let err = kept_rows("update,c\n1,x\n", header, 9).unwrap_err();
+        assert!(err.contains("other columns"), "{err}");
+        assert_eq!(kept_rows("", header, 9).unwrap(), "");
+    }
 
     #[test]
     fn the_metrics_header_and_a_row_come_from_one_table() {

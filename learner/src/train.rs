@@ -19,6 +19,7 @@ use serde_json::{json, Map, Value};
 
 use crate::gather::{GatheredEpisode, Round};
 use crate::output::{resolve_checkpoint, MetricsRow, RunDir};
+use crate::ownership::RunLock;
 use crate::port::{Command, Event, Member, PortThread};
 use crate::LearnerError;
 
@@ -48,6 +49,9 @@ pub struct TrainOptions {
     pub stop: Arc<AtomicBool>,
     /// Progress display.
     pub progress: Progress,
+    /// The claim on `out_dir` if the caller already holds it (the binary takes it before it
+    /// writes anything there); `None`: [`train`] takes it.
+    pub run_lock: Option<Arc<RunLock>>,
 }
 
 /// How the run ended.
@@ -272,6 +276,8 @@ impl Reporter {
 /// The loop's view of the run.
 struct Learner<'a> {
     opts: &'a TrainOptions,
+    /// Held for the learner's life: no other learner writes this run directory.
+    _run_lock: Arc<RunLock>,
     agent: Agent,
     port: PortThread,
     run: RunDir,
@@ -627,6 +633,41 @@ where
     l.stop(interrupt, last)
 }
 
+/// The checks of [`checked_start`] alone: the binary runs them before it creates or spawns
+/// anything, so a refused start leaves the run directory as it was.
+pub fn preflight(opts: &TrainOptions) -> Result<(), LearnerError> {
+    checked_start(opts).map(|_| ())
+}
+
+/// Every check that can refuse a start, with nothing written: the configuration, the networks,
+/// the checkpoint to resume (read in full, CRC checked, compatible with the configuration) or,
+/// for a fresh start, that `out_dir` holds no run yet. Returns the agent and counters to start
+/// from.
+fn checked_start(opts: &TrainOptions) -> Result<(Agent, Counters), LearnerError> {
+    let cfg = &opts.config;
+    cfg.validate("the run configuration")?;
+    let mut agent = Agent::new(&cfg.env, cfg.mahppo.clone())?;
+    let mut counters = Counters::default();
+    if let Some(path) = &opts.resume {
+        let dir = resolve_checkpoint(path)?;
+        let manifest = checkpoint::read_manifest(&dir)?;
+        check_compatible(&manifest, cfg, &dir)?;
+        checkpoint::load(&mut agent, &dir)?;
+        counters = Counters::from_extra(&manifest.extra, &dir)?;
+        tracing::info!(
+            checkpoint = %dir.display(),
+            updates = agent.updates(),
+            episodes = counters.episodes,
+            "resuming"
+        );
+    } else if opts.out_dir.join("metrics.csv").exists() {
+        return Err(LearnerError::RunExists {
+            dir: opts.out_dir.clone(),
+        });
+    }
+    Ok((agent, counters))
+}
+
 impl<'a> Learner<'a> {
     /// Validates the configuration, resumes the checkpoint if asked, opens the run directory
     /// and the transport thread.
@@ -636,26 +677,11 @@ impl<'a> Learner<'a> {
         F: FnOnce() -> Result<P, TransportError> + Send + 'static,
     {
         let cfg = &opts.config;
-        cfg.validate("the run configuration")?;
-        let mut agent = Agent::new(&cfg.env, cfg.mahppo.clone())?;
-        let mut counters = Counters::default();
-        if let Some(path) = &opts.resume {
-            let dir = resolve_checkpoint(path)?;
-            let manifest = checkpoint::read_manifest(&dir)?;
-            check_compatible(&manifest, cfg, &dir)?;
-            checkpoint::load(&mut agent, &dir)?;
-            counters = Counters::from_extra(&manifest.extra, &dir)?;
-            tracing::info!(
-                checkpoint = %dir.display(),
-                updates = agent.updates(),
-                episodes = counters.episodes,
-                "resuming"
-            );
-        } else if opts.out_dir.join("metrics.csv").exists() {
-            return Err(LearnerError::RunExists {
-                dir: opts.out_dir.clone(),
-            });
-        }
+        let (agent, counters) = checked_start(opts)?;
+        let run_lock = match &opts.run_lock {
+            Some(lock) if lock.dir() == opts.out_dir => Arc::clone(lock),
+            _ => Arc::new(RunLock::acquire(&opts.out_dir)?),
+        };
         mahppo::runtime::configure(cfg.run.learner_threads as i32);
         let run = RunDir::open(
             &opts.out_dir,
@@ -679,6 +705,7 @@ impl<'a> Learner<'a> {
         );
         Ok(Self {
             opts,
+            _run_lock: run_lock,
             agent,
             port,
             run,

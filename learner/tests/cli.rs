@@ -41,6 +41,11 @@ fn bad_arguments_are_errors_naming_what_is_wrong() {
     assert_eq!(code, 1, "{err}");
     assert!(err.contains("neither a checkpoint"), "{err}");
 
+    // In-process actors that cannot exist: an error, not a wait for ever.
+    let (code, err) = learner(&["--transport", "inproc", "--spawn-actors", "0"]);
+    assert_eq!(code, 1, "{err}");
+    assert!(err.contains("--spawn-actors must be ≥ 1"), "{err}");
+
     let (code, err) = learner(&["--transport", "carrier-pigeon"]);
     assert_eq!(code, 2, "{err}");
     assert!(err.contains("iceoryx2") && err.contains("inproc"), "{err}");

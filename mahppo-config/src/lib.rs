@@ -215,6 +215,19 @@ impl Default for MahppoConfig {
     }
 }
 
+/// Widest hidden layer accepted: a 4096 × 4096 layer is 16.8 M weights, 268 MB with its
+/// gradient and Adam moments; wider ones are surely typos (and would fail inside libtorch).
+pub const MAX_WIDTH: i64 = 4096;
+/// Most hidden layers per network.
+pub const MAX_LAYERS: usize = 16;
+/// Largest update buffer M̄ accepted: about 1.4 GB of transitions in the paper's scenario
+/// (≈ 340 bytes each), several times that in the update's tensors.
+pub const MAX_BUFFER: usize = 1 << 22;
+/// Largest K̄ (each transition used this many times per update).
+pub const MAX_REUSE: usize = 1000;
+/// Most training episodes E_p.
+pub const MAX_EPISODES: usize = 100_000_000;
+
 /// A hyperparameter that cannot be used.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 #[error("mahppo config field `{field}`: {message}")]
@@ -265,11 +278,33 @@ impl MahppoConfig {
                 format!("needs at least one width ≥ 1, got {:?}", self.critic_hidden),
             );
         }
-        if self.branch_width < 1 {
+        for (field, widths) in [
+            ("actor_trunk", &self.actor_trunk),
+            ("critic_hidden", &self.critic_hidden),
+        ] {
+            if widths.len() > MAX_LAYERS || widths.iter().any(|&w| w > MAX_WIDTH) {
+                return bad(
+                    field,
+                    format!(
+                        "at most {MAX_LAYERS} layers of at most {MAX_WIDTH} units, got {widths:?}"
+                    ),
+                );
+            }
+        }
+        if !(1..=MAX_WIDTH).contains(&self.branch_width) {
             return bad(
                 "branch_width",
-                format!("must be ≥ 1, got {}", self.branch_width),
+                format!("must be in 1..={MAX_WIDTH}, got {}", self.branch_width),
             );
+        }
+        for (field, value, max) in [
+            ("buffer_size", self.buffer_size, MAX_BUFFER),
+            ("reuse", self.reuse, MAX_REUSE),
+            ("episodes", self.episodes, MAX_EPISODES),
+        ] {
+            if value > max {
+                return bad(field, format!("must be at most {max}, got {value}"));
+            }
         }
         for (field, value, lo, hi) in [
             ("clip_epsilon", self.clip_epsilon, 0.0, 1.0),
@@ -352,6 +387,48 @@ mod tests {
         assert!((linear.learning_rate_at(500) - 0.75e-4).abs() < 1e-18);
         // A run extended past E_p by hand learns no further rather than going negative.
         assert_eq!(linear.learning_rate_at(2500), 0.0);
+    }
+
+    #[test]
+    fn sizes_beyond_the_bounds_are_named_errors() {
+        let field = |c: MahppoConfig| c.validate().unwrap_err().field;
+        let huge = MahppoConfig {
+            buffer_size: 100_000_000_000,
+            ..MahppoConfig::default()
+        };
+        assert_eq!(field(huge), "buffer_size");
+        let wide = MahppoConfig {
+            actor_trunk: vec![256, 1 << 30],
+            ..MahppoConfig::default()
+        };
+        assert_eq!(field(wide), "actor_trunk");
+        let deep = MahppoConfig {
+            critic_hidden: vec![8; 17],
+            ..MahppoConfig::default()
+        };
+        assert_eq!(field(deep), "critic_hidden");
+        let branch = MahppoConfig {
+            branch_width: 5000,
+            ..MahppoConfig::default()
+        };
+        assert_eq!(field(branch), "branch_width");
+        let reuse = MahppoConfig {
+            reuse: 1001,
+            ..MahppoConfig::default()
+        };
+        assert_eq!(field(reuse), "reuse");
+        let episodes = MahppoConfig {
+            episodes: usize::MAX,
+            ..MahppoConfig::default()
+        };
+        assert_eq!(field(episodes), "episodes");
+        // At the bounds: accepted.
+        let edge = MahppoConfig {
+            buffer_size: super::MAX_BUFFER,
+            actor_trunk: vec![super::MAX_WIDTH],
+            ..MahppoConfig::default()
+        };
+        edge.validate().unwrap();
     }
 
     #[test]

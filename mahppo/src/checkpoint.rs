@@ -140,7 +140,23 @@ pub fn save(
     let tmp = parent.join(format!(".{name}.tmp-{}", std::process::id()));
     let _ = fs::remove_dir_all(&tmp);
     fs::create_dir_all(&tmp).map_err(io(&tmp))?;
+    let written =
+        write_into(agent, &tmp, env, extra).and_then(|()| replace(&tmp, dir, parent, &name));
+    if written.is_err() {
+        // A full disk must not stay full because of this attempt; the previous checkpoint at
+        // `dir` (if any) is untouched or already back in place.
+        let _ = fs::remove_dir_all(&tmp);
+    }
+    written
+}
 
+/// Writes the tensors and the manifest into the fresh directory `tmp`.
+fn write_into(
+    agent: &Agent,
+    tmp: &Path,
+    env: &swarm_env::Config,
+    extra: serde_json::Map<String, serde_json::Value>,
+) -> Result<(), CheckpointError> {
     let mut bytes = Vec::with_capacity(3 * agent.weights_layout().len() * 4);
     for t in tensors_of(agent) {
         let v: Vec<f32> = Vec::try_from(t.detach().contiguous().view(-1)).expect("f32 tensor");
@@ -166,14 +182,23 @@ pub fn save(
         path: tmp.join(MANIFEST),
         message: e.to_string(),
     })?;
-    write_synced(&tmp.join(MANIFEST), text.as_bytes())?;
-    // Replace the old checkpoint: move it aside, move the new one in, then delete the old.
+    write_synced(&tmp.join(MANIFEST), text.as_bytes())
+}
+
+/// Moves the complete checkpoint `tmp` to `dir`: the old one aside, the new one in, then the
+/// old one deleted.
+fn replace(tmp: &Path, dir: &Path, parent: &Path, name: &str) -> Result<(), CheckpointError> {
     let old = parent.join(format!(".{name}.old-{}", std::process::id()));
     let had_old = dir.exists();
     if had_old {
         fs::rename(dir, &old).map_err(io(dir))?;
     }
-    fs::rename(&tmp, dir).map_err(io(dir))?;
+    if let Err(e) = fs::rename(tmp, dir) {
+        if had_old {
+            let _ = fs::rename(&old, dir);
+        }
+        return Err(io(dir)(e));
+    }
     File::open(parent)
         .and_then(|d| d.sync_all())
         .map_err(io(parent))?;
@@ -308,6 +333,14 @@ pub fn resolve(path: &Path) -> Result<PathBuf, CheckpointError> {
             path: path.to_path_buf(),
             reason: "is neither a checkpoint (no checkpoint.json) nor a run directory with checkpoints/update-*",
         })
+}
+
+/// Whether `dir` is a training run's directory (it has `checkpoints/`, `metrics.csv` or the
+/// learner's `run.lock`): only the learner that owns it writes there.
+pub fn is_run_dir(dir: &Path) -> bool {
+    dir.join("checkpoints").is_dir()
+        || dir.join("metrics.csv").is_file()
+        || dir.join("run.lock").is_file()
 }
 
 /// The run directory a checkpoint belongs to (`RUN/checkpoints/update-N` → `RUN`).

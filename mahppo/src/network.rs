@@ -349,7 +349,7 @@ pub fn gaussian_log_prob(
     let half_log_2pi = 0.5 * (2.0 * std::f64::consts::PI).ln();
     let mut terms = (z.square() * -0.5) - log_std - half_log_2pi;
     if let Some(used) = used {
-        terms = terms * used;
+        terms *= used;
     }
     terms.sum_dim_intlist(-1, false, Kind::Float)
 }

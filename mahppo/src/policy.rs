@@ -333,7 +333,7 @@ pub fn evaluate(
     let continuous_log_prob = gaussian_log_prob(raw, &mean, &log_std, used.as_ref());
     let mut entropy_terms = &log_std + (0.5 + HALF_LOG_2PI);
     if let Some(used) = &used {
-        entropy_terms = entropy_terms * used;
+        entropy_terms *= used;
     }
     let continuous_entropy = entropy_terms.sum_dim_intlist(-1, false, Kind::Float);
     let value = nets.value(obs);

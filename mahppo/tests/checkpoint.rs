@@ -157,3 +157,49 @@ fn a_checkpoint_from_before_the_acceleration_reading_reads_as_tangential() {
     );
     std::fs::remove_dir_all(&dir).ok();
 }
+
+/// A checkpoint that does not fit on the disk fails as an I/O error, leaves no temporary
+/// directory (before: its hidden `.update-*.tmp-*` kept the disk full) and the previous
+/// checkpoint still loads. Needs root for a small tmpfs; skipped with a message otherwise.
+#[test]
+fn a_checkpoint_on_a_full_disk_leaves_no_temporary_and_the_previous_one_loads() {
+    let disk = tmp("full-disk");
+    std::fs::create_dir_all(&disk).unwrap();
+    let mounted = std::process::Command::new("mount")
+        .args(["-t", "tmpfs", "-o", "size=6m", "tmpfs"])
+        .arg(&disk)
+        .stderr(std::process::Stdio::null())
+        .status()
+        .is_ok_and(|s| s.success());
+    if !mounted {
+        eprintln!("skipped: cannot mount a tmpfs here (needs root)");
+        return;
+    }
+    let config = Config::default();
+    // The paper's networks: about 3.7 MB of tensors (parameters and Adam moments).
+    let agent = Agent::new(&config, MahppoConfig::default()).unwrap();
+    let ckpts = disk.join("checkpoints");
+    let first = ckpts.join("update-000001");
+    checkpoint::save(&agent, &first, &config, Default::default()).unwrap();
+    let second = checkpoint::save(
+        &agent,
+        &ckpts.join("update-000002"),
+        &config,
+        Default::default(),
+    );
+    let left: Vec<String> = std::fs::read_dir(&ckpts)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    let mut fresh = Agent::new(&config, MahppoConfig::default()).unwrap();
+    let loaded = checkpoint::load(&mut fresh, &first);
+    let _ = std::process::Command::new("umount").arg(&disk).status();
+    let _ = std::fs::remove_dir_all(&disk);
+    assert!(
+        matches!(second, Err(CheckpointError::Io { .. })),
+        "{second:?}"
+    );
+    assert_eq!(left, ["update-000001"], "left behind: {left:?}");
+    loaded.unwrap();
+    assert_eq!(fresh.export_weights(), agent.export_weights());
+}

@@ -97,7 +97,8 @@ impl Run {
     /// The `actors` column of the last metrics row.
     fn last_actors(&self) -> Option<usize> {
         let text = fs::read_to_string(self.dir.join("metrics.csv")).ok()?;
-        text.lines().last()?.rsplit(',').next()?.parse().ok()
+        let column = text.lines().next()?.split(',').position(|c| c == "actors")?;
+        text.lines().skip(1).last()?.split(',').nth(column)?.parse().ok()
     }
 
     fn log(&self) -> String {

@@ -47,6 +47,8 @@ fn run(args: Args) -> Result<()> {
         .transpose()?;
     let env = config.as_ref().map(|c| c.env.clone());
     let exploration = config.map(|c| c.mahppo);
+    // Refused before the evaluation runs, not after.
+    experiments::check_output_dir(&args.out)?;
     mahppo::runtime::configure(1);
     let opts = EvalOptions {
         policy: PolicyChoice::parse(&args.policy),
