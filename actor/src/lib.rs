@@ -116,6 +116,23 @@ pub enum ActorError {
     /// The policy produced an action the environment refused (a bug).
     #[error("the policy produced an invalid action: {0}")]
     Step(#[source] swarm_env::vec_env::VecStepError),
+    /// The learner did not admit this actor.
+    #[error("the learner refused this actor: {reason}")]
+    Refused {
+        /// The learner's reason.
+        reason: String,
+    },
+}
+
+/// A number no other actor process draws: std's per-process random hasher keys (from the
+/// OS's entropy) over the pid and the time.
+fn process_nonce() -> u64 {
+    use std::hash::{BuildHasher, Hasher};
+    let mut h = std::collections::hash_map::RandomState::new().build_hasher();
+    h.write_u32(std::process::id());
+    let now = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH);
+    h.write_u128(now.map_or(0, |d| d.as_nanos()));
+    h.finish()
 }
 
 /// The seed of everything actor `actor_id` draws while it holds policy version `version`
@@ -162,6 +179,8 @@ struct ActorLoop<'a, P> {
     port: &'a mut P,
     settings: &'a ActorSettings,
     config_hash: u64,
+    /// Drawn once per process: with the id, this actor's identity to the learner.
+    nonce: u64,
     agent: Agent,
     envs: VecEnv,
     /// The sampling RNG, reseeded with every new policy version.
@@ -201,6 +220,9 @@ impl<'a, P: ActorPort> ActorLoop<'a, P> {
             port,
             settings,
             config_hash: config.hash(),
+            // From the OS's entropy, not the seed: two processes with one config and id
+            // must differ (the seed keeps deciding every episode and sample).
+            nonce: process_nonce(),
             params: vec![0.0f32; agent.weights_layout().len()],
             agent,
             envs,
@@ -241,6 +263,7 @@ impl<'a, P: ActorPort> ActorLoop<'a, P> {
     fn leave(&mut self) {
         let leave = Control::Leave {
             actor_id: self.id(),
+            nonce: self.nonce,
         };
         let _ = self.port.send(&Outgoing::control(&leave));
     }
@@ -264,6 +287,16 @@ impl<'a, P: ActorPort> ActorLoop<'a, P> {
                 Ok(Message::Control(Control::Shutdown { reason, .. })) => {
                     tracing::info!(actor = id, %reason, "the learner shut the run down");
                     return Ok(Some(reason));
+                }
+                Ok(Message::Control(Control::Refused {
+                    actor_id,
+                    nonce,
+                    reason,
+                })) => {
+                    if actor_id == id && nonce == self.nonce {
+                        tracing::error!(actor = id, %reason, "the learner refused this actor");
+                        return Err(ActorError::Refused { reason });
+                    }
                 }
                 Ok(other) => {
                     tracing::warn!(actor = id, kind = ?other_kind(&other), "unexpected message from the learner");
@@ -346,6 +379,7 @@ impl<'a, P: ActorPort> ActorLoop<'a, P> {
                 protocol_version: PROTOCOL_VERSION,
                 config_hash: self.config_hash,
                 actor_id: id,
+                nonce: self.nonce,
                 process_id: std::process::id(),
                 num_envs: self.settings.num_envs as u32,
             };
@@ -364,6 +398,10 @@ impl<'a, P: ActorPort> ActorLoop<'a, P> {
                 .map_or((0, 0), |h| (h.info.learner_epoch, h.info.policy_version));
             let heartbeat = Control::Heartbeat {
                 actor_id: id,
+                nonce: self.nonce,
+                config_hash: self.config_hash,
+                process_id: std::process::id(),
+                num_envs: self.settings.num_envs as u32,
                 learner_epoch,
                 policy_version,
                 fragments_sent: self.summary.fragments_sent,
@@ -400,6 +438,7 @@ impl<'a, P: ActorPort> ActorLoop<'a, P> {
             policy_version: h.info.policy_version,
             sequence: self.sequence,
             config_hash: self.config_hash,
+            nonce: self.nonce,
         };
         if !h.unbounded {
             h.remaining -= steps;

@@ -93,10 +93,16 @@ fn fragment(info: FragmentInfo) -> Fragment {
 fn run(args: Args) -> Result<()> {
     let settings = IpcSettings::new(&args.prefix);
     let mut port = IpcActor::new(&settings, args.id).context("opening the iceoryx2 services")?;
+    // This process's identity (as the real actor draws it): the pid and the time suffice.
+    let nonce = u64::from(std::process::id()) << 32
+        ^ std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map_or(0, |d| d.as_nanos() as u64);
     let join = Control::Join {
         protocol_version: PROTOCOL_VERSION,
         config_hash: args.config_hash,
         actor_id: args.id,
+        nonce,
         process_id: std::process::id(),
         num_envs: 2,
     };
@@ -125,10 +131,23 @@ fn run(args: Args) -> Result<()> {
                     ));
                 }
                 Ok(Message::Control(Control::Shutdown { .. })) => {
-                    let _ = port.send(&Outgoing::control(&Control::Leave { actor_id: args.id }));
+                    let leave = Control::Leave {
+                        actor_id: args.id,
+                        nonce,
+                    };
+                    let _ = port.send(&Outgoing::control(&leave));
                     say("shutdown");
                     return Ok(());
                 }
+                Ok(Message::Control(Control::Refused {
+                    actor_id,
+                    nonce: refused,
+                    reason,
+                })) if actor_id == args.id && refused == nonce => {
+                    say("refused");
+                    anyhow::bail!("the learner refused this actor: {reason}");
+                }
+                Ok(Message::Control(Control::Refused { .. })) => {}
                 Ok(other) => tracing::warn!(?other, "unexpected message"),
                 Err(e) => tracing::warn!(error = %e, "rejected a message"),
             }
@@ -145,6 +164,7 @@ fn run(args: Args) -> Result<()> {
             policy_version,
             sequence,
             config_hash: args.config_hash,
+            nonce,
         });
         if port.send(&Outgoing::Fragment(&f))?.delivered() {
             sequence += 1;
@@ -155,6 +175,10 @@ fn run(args: Args) -> Result<()> {
             last_heartbeat = Instant::now();
             let heartbeat = Control::Heartbeat {
                 actor_id: args.id,
+                nonce,
+                config_hash: args.config_hash,
+                process_id: std::process::id(),
+                num_envs: 2,
                 learner_epoch,
                 policy_version,
                 fragments_sent: sequence,

@@ -35,6 +35,8 @@ pub struct InboxCounts {
     pub other_epoch: u64,
     /// Weights or shutdowns sent to the learner (only learners send those).
     pub misdirected: u64,
+    /// Valid fragments from a process that is not a member (refused, or its id taken over).
+    pub not_member: u64,
 }
 
 /// Decodes, validates and filters what the learner receives.
@@ -85,11 +87,18 @@ impl Inbox {
                     self.counts.other_epoch += 1;
                     return None;
                 }
-                events.extend(self.membership.on_fragment(view.info.actor_id, now));
+                let (member, event) =
+                    self.membership
+                        .on_fragment(view.info.actor_id, view.info.nonce, now);
+                events.extend(event);
+                if !member {
+                    self.counts.not_member += 1;
+                    return None;
+                }
                 Some(Accepted::Fragment(view))
             }
             Message::Control(control) => {
-                if matches!(control, Control::Shutdown { .. }) {
+                if matches!(control, Control::Shutdown { .. } | Control::Refused { .. }) {
                     self.counts.misdirected += 1;
                     return None;
                 }

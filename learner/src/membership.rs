@@ -1,9 +1,12 @@
-//! Which actors are alive: joins, heartbeats, leaves and silence.
+//! Which actors are members, by identity: joins, heartbeats, leaves and silence.
 //!
-//! The learner feeds every valid message it receives into [`Membership`] and calls
-//! [`Membership::check_timeouts`] on its periodic tick; an actor that has sent nothing for the
-//! timeout (killed, hung, or cut off) is declared lost and the run goes on with the others. A
-//! lost or departed actor that is heard from again rejoins.
+//! An actor is identified by its id and the nonce its process drew at start; every join and
+//! heartbeat claims that identity with the actor's config hash. A claim is refused (and the
+//! actor told, see [`MembershipEvent::Refused`]) when the config hash is not the learner's, or
+//! when another live process holds the id. A process whose id holder has been silent for a
+//! quarter of the timeout takes the id over (a restarted actor). Fragments count only from
+//! the member holding their (id, nonce). The learner calls [`Membership::check_timeouts`] on
+//! its tick: a member silent for the timeout is lost, and rejoins when heard from again.
 
 use std::collections::BTreeMap;
 use std::time::{Duration, Instant};
@@ -13,8 +16,10 @@ use protocol::Control;
 /// What the learner knows of one actor.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct ActorState {
-    /// The process id it reported in its join (0 if it never sent one to this learner).
+    /// The process id it reported.
     pub process_id: u32,
+    /// Its process's nonce: with the id, its identity.
+    pub nonce: u64,
     /// When it was last heard from.
     pub last_seen: Instant,
     /// Whether it counts as alive.
@@ -23,7 +28,70 @@ pub struct ActorState {
     pub fragments: u64,
     /// Times it (re)joined.
     pub joins: u64,
-    /// Environments it steps, from its join (0 if it never sent one to this learner).
+    /// Environments it steps.
+    pub num_envs: u32,
+}
+
+/// Why a claim was refused.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Refusal {
+    /// The actor runs another configuration.
+    OtherConfig {
+        /// The actor's config hash.
+        actor_hash: u64,
+        /// The learner's.
+        learner_hash: u64,
+    },
+    /// The actor speaks another protocol version.
+    OtherProtocol {
+        /// The actor's.
+        actor_version: u16,
+    },
+    /// Another live process holds the id.
+    IdTaken {
+        /// That process's id.
+        holder_pid: u32,
+    },
+}
+
+impl std::fmt::Display for Refusal {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match *self {
+            Refusal::OtherConfig {
+                actor_hash,
+                learner_hash,
+            } => write!(
+                f,
+                "the actor's configuration (hash {actor_hash:#018x}) is not the learner's \
+                 ({learner_hash:#018x}); start it with the run's config.toml"
+            ),
+            Refusal::OtherProtocol { actor_version } => write!(
+                f,
+                "the actor speaks protocol version {actor_version}, the learner {}",
+                protocol::PROTOCOL_VERSION
+            ),
+            Refusal::IdTaken { holder_pid } => write!(
+                f,
+                "the actor id is taken by a live process (pid {holder_pid}); give each actor its own --id"
+            ),
+        }
+    }
+}
+
+/// An identity claim: the fields a join or heartbeat carries.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Claim {
+    /// `--id`.
+    pub actor_id: u32,
+    /// The process's nonce.
+    pub nonce: u64,
+    /// Its config hash.
+    pub config_hash: u64,
+    /// Its protocol version.
+    pub protocol_version: u16,
+    /// Its pid.
+    pub process_id: u32,
+    /// Its shard size.
     pub num_envs: u32,
 }
 
@@ -49,51 +117,116 @@ pub enum MembershipEvent {
         /// How long it has been silent.
         silent_for: Duration,
     },
+    /// A claim was refused: the process (id, nonce) is to be told so, and exit.
+    Refused {
+        /// The id it claimed.
+        actor_id: u32,
+        /// Its nonce.
+        nonce: u64,
+        /// Its pid.
+        process_id: u32,
+        /// Why.
+        why: Refusal,
+    },
 }
+
+/// How long a refused identity is not refused again (its refusal may not have been taken
+/// yet; it keeps claiming until it has).
+const REFUSE_AGAIN_AFTER: Duration = Duration::from_secs(1);
 
 /// The set of actors and their liveness.
 #[derive(Debug, Clone)]
 pub struct Membership {
     timeout: Duration,
+    config_hash: u64,
     actors: BTreeMap<u32, ActorState>,
+    refused: BTreeMap<(u32, u64), Instant>,
 }
 
 impl Membership {
-    /// Actors silent for longer than `timeout` are lost.
-    pub fn new(timeout: Duration) -> Self {
+    /// Actors silent for longer than `timeout` are lost; claims must carry `config_hash`.
+    pub fn new(timeout: Duration, config_hash: u64) -> Self {
         Self {
             timeout,
+            config_hash,
             actors: BTreeMap::new(),
+            refused: BTreeMap::new(),
         }
     }
 
-    fn seen(
-        &mut self,
-        actor_id: u32,
-        now: Instant,
-        joined: Option<(u32, u32)>,
-    ) -> Option<MembershipEvent> {
-        let state = self.actors.entry(actor_id).or_insert(ActorState {
-            process_id: 0,
-            last_seen: now,
-            alive: false,
-            fragments: 0,
-            joins: 0,
-            num_envs: 0,
-        });
-        state.last_seen = now;
-        if let Some((pid, num_envs)) = joined {
-            state.process_id = pid;
-            state.num_envs = num_envs;
+    fn refuse(&mut self, claim: &Claim, why: Refusal, now: Instant) -> Option<MembershipEvent> {
+        let key = (claim.actor_id, claim.nonce);
+        if self
+            .refused
+            .get(&key)
+            .is_some_and(|&t| now.saturating_duration_since(t) < REFUSE_AGAIN_AFTER)
+        {
+            return None;
         }
-        if state.alive {
+        self.refused.insert(key, now);
+        Some(MembershipEvent::Refused {
+            actor_id: claim.actor_id,
+            nonce: claim.nonce,
+            process_id: claim.process_id,
+            why,
+        })
+    }
+
+    /// A join or heartbeat: admits, refreshes, lets a restarted process take its id over, or
+    /// refuses (see the module docs).
+    pub fn on_claim(&mut self, claim: &Claim, now: Instant) -> Option<MembershipEvent> {
+        if claim.protocol_version != protocol::PROTOCOL_VERSION {
+            let why = Refusal::OtherProtocol {
+                actor_version: claim.protocol_version,
+            };
+            return self.refuse(claim, why, now);
+        }
+        if claim.config_hash != self.config_hash {
+            let why = Refusal::OtherConfig {
+                actor_hash: claim.config_hash,
+                learner_hash: self.config_hash,
+            };
+            return self.refuse(claim, why, now);
+        }
+        let takeover_after = self.timeout / 4;
+        let Some(state) = self.actors.get_mut(&claim.actor_id) else {
+            self.actors.insert(
+                claim.actor_id,
+                ActorState {
+                    process_id: claim.process_id,
+                    nonce: claim.nonce,
+                    last_seen: now,
+                    alive: true,
+                    fragments: 0,
+                    joins: 1,
+                    num_envs: claim.num_envs,
+                },
+            );
+            return Some(MembershipEvent::Joined {
+                actor_id: claim.actor_id,
+                rejoined: false,
+            });
+        };
+        let silent = now.saturating_duration_since(state.last_seen);
+        if state.nonce != claim.nonce && state.alive && silent <= takeover_after {
+            let why = Refusal::IdTaken {
+                holder_pid: state.process_id,
+            };
+            return self.refuse(claim, why, now);
+        }
+        let restarted = state.nonce != claim.nonce;
+        state.nonce = claim.nonce;
+        state.process_id = claim.process_id;
+        state.num_envs = claim.num_envs;
+        state.last_seen = now;
+        if state.alive && !restarted {
             return None;
         }
         state.alive = true;
         state.joins += 1;
         Some(MembershipEvent::Joined {
-            actor_id,
-            rejoined: state.joins > 1,
+            actor_id: claim.actor_id,
+            rejoined: true,
         })
     }
 
@@ -101,40 +234,82 @@ impl Membership {
     pub fn on_control(&mut self, control: &Control, now: Instant) -> Option<MembershipEvent> {
         match *control {
             Control::Join {
+                protocol_version,
+                config_hash,
                 actor_id,
+                nonce,
+                process_id,
+                num_envs,
+            } => {
+                let claim = Claim {
+                    actor_id,
+                    nonce,
+                    config_hash,
+                    protocol_version,
+                    process_id,
+                    num_envs,
+                };
+                self.on_claim(&claim, now)
+            }
+            Control::Heartbeat {
+                actor_id,
+                nonce,
+                config_hash,
                 process_id,
                 num_envs,
                 ..
             } => {
-                // A join from an actor we think alive means it restarted: count it as a rejoin.
-                if let Some(state) = self.actors.get_mut(&actor_id) {
-                    if state.alive && state.process_id != process_id {
-                        state.alive = false;
-                    }
-                }
-                self.seen(actor_id, now, Some((process_id, num_envs)))
+                let claim = Claim {
+                    actor_id,
+                    nonce,
+                    config_hash,
+                    protocol_version: protocol::PROTOCOL_VERSION,
+                    process_id,
+                    num_envs,
+                };
+                self.on_claim(&claim, now)
             }
-            Control::Heartbeat { actor_id, .. } => self.seen(actor_id, now, None),
-            Control::Leave { actor_id } => {
+            Control::Leave { actor_id, nonce } => {
                 let state = self.actors.get_mut(&actor_id)?;
-                state.last_seen = now;
-                if !state.alive {
+                if state.nonce != nonce || !state.alive {
                     return None;
                 }
+                state.last_seen = now;
                 state.alive = false;
                 Some(MembershipEvent::Left { actor_id })
             }
-            Control::Shutdown { .. } => None,
+            Control::Shutdown { .. } | Control::Refused { .. } => None,
         }
     }
 
-    /// A valid fragment from an actor (also proof of life; an unknown sender joins).
-    pub fn on_fragment(&mut self, actor_id: u32, now: Instant) -> Option<MembershipEvent> {
-        let event = self.seen(actor_id, now, None);
-        if let Some(state) = self.actors.get_mut(&actor_id) {
-            state.fragments += 1;
+    /// A valid fragment from (id, nonce): `false` (drop it) unless that is the identity of a
+    /// member; a lost member is heard from again and rejoins.
+    pub fn on_fragment(
+        &mut self,
+        actor_id: u32,
+        nonce: u64,
+        now: Instant,
+    ) -> (bool, Option<MembershipEvent>) {
+        let Some(state) = self.actors.get_mut(&actor_id) else {
+            return (false, None);
+        };
+        if state.nonce != nonce {
+            return (false, None);
         }
-        event
+        state.last_seen = now;
+        state.fragments += 1;
+        if state.alive {
+            return (true, None);
+        }
+        state.alive = true;
+        state.joins += 1;
+        (
+            true,
+            Some(MembershipEvent::Joined {
+                actor_id,
+                rejoined: true,
+            }),
+        )
     }
 
     /// Declares lost every alive actor silent for longer than the timeout.

@@ -89,7 +89,8 @@ impl PortThread {
                         return;
                     }
                 };
-                let inbox = Inbox::new(config_hash, learner_epoch, Membership::new(actor_timeout));
+                let membership = Membership::new(actor_timeout, config_hash);
+                let inbox = Inbox::new(config_hash, learner_epoch, membership);
                 if let Err(e) = serve(port, inbox, &command_rx, &event_tx) {
                     let _ = event_tx.send(Event::Failed(e));
                 }
@@ -197,6 +198,23 @@ fn serve<P: LearnerPort>(
         }
         if !changes.is_empty() {
             let now_members = members(&inbox);
+            for event in &changes {
+                // A refused process is told so (it exits with the reason); the others ignore
+                // a refusal of another (id, nonce).
+                if let MembershipEvent::Refused {
+                    actor_id,
+                    nonce,
+                    why,
+                    ..
+                } = *event
+                {
+                    port.broadcast(&Control::Refused {
+                        actor_id,
+                        nonce,
+                        reason: why.to_string(),
+                    })?;
+                }
+            }
             for event in changes.drain(..) {
                 let _ = events.send(Event::Membership {
                     event,

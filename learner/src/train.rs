@@ -425,6 +425,16 @@ impl Learner<'_> {
                         silent_s = silent_for.as_secs_f64(),
                         "actor lost (silent); going on with the others"
                     ),
+                    MembershipEvent::Refused {
+                        actor_id,
+                        process_id,
+                        why,
+                        ..
+                    } => tracing::warn!(
+                        actor = actor_id,
+                        pid = process_id,
+                        "refused an actor: {why}"
+                    ),
                 }
                 self.members = members
                     .iter()

@@ -1,42 +1,55 @@
-//! Membership from joins, heartbeats and silence.
+//! Membership by identity (id, nonce): joins, heartbeats, silence, rejoins, and refusals of
+//! another configuration or of a second live process with a taken id (issue 15).
 
 use std::time::{Duration, Instant};
 
-use learner::membership::{Membership, MembershipEvent};
+use learner::membership::{Membership, MembershipEvent, Refusal};
 use protocol::{Control, PROTOCOL_VERSION};
 
 const HASH: u64 = 0xabcdef;
 
-#[test]
-fn membership_tracks_joins_silence_and_rejoins() {
-    let t0 = Instant::now();
-    let mut m = Membership::new(Duration::from_secs(10));
-    let join = |id, pid| Control::Join {
+fn join(id: u32, nonce: u64, pid: u32) -> Control {
+    Control::Join {
         protocol_version: PROTOCOL_VERSION,
         config_hash: HASH,
         actor_id: id,
+        nonce,
         process_id: pid,
         num_envs: 2,
-    };
+    }
+}
+
+fn heartbeat(id: u32, nonce: u64, config_hash: u64) -> Control {
+    Control::Heartbeat {
+        actor_id: id,
+        nonce,
+        config_hash,
+        process_id: 100 + id,
+        num_envs: 2,
+        learner_epoch: 1,
+        policy_version: 0,
+        fragments_sent: 0,
+    }
+}
+
+fn joined(actor_id: u32, rejoined: bool) -> Option<MembershipEvent> {
+    Some(MembershipEvent::Joined { actor_id, rejoined })
+}
+
+#[test]
+fn membership_tracks_joins_silence_and_rejoins() {
+    let t0 = Instant::now();
+    let mut m = Membership::new(Duration::from_secs(10), HASH);
+    assert_eq!(m.on_control(&join(1, 11, 100), t0), joined(1, false));
+    assert_eq!(m.on_control(&join(2, 22, 200), t0), joined(2, false));
     assert_eq!(
-        m.on_control(&join(1, 100), t0),
-        Some(MembershipEvent::Joined {
-            actor_id: 1,
-            rejoined: false
-        })
+        m.on_fragment(1, 11, t0 + Duration::from_secs(5)),
+        (true, None)
     );
-    assert_eq!(
-        m.on_control(&join(2, 200), t0),
-        Some(MembershipEvent::Joined {
-            actor_id: 2,
-            rejoined: false
-        })
-    );
-    assert_eq!(m.on_fragment(1, t0 + Duration::from_secs(5)), None);
     assert_eq!(m.alive_count(), 2);
     // Actor 2 goes silent; actor 1 keeps sending.
     let t1 = t0 + Duration::from_secs(12);
-    assert_eq!(m.on_fragment(1, t1), None);
+    assert_eq!(m.on_fragment(1, 11, t1), (true, None));
     let lost = m.check_timeouts(t1);
     assert_eq!(lost.len(), 1);
     assert!(
@@ -44,48 +57,114 @@ fn membership_tracks_joins_silence_and_rejoins() {
     );
     assert_eq!(m.alive().collect::<Vec<_>>(), vec![1]);
     assert!(m.check_timeouts(t1).is_empty(), "lost once");
-    // A restarted actor 2 rejoins.
-    assert_eq!(
-        m.on_control(&join(2, 201), t1),
-        Some(MembershipEvent::Joined {
-            actor_id: 2,
-            rejoined: true
-        })
-    );
+    // A restarted actor 2 (new process: new nonce and pid) rejoins.
+    assert_eq!(m.on_control(&join(2, 23, 201), t1), joined(2, true));
     assert_eq!(m.get(2).unwrap().process_id, 201);
+    assert_eq!(m.get(2).unwrap().num_envs, 2, "the join's shard size");
+    // The same process joining a new learner epoch again is no event.
+    assert_eq!(m.on_control(&join(2, 23, 201), t1), None);
+    // Leave, then heard from again by a fragment of the same process.
+    let leave = Control::Leave {
+        actor_id: 1,
+        nonce: 11,
+    };
     assert_eq!(
-        m.get(2).unwrap().num_envs,
-        2,
-        "the join's shard size is kept"
-    );
-    // An actor restarted before it was declared lost (new pid) also counts as a rejoin.
-    assert_eq!(
-        m.on_control(&join(1, 101), t1),
-        Some(MembershipEvent::Joined {
-            actor_id: 1,
-            rejoined: true
-        })
-    );
-    // Leave, then heard from again.
-    assert_eq!(
-        m.on_control(&Control::Leave { actor_id: 1 }, t1),
+        m.on_control(&leave, t1),
         Some(MembershipEvent::Left { actor_id: 1 })
     );
     assert_eq!(m.alive_count(), 1);
-    assert_eq!(
-        m.on_fragment(1, t1),
-        Some(MembershipEvent::Joined {
-            actor_id: 1,
-            rejoined: true
-        })
-    );
+    assert_eq!(m.on_fragment(1, 11, t1), (true, joined(1, true)));
     assert_eq!(m.get(1).unwrap().fragments, 3);
-    // A fragment from an actor never seen (learner restarted under it) joins it.
+    // A heartbeat carries the identity: a learner that restarted under its actors takes them
+    // in without a join.
+    assert_eq!(m.on_control(&heartbeat(7, 77, HASH), t1), joined(7, false));
+    // A fragment from an identity never admitted is not a member's.
+    assert_eq!(m.on_fragment(8, 88, t1), (false, None));
+}
+
+#[test]
+fn another_configuration_and_a_taken_id_are_refused_and_the_member_keeps_its_place() {
+    let t0 = Instant::now();
+    let mut m = Membership::new(Duration::from_secs(10), HASH);
+    // Before: a heartbeat of another configuration made it a member that every synchronous
+    // round then waited for.
+    let rogue = m.on_control(&heartbeat(5, 55, HASH ^ 1), t0);
+    assert!(
+        matches!(
+            rogue,
+            Some(MembershipEvent::Refused {
+                actor_id: 5,
+                nonce: 55,
+                why: Refusal::OtherConfig { .. },
+                ..
+            })
+        ),
+        "{rogue:?}"
+    );
+    assert_eq!(m.alive_count(), 0);
+    assert_eq!(m.on_fragment(5, 55, t0), (false, None));
+    // Told once a second, not on every heartbeat.
+    let soon = t0 + Duration::from_millis(500);
+    assert_eq!(m.on_control(&heartbeat(5, 55, HASH ^ 1), soon), None);
+    let later = t0 + Duration::from_millis(1500);
+    assert!(m.on_control(&heartbeat(5, 55, HASH ^ 1), later).is_some());
+    let text = Refusal::OtherConfig {
+        actor_hash: 1,
+        learner_hash: 2,
+    }
+    .to_string();
+    assert!(text.contains("config.toml"), "{text}");
+
+    // Before: a second process with --id 0 was merged with the first.
+    assert_eq!(m.on_control(&join(0, 1, 100), t0), joined(0, false));
+    let t = t0 + Duration::from_millis(500);
+    assert_eq!(m.on_control(&heartbeat(0, 1, HASH), t), None);
+    let dup = m.on_control(&join(0, 2, 101), t);
     assert_eq!(
-        m.on_fragment(7, t1),
-        Some(MembershipEvent::Joined {
-            actor_id: 7,
-            rejoined: false
+        dup,
+        Some(MembershipEvent::Refused {
+            actor_id: 0,
+            nonce: 2,
+            process_id: 101,
+            why: Refusal::IdTaken { holder_pid: 100 },
         })
     );
+    assert_eq!(
+        m.on_fragment(0, 2, t),
+        (false, None),
+        "the duplicate's data"
+    );
+    assert_eq!(m.on_fragment(0, 1, t), (true, None), "the member's data");
+    // The duplicate's leave does not remove the member.
+    let leave = Control::Leave {
+        actor_id: 0,
+        nonce: 2,
+    };
+    assert_eq!(m.on_control(&leave, t), None);
+    assert_eq!(m.get(0).unwrap().nonce, 1);
+    // The holder dies (silent for a quarter of the timeout): a new process takes the id over.
+    let t2 = t + Duration::from_millis(2600);
+    assert_eq!(m.on_control(&join(0, 3, 102), t2), joined(0, true));
+    assert_eq!(m.get(0).unwrap().process_id, 102);
+    assert_eq!(
+        m.on_fragment(0, 1, t2),
+        (false, None),
+        "the old process's data"
+    );
+    // Another protocol version is refused too.
+    let old = Control::Join {
+        protocol_version: PROTOCOL_VERSION - 1,
+        config_hash: HASH,
+        actor_id: 9,
+        nonce: 9,
+        process_id: 9,
+        num_envs: 1,
+    };
+    assert!(matches!(
+        m.on_control(&old, t2),
+        Some(MembershipEvent::Refused {
+            why: Refusal::OtherProtocol { .. },
+            ..
+        })
+    ));
 }

@@ -14,7 +14,7 @@ use learner::inbox::{Accepted, Inbox};
 use learner::membership::{Membership, MembershipEvent};
 use protocol::transport::ipc::{IpcLearner, IpcSettings};
 use protocol::transport::LearnerPort;
-use protocol::{Control, RejectReason, WeightsInfo};
+use protocol::{Control, WeightsInfo};
 
 const CONFIG_HASH: u64 = 77;
 
@@ -101,7 +101,7 @@ impl Learner {
             inbox: Inbox::new(
                 CONFIG_HASH,
                 epoch,
-                Membership::new(Duration::from_millis(1500)),
+                Membership::new(Duration::from_millis(1500), CONFIG_HASH),
             ),
             epoch,
             fragments: BTreeMap::new(),
@@ -199,18 +199,24 @@ fn killed_actor_is_survived_restarted_actor_rejoins_and_actors_follow_a_restarte
         learner.events
     );
 
-    // An actor built for another config is rejected with its reason counted.
+    // An actor built for another config is refused (the learner's port tells it; here the
+    // refusal is the membership event) and never becomes a member.
     let stranger = Peer::spawn(&prefix, 9, CONFIG_HASH + 1);
     assert!(
-        learner.pump(Duration::from_secs(20), |l| l
-            .inbox
-            .counts()
-            .rejected
-            .get(RejectReason::Config)
-            > 0),
-        "a config mismatch is rejected"
+        learner.pump(Duration::from_secs(20), |l| l.events.iter().any(
+            |e| matches!(
+                e,
+                MembershipEvent::Refused {
+                    actor_id: 9,
+                    why: learner::membership::Refusal::OtherConfig { .. },
+                    ..
+                }
+            )
+        )),
+        "a config mismatch is refused"
     );
     assert_eq!(learner.count(9), 0);
+    assert!(learner.inbox.membership().get(9).is_none());
     drop(stranger);
 
     // The learner restarts with a new epoch; the actors keep running, follow it, and only

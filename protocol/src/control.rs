@@ -18,15 +18,27 @@ pub enum Control {
         config_hash: u64,
         /// The actor's id.
         actor_id: u32,
+        /// A random number drawn once per actor process: with the id, the actor's identity
+        /// (two processes started with the same `--id` differ in it).
+        nonce: u64,
         /// The actor's OS process id (for logs).
         process_id: u32,
         /// Environments the actor steps (its shard size E).
         num_envs: u32,
     },
-    /// Actor → learner, periodically: "still alive".
+    /// Actor → learner, periodically: "still alive". It carries the identity and config hash
+    /// of a join, so a learner that restarted can take its actors in without a new join.
     Heartbeat {
         /// The actor's id.
         actor_id: u32,
+        /// The actor process's nonce (as in its join).
+        nonce: u64,
+        /// Hash of the actor's run configuration.
+        config_hash: u64,
+        /// The actor's OS process id.
+        process_id: u32,
+        /// Environments the actor steps.
+        num_envs: u32,
         /// Epoch of the weights the actor holds (0 before any).
         learner_epoch: u64,
         /// Version of the weights the actor holds.
@@ -38,6 +50,17 @@ pub enum Control {
     Leave {
         /// The actor's id.
         actor_id: u32,
+        /// Its process's nonce (a refused duplicate's leave does not remove the member).
+        nonce: u64,
+    },
+    /// Learner → actors: the actor (id, nonce) is not admitted; it should exit with `reason`.
+    Refused {
+        /// The actor's id.
+        actor_id: u32,
+        /// The refused process's nonce (another process with the same id is not affected).
+        nonce: u64,
+        /// Why, for the actor's error message.
+        reason: String,
     },
     /// Learner → actors: stop.
     Shutdown {
@@ -61,9 +84,10 @@ impl Control {
             .expect("control messages always encode")
     }
 
-    /// Parses and validates a control payload; a `Join` of another protocol version or config
-    /// is an error.
-    pub fn parse(payload: &[u8], config_hash: u64) -> Result<Self, DecodeError> {
+    /// Parses and validates a control payload; a `Join` of another protocol version is an
+    /// error. A join's config hash is the learner's membership to check: it refuses the actor
+    /// and tells it why, which a decode error could not.
+    pub fn parse(payload: &[u8]) -> Result<Self, DecodeError> {
         if payload.len() > MAX_CONTROL_LEN {
             return Err(DecodeError::Layout(format!(
                 "control payload of {} bytes",
@@ -80,21 +104,13 @@ impl Control {
             )));
         }
         if let Control::Join {
-            protocol_version,
-            config_hash: theirs,
-            ..
+            protocol_version, ..
         } = control
         {
             if protocol_version != crate::PROTOCOL_VERSION {
                 return Err(DecodeError::VersionMismatch {
                     expected: crate::PROTOCOL_VERSION,
                     actual: protocol_version,
-                });
-            }
-            if theirs != config_hash {
-                return Err(DecodeError::ConfigMismatch {
-                    expected: config_hash,
-                    actual: theirs,
                 });
             }
         }

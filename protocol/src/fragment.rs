@@ -7,7 +7,7 @@
 //! | field | type | count |
 //! |---|---|---|
 //! | actor id, E, S, D, M, N, K, C, W, episodes | u32 | 10 |
-//! | learner epoch, policy version, sequence, config hash | u64 | 4 |
+//! | learner epoch, policy version, sequence, config hash, process nonce | u64 | 5 |
 //! | env ids | u32 | E |
 //! | observations (at decision time) | f32 | rows × D |
 //! | assignment choices, K = idle | u16 | rows × M × N |
@@ -31,7 +31,7 @@ use crate::message::checksum_or;
 use crate::wire::{all_finite_f32, copy_f32s, PayloadWriter, Reader, Scan};
 
 /// Bytes of the fixed part of a fragment payload.
-pub const FRAGMENT_META_LEN: usize = 10 * 4 + 4 * 8;
+pub const FRAGMENT_META_LEN: usize = 10 * 4 + 5 * 8;
 /// Bytes of one [`EpisodeRecord`] on the wire.
 pub const EPISODE_RECORD_LEN: usize = 4 + 4 + 8 + 9 * 8 + 6 * 8;
 
@@ -89,6 +89,8 @@ pub struct FragmentInfo {
     pub sequence: u64,
     /// Hash of the run configuration the actor uses.
     pub config_hash: u64,
+    /// The actor process's nonce (from its join): with the id, who sent it.
+    pub nonce: u64,
 }
 
 /// A fragment with owned columns: what an actor fills and a learner gets from
@@ -184,7 +186,13 @@ impl Fragment {
         ] {
             w.put_u32(wire(v));
         }
-        for v in [i.learner_epoch, i.policy_version, i.sequence, i.config_hash] {
+        for v in [
+            i.learner_epoch,
+            i.policy_version,
+            i.sequence,
+            i.config_hash,
+            i.nonce,
+        ] {
             w.put_u64(v);
         }
         for &id in &self.env_ids {
@@ -303,6 +311,7 @@ impl<'a> FragmentView<'a> {
             policy_version: r.u64().map_err(truncated)?,
             sequence: r.u64().map_err(truncated)?,
             config_hash: r.u64().map_err(truncated)?,
+            nonce: r.u64().map_err(truncated)?,
         };
         if info.config_hash != config_hash {
             return Err(DecodeError::ConfigMismatch {

@@ -5,9 +5,10 @@
 //! * Every message is a fixed `#[repr(C)]` [`MessageHeader`] (magic, protocol version, kind,
 //!   payload length, CRC-32 of the payload) and a payload:
 //!   a trajectory [`Fragment`] (actor → learner), policy weights ([`weights`], learner →
-//!   actors) or a [`Control`] message (join, heartbeat, leave, shutdown).
+//!   actors) or a [`Control`] message (join, heartbeat, leave, refused, shutdown).
 //! * [`Outgoing`] writes a message straight into a transport's buffer; [`decode`] validates a
-//!   received one (magic, version, kind, lengths, checksum, NaN/∞, ranges, config hash) and
+//!   received one (magic, version, kind, lengths, checksum, NaN/∞, ranges, the config hash of
+//!   fragments and weights) and
 //!   returns a typed [`DecodeError`] instead of ever panicking.
 //! * [`transport`] — the [`LearnerPort`](transport::LearnerPort) and
 //!   [`ActorPort`](transport::ActorPort) traits with an iceoryx2 shared-memory implementation
@@ -21,15 +22,14 @@
 //! use protocol::{decode, Control, Message, Outgoing};
 //!
 //! let config_hash = protocol::stable_hash(b"the run's config");
-//! let join = Control::Join { protocol_version: protocol::PROTOCOL_VERSION, config_hash, actor_id: 3, process_id: 1, num_envs: 4 };
+//! let join = Control::Join { protocol_version: protocol::PROTOCOL_VERSION, config_hash, actor_id: 3, nonce: 7, process_id: 1, num_envs: 4 };
 //! let (header, payload) = Outgoing::control(&join).to_vec();
 //! match decode(&header, &payload, config_hash).unwrap() {
 //!     Message::Control(c) => assert_eq!(c, join),
 //!     _ => unreachable!(),
 //! }
-//! // A peer with another config is rejected, naming why.
-//! let err = decode(&header, &payload, config_hash ^ 1).unwrap_err();
-//! assert!(err.to_string().contains("config"));
+//! // A join's config hash is checked by the learner's membership, which refuses the actor
+//! // and tells it why; fragments and weights of another config are decode errors.
 //! ```
 #![deny(missing_docs)]
 

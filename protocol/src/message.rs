@@ -74,6 +74,9 @@ impl<'a> Outgoing<'a> {
 }
 
 /// A received message that passed validation.
+// A fragment view is a few borrowed slices and its shape, returned once per message: boxing
+// it would allocate per fragment to save a copy of some 300 bytes.
+#[allow(clippy::large_enum_variant)]
 #[derive(Debug, Clone)]
 pub enum Message<'a> {
     /// A trajectory fragment.
@@ -126,7 +129,7 @@ pub fn decode<'a>(
         }
         MessageKind::Control => {
             verify_checksum(payload, header.checksum)?;
-            Message::Control(Control::parse(payload, config_hash)?)
+            Message::Control(Control::parse(payload)?)
         }
     })
 }

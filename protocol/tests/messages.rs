@@ -25,6 +25,7 @@ fn fragment() -> Fragment {
         policy_version: 42,
         sequence: 17,
         config_hash: HASH,
+        nonce: 0xfeed,
     };
     let rows = num_envs * num_steps;
     let mut f = Fragment::with_capacity(info, dims, num_envs, num_steps);
@@ -88,6 +89,7 @@ fn join(protocol_version: u16, config_hash: u64) -> Control {
         protocol_version,
         config_hash,
         actor_id: 4,
+        nonce: 0x5eed,
         process_id: 1234,
         num_envs: 2,
     }
@@ -133,11 +135,23 @@ fn every_message_round_trips() {
         join(PROTOCOL_VERSION, HASH),
         Control::Heartbeat {
             actor_id: 1,
+            nonce: 11,
+            config_hash: HASH,
+            process_id: 12,
+            num_envs: 3,
             learner_epoch: 2,
             policy_version: 3,
             fragments_sent: 4,
         },
-        Control::Leave { actor_id: 8 },
+        Control::Leave {
+            actor_id: 8,
+            nonce: 13,
+        },
+        Control::Refused {
+            actor_id: 8,
+            nonce: 14,
+            reason: "id taken".into(),
+        },
         Control::Shutdown {
             learner_epoch: 9,
             reason: "SIGINT".into(),
@@ -255,16 +269,23 @@ fn every_corruption_is_rejected_with_its_reason() {
     // Control.
     let (ch, cp) = Outgoing::control(&join(PROTOCOL_VERSION + 1, HASH)).to_vec();
     check(&ch, &cp, RejectReason::Version);
-    let (ch, cp) = Outgoing::control(&join(PROTOCOL_VERSION, HASH ^ 0xff)).to_vec();
-    check(&ch, &cp, RejectReason::Config);
+    // A join of another configuration decodes: the learner's membership refuses it and tells
+    // the actor why (a decode error could not).
+    let other = join(PROTOCOL_VERSION, HASH ^ 0xff);
+    let (ch, cp) = Outgoing::control(&other).to_vec();
+    assert!(matches!(decode(&ch, &cp, HASH), Ok(Message::Control(c)) if c == other));
     let mut garbage = MessageHeader::for_payload(protocol::MessageKind::Control, &[0xff; 9]);
     check(&garbage, &[0xff; 9], RejectReason::Control);
-    let (_, mut cp) = Outgoing::control(&Control::Leave { actor_id: 1 }).to_vec();
+    let (_, mut cp) = Outgoing::control(&Control::Leave {
+        actor_id: 1,
+        nonce: 2,
+    })
+    .to_vec();
     cp.push(0);
     reseal(&mut garbage, &cp);
     check(&garbage, &cp, RejectReason::Length);
 
-    assert_eq!(counts.total(), 27, "every case above was counted");
+    assert_eq!(counts.total(), 26, "every case above was counted");
     assert_eq!(counts.get(RejectReason::Checksum), 1);
     assert!(counts.to_string().contains("value="), "{counts}");
 }

@@ -78,6 +78,10 @@ fn inproc() -> InProc {
 fn heartbeat(actor_id: u32, n: u64) -> Control {
     Control::Heartbeat {
         actor_id,
+        nonce: u64::from(actor_id) + 1,
+        config_hash: CONFIG_HASH,
+        process_id: 1,
+        num_envs: 1,
         learner_epoch: 0,
         policy_version: 0,
         fragments_sent: n,
@@ -291,6 +295,7 @@ fn sample_fragment(actor_id: u32, sequence: u64) -> Fragment {
         policy_version: 1,
         sequence,
         config_hash: CONFIG_HASH,
+        nonce: u64::from(actor_id) + 1,
     };
     let rows = num_envs * num_steps;
     let mut f = Fragment::with_capacity(info, dims, num_envs, num_steps);

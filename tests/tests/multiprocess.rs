@@ -97,8 +97,18 @@ impl Run {
     /// The `actors` column of the last metrics row.
     fn last_actors(&self) -> Option<usize> {
         let text = fs::read_to_string(self.dir.join("metrics.csv")).ok()?;
-        let column = text.lines().next()?.split(',').position(|c| c == "actors")?;
-        text.lines().skip(1).last()?.split(',').nth(column)?.parse().ok()
+        let column = text
+            .lines()
+            .next()?
+            .split(',')
+            .position(|c| c == "actors")?;
+        text.lines()
+            .skip(1)
+            .last()?
+            .split(',')
+            .nth(column)?
+            .parse()
+            .ok()
     }
 
     fn log(&self) -> String {
@@ -221,5 +231,100 @@ fn actors_and_the_learner_survive_sigkill_and_the_run_resumes() {
             .is_file(),
         "a checkpoint of the last update ({last}) on SIGINT"
     );
+    let _ = fs::remove_dir_all(&dir);
+}
+
+/// Issue 15: an actor of another configuration, and a second process with a taken id, are
+/// refused, told why and exit non-zero, while the run's rounds go on at their normal pace.
+/// Before, the rogue actor became a member each round waited 15 s for, and the duplicate's
+/// data was merged with the member's.
+#[test]
+fn a_rogue_config_and_a_duplicate_id_are_refused_and_rounds_go_on() {
+    let dir = std::env::temp_dir().join(format!("swarmrl-mp-rogue-{}", std::process::id()));
+    let _ = fs::remove_dir_all(&dir);
+    fs::create_dir_all(&dir).unwrap();
+    let config = dir.join("input.toml");
+    fs::write(&config, CONFIG).unwrap();
+    let run = Run {
+        dir: dir.join("run"),
+        service: format!("swarmrl-test-rogue-{}", std::process::id()),
+    };
+    let long = Duration::from_secs(60);
+    let mut learner = run.learner(&["--config", config.to_str().unwrap()]);
+    wait_for("config.toml", long, || {
+        run.dir.join("config.toml").is_file()
+    });
+    let mut members = [run.actor(0), run.actor(1)];
+    wait_for("2 updates", long, || run.updates().len() >= 2);
+
+    // A copy of the run's configuration with 12 GUs.
+    let rogue_config = dir.join("rogue.toml");
+    let text = fs::read_to_string(run.dir.join("config.toml")).unwrap();
+    fs::write(
+        &rogue_config,
+        text.replace("num_users = 9", "num_users = 12"),
+    )
+    .unwrap();
+    let rogue_log = dir.join("rogue.log");
+    let mut rogue = Command::new(bin("actor"))
+        .args(["--id", "5", "--service", &run.service])
+        .arg("--config")
+        .arg(&rogue_config)
+        .stdin(Stdio::null())
+        .stdout(Stdio::null())
+        .stderr(fs::File::create(&rogue_log).unwrap())
+        .spawn()
+        .unwrap();
+    let status = wait_exit(&mut rogue, Duration::from_secs(20));
+    assert!(!status.success(), "the rogue actor exits non-zero");
+    let said = fs::read_to_string(&rogue_log).unwrap();
+    assert!(
+        said.contains("refused") && said.contains("configuration"),
+        "{said}"
+    );
+
+    // A second process with the member's id.
+    let dup_log = dir.join("duplicate.log");
+    let mut duplicate = Command::new(bin("actor"))
+        .args(["--id", "0", "--service", &run.service])
+        .arg("--config")
+        .arg(run.dir.join("config.toml"))
+        .stdin(Stdio::null())
+        .stdout(Stdio::null())
+        .stderr(fs::File::create(&dup_log).unwrap())
+        .spawn()
+        .unwrap();
+    let status = wait_exit(&mut duplicate, Duration::from_secs(20));
+    assert!(!status.success(), "the duplicate exits non-zero");
+    let said = fs::read_to_string(&dup_log).unwrap();
+    assert!(said.contains("taken by a live process"), "{said}");
+
+    // Rounds went on with the two members, at their pace (a round is well under a second).
+    let before = run.updates().len();
+    let start = Instant::now();
+    wait_for("3 more updates", Duration::from_secs(30), || {
+        run.updates().len() >= before + 3
+    });
+    assert!(
+        start.elapsed() < Duration::from_secs(15),
+        "{:?}",
+        start.elapsed()
+    );
+    assert_eq!(run.last_actors(), Some(2));
+    let log = run.log();
+    assert!(
+        log.contains("refused an actor"),
+        "the learner logs each refusal"
+    );
+    assert!(
+        !log.lines()
+            .any(|l| l.contains("actor joined") && l.contains("actor=5")),
+        "the rogue never joined"
+    );
+    signal(&learner, "-INT");
+    let _ = wait_exit(&mut learner, long);
+    for m in &mut members {
+        let _ = wait_exit(m, long);
+    }
     let _ = fs::remove_dir_all(&dir);
 }
