@@ -72,6 +72,16 @@ step "cargo run -p experiments --bin eval -- --policy RUN" \
 step "cargo run -p experiments --bin eval -- --policy heuristic --slots" \
   cargo run -q --locked -p experiments --bin eval -- --policy heuristic --episodes 2 \
   --out "$work/evals/heuristic" --slots 40
+step "cargo run -p experiments --bin eval -- --policy heuristic-loiter" \
+  cargo run -q --locked -p experiments --bin eval -- --policy heuristic-loiter --episodes 2 \
+  --out "$work/evals/loiter"
+# The learning study's table and script (the study itself is hours: only its help here).
+step "cargo run -p experiments --bin study-table" \
+  cargo run -q --locked -p experiments --bin study-table -- \
+  --row "heuristic=$work/evals/heuristic" --row "loiter, pooled=$work/evals/loiter+$work/evals/heuristic" \
+  --out "$work/study.md"
+grep -q "loiter, pooled" "$work/study.md" || { echo "readme-commands: no study table" >&2; exit 1; }
+step "deploy/study.sh --help" ./deploy/study.sh --help
 step "cargo run -p experiments --bin report" \
   cargo run -q --locked -p experiments --bin report -- --runs "$work/run" "$work/hppo-1" \
   --evals "$work/evals/mine" "$work/evals/heuristic" --out "$work/report"
