@@ -20,7 +20,7 @@
 # with each run's metrics.csv and config.toml under DIR/runs/.
 # The study runs on the binaries of the checkout it is started from, copied to WORK/bin, so
 # rebuilding the tree while it runs changes nothing. Cost on 2 cores: about 8 min per 10k
-# episodes; the default plan is 3 × 20k + 7 × 10k + 3 × 20k + 2 × 20k ≈ 3 h 20 min of training.
+# episodes; the default plan is 3 × 20k + 6 × 10k + 3 × 20k + 2 × 20k ≈ 3 h 15 min of training.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
@@ -196,7 +196,6 @@ ablations=(
   "circular||azimuth = \"circular\""
   "subcarriers||power_shares = \"subcarriers\""
   "linear-lr||lr_schedule = \"linear\""
-  "state-dependent||log_std = \"state_dependent\""
 )
 stage_ablation() {
   local a name env mahppo rows=()

@@ -20,8 +20,9 @@ struct Args {
     /// This actor's id, unique within the run.
     #[arg(long)]
     id: u32,
-    /// The run's iceoryx2 service prefix (the learner's `--service`).
-    #[arg(long, default_value = "swarmrl")]
+    /// The run's iceoryx2 service prefix: the learner's `--service`, which a learner waiting for
+    /// actors prints (by default one per run directory).
+    #[arg(long)]
     service: String,
     /// The run's configuration (the learner writes it to RUN_DIR/config.toml).
     #[arg(long)]

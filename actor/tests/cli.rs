@@ -20,18 +20,32 @@ fn a_bad_config_is_an_error_naming_the_file_and_field() {
     std::fs::create_dir_all(&dir).unwrap();
     let bad = dir.join("bad.toml");
     std::fs::write(&bad, "[env]\nnum_users = 0\n").unwrap();
-    let (code, err) = actor(&["--id", "0", "--config", bad.to_str().unwrap()]);
+    let (code, err) = actor(&[
+        "--id",
+        "0",
+        "--service",
+        "s",
+        "--config",
+        bad.to_str().unwrap(),
+    ]);
     assert_eq!(code, 1, "{err}");
     assert!(
         err.contains("bad.toml") && err.contains("num_users"),
         "{err}"
     );
 
-    let (code, err) = actor(&["--id", "0", "--config", "/nonexistent/run.toml"]);
+    let (code, err) = actor(&[
+        "--id",
+        "0",
+        "--service",
+        "s",
+        "--config",
+        "/nonexistent/run.toml",
+    ]);
     assert_eq!(code, 1, "{err}");
     assert!(err.contains("/nonexistent/run.toml"), "{err}");
 
-    let (code, err) = actor(&["--id", "0", "--envs", "0"]);
+    let (code, err) = actor(&["--id", "0", "--service", "s", "--envs", "0"]);
     assert_eq!(code, 1, "{err}");
     assert!(err.contains("--envs"), "{err}");
 

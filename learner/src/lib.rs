@@ -50,6 +50,14 @@ pub enum LearnerError {
         /// The owner's pid, as its lock file says.
         owner: Option<u32>,
     },
+    /// Another learner is running on the transport service.
+    #[error("another learner (pid {}) is running on service {service}; stop it, or give this run another --service", owner.map_or("unknown".to_string(), |p| p.to_string()))]
+    ServiceInUse {
+        /// The service prefix.
+        service: String,
+        /// The other learner's pid.
+        owner: Option<u32>,
+    },
     /// A file of the run directory could not be read or written.
     #[error("{path}: {source}")]
     Io {

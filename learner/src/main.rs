@@ -12,7 +12,7 @@ use std::time::Duration;
 use anyhow::{bail, Context, Result};
 use clap::{Parser, ValueEnum};
 use learner::output::resolve_checkpoint;
-use learner::ownership::RunLock;
+use learner::ownership::{self, RunLock, ServiceLock};
 use learner::train::Progress;
 use learner::{Exit, LearnerError, TrainOptions};
 use mahppo::checkpoint::run_dir_of;
@@ -77,9 +77,10 @@ struct Args {
     /// Actors to wait for before the first weights [default: --spawn-actors, at least 1].
     #[arg(long)]
     min_actors: Option<usize>,
-    /// iceoryx2 service prefix shared with the actors.
-    #[arg(long, default_value = "swarmrl")]
-    service: String,
+    /// iceoryx2 service prefix shared with the actors [default: `swarmrl-<hash of the run
+    /// directory>`, one per run; printed for actors started by hand].
+    #[arg(long)]
+    service: Option<String>,
     /// The actor binary [default: `actor` next to this executable].
     #[arg(long)]
     actor_bin: Option<PathBuf>,
@@ -298,28 +299,44 @@ async fn run(args: Args) -> Result<ExitCode> {
         bail!("--transport inproc runs the actors as threads of the learner: --spawn-actors must be ≥ 1 (external actors need --transport iceoryx2)");
     }
     let (config, checkpoint, out) = resolve(&args)?;
+    let service = args
+        .service
+        .clone()
+        .unwrap_or_else(|| ownership::default_service(&out));
     let stop = Arc::new(AtomicBool::new(false));
     let mut opts = TrainOptions {
         config: config.clone(),
         out_dir: out.clone(),
         resume: checkpoint,
         learner_epoch: learner_epoch(),
-        service: args.service.clone(),
+        service: service.clone(),
         stop: Arc::clone(&stop),
         progress: Progress::Auto,
         run_lock: None,
     };
     // Everything that can refuse the start is checked before anything is written to `out`:
     // the configuration, the checkpoint (read in full), a fresh start into an existing run,
-    // and another learner owning the directory.
-    let claimed = learner::train::preflight(&opts).and_then(|()| RunLock::acquire(&out));
-    match claimed {
-        Ok(lock) => opts.run_lock = Some(Arc::new(lock)),
+    // another learner on the service, and another learner owning the directory.
+    let iceoryx2 = args.transport == Transport::Iceoryx2;
+    let claimed = learner::train::preflight(&opts)
+        .and_then(|()| iceoryx2.then(|| ServiceLock::acquire(&service)).transpose())
+        .and_then(|service_lock| Ok((service_lock, RunLock::acquire(&out)?)));
+    let _service_lock = match claimed {
+        Ok((service_lock, run_lock)) => {
+            opts.run_lock = Some(Arc::new(run_lock));
+            service_lock
+        }
         Err(e) => return report(Err(e), &out),
-    }
+    };
     let terminal = std::io::stderr().is_terminal();
     init_logging(&out, terminal)?;
     handle_signals(Arc::clone(&stop));
+    if iceoryx2 && args.spawn_actors == 0 {
+        eprintln!(
+            "learner: waiting for actors; start each with `actor --id N --service {service} --config {}`",
+            out.join("config.toml").display()
+        );
+    }
     let (done_tx, done_rx) = watch::channel(false);
     let mut supervisors = Vec::new();
     let mut threads = Vec::new();
@@ -337,7 +354,7 @@ async fn run(args: Args) -> Result<ExitCode> {
                         id,
                         bin.clone(),
                         prefix,
-                        args.service.clone(),
+                        service.clone(),
                         config_path.clone(),
                         out.join(format!("actor-{id}.log")),
                         Arc::clone(&stop),
@@ -345,7 +362,7 @@ async fn run(args: Args) -> Result<ExitCode> {
                     )));
                 }
             }
-            let settings = config.ipc_settings(&args.service);
+            let settings = config.ipc_settings(&service);
             tokio::task::spawn_blocking(move || {
                 learner::train(opts, move || IpcLearner::new(&settings), &mut |_| {})
             })

@@ -1,7 +1,8 @@
-//! Who owns a run directory: one learner process at a time, by an exclusive OS file lock on
-//! `RUN_DIR/run.lock` held for the process's life (released by the OS however it ends, so a
-//! SIGKILL'd learner never leaves a stale lock). The lock file holds the owner's pid, which a
-//! refused second learner names.
+//! Who owns a run directory, and a transport service: one learner process at a time each, by
+//! an exclusive OS file lock held for the process's life (released by the OS however it ends,
+//! so a SIGKILL'd learner never leaves a stale lock): `RUN_DIR/run.lock` for the run, and
+//! `$TMPDIR/swarmrl-service-<name>.lock` for the iceoryx2 service prefix. A lock file holds
+//! its owner's pid, which a refused second learner names.
 
 use std::fs::{self, File, OpenOptions};
 use std::io::{Read, Seek, SeekFrom, Write};
@@ -19,6 +20,29 @@ pub struct RunLock {
     _file: File,
 }
 
+/// An exclusive lock on `path` with the pid written in it, or the pid of its holder.
+fn lock_file(path: &Path) -> Result<Result<File, Option<u32>>, std::io::Error> {
+    let mut file = OpenOptions::new()
+        .read(true)
+        .write(true)
+        .create(true)
+        .truncate(false)
+        .open(path)?;
+    match file.try_lock() {
+        Ok(()) => {}
+        Err(fs::TryLockError::WouldBlock) => {
+            let mut owner = String::new();
+            let _ = file.read_to_string(&mut owner);
+            return Ok(Err(owner.trim().parse().ok()));
+        }
+        Err(fs::TryLockError::Error(e)) => return Err(e),
+    }
+    file.set_len(0)?;
+    file.seek(SeekFrom::Start(0))?;
+    writeln!(file, "{}", std::process::id())?;
+    Ok(Ok(file))
+}
+
 impl RunLock {
     /// Claims `dir` (created if missing): [`LearnerError::RunLocked`] names the pid of the
     /// process holding it.
@@ -29,38 +53,69 @@ impl RunLock {
         };
         fs::create_dir_all(dir).map_err(io(dir))?;
         let path = dir.join(LOCK_FILE);
-        let mut file = OpenOptions::new()
-            .read(true)
-            .write(true)
-            .create(true)
-            .truncate(false)
-            .open(&path)
-            .map_err(io(&path))?;
-        match file.try_lock() {
-            Ok(()) => {}
-            Err(fs::TryLockError::WouldBlock) => {
-                let mut owner = String::new();
-                let _ = file.read_to_string(&mut owner);
-                return Err(LearnerError::RunLocked {
-                    dir: dir.to_path_buf(),
-                    owner: owner.trim().parse().ok(),
-                });
-            }
-            Err(fs::TryLockError::Error(e)) => return Err(io(&path)(e)),
+        match lock_file(&path).map_err(io(&path))? {
+            Ok(file) => Ok(Self {
+                dir: dir.to_path_buf(),
+                _file: file,
+            }),
+            Err(owner) => Err(LearnerError::RunLocked {
+                dir: dir.to_path_buf(),
+                owner,
+            }),
         }
-        file.set_len(0).map_err(io(&path))?;
-        file.seek(SeekFrom::Start(0)).map_err(io(&path))?;
-        writeln!(file, "{}", std::process::id()).map_err(io(&path))?;
-        Ok(Self {
-            dir: dir.to_path_buf(),
-            _file: file,
-        })
     }
 
     /// The directory claimed.
     pub fn dir(&self) -> &Path {
         &self.dir
     }
+}
+
+/// The claim of a learner on a transport service prefix: its actors are its own.
+#[derive(Debug)]
+pub struct ServiceLock {
+    _file: File,
+}
+
+impl ServiceLock {
+    /// The lock file of `service` (in the system's temporary directory, where iceoryx2 keeps
+    /// its files too: one machine, one set of services).
+    pub fn path(service: &str) -> PathBuf {
+        let safe: String = service
+            .chars()
+            .map(|c| {
+                if c.is_ascii_alphanumeric() || c == '-' || c == '_' {
+                    c
+                } else {
+                    '_'
+                }
+            })
+            .collect();
+        std::env::temp_dir().join(format!("swarmrl-service-{safe}.lock"))
+    }
+
+    /// Claims `service`: [`LearnerError::ServiceInUse`] names the pid of the learner on it.
+    pub fn acquire(service: &str) -> Result<Self, LearnerError> {
+        let path = Self::path(service);
+        match lock_file(&path).map_err(|source| LearnerError::Io {
+            path: path.clone(),
+            source,
+        })? {
+            Ok(file) => Ok(Self { _file: file }),
+            Err(owner) => Err(LearnerError::ServiceInUse {
+                service: service.to_string(),
+                owner,
+            }),
+        }
+    }
+}
+
+/// The service prefix of a run whose `--service` was not given: unique to the run directory
+/// (its absolute path's hash), so two runs on one machine never meet.
+pub fn default_service(run_dir: &Path) -> String {
+    let absolute = std::path::absolute(run_dir).unwrap_or_else(|_| run_dir.to_path_buf());
+    let hash = protocol::stable_hash(absolute.as_os_str().as_encoded_bytes());
+    format!("swarmrl-{:08x}", hash as u32)
 }
 
 #[cfg(test)]
@@ -84,5 +139,24 @@ mod tests {
         drop(first);
         RunLock::acquire(&dir).expect("free again after the owner is gone");
         let _ = fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn one_learner_per_service_and_each_run_its_own_default_service() {
+        let service = format!("own-test-{}", std::process::id());
+        let first = ServiceLock::acquire(&service).unwrap();
+        match ServiceLock::acquire(&service) {
+            Err(LearnerError::ServiceInUse { owner, .. }) => {
+                assert_eq!(owner, Some(std::process::id()))
+            }
+            other => panic!("expected ServiceInUse, got {other:?}"),
+        }
+        drop(first);
+        ServiceLock::acquire(&service).unwrap();
+        let _ = fs::remove_file(ServiceLock::path(&service));
+        let (a, b) = (Path::new("runs/a"), Path::new("runs/b"));
+        assert_ne!(default_service(a), default_service(b));
+        assert_eq!(default_service(a), default_service(a));
+        assert!(default_service(a).starts_with("swarmrl-"));
     }
 }

@@ -135,6 +135,29 @@ fn a_run_directory_has_one_owner_and_a_refused_start_writes_nothing() {
     assert_eq!(read("config.toml"), config_before);
     assert_eq!(read("metrics.csv"), metrics_before);
 
+    // Another run on the owner's service is refused, naming it (before: actors bounced
+    // between the two learners).
+    let other = dir.join("other-run");
+    let (code, err) = run(&[
+        "--spawn-actors",
+        "1",
+        "--service",
+        &service,
+        "--config",
+        dir.join("tiny.toml").to_str().unwrap(),
+        "--out",
+        other.to_str().unwrap(),
+    ]);
+    assert_eq!(code, 1, "{err}");
+    assert!(
+        err.contains(&format!(
+            "pid {}) is running on service {service}",
+            first.id()
+        )),
+        "{err}"
+    );
+    assert!(!other.exists(), "nothing written for a refused start");
+
     // SIGKILL frees the lock (the OS releases it): the run resumes and finishes.
     first.kill().unwrap();
     first.wait().unwrap();
