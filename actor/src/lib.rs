@@ -45,6 +45,8 @@ pub struct ActorSettings {
     pub fragment_steps: usize,
     /// Heartbeat period.
     pub heartbeat: Duration,
+    /// With no learner for this long (nothing sent taken, nothing received), exit.
+    pub no_learner_timeout: Duration,
 }
 
 impl ActorSettings {
@@ -56,6 +58,7 @@ impl ActorSettings {
             seed: config.mahppo.seed,
             fragment_steps: config.run.fragment_steps,
             heartbeat: Duration::from_millis(config.run.heartbeat_ms),
+            no_learner_timeout: Duration::from_secs_f64(config.run.no_learner_timeout_s),
         }
     }
 }
@@ -116,6 +119,12 @@ pub enum ActorError {
     /// The policy produced an action the environment refused (a bug).
     #[error("the policy produced an invalid action: {0}")]
     Step(#[source] swarm_env::vec_env::VecStepError),
+    /// No learner took anything from this actor or sent it anything for this long.
+    #[error("no learner for {waited_s:.0} s (no_learner_timeout_s); is the learner running on this --service?")]
+    NoLearner {
+        /// How long.
+        waited_s: f64,
+    },
     /// The learner did not admit this actor.
     #[error("the learner refused this actor: {reason}")]
     Refused {
@@ -171,6 +180,17 @@ pub fn run<P: ActorPort>(
         if actor.collecting() {
             actor.collect_and_send()?;
         }
+        let alone = actor.last_contact.elapsed();
+        if alone > settings.no_learner_timeout {
+            tracing::error!(
+                actor = actor.id(),
+                waited_s = alone.as_secs_f64(),
+                "no learner; exiting"
+            );
+            return Err(ActorError::NoLearner {
+                waited_s: alone.as_secs_f64(),
+            });
+        }
     }
 }
 
@@ -195,6 +215,8 @@ struct ActorLoop<'a, P> {
     last_heartbeat: Instant,
     /// The learner did not receive the last message (warned once until it is back).
     learner_unreachable: bool,
+    /// When a learner last took a message of this actor or sent it one.
+    last_contact: Instant,
     /// Rejection reasons already logged.
     warned: BTreeSet<RejectReason>,
     /// The next fragment's sequence number.
@@ -241,6 +263,7 @@ impl<'a, P: ActorPort> ActorLoop<'a, P> {
             last_join: None,
             last_heartbeat: Instant::now(),
             learner_unreachable: false,
+            last_contact: Instant::now(),
             warned: BTreeSet::new(),
             sequence: 0,
             fragment,
@@ -279,6 +302,7 @@ impl<'a, P: ActorPort> ActorLoop<'a, P> {
         let (id, config_hash) = (self.id(), self.config_hash);
         while let Some(received) = self.port.recv(timeout)? {
             timeout = Duration::ZERO;
+            self.last_contact = Instant::now();
             match received.decode(config_hash) {
                 Ok(Message::Weights(w)) => {
                     w.copy_into(&mut self.params);
@@ -384,6 +408,7 @@ impl<'a, P: ActorPort> ActorLoop<'a, P> {
                 num_envs: self.settings.num_envs as u32,
             };
             if self.port.send(&Outgoing::control(&join))?.delivered() {
+                self.last_contact = Instant::now();
                 self.join_pending = false;
                 tracing::info!(actor = id, "joined the learner");
             } else {
@@ -406,7 +431,10 @@ impl<'a, P: ActorPort> ActorLoop<'a, P> {
                 policy_version,
                 fragments_sent: self.summary.fragments_sent,
             };
-            if !self.port.send(&Outgoing::control(&heartbeat))?.delivered() && !self.join_pending {
+            let delivered = self.port.send(&Outgoing::control(&heartbeat))?.delivered();
+            if delivered {
+                self.last_contact = Instant::now();
+            } else if !self.join_pending {
                 self.unreachable("the learner is unreachable");
                 self.port.maintain()?;
             }
@@ -457,6 +485,7 @@ impl<'a, P: ActorPort> ActorLoop<'a, P> {
             .send(&Outgoing::Fragment(&self.fragment))?
             .delivered()
         {
+            self.last_contact = Instant::now();
             self.summary.fragments_sent += 1;
             self.sequence += 1;
         } else {

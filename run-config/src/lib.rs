@@ -33,6 +33,9 @@ pub struct RunSection {
     /// With no actor alive for this long the learner checkpoints and exits non-zero (s);
     /// default 60.
     pub no_actor_timeout_s: f64,
+    /// An actor that has had no learner for this long (nothing it sends is taken, nothing
+    /// arrives) exits non-zero, so no actor outlives its run (s); default 60.
+    pub no_learner_timeout_s: f64,
     /// If the actors of a synchronous round deliver nothing for this long, the learner asks
     /// again for what is missing (s); default 15.
     pub stall_timeout_s: f64,
@@ -60,6 +63,7 @@ impl Default for RunSection {
             heartbeat_ms: 500,
             actor_timeout_s: 10.0,
             no_actor_timeout_s: 60.0,
+            no_learner_timeout_s: 60.0,
             stall_timeout_s: 15.0,
             learner_threads: 1,
             receive_spin_us: protocol::transport::ipc::DEFAULT_RECEIVE_SPIN.as_micros() as u64,
@@ -166,6 +170,7 @@ impl RunConfig {
         for (field, value) in [
             ("actor_timeout_s", r.actor_timeout_s),
             ("no_actor_timeout_s", r.no_actor_timeout_s),
+            ("no_learner_timeout_s", r.no_learner_timeout_s),
             ("stall_timeout_s", r.stall_timeout_s),
         ] {
             if !(value.is_finite() && value > 0.0) {
