@@ -44,9 +44,32 @@ struct Run {
     service: String,
 }
 
+/// A child process killed when dropped, so a failing test leaves no learner or actor behind.
+struct Proc(Child);
+
+impl std::ops::Deref for Proc {
+    type Target = Child;
+    fn deref(&self) -> &Child {
+        &self.0
+    }
+}
+
+impl std::ops::DerefMut for Proc {
+    fn deref_mut(&mut self) -> &mut Child {
+        &mut self.0
+    }
+}
+
+impl Drop for Proc {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
 impl Run {
-    fn learner(&self, extra: &[&str]) -> Child {
-        Command::new(bin("learner"))
+    fn learner(&self, extra: &[&str]) -> Proc {
+        let child = Command::new(bin("learner"))
             .args([
                 "--spawn-actors",
                 "0",
@@ -63,16 +86,17 @@ impl Run {
             .stdout(Stdio::null())
             .stderr(Stdio::null())
             .spawn()
-            .unwrap()
+            .unwrap();
+        Proc(child)
     }
 
-    fn actor(&self, id: u32) -> Child {
+    fn actor(&self, id: u32) -> Proc {
         let log = fs::File::options()
             .create(true)
             .append(true)
             .open(self.dir.join(format!("actor-{id}.log")))
             .unwrap();
-        Command::new(bin("actor"))
+        let child = Command::new(bin("actor"))
             .args(["--id", &id.to_string(), "--service", &self.service])
             .arg("--config")
             .arg(self.dir.join("config.toml"))
@@ -81,7 +105,8 @@ impl Run {
             .stdout(Stdio::null())
             .stderr(log)
             .spawn()
-            .unwrap()
+            .unwrap();
+        Proc(child)
     }
 
     /// Update numbers in metrics.csv.
@@ -266,15 +291,17 @@ fn a_rogue_config_and_a_duplicate_id_are_refused_and_rounds_go_on() {
     )
     .unwrap();
     let rogue_log = dir.join("rogue.log");
-    let mut rogue = Command::new(bin("actor"))
-        .args(["--id", "5", "--service", &run.service])
-        .arg("--config")
-        .arg(&rogue_config)
-        .stdin(Stdio::null())
-        .stdout(Stdio::null())
-        .stderr(fs::File::create(&rogue_log).unwrap())
-        .spawn()
-        .unwrap();
+    let mut rogue = Proc(
+        Command::new(bin("actor"))
+            .args(["--id", "5", "--service", &run.service])
+            .arg("--config")
+            .arg(&rogue_config)
+            .stdin(Stdio::null())
+            .stdout(Stdio::null())
+            .stderr(fs::File::create(&rogue_log).unwrap())
+            .spawn()
+            .unwrap(),
+    );
     let status = wait_exit(&mut rogue, Duration::from_secs(20));
     assert!(!status.success(), "the rogue actor exits non-zero");
     let said = fs::read_to_string(&rogue_log).unwrap();
@@ -285,15 +312,17 @@ fn a_rogue_config_and_a_duplicate_id_are_refused_and_rounds_go_on() {
 
     // A second process with the member's id.
     let dup_log = dir.join("duplicate.log");
-    let mut duplicate = Command::new(bin("actor"))
-        .args(["--id", "0", "--service", &run.service])
-        .arg("--config")
-        .arg(run.dir.join("config.toml"))
-        .stdin(Stdio::null())
-        .stdout(Stdio::null())
-        .stderr(fs::File::create(&dup_log).unwrap())
-        .spawn()
-        .unwrap();
+    let mut duplicate = Proc(
+        Command::new(bin("actor"))
+            .args(["--id", "0", "--service", &run.service])
+            .arg("--config")
+            .arg(run.dir.join("config.toml"))
+            .stdin(Stdio::null())
+            .stdout(Stdio::null())
+            .stderr(fs::File::create(&dup_log).unwrap())
+            .spawn()
+            .unwrap(),
+    );
     let status = wait_exit(&mut duplicate, Duration::from_secs(20));
     assert!(!status.success(), "the duplicate exits non-zero");
     let said = fs::read_to_string(&dup_log).unwrap();
