@@ -67,8 +67,10 @@ write_config() { # name, env lines, mahppo lines
 # The tuned configuration is deploy/tuned.toml with the study's [run] section.
 write_tuned() {
   [ -f deploy/tuned.toml ] || die "deploy/tuned.toml is missing: choose it from $out/ablation.md"
-  { grep -v '^\[run\]' deploy/tuned.toml | sed '/^keep_checkpoints/d'
-    printf '\n[run]\nkeep_checkpoints = 100000\n'; } >"$work/configs/tuned.toml"
+  awk 'BEGIN { done = 0 } /^keep_checkpoints/ { next }
+       { print } /^\[run\]/ { print "keep_checkpoints = 100000"; done = 1 }
+       END { if (!done) { print "[run]"; print "keep_checkpoints = 100000" } }' \
+    deploy/tuned.toml >"$work/configs/tuned.toml"
 }
 
 finished_episodes() {

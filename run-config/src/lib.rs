@@ -308,6 +308,36 @@ mod tests {
     }
 
     #[test]
+    fn deploy_tuned_toml_is_the_paper_with_options_beyond_it() {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../deploy/tuned.toml");
+        let tuned = RunConfig::from_file(&path).unwrap();
+        let paper = RunConfig::default();
+        // The scenario is the paper's but for what the policy observes; the run is
+        // deploy/default.toml's; only the study's [mahppo] options and E_p differ.
+        let mut env = paper.env.clone();
+        env.observation_extras = tuned.env.observation_extras;
+        assert_eq!(tuned.env, env);
+        let mut run = paper.run.clone();
+        run.learner_threads = 2;
+        assert_eq!(tuned.run, run);
+        assert_ne!(tuned.mahppo, paper.mahppo);
+        let options = mahppo_config::MahppoConfig {
+            init: tuned.mahppo.init,
+            azimuth: tuned.mahppo.azimuth,
+            power_shares: tuned.mahppo.power_shares,
+            action_squash: tuned.mahppo.action_squash,
+            lr_schedule: tuned.mahppo.lr_schedule,
+            gamma: tuned.mahppo.gamma,
+            episodes: tuned.mahppo.episodes,
+            ..paper.mahppo.clone()
+        };
+        assert_eq!(
+            tuned.mahppo, options,
+            "only the study's options and E_p differ"
+        );
+    }
+
+    #[test]
     fn hash_ignores_episodes_and_run_section_but_not_the_scenario() {
         let a = RunConfig::default();
         let mut b = a.clone();
