@@ -70,14 +70,8 @@ impl Row {
         if values.is_empty() {
             return None;
         }
-        let n = values.len() as f64;
-        let mean = values.iter().sum::<f64>() / n;
-        let var = if values.len() > 1 {
-            values.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (n - 1.0)
-        } else {
-            0.0
-        };
-        Some((mean, 1.96 * var.sqrt() / n.sqrt()))
+        let stat = crate::eval::Stat::of(&values);
+        Some((stat.mean, stat.ci95))
     }
 }
 
