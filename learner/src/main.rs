@@ -318,7 +318,14 @@ async fn run(args: Args) -> Result<ExitCode> {
     // the configuration, the checkpoint (read in full), a fresh start into an existing run,
     // another learner on the service, and another learner owning the directory.
     let iceoryx2 = args.transport == Transport::Iceoryx2;
-    let claimed = learner::train::preflight(&opts)
+    // On a thread of its own, as the training: libtorch work on this (the runtime's) thread
+    // first made every later update 2× slower (its thread pool state follows the first
+    // thread that used it).
+    let checked = {
+        let opts = opts.clone();
+        tokio::task::spawn_blocking(move || learner::train::preflight(&opts)).await?
+    };
+    let claimed = checked
         .and_then(|()| iceoryx2.then(|| ServiceLock::acquire(&service)).transpose())
         .and_then(|service_lock| Ok((service_lock, RunLock::acquire(&out)?)));
     let _service_lock = match claimed {
