@@ -78,6 +78,46 @@ impl std::fmt::Display for Refusal {
     }
 }
 
+impl Claim {
+    /// The claim a join or heartbeat makes (a heartbeat speaks this protocol: decoding
+    /// checked its header); `None` for other messages.
+    pub fn of(control: &Control) -> Option<Self> {
+        match *control {
+            Control::Join {
+                protocol_version,
+                config_hash,
+                actor_id,
+                nonce,
+                process_id,
+                num_envs,
+            } => Some(Self {
+                actor_id,
+                nonce,
+                config_hash,
+                protocol_version,
+                process_id,
+                num_envs,
+            }),
+            Control::Heartbeat {
+                actor_id,
+                nonce,
+                config_hash,
+                process_id,
+                num_envs,
+                ..
+            } => Some(Self {
+                actor_id,
+                nonce,
+                config_hash,
+                protocol_version: protocol::PROTOCOL_VERSION,
+                process_id,
+                num_envs,
+            }),
+            _ => None,
+        }
+    }
+}
+
 /// An identity claim: the fields a join or heartbeat carries.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Claim {
@@ -233,40 +273,8 @@ impl Membership {
     /// A valid control message from an actor.
     pub fn on_control(&mut self, control: &Control, now: Instant) -> Option<MembershipEvent> {
         match *control {
-            Control::Join {
-                protocol_version,
-                config_hash,
-                actor_id,
-                nonce,
-                process_id,
-                num_envs,
-            } => {
-                let claim = Claim {
-                    actor_id,
-                    nonce,
-                    config_hash,
-                    protocol_version,
-                    process_id,
-                    num_envs,
-                };
-                self.on_claim(&claim, now)
-            }
-            Control::Heartbeat {
-                actor_id,
-                nonce,
-                config_hash,
-                process_id,
-                num_envs,
-                ..
-            } => {
-                let claim = Claim {
-                    actor_id,
-                    nonce,
-                    config_hash,
-                    protocol_version: protocol::PROTOCOL_VERSION,
-                    process_id,
-                    num_envs,
-                };
+            Control::Join { .. } | Control::Heartbeat { .. } => {
+                let claim = Claim::of(control).expect("joins and heartbeats claim");
                 self.on_claim(&claim, now)
             }
             Control::Leave { actor_id, nonce } => {

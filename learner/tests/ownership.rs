@@ -62,6 +62,20 @@ fn trained_run(dir: &Path) -> PathBuf {
     run_dir
 }
 
+/// `run_dir` resumed to 16 episodes with an in-process actor.
+fn resume_inproc(run_dir: &Path) -> (i32, String) {
+    run(&[
+        "--transport",
+        "inproc",
+        "--spawn-actors",
+        "1",
+        "--resume",
+        run_dir.to_str().unwrap(),
+        "--episodes",
+        "16",
+    ])
+}
+
 /// A learner resuming `run_dir` over iceoryx2 and waiting for actors that never come: it owns
 /// the run directory until killed.
 fn owner(run_dir: &Path, service: &str) -> Child {
@@ -103,16 +117,7 @@ fn a_run_directory_has_one_owner_and_a_refused_start_writes_nothing() {
     let (config_before, metrics_before) = (read("config.toml"), read("metrics.csv"));
 
     // A second learner resuming the same run is refused, naming the owner's pid.
-    let (code, err) = run(&[
-        "--transport",
-        "inproc",
-        "--spawn-actors",
-        "1",
-        "--resume",
-        run_dir.to_str().unwrap(),
-        "--episodes",
-        "16",
-    ]);
+    let (code, err) = resume_inproc(&run_dir);
     assert_eq!(code, 1, "{err}");
     assert!(
         err.contains("in use by another learner") && err.contains(&first.id().to_string()),
@@ -161,16 +166,7 @@ fn a_run_directory_has_one_owner_and_a_refused_start_writes_nothing() {
     // SIGKILL frees the lock (the OS releases it): the run resumes and finishes.
     first.kill().unwrap();
     first.wait().unwrap();
-    let (code, err) = run(&[
-        "--transport",
-        "inproc",
-        "--spawn-actors",
-        "1",
-        "--resume",
-        run_dir.to_str().unwrap(),
-        "--episodes",
-        "16",
-    ]);
+    let (code, err) = resume_inproc(&run_dir);
     assert_eq!(code, 0, "{err}");
     let _ = std::fs::remove_dir_all(&dir);
 }
@@ -186,16 +182,7 @@ fn stale_temporaries_are_swept_when_a_run_resumes() {
     std::fs::write(tmp.join("tensors.f32"), [0u8; 64]).unwrap();
     std::fs::create_dir_all(ckpts.join(".update-000002.old-4242")).unwrap();
     std::fs::write(run_dir.join(".config.toml.tmp"), "").unwrap();
-    let (code, err) = run(&[
-        "--transport",
-        "inproc",
-        "--spawn-actors",
-        "1",
-        "--resume",
-        run_dir.to_str().unwrap(),
-        "--episodes",
-        "16",
-    ]);
+    let (code, err) = resume_inproc(&run_dir);
     assert_eq!(code, 0, "{err}");
     let left: Vec<String> = std::fs::read_dir(&ckpts)
         .unwrap()
