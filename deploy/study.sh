@@ -17,7 +17,9 @@
 # Every evaluation: K episodes (default 100) on evaluation seeds no training sees, the mode of
 # each distribution and sampling. Tables (mean ± 95% CI, seeds pooled) go to DIR (default
 # docs/results/study): references.md, paper.md, ablation.md, tuned.md, hppo.md, readings.md,
-# with each run's metrics.csv and config.toml under DIR/runs/.
+# with each run's metrics.csv and config.toml under DIR/runs/ and each evaluation under
+# DIR/evals/. A run whose milestone evaluations are all in DIR/evals is not trained again, so a
+# fresh clone rebuilds the tables from the published evaluations and trains only what is missing.
 # The study runs on the binaries of the checkout it is started from, copied to WORK/bin, so
 # rebuilding the tree while it runs changes nothing. Cost on 2 cores: about 8 min per 10k
 # episodes; the default plan is 3 × 20k + 6 × 10k + 3 × 20k + 2 × 20k ≈ 3 h 15 min of training.
@@ -35,7 +37,7 @@ while [ $# -gt 0 ]; do
     --actors) actors="${2:?}"; shift 2 ;;
     --work) work="${2:?}"; shift 2 ;;
     --out) out="${2:?}"; shift 2 ;;
-    -h|--help) sed -n 2,23p "$0"; exit 0 ;;
+    -h|--help) sed -n 2,25p "$0"; exit 0 ;;
     *) die "unknown argument '$1' (see --help)" ;;
   esac
 done
@@ -53,9 +55,17 @@ log() { echo "study.sh [$(( $(date +%s) - start )) s]: $*" >&2; }
 ./deploy/setup-libtorch.sh
 cargo build --release --locked -p learner -p actor -p experiments
 bin="$work/bin"
-mkdir -p "$bin" "$work/configs" "$work/eval" "$out/runs"
+mkdir -p "$bin" "$work/configs" "$work/eval" "$out/runs" "$out/evals"
 for b in learner actor eval study-table; do
   cp "target/release/$b" "$bin/$b.new" && mv "$bin/$b.new" "$bin/$b"
+done
+# Evaluations published by an earlier study (say on another machine) are taken, not run again.
+for published_eval in "$out"/evals/*/; do
+  published_eval="${published_eval%/}"
+  taken="$work/eval/$(basename "$published_eval")"
+  if [ -f "$published_eval/episodes.csv" ] && [ ! -f "$taken/episodes.csv" ]; then
+    rm -rf "$taken" && cp -r "$published_eval" "$taken"
+  fi
 done
 
 # A study configuration: the paper's, every checkpoint kept (the milestones are evaluated from
@@ -94,11 +104,18 @@ train() {
     "$bin/learner" --spawn-actors "$actors" --service "swarmrl-study-$$" --config "$config" \
       --algo "$algo" --seed "$seed" --episodes "$episodes" --out "$dir" >"$dir.out" 2>&1
   fi
+  # A learner stopped by a signal exits 0 after its checkpoint: only the counter says whether
+  # the run is complete (before, an interrupted run was evaluated as if it were).
+  done_eps=$(finished_episodes "$dir")
+  if [ "$done_eps" -lt "$episodes" ]; then
+    log "$(basename "$dir"): stopped at $done_eps of $episodes episodes; run study.sh again to resume"
+    exit 1
+  fi
   mkdir -p "$out/runs/$(basename "$dir")"
   cp "$dir/metrics.csv" "$dir/config.toml" "$out/runs/$(basename "$dir")/"
 }
 
-# The first checkpoint of run $1 with at least $2 episodes (the last one if none has).
+# The first checkpoint of run $1 with at least $2 episodes (an error if none has).
 checkpoint_at() {
   local c eps last=""
   for c in "$1"/checkpoints/update-*; do
@@ -107,25 +124,51 @@ checkpoint_at() {
     last="$c"
     [ "${eps:-0}" -ge "$2" ] && { echo "$c"; return; }
   done
-  echo "$last"
+  log "$(basename "$1"): no checkpoint has $2 episodes (the last is $last)"
+  return 1
 }
 
-# Evaluates (mode and sampled) into $work/eval/$1[-sampled] with the eval arguments after it.
+# Evaluates (mode and sampled) into $work/eval/$1[-sampled] with the eval arguments after it,
+# and publishes each evaluation to $out/evals.
 evaluate() {
-  local name="$1"; shift
+  local name="$1" n; shift
   local e="$work/eval/$name"
   [ -f "$e/episodes.csv" ] || "$bin/eval" --episodes "$eval_episodes" --seed 0 --out "$e" "$@" \
     2>>"$work/eval.log"
   e="$work/eval/$name-sampled"
   [ -f "$e/episodes.csv" ] || "$bin/eval" --episodes "$eval_episodes" --seed 0 --out "$e" \
     --stochastic "$@" 2>>"$work/eval.log"
+  # Published without trajectories.csv (3 MB each; the tables need episodes and summary only).
+  for n in "$name" "$name-sampled"; do
+    [ -f "$out/evals/$n/episodes.csv" ] || {
+      rm -rf "$out/evals/$n" && mkdir -p "$out/evals/$n" &&
+        cp "$work/eval/$n/episodes.csv" "$work/eval/$n/summary.json" "$out/evals/$n/"
+    }
+  done
+}
+
+# True when every milestone evaluation of run $1 (mode and sampled) is published in $out/evals
+# with the eval episode count asked for: the run need not be trained again to make the tables.
+published() {
+  local name="$1" m n; shift
+  for m in "$@"; do
+    for n in "$name-$((m / 1000))k" "$name-$((m / 1000))k-sampled"; do
+      [ -f "$out/evals/$n/episodes.csv" ] || return 1
+      [ "$(($(wc -l <"$out/evals/$n/episodes.csv") - 1))" -eq "$eval_episodes" ] || return 1
+    done
+  done
 }
 
 # Evaluates run $1 at every milestone episode count given after it, as $work/eval/<run>-<k>k.
 evaluate_milestones() {
-  local dir="$1" m; shift
+  local dir="$1" m checkpoint; shift
+  if published "$(basename "$dir")" "$@"; then
+    for m in "$@"; do evaluate "$(basename "$dir")-$((m / 1000))k"; done
+    return
+  fi
   for m in "$@"; do
-    evaluate "$(basename "$dir")-$((m / 1000))k" --policy "$(checkpoint_at "$dir" "$m")"
+    checkpoint=$(checkpoint_at "$dir" "$m")  # an assignment, so set -e stops at a missing one
+    evaluate "$(basename "$dir")-$((m / 1000))k" --policy "$checkpoint"
   done
 }
 
@@ -170,7 +213,11 @@ stage_references() {
 train_config() {
   local name="$1" algo="$2" s; shift 2
   for s in "$@"; do
-    train "$work/$name-seed$s" "$work/configs/$name.toml" "$s" "$algo" 20000
+    if published "$name-seed$s" "${milestones[@]}"; then
+      log "$name-seed$s: evaluations published in $out/evals, not trained again"
+    else
+      train "$work/$name-seed$s" "$work/configs/$name.toml" "$s" "$algo" 20000
+    fi
     evaluate_milestones "$work/$name-seed$s" "${milestones[@]}"
   done
 }
@@ -203,14 +250,18 @@ stage_ablation() {
   local a name env mahppo rows=()
   # The paper run at 10k is the baseline (same seed; a constant rate, so the same schedule).
   write_config paper "" ""
-  train "$work/paper-seed0" "$work/configs/paper.toml" 0 mahppo 20000
+  published paper-seed0 10000 || train "$work/paper-seed0" "$work/configs/paper.toml" 0 mahppo 20000
   evaluate_milestones "$work/paper-seed0" 10000
   rows+=("paper (seed 0)=$work/eval/paper-seed0-10k" "paper (seed 0), sampled=$work/eval/paper-seed0-10k-sampled")
   for a in "${ablations[@]}"; do
     IFS='|' read -r name env mahppo <<<"$a"
     write_config "$name" "$env" "$mahppo"
-    train "$work/ablation-$name" "$work/configs/$name.toml" 0 mahppo 10000
-    evaluate "ablation-$name-10k" --policy "$work/ablation-$name"
+    if published "ablation-$name" 10000; then
+      evaluate "ablation-$name-10k"
+    else
+      train "$work/ablation-$name" "$work/configs/$name.toml" 0 mahppo 10000
+      evaluate "ablation-$name-10k" --policy "$work/ablation-$name"
+    fi
     rows+=("+ ${env}${mahppo}=$work/eval/ablation-$name-10k"
       "+ ${env}${mahppo}, sampled=$work/eval/ablation-$name-10k-sampled")
   done
@@ -229,7 +280,11 @@ stage_hppo() {
   write_config paper "" ""
   write_tuned
   for name in paper tuned; do
-    train "$work/hppo-$name-seed0" "$work/configs/$name.toml" 0 hppo 20000
+    if published "hppo-$name-seed0" 2000 20000; then
+      log "hppo-$name-seed0: evaluations published in $out/evals, not trained again"
+    else
+      train "$work/hppo-$name-seed0" "$work/configs/$name.toml" 0 hppo 20000
+    fi
     evaluate_milestones "$work/hppo-$name-seed0" 2000 20000
   done
   table hppo.md \
