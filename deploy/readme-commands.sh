@@ -65,6 +65,22 @@ step "cargo run -p learner -- --transport inproc --spawn-actors 2" \
   --config "$work/tiny.toml" --out "$work/inproc"
 expect_updates "$work/inproc" 2
 
+# --set overrides, the default run name and the newest run (ls -td runs/*/ | head -n 1).
+step "cargo run -p learner -- --set" \
+  cargo run -q --locked -p learner -- --transport inproc --spawn-actors 1 \
+  --config "$work/tiny.toml" --set mahppo.learning_rate=3e-4 --set env.num_users=12 \
+  --out "$work/set"
+grep -qx "num_users = 12" "$work/set/config.toml" && grep -qx "learning_rate = 0.0003" "$work/set/config.toml" \
+  || { echo "readme-commands: --set did not reach $work/set/config.toml" >&2; exit 1; }
+learner_bin="$PWD/target/debug/learner"
+mkdir -p "$work/names"
+step "learner without --out (runs/<algo>-s<seed>-<time>)" \
+  bash -c 'cd "$1" && "$2" --transport inproc --spawn-actors 1 --config "$3" --algo hppo --seed 3' \
+  _ "$work/names" "$learner_bin" "$work/tiny.toml"
+newest="$(cd "$work/names" && ls -td runs/*/ | head -n 1)"
+[[ "$newest" =~ ^runs/hppo-s3-[0-9]{8}-[0-9]{6}/$ ]] \
+  || { echo "readme-commands: the default run directory is '$newest'" >&2; exit 1; }
+
 # The Results section: eval (a run, a baseline with --slots) and report.
 step "cargo run -p experiments --bin eval -- --policy RUN" \
   cargo run -q --locked -p experiments --bin eval -- --policy "$work/run" --episodes 2 --seed 0 \
@@ -86,4 +102,10 @@ step "cargo run -p experiments --bin report" \
   cargo run -q --locked -p experiments --bin report -- --runs "$work/run" "$work/hppo-1" \
   --evals "$work/evals/mine" "$work/evals/heuristic" --out "$work/report"
 [ -s "$work/report/report.md" ] || { echo "readme-commands: no report.md" >&2; exit 1; }
+# Export, and the Python side: TensorBoard's reader and the README's PyTorch snippet.
+step "cargo run -p experiments --bin export" \
+  cargo run -q --locked -p experiments --bin export -- --policy "$work/run" --out "$work/policy"
+python_bin="$(./deploy/python-env.sh)"
+step "tests/python/check_run.py (tensorboard, the PyTorch snippet)" \
+  "$python_bin" tests/python/check_run.py "$work/run" "$work/policy" README.md
 echo "readme-commands: every README command ran" >&2

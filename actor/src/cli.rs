@@ -1,5 +1,6 @@
 //! The command line of an actor process (`actor --id I --service NAME [--config FILE]
-//! [--envs E] [--seed S]`), talking to the learner over iceoryx2 shared memory. Used by the
+//! [--envs E] [--seed S] [--connect ENDPOINT --token FILE]`), talking to the learner over
+//! iceoryx2 shared memory, or over zenoh to a learner on another host. Used by the
 //! `actor` binary and by `learner actor ...` (how the learner starts actors when no `actor`
 //! binary sits next to it).
 
@@ -11,6 +12,7 @@ use std::sync::Arc;
 use anyhow::{Context, Result};
 use clap::Parser;
 use protocol::transport::ipc::IpcActor;
+use protocol::transport::zenoh::{self, ZenohActor, ZenohSettings};
 use run_config::RunConfig;
 
 /// Steps a VecEnv shard with the learner's latest weights and publishes trajectory fragments.
@@ -33,16 +35,30 @@ struct Args {
     /// Base seed [default: the config's mahppo.seed].
     #[arg(long)]
     seed: Option<u64>,
+    /// Join a learner on another host over zenoh at this endpoint (its `--listen`, e.g.
+    /// `tcp/HOST:7447`; repeatable) instead of over iceoryx2 on this one.
+    #[arg(long, value_name = "ENDPOINT", requires = "token")]
+    connect: Vec<String>,
+    /// The learner's shared secret (its RUN_DIR/token, copied here with mode 0600).
+    #[arg(long, value_name = "FILE")]
+    token: Option<PathBuf>,
 }
 
 fn run_cli(args: Args) -> Result<()> {
-    let config = match &args.config {
+    let mut config = match &args.config {
         Some(path) => RunConfig::from_file(path)?,
         None => RunConfig::default(),
     };
-    let mut settings = crate::ActorSettings::from_config(&config, args.id);
     if let Some(envs) = args.envs {
         anyhow::ensure!(envs >= 1, "--envs must be ≥ 1, got 0");
+        // The shard's size bounds its fragments: checked as the config's own value is.
+        config.run.envs_per_actor = envs;
+        config
+            .validate("the configuration")
+            .with_context(|| format!("--envs {envs}"))?;
+    }
+    let mut settings = crate::ActorSettings::from_config(&config, args.id);
+    if let Some(envs) = args.envs {
         settings.num_envs = envs;
     }
     if let Some(seed) = args.seed {
@@ -56,15 +72,47 @@ fn run_cli(args: Args) -> Result<()> {
         signal_hook::flag::register(signal, Arc::clone(&stop))
             .context("installing the signal handler")?;
     }
-    let mut port = IpcActor::new(&config.ipc_settings(&args.service), args.id)
-        .with_context(|| format!("opening the iceoryx2 services {:?}", args.service))?;
-    tracing::info!(
-        actor = args.id,
-        envs = settings.num_envs,
-        service = %args.service,
-        "actor started; waiting for the learner"
-    );
-    let summary = crate::run(&mut port, &config, &settings, &stop)?;
+    let summary = if args.connect.is_empty() {
+        anyhow::ensure!(
+            args.token.is_none(),
+            "--token is the secret of a remote learner: it needs --connect"
+        );
+        let mut port = IpcActor::new(&config.ipc_settings(&args.service), args.id)
+            .with_context(|| format!("opening the iceoryx2 services {:?}", args.service))?;
+        tracing::info!(
+            actor = args.id,
+            envs = settings.num_envs,
+            service = %args.service,
+            "actor started; waiting for the learner"
+        );
+        crate::run(&mut port, &config, &settings, &stop)?
+    } else {
+        let token_path = args
+            .token
+            .as_deref()
+            .expect("clap: --connect requires --token");
+        let token = zenoh::read_token(token_path)?;
+        let remote = ZenohSettings {
+            connect: args.connect.clone(),
+            ..ZenohSettings::new(args.service.clone(), token)
+        };
+        let mut port = ZenohActor::new(&remote, args.id)
+            .with_context(|| format!("connecting to {}", args.connect.join(", ")))?;
+        tracing::info!(
+            actor = args.id,
+            envs = settings.num_envs,
+            service = %args.service,
+            connect = %args.connect.join(", "),
+            "actor started over zenoh; waiting for the learner"
+        );
+        crate::run(&mut port, &config, &settings, &stop).with_context(|| {
+            format!(
+                "over zenoh to {} (a learner that is not listening there, or a --token that \
+                 is not its RUN_DIR/token, looks the same from here)",
+                args.connect.join(", ")
+            )
+        })?
+    };
     tracing::info!(
         actor = args.id,
         exit = ?summary.exit,
@@ -96,8 +144,9 @@ pub fn main(args: impl IntoIterator<Item = std::ffi::OsString>) -> ExitCode {
     match run_cli(args) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
-            tracing::error!("{e:#}");
-            eprintln!("actor: error: {e:#}");
+            let message = run_config::error_chain(e.as_ref());
+            tracing::error!("{message}");
+            eprintln!("actor: error: {message}");
             ExitCode::FAILURE
         }
     }

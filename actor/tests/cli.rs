@@ -49,6 +49,21 @@ fn a_bad_config_is_an_error_naming_the_file_and_field() {
     assert_eq!(code, 1, "{err}");
     assert!(err.contains("--envs"), "{err}");
 
+    // Before: "capacity overflow", a panic (found by tests/tests/cli_fuzz.rs).
+    let (code, err) = actor(&[
+        "--id",
+        "0",
+        "--service",
+        "s",
+        "--envs",
+        "18446744073709551615",
+    ]);
+    assert_eq!(code, 1, "{err}");
+    assert!(
+        err.contains("--envs 18446744073709551615") && err.contains("fragment"),
+        "{err}"
+    );
+
     let (code, err) = actor(&["--config", bad.to_str().unwrap()]);
     assert_eq!(code, 2, "clap's usage error: {err}");
     assert!(err.contains("--id"), "{err}");
@@ -79,5 +94,57 @@ fn an_actor_with_no_learner_exits_after_its_timeout() {
     assert_eq!(code, 1, "{err}");
     assert!(err.contains("no learner for 2 s"), "{err}");
     assert!(start.elapsed() < std::time::Duration::from_secs(30));
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn another_users_actor_is_told_whose_iceoryx2_directory_it_met_and_what_to_do() {
+    use std::os::unix::fs::PermissionsExt;
+    use std::os::unix::process::CommandExt;
+    // SAFETY: geteuid has no preconditions.
+    if unsafe { libc::geteuid() } != 0 {
+        eprintln!("skipped: starting an actor as another user needs root");
+        return;
+    }
+    let dir = std::env::temp_dir().join(format!("swarmrl-actor-foreign-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    std::fs::set_permissions(&dir, std::fs::Permissions::from_mode(0o755)).unwrap();
+    // The learner's (root's) iceoryx2 directory, as iceoryx2 leaves it: 0750.
+    let root = dir.join("iceoryx2");
+    std::fs::create_dir(&root).unwrap();
+    std::fs::set_permissions(&root, std::fs::Permissions::from_mode(0o750)).unwrap();
+    let out = match Command::new(env!("CARGO_BIN_EXE_actor"))
+        .args(["--id", "0", "--service", "swarmrl-foreign"])
+        .env("RUST_LOG", "off")
+        .env(protocol::transport::ipc::ROOT_ENV, &root)
+        .uid(65534)
+        .gid(65534)
+        .output()
+    {
+        Ok(out) => out,
+        // The checkout lies under a directory uid 65534 may not enter (e.g. /root).
+        Err(e) if e.kind() == std::io::ErrorKind::PermissionDenied => {
+            eprintln!("skipped: uid 65534 cannot execute the actor binary here: {e}");
+            let _ = std::fs::remove_dir_all(&dir);
+            return;
+        }
+        Err(e) => panic!("starting the actor as uid 65534: {e}"),
+    };
+    let err = String::from_utf8_lossy(&out.stderr);
+    if err.contains("error while loading shared libraries") {
+        eprintln!("skipped: uid 65534 cannot load the actor's libraries here: {err}");
+        let _ = std::fs::remove_dir_all(&dir);
+        return;
+    }
+    // Before: iceoryx2's `InternalError`, naming no cause.
+    assert_eq!(out.status.code(), Some(1), "{err}");
+    assert!(
+        err.contains(&root.display().to_string())
+            && err.contains("belongs to another user (uid 0)")
+            && err.contains("this one (uid 65534)")
+            && err.contains(protocol::transport::ipc::ROOT_ENV),
+        "{err}"
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -1,16 +1,16 @@
 //! Experiments on trained and reference policies, apart from training: [`eval`] runs a policy
 //! (a checkpoint, Exploration's untrained networks, swarm-env's random or heuristic policy) over
 //! evaluation episodes no training run sees, and [`report`] turns training runs and evaluations
-//! into the figures and tables of the paper's Section IV.
-//!
 //! into the figures and tables of the paper's Section IV; [`table`] tabulates labelled
-//! evaluations for the learning study.
+//! evaluations for the learning study; [`export`] writes a checkpoint's actor as a deployable
+//! policy.
 //!
-//! Binaries: `eval` (`cargo run --release -p experiments --bin eval -- --help`), `report` and
-//! `study-table`.
+//! Binaries: `eval` (`cargo run --release -p experiments --bin eval -- --help`), `report`,
+//! `study-table` and `export`.
 #![deny(missing_docs)]
 
 pub mod eval;
+pub mod export;
 pub mod method;
 pub mod report;
 pub mod table;

@@ -46,6 +46,7 @@ fn rounds(actors: u32) -> (u64, Duration) {
         stop,
         progress: Progress::Log,
         run_lock: None,
+        tensorboard: true,
     };
     let mut gather = Duration::ZERO;
     let learner_hub = hub.clone();

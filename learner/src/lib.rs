@@ -21,6 +21,7 @@ pub mod membership;
 pub mod output;
 pub mod ownership;
 pub mod port;
+pub mod tensorboard;
 pub mod train;
 
 use std::path::PathBuf;
@@ -66,6 +67,9 @@ pub enum LearnerError {
         /// The underlying error.
         source: std::io::Error,
     },
+    /// The TensorBoard event file could not be written (`--no-tensorboard` turns it off).
+    #[error(transparent)]
+    Tensorboard(#[from] tensorboard::TensorboardError),
     /// The run cannot be resumed from there.
     #[error("cannot resume from {path}: {message}")]
     Resume {

@@ -16,8 +16,10 @@ use learner::ownership::{self, RunLock, ServiceLock};
 use learner::train::Progress;
 use learner::{Exit, LearnerError, TrainOptions};
 use mahppo::checkpoint::run_dir_of;
+use protocol::transport::both::Both;
 use protocol::transport::inproc::InProcessHub;
-use protocol::transport::ipc::IpcLearner;
+use protocol::transport::ipc::{self, IpcLearner};
+use protocol::transport::zenoh::{self, ZenohLearner, ZenohSettings};
 use run_config::RunConfig;
 use tokio::sync::watch;
 use tracing_subscriber::prelude::*;
@@ -46,10 +48,15 @@ struct Args {
     /// [default: the paper's Table 1, or the checkpoint's when resuming].
     #[arg(long)]
     config: Option<PathBuf>,
+    /// Override one field of the configuration: a dotted path and a TOML value, e.g.
+    /// `--set mahppo.learning_rate=3e-4 --set env.num_users=12` (repeatable; applied in order
+    /// after --config, before the flags below).
+    #[arg(long = "set", value_name = "KEY=VALUE", value_parser = parse_override)]
+    overrides: Vec<run_config::Override>,
     /// Algorithm.
     #[arg(long, value_enum)]
     algo: Option<AlgoArg>,
-    /// Run directory [default: runs/<timestamp>, or the resumed run's].
+    /// Run directory [default: runs/<algo>-s<seed>-<timestamp>, or the resumed run's].
     #[arg(long)]
     out: Option<PathBuf>,
     /// Continue from a checkpoint directory, or a run directory's newest checkpoint.
@@ -84,13 +91,32 @@ struct Args {
     /// The actor binary [default: `actor` next to this executable].
     #[arg(long)]
     actor_bin: Option<PathBuf>,
+    /// Also serve remote actors over zenoh on this endpoint (e.g. `tcp/0.0.0.0:7447`;
+    /// repeatable). Without it there is no network port.
+    #[arg(long, value_name = "ENDPOINT")]
+    listen: Vec<String>,
+    /// Do not write TensorBoard event files (RUN_DIR/tb/; `tensorboard --logdir runs`).
+    #[arg(long)]
+    no_tensorboard: bool,
+    /// The shared secret remote actors must present [default: RUN_DIR/token, created with
+    /// mode 0600 if absent]. Only with --listen.
+    #[arg(long, value_name = "FILE")]
+    token: Option<PathBuf>,
+}
+
+fn parse_override(arg: &str) -> Result<run_config::Override, String> {
+    run_config::Override::parse(arg).map_err(|e| match e {
+        run_config::RunConfigError::Override { message, .. } => message,
+        other => other.to_string(),
+    })
 }
 
 /// The configuration, checkpoint and run directory the arguments mean.
 fn resolve(args: &Args) -> Result<(RunConfig, Option<PathBuf>, PathBuf)> {
     let checkpoint = args.resume.as_deref().map(resolve_checkpoint).transpose()?;
     let mut config = match (&args.config, &checkpoint) {
-        (Some(path), _) => RunConfig::from_file(path)?,
+        // Validated once, below, after the overrides and flags.
+        (Some(path), _) => RunConfig::parse_file(path)?,
         (None, Some(ckpt)) => {
             let manifest = mahppo::checkpoint::read_manifest(ckpt)?;
             let mut c = match run_dir_of(ckpt).map(|r| r.join("config.toml")) {
@@ -103,6 +129,7 @@ fn resolve(args: &Args) -> Result<(RunConfig, Option<PathBuf>, PathBuf)> {
         }
         (None, None) => RunConfig::default(),
     };
+    config = config.with_overrides(&args.overrides)?;
     if let Some(algo) = args.algo {
         config.mahppo.algo = match algo {
             AlgoArg::Mahppo => mahppo::Algo::Mahppo,
@@ -125,10 +152,14 @@ fn resolve(args: &Args) -> Result<(RunConfig, Option<PathBuf>, PathBuf)> {
     config.run.min_actors = args
         .min_actors
         .unwrap_or(args.spawn_actors.max(config.run.min_actors).max(1));
-    let origin = args
+    let mut origin = args
         .config
         .as_ref()
         .map_or("the configuration".to_string(), |p| p.display().to_string());
+    if !args.overrides.is_empty() {
+        let given: Vec<&str> = args.overrides.iter().map(|o| o.arg.as_str()).collect();
+        origin = format!("{origin} with --set {}", given.join(", --set "));
+    }
     config.validate(&origin)?;
     let out = match (&args.out, &args.resume, &checkpoint) {
         (Some(out), _, _) => out.clone(),
@@ -137,7 +168,12 @@ fn resolve(args: &Args) -> Result<(RunConfig, Option<PathBuf>, PathBuf)> {
             let secs = std::time::SystemTime::now()
                 .duration_since(std::time::UNIX_EPOCH)?
                 .as_secs();
-            PathBuf::from("runs").join(timestamp(secs))
+            PathBuf::from("runs").join(format!(
+                "{}-s{}-{}",
+                config.mahppo.algo.name(),
+                config.mahppo.seed,
+                timestamp(secs)
+            ))
         }
     };
     Ok((config, checkpoint, out))
@@ -298,6 +334,14 @@ async fn run(args: Args) -> Result<ExitCode> {
     if args.transport == Transport::Inproc && args.spawn_actors == 0 {
         bail!("--transport inproc runs the actors as threads of the learner: --spawn-actors must be ≥ 1 (external actors need --transport iceoryx2)");
     }
+    if args.transport == Transport::Inproc && !args.listen.is_empty() {
+        bail!(
+            "--listen serves remote actors beside the iceoryx2 ones: it needs --transport iceoryx2"
+        );
+    }
+    if args.listen.is_empty() && args.token.is_some() {
+        bail!("--token is the secret of remote actors: it needs --listen");
+    }
     let (config, checkpoint, out) = resolve(&args)?;
     let service = args
         .service
@@ -313,6 +357,7 @@ async fn run(args: Args) -> Result<ExitCode> {
         stop: Arc::clone(&stop),
         progress: Progress::Auto,
         run_lock: None,
+        tensorboard: !args.no_tensorboard,
     };
     // Everything that can refuse the start is checked before anything is written to `out`:
     // the configuration, the checkpoint (read in full), a fresh start into an existing run,
@@ -326,6 +371,14 @@ async fn run(args: Args) -> Result<ExitCode> {
         tokio::task::spawn_blocking(move || learner::train::preflight(&opts)).await?
     };
     let claimed = checked
+        .and_then(|()| {
+            // A foreign or tamperable iceoryx2 directory is refused before actors are spawned.
+            if iceoryx2 {
+                let root = config.ipc_settings(&service).root;
+                ipc::check_root(&root, ipc::effective_uid())?;
+            }
+            Ok(())
+        })
         .and_then(|()| iceoryx2.then(|| ServiceLock::acquire(&service)).transpose())
         .and_then(|service_lock| Ok((service_lock, RunLock::acquire(&out)?)));
     let _service_lock = match claimed {
@@ -344,6 +397,24 @@ async fn run(args: Args) -> Result<ExitCode> {
             out.join("config.toml").display()
         );
     }
+    // Remote actors: the token (created now that nothing can refuse the start any more).
+    let remote = if args.listen.is_empty() {
+        None
+    } else {
+        let token_path = args.token.clone().unwrap_or_else(|| out.join("token"));
+        std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
+        let token = zenoh::read_or_create_token(&token_path)?;
+        eprintln!(
+            "learner: remote actors join with `actor --id N --service {service} --connect tcp/<this host>:<port> --token {} --config {}` (ids distinct from the {} spawned here)",
+            token_path.display(),
+            out.join("config.toml").display(),
+            args.spawn_actors
+        );
+        Some(ZenohSettings {
+            listen: args.listen.clone(),
+            ..ZenohSettings::new(service.clone(), token)
+        })
+    };
     let (done_tx, done_rx) = watch::channel(false);
     let mut supervisors = Vec::new();
     let mut threads = Vec::new();
@@ -370,8 +441,18 @@ async fn run(args: Args) -> Result<ExitCode> {
                 }
             }
             let settings = config.ipc_settings(&service);
-            tokio::task::spawn_blocking(move || {
-                learner::train(opts, move || IpcLearner::new(&settings), &mut |_| {})
+            tokio::task::spawn_blocking(move || match remote {
+                None => learner::train(opts, move || IpcLearner::new(&settings), &mut |_| {}),
+                Some(remote) => learner::train(
+                    opts,
+                    move || {
+                        Ok(Both::new(
+                            IpcLearner::new(&settings)?,
+                            ZenohLearner::new(&remote)?,
+                        ))
+                    },
+                    &mut |_| {},
+                ),
             })
             .await?
         }
@@ -524,8 +605,9 @@ fn main() -> ExitCode {
     match runtime.block_on(run(args)) {
         Ok(code) => code,
         Err(e) => {
-            tracing::error!("{e:#}");
-            eprintln!("learner: error: {e:#}");
+            let message = run_config::error_chain(e.as_ref());
+            tracing::error!("{message}");
+            eprintln!("learner: error: {message}");
             ExitCode::FAILURE
         }
     }

@@ -9,6 +9,8 @@ use std::fs::{self, File, OpenOptions};
 use std::io::Write;
 use std::path::{Path, PathBuf};
 
+use crate::tensorboard::EventWriter;
+
 use crate::gather::GatheredEpisode;
 use crate::LearnerError;
 
@@ -140,6 +142,21 @@ fn episodes_header() -> String {
     format!("{EPISODES_KEYS},{}", names.join(","))
 }
 
+/// An `episodes.csv` row's return, fairness and energy against its episode number.
+fn write_episode_scalars(
+    w: &mut EventWriter,
+    names: &[&str],
+    values: &[f64],
+) -> Result<(), crate::tensorboard::TensorboardError> {
+    let get = |name: &str| names.iter().position(|n| *n == name).map(|i| values[i]);
+    let step = get("episode").unwrap_or(0.0) as i64;
+    let scalars: Vec<(String, f64)> = crate::tensorboard::EPISODE_TAGS
+        .iter()
+        .filter_map(|(column, tag)| Some((tag.to_string(), get(column)?)))
+        .collect();
+    w.scalars(step, &scalars)
+}
+
 /// The open run directory.
 #[derive(Debug)]
 pub struct RunDir {
@@ -147,6 +164,43 @@ pub struct RunDir {
     pub path: PathBuf,
     metrics: File,
     episodes: File,
+    /// `tb/`'s event file, unless TensorBoard output is off.
+    tensorboard: Option<EventWriter>,
+}
+
+/// The scalars of a `metrics.csv` row: (tag, value) of every column, and the env steps.
+fn metric_scalars(names: &[&str], values: &[f64]) -> (i64, Vec<(String, f64)>) {
+    let mut step = 0;
+    let scalars = names
+        .iter()
+        .zip(values)
+        .map(|(name, &v)| {
+            if *name == "env_steps" {
+                step = v as i64;
+            }
+            (crate::tensorboard::metric_tag(name), v)
+        })
+        .collect();
+    (step, scalars)
+}
+
+/// Writes the rows of a CSV file (header first) through `row(names, values)`; cells that are
+/// not numbers count as NaN.
+fn replay_csv(
+    path: &Path,
+    mut row: impl FnMut(&[&str], &[f64]) -> Result<(), LearnerError>,
+) -> Result<(), LearnerError> {
+    let text = fs::read_to_string(path).map_err(io(path))?;
+    let mut lines = text.lines();
+    let names: Vec<&str> = lines.next().unwrap_or_default().split(',').collect();
+    for line in lines {
+        let values: Vec<f64> = line
+            .split(',')
+            .map(|c| c.parse().unwrap_or(f64::NAN))
+            .collect();
+        row(&names, &values)?;
+    }
+    Ok(())
 }
 
 fn io(path: &Path) -> impl FnOnce(std::io::Error) -> LearnerError + '_ {
@@ -159,11 +213,15 @@ fn io(path: &Path) -> impl FnOnce(std::io::Error) -> LearnerError + '_ {
 impl RunDir {
     /// Creates (or, resuming, reopens) `path`: writes `config.toml`, and opens the CSV files,
     /// keeping only the rows of updates below `keep_updates` and episodes below `keep_episodes`.
+    ///
+    /// With `tensorboard`, `tb/` gets a fresh event file holding the kept rows and the
+    /// configuration (a resume replaces the old files, so no step is there twice).
     pub fn open(
         path: &Path,
         config_toml: &str,
         keep_updates: u64,
         keep_episodes: u64,
+        tensorboard: bool,
     ) -> Result<Self, LearnerError> {
         fs::create_dir_all(path.join("checkpoints")).map_err(io(path))?;
         sweep_temporaries(path)?;
@@ -181,11 +239,28 @@ impl RunDir {
             &episodes_header(),
             keep_episodes,
         )?;
-        Ok(Self {
+        let mut run = Self {
             path: path.to_path_buf(),
             metrics,
             episodes,
-        })
+            tensorboard: None,
+        };
+        if tensorboard {
+            let mut w = EventWriter::create(&path.join(crate::tensorboard::TB_DIR))?;
+            // Indented four spaces: TensorBoard's text plugin renders markdown.
+            let config_md: String = config_toml.lines().map(|l| format!("    {l}\n")).collect();
+            w.text(0, "config", &config_md)?;
+            replay_csv(&path.join("metrics.csv"), |names, values| {
+                let (step, scalars) = metric_scalars(names, values);
+                Ok(w.scalars(step, &scalars)?)
+            })?;
+            replay_csv(&path.join("episodes.csv"), |names, values| {
+                Ok(write_episode_scalars(&mut w, names, values)?)
+            })?;
+            w.flush()?;
+            run.tensorboard = Some(w);
+        }
+        Ok(run)
     }
 
     /// Appends an update's row.
@@ -195,7 +270,20 @@ impl RunDir {
         // torn last row is dropped on resume.
         let line = format!("{}\n", row.csv());
         self.metrics.write_all(line.as_bytes()).map_err(io(&path))?;
-        self.metrics.flush().map_err(io(&path))
+        self.metrics.flush().map_err(io(&path))?;
+        if let Some(w) = &mut self.tensorboard {
+            // The values as the CSV holds them, so both say the same.
+            let columns = row.columns();
+            let names: Vec<&str> = columns.iter().map(|(n, _)| *n).collect();
+            let values: Vec<f64> = columns
+                .iter()
+                .map(|(_, c)| c.to_string().parse().unwrap_or(f64::NAN))
+                .collect();
+            let (step, scalars) = metric_scalars(&names, &values);
+            w.scalars(step, &scalars)?;
+            w.flush()?;
+        }
+        Ok(())
     }
 
     /// Appends episodes numbered from `first` on.
@@ -225,7 +313,20 @@ impl RunDir {
         self.episodes
             .write_all(text.as_bytes())
             .map_err(io(&path))?;
-        self.episodes.flush().map_err(io(&path))
+        self.episodes.flush().map_err(io(&path))?;
+        if let Some(w) = &mut self.tensorboard {
+            // From the metrics themselves (the CSV's shortest round-trip text parses back to
+            // the same values), not by parsing the rows just written.
+            for (i, e) in episodes.iter().enumerate() {
+                let (names, values): (Vec<&str>, Vec<f64>) =
+                    std::iter::once(("episode", (first + i as u64) as f64))
+                        .chain(e.record.metrics.named_values())
+                        .unzip();
+                write_episode_scalars(w, &names, &values)?;
+            }
+            // Flushed with the update's metrics.
+        }
+        Ok(())
     }
 
     /// `checkpoints/update-NNNNNN`.

@@ -52,6 +52,8 @@ pub struct TrainOptions {
     /// The claim on `out_dir` if the caller already holds it (the binary takes it before it
     /// writes anything there); `None`: [`train`] takes it.
     pub run_lock: Option<Arc<RunLock>>,
+    /// Write TensorBoard event files into `RUN_DIR/tb/`.
+    pub tensorboard: bool,
 }
 
 /// How the run ended.
@@ -698,6 +700,7 @@ impl<'a> Learner<'a> {
             &cfg.to_toml_string(),
             agent.updates() + 1,
             counters.episodes,
+            opts.tensorboard,
         )?;
         let port = PortThread::spawn(
             open,
@@ -707,11 +710,18 @@ impl<'a> Learner<'a> {
         )?;
         tracing::info!(
             out = %run.path.display(),
+            service = %opts.service,
             algo = ?cfg.mahppo.algo,
             buffer = cfg.mahppo.buffer_size,
             episodes = cfg.mahppo.episodes,
             sync = cfg.run.max_policy_lag == 0,
             "learner started; waiting for actors"
+        );
+        // Whole, so a log alone says what ran (the same text is RUN_DIR/config.toml).
+        tracing::info!(
+            "resolved configuration (config hash {:016x}):\n{}",
+            cfg.hash(),
+            cfg.to_toml_string().trim_end()
         );
         Ok(Self {
             opts,

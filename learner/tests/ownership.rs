@@ -252,3 +252,37 @@ fn spawned_actors_exit_when_their_learner_is_killed() {
     );
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn a_tamperable_iceoryx2_directory_is_refused_before_anything_is_spawned_or_written() {
+    use std::os::unix::fs::PermissionsExt;
+    let dir = scratch("ipc-root");
+    let root = dir.join("iceoryx2");
+    std::fs::create_dir(&root).unwrap();
+    // Pre-created for everybody to write (before: used silently).
+    std::fs::set_permissions(&root, std::fs::Permissions::from_mode(0o777)).unwrap();
+    let out = dir.join("run");
+    let result = learner()
+        .env(protocol::transport::ipc::ROOT_ENV, &root)
+        .args(["--spawn-actors", "2", "--config"])
+        .arg(dir.join("tiny.toml"))
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&result.stderr);
+    assert_eq!(result.status.code(), Some(1), "{err}");
+    assert!(
+        err.contains(&root.display().to_string())
+            && err.contains("mode 777")
+            && err.contains(protocol::transport::ipc::ROOT_ENV),
+        "{err}"
+    );
+    assert!(!out.exists(), "nothing written for a refused start");
+    assert_eq!(
+        std::fs::read_dir(&root).unwrap().count(),
+        0,
+        "iceoryx2 used it"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}

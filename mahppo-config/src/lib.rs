@@ -3,6 +3,8 @@
 
 use serde::{Deserialize, Serialize};
 
+pub mod memory;
+
 /// Which algorithm trains (SPEC §7, Sec. IV).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]

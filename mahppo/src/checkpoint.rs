@@ -5,7 +5,9 @@
 //! * `tensors.f32` — parameters, then Adam's first moments, then second moments, each in
 //!   weights-layout order, little-endian f32;
 //! * `checkpoint.json` — [`Manifest`]: format version, layout, counters, RNG, configs, the
-//!   CRC-32 and length of `tensors.f32`, and free-form `extra` fields of the caller's.
+//!   CRC-32 and length of `tensors.f32`, and free-form `extra` fields of the caller's;
+//! * `model.safetensors` — the networks' parameters again, for PyTorch and other readers
+//!   ([`crate::model`]); its CRC-32 is in the manifest. Resuming reads `tensors.f32` only.
 
 use std::fs::{self, File};
 use std::io::Write;
@@ -47,6 +49,9 @@ pub struct Manifest {
     pub tensors_len: u64,
     /// The caller's counters (episodes, env steps, ...).
     pub extra: serde_json::Map<String, serde_json::Value>,
+    /// CRC-32 of `model.safetensors` (absent in checkpoints written before it existed).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub model_crc32: Option<u32>,
 }
 
 /// A checkpoint could not be written or read.
@@ -164,6 +169,15 @@ fn write_into(
             bytes.extend_from_slice(&x.to_le_bytes());
         }
     }
+    let env_json = serde_json::to_string(env).map_err(|e| CheckpointError::Manifest {
+        path: tmp.join(crate::model::MODEL_FILE),
+        message: e.to_string(),
+    })?;
+    let model = crate::model::to_bytes(
+        agent,
+        crate::model::Part::Whole,
+        &[("env".to_string(), env_json)].into(),
+    );
     let manifest = Manifest {
         format: CHECKPOINT_FORMAT,
         layout_hash: agent.weights_layout().hash(),
@@ -176,8 +190,10 @@ fn write_into(
         tensors_crc32: crc32fast::hash(&bytes),
         tensors_len: bytes.len() as u64,
         extra,
+        model_crc32: Some(crc32fast::hash(&model)),
     };
     write_synced(&tmp.join(TENSORS), &bytes)?;
+    write_synced(&tmp.join(crate::model::MODEL_FILE), &model)?;
     let text = serde_json::to_string_pretty(&manifest).map_err(|e| CheckpointError::Manifest {
         path: tmp.join(MANIFEST),
         message: e.to_string(),

@@ -10,6 +10,7 @@
 //! * [`ppo`] — GAE and the clipped update; [`adam`] — Adam with checkpointable moments.
 //! * [`runtime`] — libtorch threads and allocator settings for a learner or actor process.
 //! * [`weights`] — parameters as one flat `f32` buffer with a named layout and its hash.
+//! * [`model`] — the networks as safetensors, for PyTorch and for deployment.
 #![deny(missing_docs)]
 
 pub mod adam;
@@ -18,6 +19,7 @@ pub mod checkpoint;
 pub mod config {
     pub use mahppo_config::*;
 }
+pub mod model;
 pub mod network;
 pub mod policy;
 pub mod ppo;

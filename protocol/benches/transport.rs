@@ -1,6 +1,7 @@
-//! One-way latency of the two payloads that matter, over iceoryx2, a Unix-socket baseline
-//! written for this bench, and the in-process physical reference (write the message into a
-//! buffer and read/validate it in the same thread: the same work minus the transfer).
+//! One-way latency of the two payloads that matter, over iceoryx2, zenoh (loopback TCP),
+//! Unix-socket and TCP-socket baselines written for this bench (the same send, read and
+//! validation over a plain stream), and the in-process physical reference (write the message
+//! into a buffer and read/validate it in the same thread: the same work minus the transfer).
 //!
 //! `cargo bench -p protocol --bench transport`
 //!
@@ -14,6 +15,7 @@
 //! through shared memory exactly as separate processes do.
 
 use std::io::{Read, Write};
+use std::net::{TcpListener, TcpStream};
 use std::os::unix::net::UnixStream;
 use std::sync::atomic::{AtomicU32, Ordering};
 use std::sync::mpsc;
@@ -23,6 +25,7 @@ use std::time::{Duration, Instant};
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion, Throughput};
 use protocol::header::HEADER_LEN;
 use protocol::transport::ipc::{IpcActor, IpcLearner, IpcSettings, DEFAULT_RECEIVE_SPIN};
+use protocol::transport::zenoh::{ZenohActor, ZenohLearner, ZenohSettings};
 use protocol::transport::{ActorPort, LearnerPort, Received};
 use protocol::{decode, Fragment, FragmentInfo, Message, MessageHeader, Outgoing, WeightsInfo};
 use trajectory::Dims;
@@ -96,13 +99,37 @@ fn reference(message: &Outgoing<'_>, iters: u64) -> Duration {
     start.elapsed()
 }
 
-/// Unix-socket baseline: header bytes + payload over a stream, read into a reused buffer.
-fn unix_socket(message: &Outgoing<'_>, receivers: usize, iters: u64) -> Duration {
+/// A connected byte stream: one end written by the sender, the other read by a receiver.
+trait StreamPair: Read + Write + Send + Sized + 'static {
+    fn pair() -> (Self, Self);
+}
+
+impl StreamPair for UnixStream {
+    fn pair() -> (Self, Self) {
+        UnixStream::pair().unwrap()
+    }
+}
+
+impl StreamPair for TcpStream {
+    /// Loopback TCP without Nagle's delay, as a plain-socket transport would use it.
+    fn pair() -> (Self, Self) {
+        let listener = TcpListener::bind("127.0.0.1:0").unwrap();
+        let w = TcpStream::connect(listener.local_addr().unwrap()).unwrap();
+        let (r, _) = listener.accept().unwrap();
+        w.set_nodelay(true).unwrap();
+        r.set_nodelay(true).unwrap();
+        (w, r)
+    }
+}
+
+/// Socket baseline (Unix or TCP): header bytes + payload over a stream, read into a reused
+/// buffer and validated.
+fn socket<S: StreamPair>(message: &Outgoing<'_>, receivers: usize, iters: u64) -> Duration {
     let (done_tx, done_rx) = mpsc::channel::<Instant>();
     let mut writers = Vec::new();
     let mut readers = Vec::new();
     for _ in 0..receivers {
-        let (w, mut r) = UnixStream::pair().unwrap();
+        let (w, mut r) = S::pair();
         writers.push(w);
         let done_tx = done_tx.clone();
         readers.push(thread::spawn(move || {
@@ -143,23 +170,22 @@ fn unix_socket(message: &Outgoing<'_>, receivers: usize, iters: u64) -> Duration
 /// iceoryx2, actor → learner: the bench thread is the actor, a thread is the learner. Set up
 /// once per benchmark, so the measurement is the steady state of a long-running actor (warm
 /// shared-memory chunks), not the first touch of fresh segments.
-struct IpcFragmentFixture {
-    actor: IpcActor,
+struct FragmentFixture<A> {
+    actor: A,
     done_rx: mpsc::Receiver<Instant>,
     learner: Option<thread::JoinHandle<()>>,
 }
 
-impl IpcFragmentFixture {
-    fn new(fragment: &Fragment, receive_spin: Duration) -> Self {
-        let settings = IpcSettings {
-            receive_spin,
-            ..IpcSettings::new(prefix())
-        };
+impl<A: ActorPort> FragmentFixture<A> {
+    fn new<L: LearnerPort>(
+        fragment: &Fragment,
+        make_learner: impl FnOnce() -> L + Send + 'static,
+        make_actor: impl FnOnce() -> A,
+    ) -> Self {
         let (done_tx, done_rx) = mpsc::channel::<Instant>();
         let (ready_tx, ready_rx) = mpsc::channel::<()>();
-        let learner_settings = settings.clone();
         let learner = thread::spawn(move || {
-            let mut port = IpcLearner::new(&learner_settings).unwrap();
+            let mut port = make_learner();
             ready_tx.send(()).unwrap();
             let mut idle_since = Instant::now();
             while idle_since.elapsed() < Duration::from_secs(1) {
@@ -171,7 +197,7 @@ impl IpcFragmentFixture {
             }
         });
         ready_rx.recv().unwrap();
-        let mut actor = IpcActor::new(&settings, 0).unwrap();
+        let mut actor = make_actor();
         let message = Outgoing::Fragment(fragment);
         while !actor.send(&message).unwrap().delivered() {
             thread::sleep(Duration::from_millis(1));
@@ -196,7 +222,7 @@ impl IpcFragmentFixture {
     }
 }
 
-impl Drop for IpcFragmentFixture {
+impl<A> Drop for FragmentFixture<A> {
     fn drop(&mut self) {
         if let Some(l) = self.learner.take() {
             l.join().unwrap();
@@ -204,18 +230,28 @@ impl Drop for IpcFragmentFixture {
     }
 }
 
-/// iceoryx2, learner → 2 actors: the bench thread is the learner.
-fn ipc_weights(params: &[f32], iters: u64) -> Duration {
-    let settings = IpcSettings::new(prefix());
-    let mut learner = IpcLearner::new(&settings).unwrap();
+/// Learner → 2 actors: the bench thread is the learner. `receivers` is what the transport
+/// reports for a send to both (iceoryx2 counts subscribers, zenoh the connected actor sessions).
+fn weights_to_two<L, A>(
+    params: &[f32],
+    iters: u64,
+    mut learner: L,
+    make_actor: impl Fn(u32) -> A + Clone + Send + 'static,
+    receivers: usize,
+) -> Duration
+where
+    L: LearnerPort,
+    A: ActorPort,
+{
     let (done_tx, done_rx) = mpsc::channel::<(u64, Instant)>();
     let (stop_tx, stop_rx) = mpsc::channel::<()>();
     let stop_rx = std::sync::Arc::new(std::sync::Mutex::new(stop_rx));
     let actors: Vec<_> = (0..2)
         .map(|id| {
-            let (settings, done_tx, stop_rx) = (settings.clone(), done_tx.clone(), stop_rx.clone());
+            let (make_actor, done_tx, stop_rx) =
+                (make_actor.clone(), done_tx.clone(), stop_rx.clone());
             thread::spawn(move || {
-                let mut port = IpcActor::new(&settings, id).unwrap();
+                let mut port = make_actor(id);
                 loop {
                     if let Some(m) = port.recv(Duration::from_millis(50)).unwrap() {
                         // One decode validates the whole message (as `validate` does) and
@@ -266,7 +302,7 @@ fn ipc_weights(params: &[f32], iters: u64) -> Duration {
         let delivery = learner.publish_weights(info(version), params).unwrap();
         assert_eq!(
             delivery,
-            protocol::transport::Delivery::Delivered { receivers: 2 }
+            protocol::transport::Delivery::Delivered { receivers }
         );
         let mut last = start;
         let mut got = 0;
@@ -287,6 +323,21 @@ fn ipc_weights(params: &[f32], iters: u64) -> Duration {
     total
 }
 
+/// zenoh on loopback TCP at a free port.
+fn zenoh_settings() -> ZenohSettings {
+    let port = TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port();
+    let endpoint = format!("tcp/127.0.0.1:{port}");
+    ZenohSettings {
+        listen: vec![endpoint.clone()],
+        connect: vec![endpoint],
+        ..ZenohSettings::new(prefix(), "bench-token")
+    }
+}
+
 fn transport_fragment(c: &mut Criterion) {
     let f = fragment();
     let message = Outgoing::Fragment(&f);
@@ -300,13 +351,36 @@ fn transport_fragment(c: &mut Criterion) {
         ("iceoryx2", DEFAULT_RECEIVE_SPIN),
         ("iceoryx2_no_spin", Duration::ZERO),
     ] {
-        let mut fixture = IpcFragmentFixture::new(&f, spin);
+        let settings = IpcSettings {
+            receive_spin: spin,
+            ..IpcSettings::new(prefix())
+        };
+        let learner_settings = settings.clone();
+        let mut fixture = FragmentFixture::new(
+            &f,
+            move || IpcLearner::new(&learner_settings).unwrap(),
+            || IpcActor::new(&settings, 0).unwrap(),
+        );
         group.bench_function(BenchmarkId::new(name, "256KB"), |b| {
             b.iter_custom(|n| fixture.run(&f, n))
         });
     }
+    let settings = zenoh_settings();
+    let learner_settings = settings.clone();
+    let mut fixture = FragmentFixture::new(
+        &f,
+        move || ZenohLearner::new(&learner_settings).unwrap(),
+        || ZenohActor::new(&settings, 0).unwrap(),
+    );
+    group.bench_function(BenchmarkId::new("zenoh_tcp", "256KB"), |b| {
+        b.iter_custom(|n| fixture.run(&f, n))
+    });
+    drop(fixture);
     group.bench_function(BenchmarkId::new("unix_socket", "256KB"), |b| {
-        b.iter_custom(|n| unix_socket(&message, 1, n))
+        b.iter_custom(|n| socket::<UnixStream>(&message, 1, n))
+    });
+    group.bench_function(BenchmarkId::new("tcp_socket", "256KB"), |b| {
+        b.iter_custom(|n| socket::<TcpStream>(&message, 1, n))
     });
     group.finish();
 }
@@ -330,10 +404,36 @@ fn transport_weights(c: &mut Criterion) {
         b.iter_custom(|n| reference(&message, n))
     });
     group.bench_function(BenchmarkId::new("iceoryx2_2_actors", "1.25MB"), |b| {
-        b.iter_custom(|n| ipc_weights(&params, n))
+        b.iter_custom(|n| {
+            let settings = IpcSettings::new(prefix());
+            let learner = IpcLearner::new(&settings).unwrap();
+            weights_to_two(
+                &params,
+                n,
+                learner,
+                move |id| IpcActor::new(&settings, id).unwrap(),
+                2,
+            )
+        })
+    });
+    group.bench_function(BenchmarkId::new("zenoh_tcp_2_actors", "1.25MB"), |b| {
+        b.iter_custom(|n| {
+            let settings = zenoh_settings();
+            let learner = ZenohLearner::new(&settings).unwrap();
+            weights_to_two(
+                &params,
+                n,
+                learner,
+                move |id| ZenohActor::new(&settings, id).unwrap(),
+                2,
+            )
+        })
     });
     group.bench_function(BenchmarkId::new("unix_socket_2_actors", "1.25MB"), |b| {
-        b.iter_custom(|n| unix_socket(&message, 2, n))
+        b.iter_custom(|n| socket::<UnixStream>(&message, 2, n))
+    });
+    group.bench_function(BenchmarkId::new("tcp_socket_2_actors", "1.25MB"), |b| {
+        b.iter_custom(|n| socket::<TcpStream>(&message, 2, n))
     });
     group.finish();
 }

@@ -6,9 +6,11 @@ use std::sync::mpsc;
 use std::thread;
 use std::time::{Duration, Instant};
 
+use protocol::transport::both::Both;
 use protocol::transport::inproc::InProcessHub;
 use protocol::transport::ipc::{IpcActor, IpcLearner, IpcSettings};
-use protocol::transport::{ActorPort, Delivery, LearnerPort, Received};
+use protocol::transport::zenoh::{ZenohActor, ZenohLearner, ZenohSettings};
+use protocol::transport::{ActorPort, Delivery, LearnerPort, Received, TransportError};
 use protocol::{Control, Fragment, FragmentInfo, Message, Outgoing, WeightsInfo};
 use trajectory::Dims;
 
@@ -69,6 +71,95 @@ fn ipc_no_spin() -> Ipc {
         receive_spin: Duration::ZERO,
         ..settings
     })
+}
+
+/// zenoh on loopback: the learner listens on a free port, actors connect to it.
+#[derive(Clone)]
+struct Zenoh(ZenohSettings);
+
+impl Harness for Zenoh {
+    type Learner = ZenohLearner;
+    type Actor = ZenohActor;
+    fn learner(&self) -> Self::Learner {
+        ZenohLearner::new(&self.0).expect("zenoh learner")
+    }
+    fn actor(&self, id: u32) -> Self::Actor {
+        ZenohActor::new(&self.0, id).expect("zenoh actor")
+    }
+}
+
+fn zenoh() -> Zenoh {
+    static NEXT: AtomicU32 = AtomicU32::new(0);
+    let n = NEXT.fetch_add(1, Ordering::Relaxed);
+    let port = std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port();
+    let endpoint = format!("tcp/127.0.0.1:{port}");
+    Zenoh(ZenohSettings {
+        listen: vec![endpoint.clone()],
+        connect: vec![endpoint],
+        ..ZenohSettings::new(
+            format!("swarmrl-test/suite-{}-{n}", std::process::id()),
+            "a-test-token",
+        )
+    })
+}
+
+/// A learner on iceoryx2 and zenoh at once (`Both`): even actor ids come over iceoryx2, odd
+/// ones over zenoh.
+#[derive(Clone)]
+struct Mixed(Ipc, Zenoh);
+
+enum MixedActor {
+    Ipc(Box<IpcActor>),
+    Zenoh(Box<ZenohActor>),
+}
+
+impl ActorPort for MixedActor {
+    type Received = protocol::transport::both::EitherReceived<
+        protocol::transport::ipc::IpcReceived,
+        protocol::transport::zenoh::ZenohReceived,
+    >;
+    fn send(&mut self, message: &Outgoing<'_>) -> Result<Delivery, TransportError> {
+        match self {
+            Self::Ipc(a) => a.send(message),
+            Self::Zenoh(a) => a.send(message),
+        }
+    }
+    fn recv(&mut self, timeout: Duration) -> Result<Option<Self::Received>, TransportError> {
+        use protocol::transport::both::EitherReceived;
+        Ok(match self {
+            Self::Ipc(a) => a.recv(timeout)?.map(EitherReceived::First),
+            Self::Zenoh(a) => a.recv(timeout)?.map(EitherReceived::Second),
+        })
+    }
+    fn maintain(&mut self) -> Result<(), TransportError> {
+        match self {
+            Self::Ipc(a) => a.maintain(),
+            Self::Zenoh(a) => a.maintain(),
+        }
+    }
+}
+
+impl Harness for Mixed {
+    type Learner = Both<IpcLearner, ZenohLearner>;
+    type Actor = MixedActor;
+    fn learner(&self) -> Self::Learner {
+        Both::new(self.0.learner(), self.1.learner())
+    }
+    fn actor(&self, id: u32) -> Self::Actor {
+        if id.is_multiple_of(2) {
+            MixedActor::Ipc(Box::new(self.0.actor(id)))
+        } else {
+            MixedActor::Zenoh(Box::new(self.1.actor(id)))
+        }
+    }
+}
+
+fn mixed() -> Mixed {
+    Mixed(ipc(), zenoh())
 }
 
 fn inproc() -> InProc {
@@ -373,6 +464,8 @@ macro_rules! suite {
 suite!(in_process, inproc());
 suite!(iceoryx2, ipc());
 suite!(iceoryx2_no_spin, ipc_no_spin());
+suite!(zenoh_loopback, zenoh());
+suite!(iceoryx2_and_zenoh, mixed());
 
 /// The receive spin never outlasts the timeout, and a message sent while a receiver spins is
 /// taken (here the spin is far longer than the test, so only the poll can take it).

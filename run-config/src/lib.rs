@@ -9,6 +9,26 @@ use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
+pub mod overrides;
+pub use overrides::Override;
+
+/// An error and its causes on one line, as every binary prints a refusal: `a: b: c`, except
+/// that a cause whose text its parent already ends with (most error types here show their
+/// source in their own message) is not repeated.
+pub fn error_chain(error: &(dyn std::error::Error + 'static)) -> String {
+    let mut text = error.to_string();
+    let mut cause = error.source();
+    while let Some(e) = cause {
+        let part = e.to_string();
+        if !text.ends_with(&part) {
+            text.push_str(": ");
+            text.push_str(&part);
+        }
+        cause = e.source();
+    }
+    text
+}
+
 /// How the distributed run is organised (beyond the paper).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -50,6 +70,9 @@ pub struct RunSection {
 /// The largest [`RunSection::receive_spin_us`]: 100 ms, beyond which a spin only burns CPU
 /// the actors need.
 pub const MAX_RECEIVE_SPIN_US: u64 = 100_000;
+/// Most libtorch threads for the update (libtorch takes an `int`; more threads than this are
+/// surely a typo on any machine).
+pub const MAX_LEARNER_THREADS: usize = 1024;
 
 impl Default for RunSection {
     fn default() -> Self {
@@ -102,6 +125,14 @@ pub enum RunConfigError {
         /// The parser's message (it names the line and the key).
         message: String,
     },
+    /// A `--set KEY=VALUE` override that cannot be applied.
+    #[error("--set {arg}: {message}")]
+    Override {
+        /// The override as given.
+        arg: String,
+        /// What is wrong (names the key).
+        message: String,
+    },
     /// A field holds a value that cannot be used.
     #[error("{origin}: [{section}] {message}")]
     Invalid {
@@ -117,21 +148,33 @@ pub enum RunConfigError {
 impl RunConfig {
     /// Parses and validates TOML text; `origin` names it in errors.
     pub fn from_toml_str(text: &str, origin: &str) -> Result<Self, RunConfigError> {
-        let config: RunConfig = toml::from_str(text).map_err(|e| RunConfigError::Parse {
-            origin: origin.to_string(),
-            message: e.to_string(),
-        })?;
+        let config = Self::parse_toml_str(text, origin)?;
         config.validate(origin)?;
         Ok(config)
     }
 
+    /// Parses TOML text without [`RunConfig::validate`] (for overrides to apply before it).
+    pub fn parse_toml_str(text: &str, origin: &str) -> Result<Self, RunConfigError> {
+        toml::from_str(text).map_err(|e| RunConfigError::Parse {
+            origin: origin.to_string(),
+            message: e.to_string(),
+        })
+    }
+
     /// Reads, parses and validates a file.
     pub fn from_file(path: &Path) -> Result<Self, RunConfigError> {
+        let config = Self::parse_file(path)?;
+        config.validate(&path.display().to_string())?;
+        Ok(config)
+    }
+
+    /// Reads and parses a file without [`RunConfig::validate`].
+    pub fn parse_file(path: &Path) -> Result<Self, RunConfigError> {
         let text = std::fs::read_to_string(path).map_err(|source| RunConfigError::Io {
             path: path.to_path_buf(),
             source,
         })?;
-        Self::from_toml_str(&text, &path.display().to_string())
+        Self::parse_toml_str(&text, &path.display().to_string())
     }
 
     /// Checks every section; the error names the file, section and field.
@@ -147,6 +190,7 @@ impl RunConfig {
         self.mahppo
             .validate()
             .map_err(|e| invalid("mahppo", e.to_string()))?;
+        self.check_memory(origin, mahppo_config::memory::memory_limit_bytes())?;
         let r = &self.run;
         let run = |field: &str, why: &str, value: String| {
             invalid("run", format!("field `{field}` {why}, got {value}"))
@@ -177,6 +221,13 @@ impl RunConfig {
                 return Err(run(field, "must be finite and > 0", value.to_string()));
             }
         }
+        if r.learner_threads > MAX_LEARNER_THREADS {
+            return Err(run(
+                "learner_threads",
+                &format!("must be at most {MAX_LEARNER_THREADS}"),
+                r.learner_threads.to_string(),
+            ));
+        }
         if r.receive_spin_us > MAX_RECEIVE_SPIN_US {
             return Err(run(
                 "receive_spin_us",
@@ -193,8 +244,9 @@ impl RunConfig {
         }
         // One fragment must fit the transport's buffer.
         let shape = self.fragment_shape(r.envs_per_actor, r.fragment_steps);
-        let most_episodes =
-            r.envs_per_actor * (r.fragment_steps / self.env.slots_per_episode.max(1) + 1);
+        let most_episodes = r
+            .envs_per_actor
+            .saturating_mul(r.fragment_steps / self.env.slots_per_episode.max(1) + 1);
         let bytes = shape.payload_len(most_episodes).unwrap_or(usize::MAX);
         if bytes > protocol::transport::ipc::IpcSettings::new("").fragment_bytes {
             return Err(run(
@@ -207,6 +259,58 @@ impl RunConfig {
             ));
         }
         Ok(())
+    }
+
+    /// The learner's estimated peak memory ([`mahppo_config::memory::estimate`]) for this
+    /// scenario and these hyperparameters.
+    pub fn memory_estimate(&self) -> mahppo_config::memory::MemoryEstimate {
+        let one_row = self
+            .fragment_shape(1, 1)
+            .payload_len(0)
+            .unwrap_or(usize::MAX);
+        let dims = trajectory::Dims::of(&self.env);
+        let shape = mahppo_config::memory::NetworkShape {
+            observation_len: dims.observation_len,
+            num_agents: dims.num_uavs,
+            num_subcarriers: dims.num_subcarriers,
+            num_users: dims.num_users,
+            transition_bytes: one_row,
+        };
+        mahppo_config::memory::estimate(&self.mahppo, &shape)
+    }
+
+    /// Refuses a configuration whose [`RunConfig::memory_estimate`] exceeds `limit_bytes`
+    /// (the machine's memory; `None`: unknown, nothing refused), naming the field behind the
+    /// largest part, before anything is allocated.
+    pub fn check_memory(
+        &self,
+        origin: &str,
+        limit_bytes: Option<f64>,
+    ) -> Result<(), RunConfigError> {
+        use mahppo_config::memory::gib;
+        let Some(limit) = limit_bytes else {
+            return Ok(());
+        };
+        let e = self.memory_estimate();
+        if e.total_bytes() <= limit {
+            return Ok(());
+        }
+        Err(RunConfigError::Invalid {
+            origin: origin.to_string(),
+            section: "mahppo",
+            message: format!(
+                "field `{}`: the learner would need about {:.1} GiB (update buffer {:.1}, \
+                 minibatch activations {:.1}, {:.0} network parameters with their optimiser \
+                 state {:.1}), more than this machine's {:.1} GiB of memory",
+                e.dominant_field(&self.mahppo),
+                gib(e.total_bytes()),
+                gib(e.buffer_bytes),
+                gib(e.activation_bytes),
+                e.parameters,
+                gib(e.parameter_bytes),
+                gib(limit),
+            ),
+        })
     }
 
     /// The resolved configuration as TOML.
@@ -246,6 +350,7 @@ impl RunConfig {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use mahppo_config::MahppoConfig;
 
     #[test]
     fn empty_file_is_the_paper_default_and_round_trips() {
@@ -255,6 +360,87 @@ mod tests {
         assert_eq!(c.mahppo.buffer_size, 2048);
         let again = RunConfig::from_toml_str(&c.to_toml_string(), "y.toml").unwrap();
         assert_eq!(again, c);
+    }
+
+    #[test]
+    fn a_configuration_larger_than_the_machine_is_refused_naming_its_largest_part() {
+        const GIB: f64 = 1024.0 * 1024.0 * 1024.0;
+        let paper = RunConfig::default();
+        // The paper's run needs a few hundred MB: accepted on a 1 GiB machine.
+        paper.check_memory("p.toml", Some(GIB)).unwrap();
+        assert!(paper.memory_estimate().total_bytes() < 0.5 * GIB);
+        paper.check_memory("p.toml", None).unwrap();
+        let refused = |c: &RunConfig, limit: f64| {
+            c.check_memory("big.toml", Some(limit))
+                .unwrap_err()
+                .to_string()
+        };
+        // The largest buffer the fixed bound allows: about 4.3 GB of transitions.
+        let buffer = RunConfig {
+            mahppo: MahppoConfig {
+                buffer_size: mahppo_config::MAX_BUFFER,
+                ..MahppoConfig::default()
+            },
+            ..RunConfig::default()
+        };
+        buffer.validate("big.toml").unwrap();
+        let err = refused(&buffer, 2.0 * GIB);
+        assert!(
+            err.starts_with("big.toml: [mahppo] field `buffer_size`")
+                && err.contains("more than this machine's 2.0 GiB"),
+            "{err}"
+        );
+        // 16 layers of 4096 units per UAV: 2.4 G parameters in 3 actors and the critic.
+        let wide = RunConfig {
+            mahppo: MahppoConfig {
+                actor_trunk: vec![mahppo_config::MAX_WIDTH; 16],
+                ..MahppoConfig::default()
+            },
+            ..RunConfig::default()
+        };
+        let err = refused(&wide, 16.0 * GIB);
+        assert!(err.contains("field `actor_trunk`"), "{err}");
+        let err = refused(
+            &RunConfig {
+                mahppo: MahppoConfig {
+                    minibatch_size: mahppo_config::MAX_BUFFER,
+                    critic_hidden: vec![mahppo_config::MAX_WIDTH; 2],
+                    buffer_size: mahppo_config::MAX_BUFFER,
+                    ..MahppoConfig::default()
+                },
+                ..RunConfig::default()
+            },
+            8.0 * GIB,
+        );
+        assert!(err.contains("field `minibatch_size`"), "{err}");
+    }
+
+    #[test]
+    fn an_error_chain_shows_each_cause_once() {
+        let e = RunConfig::from_file(Path::new("/")).unwrap_err();
+        let line = error_chain(&e);
+        // "cannot read /: Is a directory (os error 21)", not the OS's words twice.
+        assert!(line.starts_with("cannot read /: "), "{line}");
+        let os = std::io::Error::from_raw_os_error(21).to_string();
+        assert_eq!(line.matches(os.as_str()).count(), 1, "{line}");
+        #[derive(Debug, thiserror::Error)]
+        #[error("outer")]
+        struct Outer(#[source] std::io::Error);
+        let line = error_chain(&Outer(std::io::Error::other("inner")));
+        assert_eq!(line, "outer: inner");
+    }
+
+    #[test]
+    fn more_learner_threads_than_libtorch_takes_are_refused() {
+        // Before: libtorch's set_num_threads failed inside a panic (found by the CLI fuzz).
+        let e = RunConfig::from_toml_str("[run]\nlearner_threads = 4294967296\n", "t.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("learner_threads") && e.contains("at most 1024"),
+            "{e}"
+        );
+        RunConfig::from_toml_str("[run]\nlearner_threads = 1024\n", "t.toml").unwrap();
     }
 
     #[test]

@@ -60,6 +60,7 @@ fn run(config: &RunConfig, out: &Path, resume: Option<&Path>) -> (TrainSummary, 
         stop,
         progress: Progress::Log,
         run_lock: None,
+        tensorboard: true,
     };
     let learner_hub = hub.clone();
     let mut records = Vec::new();
@@ -86,6 +87,58 @@ fn final_weights(config: &RunConfig, checkpoint: &Path) -> Vec<f32> {
     let mut agent = Agent::new(&config.env, config.mahppo.clone()).unwrap();
     mahppo::checkpoint::load(&mut agent, checkpoint).unwrap();
     agent.export_weights()
+}
+
+/// Every scalar of the run's TensorBoard event files: tag → (step, value) in file order, and
+/// how many event files there are.
+fn tb_scalars(run: &Path) -> (std::collections::BTreeMap<String, Vec<(i64, f32)>>, usize) {
+    use learner::tensorboard::{read_events, Value, What};
+    let mut files: Vec<PathBuf> = std::fs::read_dir(run.join("tb"))
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .collect();
+    files.sort();
+    let mut scalars = std::collections::BTreeMap::<String, Vec<(i64, f32)>>::new();
+    for f in &files {
+        for event in read_events(f).unwrap() {
+            if let Some(What::Summary(s)) = event.what {
+                for v in s.value {
+                    if let Some(Value::SimpleValue(x)) = v.value {
+                        scalars.entry(v.tag).or_default().push((event.step, x));
+                    }
+                }
+            }
+        }
+    }
+    (scalars, files.len())
+}
+
+/// The run's TensorBoard scalars are metrics.csv's and episodes.csv's, each step once.
+fn assert_tensorboard_matches_csv(run: &Path) {
+    let (scalars, files) = tb_scalars(run);
+    assert_eq!(files, 1, "one event file");
+    let text = std::fs::read_to_string(run.join("metrics.csv")).unwrap();
+    let header: Vec<&str> = text.lines().next().unwrap().split(',').collect();
+    let rows = csv_rows(&run.join("metrics.csv"));
+    let steps: Vec<i64> = rows.iter().map(|r| r[2].parse().unwrap()).collect();
+    assert_eq!(header[2], "env_steps");
+    for (i, column) in header.iter().enumerate() {
+        let tag = learner::tensorboard::metric_tag(column);
+        let series = &scalars[&tag];
+        let want: Vec<(i64, f32)> = rows
+            .iter()
+            .zip(&steps)
+            .map(|(r, &s)| (s, r[i].parse::<f64>().unwrap() as f32))
+            .collect();
+        assert_eq!(series, &want, "{tag} ({column})");
+    }
+    let episodes = csv_rows(&run.join("episodes.csv"));
+    let returns: Vec<(i64, f32)> = episodes
+        .iter()
+        .map(|e| (e[0].parse().unwrap(), e[6].parse::<f64>().unwrap() as f32))
+        .collect();
+    assert_eq!(scalars["episode/return"], returns);
+    assert_eq!(scalars.len(), header.len() + 3, "{:?}", scalars.keys());
 }
 
 fn csv_rows(path: &Path) -> Vec<Vec<String>> {
@@ -174,6 +227,7 @@ fn two_actors_and_a_learner_run_three_on_policy_updates() {
             stop: Arc::new(AtomicBool::new(false)),
             progress: Progress::Log,
             run_lock: None,
+            tensorboard: true,
         },
         || Ok(InProcessHub::new().learner()),
         &mut |_| {},
@@ -192,6 +246,17 @@ fn three_updates_then_resume_then_three_more_equals_six_uninterrupted() {
     let split_out = scratch("split");
     let (first, _) = run(&small_config(24), &split_out, None);
     assert_eq!(first.updates, 3);
+    assert_tensorboard_matches_csv(&split_out);
+    // An event file a crashed learner left (rows beyond the checkpoint in it): the resume
+    // writes one file again from the kept rows, so no step appears twice.
+    let tb = split_out.join("tb");
+    let old = std::fs::read_dir(&tb)
+        .unwrap()
+        .next()
+        .unwrap()
+        .unwrap()
+        .path();
+    std::fs::copy(&old, tb.join("events.out.tfevents.1.crashed.1")).unwrap();
     let (second, second_records) = run(&small_config(48), &split_out, Some(&split_out));
     assert_eq!(second.updates, 6);
     assert_eq!(second.episodes, 48);
@@ -223,6 +288,15 @@ fn three_updates_then_resume_then_three_more_equals_six_uninterrupted() {
     // Metrics append: one file with 6 updates and 48 episodes.
     assert_eq!(csv_rows(&split_out.join("metrics.csv")).len(), 6);
     assert_eq!(csv_rows(&split_out.join("episodes.csv")).len(), 48);
+    assert_tensorboard_matches_csv(&split_out);
+    // And the resumed run's curves are the uninterrupted run's (timings aside).
+    let (straight_tb, _) = tb_scalars(&straight_out);
+    let (split_tb, _) = tb_scalars(&split_out);
+    for (tag, series) in &straight_tb {
+        if !tag.starts_with("perf/") {
+            assert_eq!(&split_tb[tag], series, "{tag}");
+        }
+    }
 
     // Resuming with another scenario is a clear error naming the field.
     let mut other = small_config(60);
@@ -237,6 +311,7 @@ fn three_updates_then_resume_then_three_more_equals_six_uninterrupted() {
             stop: Arc::new(AtomicBool::new(false)),
             progress: Progress::Log,
             run_lock: None,
+            tensorboard: true,
         },
         || Ok(InProcessHub::new().learner()),
         &mut |_| {},
@@ -287,6 +362,7 @@ fn with_no_actor_the_learner_checkpoints_and_fails_naming_the_service() {
             stop: Arc::new(AtomicBool::new(false)),
             progress: Progress::Log,
             run_lock: None,
+            tensorboard: true,
         },
         || Ok(InProcessHub::new().learner()),
         &mut |_| {},
@@ -324,6 +400,7 @@ fn a_run_from_before_the_full_acceleration_default_resumes_only_as_tangential() 
                 stop: Arc::new(AtomicBool::new(false)),
                 progress: Progress::Log,
                 run_lock: None,
+                tensorboard: true,
             },
             || Ok(InProcessHub::new().learner()),
             &mut |_| {},

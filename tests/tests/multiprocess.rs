@@ -8,17 +8,8 @@ use std::path::PathBuf;
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
-fn bin(name: &str) -> PathBuf {
-    // target/<profile>/deps/multiprocess-… → target/<profile>/<name>
-    let exe = std::env::current_exe().unwrap();
-    let path = exe.parent().unwrap().parent().unwrap().join(name);
-    assert!(
-        path.is_file(),
-        "{} not built; run the tests with `cargo test --workspace` (it builds every binary)",
-        path.display()
-    );
-    path
-}
+mod common;
+use common::bin;
 
 const CONFIG: &str = r#"
 [env]

@@ -90,7 +90,7 @@ fn main() -> ExitCode {
     match run(Args::parse()) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("eval: error: {e:#}");
+            eprintln!("eval: error: {}", run_config::error_chain(e.as_ref()));
             ExitCode::FAILURE
         }
     }

@@ -59,7 +59,7 @@ fn main() -> ExitCode {
     match run(Args::parse()) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("report: error: {e:#}");
+            eprintln!("report: error: {}", run_config::error_chain(e.as_ref()));
             ExitCode::FAILURE
         }
     }

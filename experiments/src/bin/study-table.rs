@@ -43,7 +43,10 @@ fn main() -> ExitCode {
     match run(Args::parse()) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("study-table: error: {e:#}");
+            eprintln!(
+                "study-table: error: {}",
+                run_config::error_chain(e.as_ref())
+            );
             ExitCode::FAILURE
         }
     }

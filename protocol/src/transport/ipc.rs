@@ -19,7 +19,15 @@
 //! [`IpcSettings::send_timeout`] instead of blocking forever. iceoryx2 ports are `!Send`: create
 //! each endpoint in the thread that uses it. No signal handlers are installed
 //! ([`SignalHandlingMode::Disabled`]); binaries handle SIGINT/SIGTERM themselves.
+//!
+//! iceoryx2 keeps its files under one root directory ([`IpcSettings::root`], by default
+//! `/tmp/iceoryx2/`, or [`ROOT_ENV`] when set). Its files are `0600`, so processes of two users
+//! cannot share a run; a root directory that belongs to another user (or that others may write
+//! to) is refused by [`check_root`] before any node is created, naming the owner and what to do,
+//! instead of surfacing as iceoryx2's bare `InternalError` (or, worse, being used silently).
 
+use std::os::unix::fs::{MetadataExt, PermissionsExt};
+use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
 use iceoryx2::port::listener::Listener;
@@ -57,6 +65,9 @@ pub const MAX_LEARNERS: usize = 2;
 const CONNECTION_REFRESH: Duration = Duration::from_millis(100);
 /// Event id the senders notify with.
 const SENT_EVENT: usize = 1;
+/// Environment variable that moves iceoryx2's root directory (see [`default_root`]); spawned
+/// actors inherit it, actors started by hand need it too.
+pub const ROOT_ENV: &str = "SWARMRL_IPC_ROOT";
 
 type Service = ipc::Service;
 type PubSub = publish_subscribe::PortFactory<Service, [u8], MessageHeader>;
@@ -89,13 +100,17 @@ pub struct IpcSettings {
     /// microseconds here, a third of a fragment's latency); the price is up to this much
     /// CPU per wait. Zero blocks at once.
     pub receive_spin: Duration,
+    /// iceoryx2's root directory (absolute), where its service, node and shared-memory files
+    /// live; see [`default_root`].
+    pub root: PathBuf,
 }
 
 impl IpcSettings {
     /// Default sizing under `prefix`: 16 actors, 1 MiB fragments, 2 MiB weights, 32 queued
-    /// messages, 2 s send timeout, 200 µs receive spin.
+    /// messages, 2 s send timeout, 200 µs receive spin, [`default_root`].
     pub fn new(prefix: impl Into<String>) -> Self {
         Self {
+            root: default_root(),
             prefix: prefix.into(),
             max_actors: 16,
             fragment_bytes: 1 << 20,
@@ -109,6 +124,69 @@ impl IpcSettings {
 
 fn setup_error(what: impl Into<String>, source: impl Into<super::Cause>) -> TransportError {
     TransportError::setup(what, source)
+}
+
+/// iceoryx2's root directory: [`ROOT_ENV`] when it is set and not empty, otherwise the one of
+/// iceoryx2's global configuration (`/tmp/iceoryx2/` unless a config file says otherwise).
+pub fn default_root() -> PathBuf {
+    match std::env::var_os(ROOT_ENV) {
+        Some(root) if !root.is_empty() => PathBuf::from(root),
+        _ => PathBuf::from(Config::global_config().global.root_path().to_string()),
+    }
+}
+
+/// This process's effective user id.
+pub fn effective_uid() -> u32 {
+    // SAFETY: geteuid has no preconditions and cannot fail.
+    unsafe { libc::geteuid() }
+}
+
+/// Checks that `root`, iceoryx2's root directory, is safe for user `uid` to use: absent (then
+/// iceoryx2 creates it, owned by this user), or a directory owned by `uid` that neither its
+/// group nor others may write to. Anything else is another user's (their files are `0600`, so
+/// joining fails anyway) or could be tampered with by one.
+pub fn check_root(root: &std::path::Path, uid: u32) -> Result<(), TransportError> {
+    if !root.is_absolute() {
+        return Err(TransportError::UnsafeRoot {
+            root: root.to_path_buf(),
+            reason: "not an absolute path".into(),
+        });
+    }
+    let meta = match std::fs::symlink_metadata(root) {
+        Ok(meta) => meta,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(()),
+        Err(e) => {
+            return Err(TransportError::UnsafeRoot {
+                root: root.to_path_buf(),
+                reason: format!("cannot be inspected ({e})"),
+            })
+        }
+    };
+    let reason = if meta.file_type().is_symlink() {
+        Some("is a symbolic link".to_string())
+    } else if !meta.is_dir() {
+        Some("is not a directory".to_string())
+    } else if meta.uid() != uid {
+        Some(format!(
+            "belongs to another user (uid {}), not to this one (uid {uid}): it holds another \
+             user's iceoryx2 services, which this user cannot join",
+            meta.uid()
+        ))
+    } else if meta.permissions().mode() & 0o022 != 0 {
+        Some(format!(
+            "may be written by its group or others (mode {:o})",
+            meta.permissions().mode() & 0o7777
+        ))
+    } else {
+        None
+    };
+    match reason {
+        None => Ok(()),
+        Some(reason) => Err(TransportError::UnsafeRoot {
+            root: root.to_path_buf(),
+            reason,
+        }),
+    }
 }
 
 /// The five services of a run.
@@ -180,12 +258,26 @@ pub fn open_services(
     })
 }
 
-fn create_node(name: &str) -> Result<Node<Service>, TransportError> {
+fn create_node(name: &str, settings: &IpcSettings) -> Result<Node<Service>, TransportError> {
     let node_name: NodeName = name
         .try_into()
         .map_err(|e| setup_error(format!("node name {name:?}"), format!("{e:?}")))?;
+    check_root(&settings.root, effective_uid())?;
+    let mut root = settings.root.to_string_lossy().into_owned();
+    if !root.ends_with('/') {
+        root.push('/');
+    }
+    let root_path = Path::new(root.as_bytes()).map_err(|e| {
+        setup_error(
+            format!("iceoryx2 root directory {}", settings.root.display()),
+            format!("{e:?}"),
+        )
+    })?;
+    let mut config = Config::global_config().clone();
+    config.global.set_root_path(&root_path);
     NodeBuilder::new()
         .name(&node_name)
+        .config(&config)
         .signal_handling_mode(SignalHandlingMode::Disabled)
         .create::<Service>()
         .map_err(|e| setup_error("iceoryx2 node", e))
@@ -347,7 +439,7 @@ pub struct IpcLearner {
 impl IpcLearner {
     /// Opens the run's services under `settings.prefix` as the learner.
     pub fn new(settings: &IpcSettings) -> Result<Self, TransportError> {
-        let node = create_node("swarmrl-learner")?;
+        let node = create_node("swarmrl-learner", settings)?;
         let services = open_services(&node, settings)?;
         Ok(Self {
             up: subscriber(&services.up, settings.up_buffer, "learner subscriber")?,
@@ -434,7 +526,7 @@ pub struct IpcActor {
 impl IpcActor {
     /// Opens the run's services under `settings.prefix` as actor `actor_id`.
     pub fn new(settings: &IpcSettings, actor_id: u32) -> Result<Self, TransportError> {
-        let node = create_node(&format!("swarmrl-actor-{actor_id}"))?;
+        let node = create_node(&format!("swarmrl-actor-{actor_id}"), settings)?;
         let services = open_services(&node, settings)?;
         Ok(Self {
             connections_checked: None,

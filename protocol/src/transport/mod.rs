@@ -1,12 +1,13 @@
 //! The transport seam: how a learner and its actors exchange messages.
 //!
-//! Two implementations with the same semantics:
+//! Three implementations with the same semantics:
 //! * [`ipc`] — iceoryx2 shared memory between processes (zero-copy: messages are written into
 //!   and read from loaned shared-memory samples);
+//! * [`zenoh`](self::zenoh) — zenoh over TCP, for actors on other hosts (authenticated by a shared token);
 //! * [`inproc`] — channels in one process, deterministic and lossless, for tests and
 //!   single-process runs.
 //!
-//! Semantics both keep: messages from one actor arrive at the learner in the order sent;
+//! Semantics all three keep: messages from one actor arrive at the learner in the order sent;
 //! weights are "latest wins" and an actor that joins late gets the latest weights; control
 //! messages from the learner reach every actor; a send that nobody received says so
 //! ([`Delivery::NoReceiver`]) instead of vanishing.
@@ -19,8 +20,10 @@ use crate::header::MessageHeader;
 use crate::message::{decode, Message, Outgoing};
 use crate::weights::WeightsInfo;
 
+pub mod both;
 pub mod inproc;
 pub mod ipc;
+pub mod zenoh;
 
 /// A received, not yet validated message.
 pub trait Received {
@@ -76,6 +79,20 @@ pub enum TransportError {
         /// Why.
         #[source]
         source: Cause,
+    },
+    /// iceoryx2's root directory may not be used by this user (see [`ipc::check_root`]).
+    #[error(
+        "iceoryx2 directory {}: {reason}. Every process of a run must use a directory that \
+         only its user can write: set {} to one (e.g. /tmp/iceoryx2-$USER) for the learner \
+         and each actor, or run as the directory's owner",
+        root.display(),
+        ipc::ROOT_ENV
+    )]
+    UnsafeRoot {
+        /// The directory.
+        root: std::path::PathBuf,
+        /// What is wrong with it.
+        reason: String,
     },
     /// Sending failed.
     #[error("send failed ({what}): {source}")]

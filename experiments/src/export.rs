@@ -1,0 +1,268 @@
+//! A deployable policy: the actor networks of a checkpoint as safetensors
+//! (`policy.safetensors`, the [`mahppo::model`] format without the critic) and `policy.json`,
+//! what an onboard computer needs around them: the observation layout (SPEC §6), how each
+//! output becomes an action (SPEC §2, §4, the mask of eq. 33) and a check vector (one
+//! observation and the outputs it must produce) to test a port of the forward pass against.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use mahppo::model::{self, Part};
+use mahppo::ppo::Agent;
+use serde::Serialize;
+use swarm_env::observation::ObservationLayout;
+use tch::Tensor;
+
+use crate::ExperimentError;
+
+/// The file names an export writes.
+pub const POLICY_FILE: &str = "policy.safetensors";
+/// See [`POLICY_FILE`].
+pub const POLICY_JSON: &str = "policy.json";
+/// Version of `policy.json`.
+pub const POLICY_FORMAT: u32 = 1;
+
+/// One block of the observation vector.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct ObservationBlock {
+    /// What the entries are.
+    pub name: &'static str,
+    /// First index.
+    pub offset: usize,
+    /// Entries.
+    pub len: usize,
+    /// How each entry is computed.
+    pub meaning: String,
+}
+
+/// How one raw Gaussian output of a UAV becomes part of its action.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct ContinuousOutput {
+    /// Index into the UAV's C means.
+    pub index: usize,
+    /// The action it sets.
+    pub name: String,
+    /// The squash from the raw value x to the physical value.
+    pub squash: String,
+}
+
+/// `policy.json`.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct PolicyJson {
+    /// [`POLICY_FORMAT`].
+    pub format: u32,
+    /// The checkpoint exported.
+    pub checkpoint: PathBuf,
+    /// Updates the policy was trained for.
+    pub updates: u64,
+    /// Algorithm and network sizes ([`model::ModelMeta`], also in the safetensors metadata).
+    pub model: model::ModelMeta,
+    /// The scenario the policy was trained on (Table 1 names, SI units).
+    pub env: swarm_env::Config,
+    /// The observation, block by block.
+    pub observation: Vec<ObservationBlock>,
+    /// How the assignment logits `[M, N, K + 1]` become assignments.
+    pub assignment: String,
+    /// How the means `[M, C]` become powers, speed and heading.
+    pub continuous: Vec<ContinuousOutput>,
+    /// The deterministic action (what a deployed swarm flies).
+    pub deterministic_action: String,
+    /// One observation (the first of the evaluation episode with seed 0) and the outputs the
+    /// actor gives for it: logits `[M, N, K + 1]`, means `[M, C]`, log-stds `[M, C]`, flat.
+    pub check: CheckVector,
+}
+
+/// An input and the outputs a correct forward pass produces.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct CheckVector {
+    /// `[D]`.
+    pub observation: Vec<f32>,
+    /// `[M · N · (K + 1)]`.
+    pub logits: Vec<f32>,
+    /// `[M · C]`.
+    pub means: Vec<f32>,
+    /// `[M · C]`.
+    pub log_std: Vec<f32>,
+}
+
+fn observation_blocks(env: &swarm_env::Config) -> Vec<ObservationBlock> {
+    let l = ObservationLayout::new(env);
+    let (k, m) = (l.num_users, l.num_uavs);
+    let mut blocks = vec![
+        ObservationBlock {
+            name: "gu_positions",
+            offset: l.user(0),
+            len: 2 * k,
+            meaning: format!("GU k at 2k: x / {} m, y / {} m", env.area_x_m, env.area_y_m),
+        },
+        ObservationBlock {
+            name: "uav_positions",
+            offset: l.uav_position(0),
+            len: 3 * m,
+            meaning: format!(
+                "UAV m at 3m: x / {} m, y / {} m, h / {} m",
+                env.area_x_m, env.area_y_m, env.ceiling_m
+            ),
+        },
+        ObservationBlock {
+            name: "uav_velocities",
+            offset: l.uav_velocity(0),
+            len: 3 * m,
+            meaning: format!(
+                "UAV m at 3m: realised v_x, v_y, v_z of the last slot / {} m/s",
+                env.v_max_mps
+            ),
+        },
+        ObservationBlock {
+            name: "time",
+            offset: l.time(),
+            len: 1,
+            meaning: format!("slots elapsed in the episode / {}", env.slots_per_episode),
+        },
+    ];
+    if l.extras {
+        blocks.push(ObservationBlock {
+            name: "served_shares",
+            offset: l.served_share(0),
+            len: k,
+            meaning: "GU k: its cumulative rate over the largest GU's (all 0 before any)".into(),
+        });
+        blocks.push(ObservationBlock {
+            name: "distances",
+            offset: l.distance(0, 0),
+            len: m * k,
+            meaning: format!(
+                "UAV m, GU k at m·K + k: 3D distance / {:.3} m (the area's diagonal)",
+                env.area_x_m.hypot(env.area_y_m)
+            ),
+        });
+    }
+    blocks
+}
+
+fn continuous_outputs(
+    env: &swarm_env::Config,
+    config: &mahppo::MahppoConfig,
+) -> Vec<ContinuousOutput> {
+    use mahppo::config::{Azimuth, PowerShares, Squash};
+    let n = env.num_subcarriers;
+    let unit = match config.action_squash {
+        Squash::Sigmoid => "σ(x)",
+        Squash::Clip => "clip((x + 1) / 2, 0, 1)",
+    };
+    let shares = match config.power_shares {
+        PowerShares::WithIdle => n + 1,
+        PowerShares::Subcarriers => n,
+    };
+    let power = match config.action_squash {
+        Squash::Sigmoid => format!(
+            "p_n = {} W · softmax(x_0 .. x_{})[n]",
+            env.p_max_w,
+            shares - 1
+        ),
+        Squash::Clip => format!(
+            "p_n = {} W · u_n / max(1, Σ u), u = {unit} over x_0 .. x_{}",
+            env.p_max_w,
+            shares - 1
+        ),
+    };
+    let mut out: Vec<ContinuousOutput> = (0..n)
+        .map(|i| ContinuousOutput {
+            index: i,
+            name: format!("power_w[{i}] (subcarrier {i})"),
+            squash: power.clone(),
+        })
+        .collect();
+    out.push(ContinuousOutput {
+        index: n,
+        name: match config.power_shares {
+            PowerShares::WithIdle => "unspent power share (enters the softmax only)".into(),
+            PowerShares::Subcarriers => "unused".into(),
+        },
+        squash: String::new(),
+    });
+    out.push(ContinuousOutput {
+        index: n + 1,
+        name: "speed_mps".into(),
+        squash: format!("{} m/s · {unit}", env.v_max_mps),
+    });
+    out.push(ContinuousOutput {
+        index: n + 2,
+        name: "azimuth_rad".into(),
+        squash: match config.azimuth {
+            Azimuth::Sigmoid => format!("2π · {unit}, wrapped into [0, 2π)"),
+            Azimuth::Circular => "π · x, wrapped into [0, 2π)".into(),
+        },
+    });
+    out.push(ContinuousOutput {
+        index: n + 3,
+        name: "polar_rad".into(),
+        squash: format!("π/3 + π/3 · {unit} ∈ [π/3, 2π/3]"),
+    });
+    out
+}
+
+/// The actor's outputs for one observation, flat.
+fn check_vector(agent: &Agent, env: &swarm_env::Config) -> Result<CheckVector, ExperimentError> {
+    let mut sim = swarm_env::SwarmEnv::new(env.clone())?;
+    let observation: Vec<f32> = sim.reset(0).iter().map(|&x| x as f32).collect();
+    let obs = Tensor::from_slice(&observation).view([1, -1]);
+    let (logits, means, log_std) = tch::no_grad(|| agent.nets().policy(&obs));
+    let flat =
+        |t: Tensor| -> Vec<f32> { Vec::try_from(t.contiguous().view(-1)).expect("f32 outputs") };
+    Ok(CheckVector {
+        observation,
+        logits: flat(logits),
+        means: flat(means),
+        log_std: flat(log_std),
+    })
+}
+
+/// Writes the deployable policy of `checkpoint` (a checkpoint or run directory) into `out`;
+/// returns what `policy.json` holds.
+pub fn export(checkpoint: &Path, out: &Path) -> Result<PolicyJson, ExperimentError> {
+    crate::check_output_dir(out)?;
+    let dir = mahppo::checkpoint::resolve(checkpoint)?;
+    let manifest = mahppo::checkpoint::read_manifest(&dir)?;
+    let env = manifest.env.clone();
+    let mut agent = Agent::new(&env, manifest.mahppo.clone())?;
+    mahppo::checkpoint::load(&mut agent, &dir)?;
+    let n = env.num_subcarriers;
+    let json = PolicyJson {
+        format: POLICY_FORMAT,
+        checkpoint: dir.clone(),
+        updates: agent.updates(),
+        model: model::meta(&agent, Part::Actor),
+        env: env.clone(),
+        observation: observation_blocks(&env),
+        assignment: format!(
+            "For UAV m = 0..M-1, then subcarrier n = 0..{}: option k < K serves GU k on that \
+             subcarrier, option K idles it. A GU chosen by an earlier (m, n) is not allowed \
+             (eq. 33: each GU on at most one subcarrier of one UAV); idle always is. \
+             Deterministic: the allowed option with the largest logit.",
+            n - 1
+        ),
+        continuous: continuous_outputs(&env, &manifest.mahppo),
+        deterministic_action: "assignments as above; every continuous value from its mean \
+             (the log-stds matter only for sampling), squashed as listed"
+            .into(),
+        check: check_vector(&agent, &env)?,
+    };
+    std::fs::create_dir_all(out).map_err(ExperimentError::io(out))?;
+    let env_json = serde_json::to_string(&env).expect("a Config serialises");
+    let bytes = model::to_bytes(
+        &agent,
+        Part::Actor,
+        &BTreeMap::from([("env".into(), env_json)]),
+    );
+    write_atomic(&out.join(POLICY_FILE), &bytes)?;
+    let text = serde_json::to_string_pretty(&json).expect("PolicyJson serialises");
+    write_atomic(&out.join(POLICY_JSON), text.as_bytes())?;
+    Ok(json)
+}
+
+fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), ExperimentError> {
+    let tmp = path.with_extension("tmp");
+    std::fs::write(&tmp, bytes).map_err(ExperimentError::io(&tmp))?;
+    std::fs::rename(&tmp, path).map_err(ExperimentError::io(path))
+}

@@ -1,0 +1,600 @@
+//! The zenoh transport (`zenoh`): actors on other hosts, over TCP, authenticated.
+//!
+//! The learner's session is a zenoh peer that listens on the endpoints it is given
+//! ([`ZenohSettings::listen`]); each actor's session is a peer that listens nowhere and
+//! connects to them ([`ZenohSettings::connect`]), retrying in the background until the learner
+//! listens (and again after a lost link). Nothing is discovered:
+//! multicast scouting and gossip are off, so only the endpoints given are ever contacted.
+//! Shared memory stays off (zenoh's `shared-memory` feature is not enabled): bytes go over the
+//! network even between namespaces of one host.
+//!
+//! | key expression | direction | payload |
+//! |---|---|---|
+//! | `{prefix}/up` | actors → learner | fragments, control |
+//! | `{prefix}/weights` | learner → actors | weights (latest wins) |
+//! | `{prefix}/weights/latest` | queryable of the learner | the latest weights, for late joiners |
+//! | `{prefix}/down` | learner → actors | control |
+//!
+//! Every sample is a message's 24-byte [`MessageHeader`] followed by its payload: the same
+//! validated bytes as over iceoryx2 (magic, version, CRC, config hash checked by
+//! [`crate::decode`]). Publishers use [`CongestionControl::Block`]: under load a send waits for
+//! room instead of being dropped (zenoh's default), at most [`ZenohSettings::send_timeout`]
+//! (zenoh's `wait_before_close`), after which zenoh closes the link.
+//!
+//! **Authentication**: zenoh's user/password authentication with one shared secret, the *token*
+//! ([`read_or_create_token`], a file of mode 0600 the learner creates). A peer without it
+//! cannot open a session with the learner.
+//!
+//! **Delivery**: a send is [`Delivery::NoReceiver`] when no subscriber matches its key
+//! expression (zenoh's matching status); otherwise the learner counts the actor sessions
+//! connected to it (zenoh says whether any subscriber matched, not how many).
+
+use std::collections::VecDeque;
+use std::io::Write;
+use std::os::unix::fs::{OpenOptionsExt, PermissionsExt};
+use std::path::{Path, PathBuf};
+use std::sync::mpsc;
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use ::zenoh::bytes::ZBytes;
+use ::zenoh::handlers::FifoChannelHandler;
+use ::zenoh::pubsub::{Publisher, Subscriber};
+use ::zenoh::qos::CongestionControl;
+use ::zenoh::query::Queryable;
+use ::zenoh::sample::Sample;
+use ::zenoh::{Session, Wait};
+
+use super::{ActorPort, Delivery, LearnerPort, Received, TransportError};
+use crate::control::Control;
+use crate::header::{MessageHeader, HEADER_LEN};
+use crate::message::Outgoing;
+use crate::weights::WeightsInfo;
+
+/// The user name of zenoh's user/password authentication; the token is the password.
+pub const TOKEN_USER: &str = "swarmrl";
+/// Bytes of randomness in a token created by [`read_or_create_token`].
+const TOKEN_BYTES: usize = 32;
+/// How often an actor that has no weights yet asks the learner for the latest.
+const WEIGHTS_QUERY_EVERY: Duration = Duration::from_millis(500);
+
+/// Where a zenoh session connects and how it authenticates. Learner and actors must use the
+/// same prefix and token.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct ZenohSettings {
+    /// Key-expression prefix, e.g. `swarmrl-1a2b…` (the run's service name).
+    pub prefix: String,
+    /// Endpoints the learner listens on (`tcp/0.0.0.0:7447`); empty for an actor.
+    pub listen: Vec<String>,
+    /// Endpoints an actor connects to (`tcp/HOST:7447`); empty for a learner.
+    pub connect: Vec<String>,
+    /// The shared secret.
+    pub token: String,
+    /// How long a send may wait for room on a congested link before zenoh closes it.
+    pub send_timeout: Duration,
+}
+
+impl ZenohSettings {
+    /// Settings under `prefix` with `token`, no endpoints yet, a 15 s send timeout.
+    pub fn new(prefix: impl Into<String>, token: impl Into<String>) -> Self {
+        Self {
+            prefix: prefix.into(),
+            listen: Vec::new(),
+            connect: Vec::new(),
+            token: token.into(),
+            send_timeout: Duration::from_secs(15),
+        }
+    }
+}
+
+fn setup(what: impl Into<String>, e: impl std::fmt::Display) -> TransportError {
+    TransportError::setup(what, e.to_string())
+}
+
+/// Reads the token at `path`, creating it (mode 0600, 32 random bytes as hex) if it does not
+/// exist. A token file that others may read is refused.
+pub fn read_or_create_token(path: &Path) -> Result<String, TransportError> {
+    match std::fs::OpenOptions::new()
+        .write(true)
+        .create_new(true)
+        .mode(0o600)
+        .open(path)
+    {
+        Ok(mut file) => {
+            let mut random = [0u8; TOKEN_BYTES];
+            std::fs::File::open("/dev/urandom")
+                .and_then(|mut f| std::io::Read::read_exact(&mut f, &mut random))
+                .map_err(|e| setup("randomness for the token (/dev/urandom)", e))?;
+            let token: String = random.iter().map(|b| format!("{b:02x}")).collect();
+            file.write_all(format!("{token}\n").as_bytes())
+                .map_err(|e| setup(format!("token file {}", path.display()), e))?;
+            Ok(token)
+        }
+        Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => read_token(path),
+        Err(e) => Err(setup(format!("token file {}", path.display()), e)),
+    }
+}
+
+/// Reads the token at `path` (its first line). The file must exist, be readable by its owner
+/// only (mode 0600 or stricter) and hold a non-empty token without `:`.
+pub fn read_token(path: &Path) -> Result<String, TransportError> {
+    let what = || format!("token file {}", path.display());
+    let meta = std::fs::metadata(path).map_err(|e| setup(what(), e))?;
+    let mode = meta.permissions().mode() & 0o777;
+    if mode & 0o077 != 0 {
+        return Err(setup(
+            what(),
+            format!("may be read by others (mode {mode:o}); `chmod 600` it"),
+        ));
+    }
+    let text = std::fs::read_to_string(path).map_err(|e| setup(what(), e))?;
+    let token = text.lines().next().unwrap_or("").trim().to_string();
+    if token.is_empty() || token.contains(':') {
+        return Err(setup(what(), "holds no token (one line, no `:`)"));
+    }
+    Ok(token)
+}
+
+fn json(value: &impl std::fmt::Debug) -> String {
+    // Debug of a str/String is a valid JSON5 string for the characters used here (endpoints,
+    // paths, hex tokens); anything else is refused by zenoh's parser, naming the key.
+    format!("{value:?}")
+}
+
+/// The zenoh configuration of a learner (`listen`) or an actor (`connect`).
+fn session_config(
+    settings: &ZenohSettings,
+    dictionary: Option<&Path>,
+) -> Result<::zenoh::Config, TransportError> {
+    let mut c = ::zenoh::Config::default();
+    let learner = dictionary.is_some();
+    let mut set = |key: &str, value: String| {
+        c.insert_json5(key, &value)
+            .map_err(|e| setup(format!("zenoh setting {key} = {value}"), e))
+    };
+    // Both peers: a client's open blocks until it is connected (an actor with a wrong token
+    // would hang there for ever), a peer's connects in the background and retries.
+    set("mode", json(&"peer"))?;
+    set("scouting/multicast/enabled", "false".into())?;
+    set("scouting/gossip/enabled", "false".into())?;
+    let endpoints =
+        |list: &[String]| format!("[{}]", list.iter().map(json).collect::<Vec<_>>().join(", "));
+    if learner {
+        set("listen/endpoints", endpoints(&settings.listen))?;
+        set("listen/exit_on_failure", "true".into())?;
+        set("connect/endpoints", "[]".into())?;
+    } else {
+        set("connect/endpoints", endpoints(&settings.connect))?;
+        // Retry for ever in the background; the actor's own no-learner timeout decides.
+        set("connect/timeout_ms", "-1".into())?;
+        set("connect/exit_on_failure", "false".into())?;
+        set("listen/endpoints", "[]".into())?;
+    }
+    set("transport/auth/usrpwd/user", json(&TOKEN_USER))?;
+    set("transport/auth/usrpwd/password", json(&settings.token))?;
+    if let Some(path) = dictionary {
+        set(
+            "transport/auth/usrpwd/dictionary_file",
+            json(&path.display().to_string()),
+        )?;
+    }
+    set(
+        "transport/link/tx/queue/congestion_control/block/wait_before_close",
+        settings.send_timeout.as_micros().to_string(),
+    )?;
+    Ok(c)
+}
+
+fn check_prefix(prefix: &str) -> Result<(), TransportError> {
+    if prefix.is_empty()
+        || prefix
+            .chars()
+            .any(|ch| matches!(ch, '*' | '$' | '#' | '?') || ch.is_whitespace())
+        || prefix.starts_with('/')
+        || prefix.ends_with('/')
+        || prefix.contains("//")
+    {
+        return Err(setup(
+            format!("zenoh key prefix {prefix:?}"),
+            "must be a plain key expression (no `*`, `$`, `#`, `?`, spaces or empty chunks)",
+        ));
+    }
+    Ok(())
+}
+
+fn key(settings: &ZenohSettings, suffix: &str) -> String {
+    format!("{}/{suffix}", settings.prefix)
+}
+
+/// A message as one sample: header bytes, then the payload written in place.
+fn encode(message: &Outgoing<'_>) -> Vec<u8> {
+    let len = message.payload_len();
+    let mut bytes = Vec::with_capacity(HEADER_LEN + len);
+    bytes.extend_from_slice(&[0u8; HEADER_LEN]);
+    let (header, _) = message.write(&mut bytes.spare_capacity_mut()[..len]);
+    // SAFETY: `Outgoing::write` initialised all `len` bytes after the header (its
+    // `PayloadWriter::finish` asserts it).
+    unsafe { bytes.set_len(HEADER_LEN + len) };
+    bytes[..HEADER_LEN].copy_from_slice(&header.to_bytes());
+    bytes
+}
+
+/// A received sample.
+#[derive(Debug, Clone)]
+pub struct ZenohReceived {
+    header: MessageHeader,
+    bytes: Arc<Vec<u8>>,
+}
+
+impl ZenohReceived {
+    fn from_bytes(bytes: Vec<u8>) -> Self {
+        // A sample shorter than a header gets an all-zero header, which decode rejects.
+        let header = bytes
+            .get(..HEADER_LEN)
+            .map(|h| MessageHeader::from_bytes(h.try_into().expect("HEADER_LEN bytes")))
+            .unwrap_or_default();
+        Self {
+            header,
+            bytes: Arc::new(bytes),
+        }
+    }
+
+    fn from_sample(sample: &Sample) -> Self {
+        Self::from_bytes(sample.payload().to_bytes().into_owned())
+    }
+}
+
+impl Received for ZenohReceived {
+    fn header(&self) -> &MessageHeader {
+        &self.header
+    }
+
+    fn payload(&self) -> &[u8] {
+        self.bytes.get(HEADER_LEN..).unwrap_or(&[])
+    }
+}
+
+/// Puts `bytes` if any subscriber matches; `receivers` counts them (zenoh's matching status
+/// says only whether any does).
+fn publish(
+    publisher: &Publisher<'static>,
+    bytes: Vec<u8>,
+    receivers: impl FnOnce() -> usize,
+) -> Result<Delivery, TransportError> {
+    let matching = publisher
+        .matching_status()
+        .wait()
+        .map_err(|e| TransportError::send("matching status", e.to_string()))?
+        .matching();
+    if !matching {
+        return Ok(Delivery::NoReceiver);
+    }
+    publisher
+        .put(ZBytes::from(bytes))
+        .wait()
+        .map_err(|e| TransportError::send("put", e.to_string()))?;
+    Ok(Delivery::Delivered {
+        receivers: receivers().max(1),
+    })
+}
+
+fn publisher(
+    session: &Session,
+    key: String,
+    what: &str,
+) -> Result<Publisher<'static>, TransportError> {
+    session
+        .declare_publisher(key)
+        .congestion_control(CongestionControl::Block)
+        .wait()
+        .map_err(|e| setup(what, e))
+}
+
+/// The learner's end over zenoh.
+pub struct ZenohLearner {
+    // Entities before the session: they are undeclared first.
+    up: Subscriber<FifoChannelHandler<Sample>>,
+    weights: Publisher<'static>,
+    down: Publisher<'static>,
+    _latest_queryable: Queryable<()>,
+    latest: Arc<Mutex<Option<ZBytes>>>,
+    session: Session,
+    _dictionary: Dictionary,
+}
+
+/// The user/password dictionary zenoh reads at open: a 0600 file removed on drop.
+struct Dictionary(PathBuf);
+
+impl Dictionary {
+    fn write(token: &str) -> Result<Self, TransportError> {
+        static NEXT: std::sync::atomic::AtomicU32 = std::sync::atomic::AtomicU32::new(0);
+        let n = NEXT.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        let path =
+            std::env::temp_dir().join(format!("swarmrl-zenoh-users-{}-{n}", std::process::id()));
+        let _ = std::fs::remove_file(&path);
+        let mut file = std::fs::OpenOptions::new()
+            .write(true)
+            .create_new(true)
+            .mode(0o600)
+            .open(&path)
+            .map_err(|e| setup(format!("zenoh user dictionary {}", path.display()), e))?;
+        file.write_all(format!("{TOKEN_USER}:{token}\n").as_bytes())
+            .map_err(|e| setup(format!("zenoh user dictionary {}", path.display()), e))?;
+        Ok(Self(path))
+    }
+}
+
+impl Drop for Dictionary {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_file(&self.0);
+    }
+}
+
+impl ZenohLearner {
+    /// Opens a session listening on `settings.listen` and declares the learner's entities.
+    pub fn new(settings: &ZenohSettings) -> Result<Self, TransportError> {
+        check_prefix(&settings.prefix)?;
+        if settings.listen.is_empty() {
+            return Err(setup("zenoh learner", "no endpoint to listen on"));
+        }
+        let dictionary = Dictionary::write(&settings.token)?;
+        let config = session_config(settings, Some(&dictionary.0))?;
+        let session = ::zenoh::open(config).wait().map_err(|e| {
+            setup(
+                format!("zenoh session listening on {}", settings.listen.join(", ")),
+                e,
+            )
+        })?;
+        let up = session
+            .declare_subscriber(key(settings, "up"))
+            .wait()
+            .map_err(|e| setup("zenoh subscriber (up)", e))?;
+        let weights = publisher(
+            &session,
+            key(settings, "weights"),
+            "zenoh weights publisher",
+        )?;
+        let down = publisher(&session, key(settings, "down"), "zenoh control publisher")?;
+        let latest: Arc<Mutex<Option<ZBytes>>> = Arc::default();
+        let latest_key = key(settings, "weights/latest");
+        let answer = Arc::clone(&latest);
+        let reply_key = latest_key.clone();
+        let queryable = session
+            .declare_queryable(latest_key)
+            .callback(move |query| {
+                let latest = answer.lock().expect("latest weights lock").clone();
+                if let Some(bytes) = latest {
+                    if let Err(e) = query.reply(reply_key.clone(), bytes).wait() {
+                        tracing::warn!(error = %e, "cannot answer a late joiner's weights query");
+                    }
+                }
+            })
+            .wait()
+            .map_err(|e| setup("zenoh queryable (weights/latest)", e))?;
+        tracing::info!(
+            listen = %settings.listen.join(", "),
+            prefix = %settings.prefix,
+            "zenoh: listening for remote actors"
+        );
+        Ok(Self {
+            up,
+            weights,
+            down,
+            _latest_queryable: queryable,
+            latest,
+            session,
+            _dictionary: dictionary,
+        })
+    }
+}
+
+impl ZenohLearner {
+    /// Sessions connected to the learner's: the actors (each subscribes to weights and control).
+    fn actor_sessions(&self) -> usize {
+        self.session.info().peers_zid().wait().count()
+    }
+}
+
+impl Drop for ZenohLearner {
+    fn drop(&mut self) {
+        let _ = self.session.close().wait();
+    }
+}
+
+impl LearnerPort for ZenohLearner {
+    type Received = ZenohReceived;
+
+    fn publish_weights(
+        &mut self,
+        info: WeightsInfo,
+        params: &[f32],
+    ) -> Result<Delivery, TransportError> {
+        let bytes = encode(&Outgoing::Weights { info, params });
+        *self.latest.lock().expect("latest weights lock") = Some(ZBytes::from(bytes.clone()));
+        publish(&self.weights, bytes, || self.actor_sessions())
+    }
+
+    fn broadcast(&mut self, control: &Control) -> Result<Delivery, TransportError> {
+        publish(&self.down, encode(&Outgoing::control(control)), || {
+            self.actor_sessions()
+        })
+    }
+
+    fn recv(&mut self, timeout: Duration) -> Result<Option<ZenohReceived>, TransportError> {
+        let sample = self
+            .up
+            .recv_timeout(timeout)
+            .map_err(|e| TransportError::receive("zenoh up", e.to_string()))?;
+        Ok(sample.as_ref().map(ZenohReceived::from_sample))
+    }
+
+    fn maintain(&mut self) -> Result<(), TransportError> {
+        Ok(())
+    }
+}
+
+/// What an actor's callbacks hand to its port.
+enum Inbound {
+    Control(ZenohReceived),
+    Weights(ZenohReceived),
+}
+
+/// An actor's end over zenoh.
+pub struct ZenohActor {
+    up: Publisher<'static>,
+    _weights: Subscriber<()>,
+    _down: Subscriber<()>,
+    inbound: mpsc::Receiver<Inbound>,
+    inbound_tx: mpsc::Sender<Inbound>,
+    controls: VecDeque<ZenohReceived>,
+    latest_weights: Option<ZenohReceived>,
+    have_weights: bool,
+    last_query: Option<Instant>,
+    latest_key: String,
+    session: Session,
+}
+
+impl ZenohActor {
+    /// Opens a client session towards `settings.connect` (it keeps retrying in the background
+    /// until the learner listens) and declares the actor's entities.
+    pub fn new(settings: &ZenohSettings, actor_id: u32) -> Result<Self, TransportError> {
+        check_prefix(&settings.prefix)?;
+        if settings.connect.is_empty() {
+            return Err(setup(
+                format!("zenoh actor {actor_id}"),
+                "no endpoint to connect to",
+            ));
+        }
+        let config = session_config(settings, None)?;
+        let session = ::zenoh::open(config).wait().map_err(|e| {
+            setup(
+                format!("zenoh session towards {}", settings.connect.join(", ")),
+                e,
+            )
+        })?;
+        let up = publisher(&session, key(settings, "up"), "zenoh actor publisher")?;
+        let (tx, inbound) = mpsc::channel();
+        let weights_tx = tx.clone();
+        let weights = session
+            .declare_subscriber(key(settings, "weights"))
+            .callback(move |s| {
+                let _ = weights_tx.send(Inbound::Weights(ZenohReceived::from_sample(&s)));
+            })
+            .wait()
+            .map_err(|e| setup("zenoh weights subscriber", e))?;
+        let down_tx = tx.clone();
+        let down = session
+            .declare_subscriber(key(settings, "down"))
+            .callback(move |s| {
+                let _ = down_tx.send(Inbound::Control(ZenohReceived::from_sample(&s)));
+            })
+            .wait()
+            .map_err(|e| setup("zenoh control subscriber", e))?;
+        Ok(Self {
+            up,
+            _weights: weights,
+            _down: down,
+            inbound,
+            inbound_tx: tx,
+            controls: VecDeque::new(),
+            latest_weights: None,
+            have_weights: false,
+            last_query: None,
+            latest_key: key(settings, "weights/latest"),
+            session,
+        })
+    }
+
+    /// Until the first weights arrive, asks the learner's queryable for the latest (a late
+    /// joiner missed their publication); the answer arrives like a publication.
+    fn query_latest_weights(&mut self) {
+        if self.have_weights
+            || self
+                .last_query
+                .is_some_and(|t| t.elapsed() < WEIGHTS_QUERY_EVERY)
+        {
+            return;
+        }
+        self.last_query = Some(Instant::now());
+        let tx = self.inbound_tx.clone();
+        let asked = self
+            .session
+            .get(self.latest_key.as_str())
+            .callback(move |reply| {
+                if let Ok(sample) = reply.result() {
+                    let _ = tx.send(Inbound::Weights(ZenohReceived::from_sample(sample)));
+                }
+            })
+            .wait();
+        if let Err(e) = asked {
+            tracing::debug!(error = %e, "zenoh: weights query not sent");
+        }
+    }
+
+    fn file(&mut self, inbound: Inbound) {
+        match inbound {
+            Inbound::Control(c) => self.controls.push_back(c),
+            Inbound::Weights(w) => {
+                self.have_weights = true;
+                self.latest_weights = Some(w);
+            }
+        }
+    }
+
+    fn take(&mut self) -> Option<ZenohReceived> {
+        self.controls
+            .pop_front()
+            .or_else(|| self.latest_weights.take())
+    }
+}
+
+impl Drop for ZenohActor {
+    fn drop(&mut self) {
+        let _ = self.session.close().wait();
+    }
+}
+
+impl ActorPort for ZenohActor {
+    type Received = ZenohReceived;
+
+    fn send(&mut self, message: &Outgoing<'_>) -> Result<Delivery, TransportError> {
+        publish(&self.up, encode(message), || 1)
+    }
+
+    fn recv(&mut self, timeout: Duration) -> Result<Option<ZenohReceived>, TransportError> {
+        let deadline = Instant::now() + timeout;
+        loop {
+            self.query_latest_weights();
+            while let Ok(inbound) = self.inbound.try_recv() {
+                self.file(inbound);
+            }
+            if let Some(m) = self.take() {
+                return Ok(Some(m));
+            }
+            let now = Instant::now();
+            if now >= deadline {
+                return Ok(None);
+            }
+            // Wake up for the next weights query while none have arrived.
+            let wait = if self.have_weights {
+                deadline - now
+            } else {
+                (deadline - now).min(WEIGHTS_QUERY_EVERY)
+            };
+            match self.inbound.recv_timeout(wait) {
+                Ok(inbound) => self.file(inbound),
+                Err(mpsc::RecvTimeoutError::Timeout) => {}
+                Err(mpsc::RecvTimeoutError::Disconnected) => {
+                    return Err(TransportError::receive(
+                        "zenoh inbound",
+                        "the session's callbacks are gone",
+                    ))
+                }
+            }
+        }
+    }
+
+    fn maintain(&mut self) -> Result<(), TransportError> {
+        Ok(())
+    }
+}

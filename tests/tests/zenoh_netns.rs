@@ -1,0 +1,351 @@
+//! Remote actors over zenoh, across two network namespaces joined by a veth pair (issue 13):
+//! the learner in one namespace with a local iceoryx2 actor, two actors in the other over
+//! zenoh. Every round mixes both kinds; a remote actor SIGKILLed is declared lost and rejoins
+//! after a restart; a peer with the wrong token is refused; the link taken down for a few
+//! seconds and restored loses no accepted transition and the run goes on.
+//!
+//! Needs root (`ip netns`); skipped with a message otherwise. The namespaces, addresses
+//! (10.213.x.0/24 on that pair only) and processes are removed even when the test fails.
+
+use std::fs;
+use std::path::Path;
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+mod common;
+use common::bin;
+
+const CONFIG: &str = r#"
+[env]
+slots_per_episode = 32
+[mahppo]
+buffer_size = 384
+minibatch_size = 128
+reuse = 1
+episodes = 100000
+[run]
+envs_per_actor = 2
+fragment_steps = 16
+checkpoint_every = 1
+heartbeat_ms = 100
+actor_timeout_s = 2.0
+stall_timeout_s = 30.0
+no_actor_timeout_s = 120.0
+no_learner_timeout_s = 6.0
+learner_threads = 1
+"#;
+
+/// Two namespaces and the veth pair between them; deleted on drop.
+struct Net {
+    learner_ns: String,
+    actor_ns: String,
+    actor_if: String,
+    learner_ip: String,
+}
+
+fn ip(args: &[&str]) {
+    let out = Command::new("ip")
+        .args(args)
+        .output()
+        .expect("the `ip` tool");
+    assert!(
+        out.status.success(),
+        "ip {}: {}",
+        args.join(" "),
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
+impl Net {
+    fn new() -> Self {
+        let id = std::process::id() % 100_000;
+        // Interface names are at most 15 bytes.
+        let net = Self {
+            learner_ns: format!("swrl-l-{id}"),
+            actor_ns: format!("swrl-a-{id}"),
+            actor_if: format!("swa{id}"),
+            learner_ip: format!("10.213.{}.1", id % 250),
+        };
+        let learner_if = format!("swl{id}");
+        let actor_ip = format!("10.213.{}.2/24", id % 250);
+        ip(&["netns", "add", &net.learner_ns]);
+        ip(&["netns", "add", &net.actor_ns]);
+        ip(&[
+            "link",
+            "add",
+            &learner_if,
+            "netns",
+            &net.learner_ns,
+            "type",
+            "veth",
+            "peer",
+            "name",
+            &net.actor_if,
+            "netns",
+            &net.actor_ns,
+        ]);
+        let in_ns = |ns: &str, args: &[&str]| {
+            let mut full = vec!["-n", ns];
+            full.extend_from_slice(args);
+            ip(&full);
+        };
+        let learner_cidr = format!("{}/24", net.learner_ip);
+        in_ns(
+            &net.learner_ns,
+            &["addr", "add", &learner_cidr, "dev", &learner_if],
+        );
+        in_ns(
+            &net.actor_ns,
+            &["addr", "add", &actor_ip, "dev", &net.actor_if],
+        );
+        for (ns, dev) in [
+            (&net.learner_ns, &learner_if),
+            (&net.actor_ns, &net.actor_if),
+        ] {
+            in_ns(ns, &["link", "set", dev, "up"]);
+            in_ns(ns, &["link", "set", "lo", "up"]);
+        }
+        net
+    }
+
+    fn exec(&self, ns: &str, program: &Path) -> Command {
+        let mut c = Command::new("ip");
+        c.args(["netns", "exec", ns]).arg(program);
+        c
+    }
+
+    fn link(&self, up: bool) {
+        ip(&[
+            "-n",
+            &self.actor_ns,
+            "link",
+            "set",
+            &self.actor_if,
+            if up { "up" } else { "down" },
+        ]);
+    }
+}
+
+impl Drop for Net {
+    fn drop(&mut self) {
+        // Deleting a namespace deletes the veth pair in it.
+        for ns in [&self.learner_ns, &self.actor_ns] {
+            let _ = Command::new("ip").args(["netns", "del", ns]).status();
+        }
+    }
+}
+
+/// A child killed when dropped.
+struct Proc(Child);
+
+impl Drop for Proc {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+fn wait_for(what: &str, timeout: Duration, mut ok: impl FnMut() -> bool) {
+    let start = Instant::now();
+    while !ok() {
+        assert!(
+            start.elapsed() < timeout,
+            "timed out after {timeout:?} waiting for {what}"
+        );
+        std::thread::sleep(Duration::from_millis(100));
+    }
+}
+
+fn metrics(dir: &Path) -> Vec<Vec<String>> {
+    fs::read_to_string(dir.join("metrics.csv"))
+        .unwrap_or_default()
+        .lines()
+        .map(|l| l.split(',').map(str::to_string).collect())
+        .collect()
+}
+
+fn column(rows: &[Vec<String>], name: &str) -> Vec<f64> {
+    let Some(i) = rows.first().and_then(|h| h.iter().position(|c| c == name)) else {
+        return Vec::new();
+    };
+    rows[1..]
+        .iter()
+        .filter_map(|r| r.get(i)?.parse().ok())
+        .collect()
+}
+
+#[test]
+fn remote_actors_over_zenoh_across_namespaces() {
+    // SAFETY: geteuid has no preconditions.
+    if unsafe { libc::geteuid() } != 0 {
+        eprintln!("skipped: network namespaces need root (CI runs as root)");
+        return;
+    }
+    if Command::new("ip").arg("-V").output().is_err() {
+        eprintln!("skipped: no `ip` tool (iproute2)");
+        return;
+    }
+    let net = Net::new();
+    let dir = std::env::temp_dir().join(format!("swarmrl-netns-{}", std::process::id()));
+    let _ = fs::remove_dir_all(&dir);
+    fs::create_dir_all(&dir).unwrap();
+    let input = dir.join("input.toml");
+    fs::write(&input, CONFIG).unwrap();
+    let run = dir.join("run");
+    let service = format!("swarmrl-netns-{}", std::process::id());
+    let endpoint = format!("tcp/{}:7447", net.learner_ip);
+    let long = Duration::from_secs(90);
+
+    let learner_log = fs::File::create(dir.join("learner.err")).unwrap();
+    let mut learner = Proc(
+        net.exec(&net.learner_ns, &bin("learner"))
+            .args([
+                "--spawn-actors",
+                "1",
+                "--min-actors",
+                "3",
+                "--service",
+                &service,
+            ])
+            .args(["--listen", &endpoint])
+            .arg("--config")
+            .arg(&input)
+            .arg("--out")
+            .arg(&run)
+            .env("RUST_LOG", "info")
+            .stdin(Stdio::null())
+            .stdout(Stdio::null())
+            .stderr(learner_log)
+            .spawn()
+            .unwrap(),
+    );
+    let token = run.join("token");
+    wait_for("the token and config.toml", long, || {
+        token.is_file() && run.join("config.toml").is_file()
+    });
+    let remote = |id: u32, token: &Path| {
+        let log = fs::File::options()
+            .create(true)
+            .append(true)
+            .open(dir.join(format!("remote-{id}.log")))
+            .unwrap();
+        Proc(
+            net.exec(&net.actor_ns, &bin("actor"))
+                .args(["--id", &id.to_string(), "--service", &service])
+                .args(["--connect", &endpoint])
+                .arg("--token")
+                .arg(token)
+                .arg("--config")
+                .arg(run.join("config.toml"))
+                .env("RUST_LOG", "info")
+                .stdin(Stdio::null())
+                .stdout(Stdio::null())
+                .stderr(log)
+                .spawn()
+                .unwrap(),
+        )
+    };
+    let mut remotes = vec![remote(10, &token), remote(11, &token)];
+
+    // At least 3 updates, every one of them with all three actors (1 local + 2 remote).
+    wait_for("3 updates", long, || metrics(&run).len() > 3);
+    let actors = column(&metrics(&run), "actors");
+    assert!(
+        actors.iter().all(|&a| a == 3.0),
+        "actors per update: {actors:?}"
+    );
+    let log = || fs::read_to_string(run.join("learner.log")).unwrap_or_default();
+    assert!(
+        log().contains("zenoh: listening for remote actors"),
+        "{}",
+        log()
+    );
+
+    // A peer with the wrong token cannot open a session: it never sees the learner and exits
+    // after its no-learner timeout.
+    let wrong = dir.join("wrong-token");
+    fs::write(&wrong, "not-the-token\n").unwrap();
+    {
+        use std::os::unix::fs::PermissionsExt;
+        fs::set_permissions(&wrong, fs::Permissions::from_mode(0o600)).unwrap();
+    }
+    let mut intruder = remote(20, &wrong);
+    let start = Instant::now();
+    let status = loop {
+        if let Some(s) = intruder.0.try_wait().unwrap() {
+            break s;
+        }
+        assert!(
+            start.elapsed() < long,
+            "the wrong-token actor never gave up"
+        );
+        std::thread::sleep(Duration::from_millis(100));
+    };
+    assert!(!status.success());
+    let intruder_log = fs::read_to_string(dir.join("remote-20.log")).unwrap();
+    assert!(
+        intruder_log.contains("no learner") && intruder_log.contains("--token"),
+        "{intruder_log}"
+    );
+    assert!(
+        !log().contains("actor=20"),
+        "the intruder got in:\n{}",
+        log()
+    );
+
+    // SIGKILL a remote actor: declared lost, the rounds go on; restarted, it rejoins.
+    let before = metrics(&run).len();
+    remotes[1].0.kill().unwrap();
+    let _ = remotes[1].0.wait();
+    wait_for("actor 11 declared lost", long, || log().contains("lost"));
+    wait_for("an update without it", long, || {
+        column(&metrics(&run), "actors").last() == Some(&2.0)
+    });
+    remotes[1] = remote(11, &token);
+    wait_for("an update with it again", long, || {
+        let rows = metrics(&run);
+        rows.len() > before + 2 && column(&rows, "actors").last() == Some(&3.0)
+    });
+
+    // The link down for 3 s, then up: the run goes on, and no accepted transition is lost
+    // (every update's env steps add up, and no episode is counted twice).
+    let before = metrics(&run).len();
+    net.link(false);
+    std::thread::sleep(Duration::from_secs(3));
+    net.link(true);
+    wait_for("updates after the link came back", long, || {
+        let rows = metrics(&run);
+        rows.len() > before + 2 && column(&rows, "actors").last() == Some(&3.0)
+    });
+    let rows = metrics(&run);
+    let steps = column(&rows, "env_steps");
+    assert!(
+        steps.windows(2).all(|w| w[1] - w[0] == 384.0),
+        "every update consumed exactly one buffer of accepted transitions: {steps:?}"
+    );
+
+    // SIGINT: checkpoint, the actors (local and remote) are shut down, exit 0.
+    let status = Command::new("kill")
+        .args(["-INT", &learner.0.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(status.success());
+    let start = Instant::now();
+    let status = loop {
+        if let Some(s) = learner.0.try_wait().unwrap() {
+            break s;
+        }
+        assert!(start.elapsed() < long, "the learner did not stop");
+        std::thread::sleep(Duration::from_millis(100));
+    };
+    assert!(status.success(), "{}", log());
+    for r in &mut remotes {
+        wait_for("the remote actors to stop", long, || {
+            r.0.try_wait().unwrap().is_some()
+        });
+    }
+    // SWARMRL_TEST_KEEP=1 keeps the logs for a look.
+    if std::env::var_os("SWARMRL_TEST_KEEP").is_none() {
+        let _ = fs::remove_dir_all(&dir);
+    }
+}
