@@ -105,13 +105,18 @@ fn run_cli(args: Args) -> Result<()> {
             connect = %args.connect.join(", "),
             "actor started over zenoh; waiting for the learner"
         );
-        crate::run(&mut port, &config, &settings, &stop).with_context(|| {
-            format!(
-                "over zenoh to {} (a learner that is not listening there, or a --token that \
-                 is not its RUN_DIR/token, looks the same from here)",
-                args.connect.join(", ")
-            )
-        })?
+        match crate::run(&mut port, &config, &settings, &stop) {
+            Ok(summary) => summary,
+            // Without the handshake log (or for an old learner) a wrong token looks like this.
+            Err(e @ crate::ActorError::NoLearner { .. }) => {
+                return Err(anyhow::Error::new(e).context(format!(
+                    "over zenoh to {} (a learner that is not listening there, or a --token \
+                     that is not its RUN_DIR/token, looks the same from here)",
+                    args.connect.join(", ")
+                )))
+            }
+            Err(e) => return Err(e.into()),
+        }
     };
     tracing::info!(
         actor = args.id,
@@ -131,15 +136,19 @@ pub fn main(args: impl IntoIterator<Item = std::ffi::OsString>) -> ExitCode {
         Ok(a) => a,
         Err(e) => e.exit(),
     };
-    tracing_subscriber::fmt()
-        .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| {
-                tracing_subscriber::EnvFilter::new("info,iceoryx2_bb_loggers=error")
-            }),
+    use tracing_subscriber::prelude::*;
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info,iceoryx2_bb_loggers=error"));
+    tracing_subscriber::registry()
+        .with(
+            tracing_subscriber::fmt::layer()
+                // Colours only on a terminal: actor logs and redirected output stay plain text.
+                .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
+                .with_writer(std::io::stderr)
+                .with_filter(filter),
         )
-        // Colours only on a terminal: actor logs and redirected output stay plain text.
-        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
-        .with_writer(std::io::stderr)
+        // Over zenoh: a learner that refuses this actor's token is told apart from no learner.
+        .with((!args.connect.is_empty()).then(zenoh::handshakes::layer))
         .init();
     match run_cli(args) {
         Ok(()) => ExitCode::SUCCESS,

@@ -201,7 +201,7 @@ fn timestamp(secs: u64) -> String {
     )
 }
 
-fn init_logging(out: &Path, terminal: bool) -> Result<()> {
+fn init_logging(out: &Path, terminal: bool, listening: bool) -> Result<()> {
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
     let log_path = out.join("learner.log");
     let file = File::options()
@@ -231,6 +231,8 @@ fn init_logging(out: &Path, terminal: bool) -> Result<()> {
                 .with_writer(Mutex::new(file))
                 .with_filter(env("info")),
         )
+        // Listening on a network: refused peers are logged by address.
+        .with(listening.then(zenoh::handshakes::layer))
         .init();
     Ok(())
 }
@@ -389,7 +391,7 @@ async fn run(args: Args) -> Result<ExitCode> {
         Err(e) => return report(Err(e), &out),
     };
     let terminal = std::io::stderr().is_terminal();
-    init_logging(&out, terminal)?;
+    init_logging(&out, terminal, !args.listen.is_empty())?;
     handle_signals(Arc::clone(&stop));
     if iceoryx2 && args.spawn_actors == 0 {
         eprintln!(

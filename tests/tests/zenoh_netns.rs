@@ -1,8 +1,10 @@
 //! Remote actors over zenoh, across two network namespaces joined by a veth pair (issue 13):
 //! the learner in one namespace with a local iceoryx2 actor, two actors in the other over
 //! zenoh. Every round mixes both kinds; a remote actor SIGKILLed is declared lost and rejoins
-//! after a restart; a peer with the wrong token is refused; the link taken down for a few
-//! seconds and restored loses no accepted transition and the run goes on.
+//! after a restart; a peer with the wrong token is refused, told why, and logged by the learner
+//! once with its address; the link taken down for a few seconds and restored loses no accepted
+//! transition and the run goes on; the learner SIGKILLed and resumed is followed by the remote
+//! actors into its new epoch.
 //!
 //! Needs root (`ip netns`); skipped with a message otherwise. The namespaces, addresses
 //! (10.213.x.0/24 on that pair only) and processes are removed even when the test fails.
@@ -31,7 +33,7 @@ heartbeat_ms = 100
 actor_timeout_s = 2.0
 stall_timeout_s = 30.0
 no_actor_timeout_s = 120.0
-no_learner_timeout_s = 6.0
+no_learner_timeout_s = 30.0
 learner_threads = 1
 "#;
 
@@ -41,6 +43,7 @@ struct Net {
     actor_ns: String,
     actor_if: String,
     learner_ip: String,
+    actor_ip: String,
 }
 
 fn ip(args: &[&str]) {
@@ -65,9 +68,10 @@ impl Net {
             actor_ns: format!("swrl-a-{id}"),
             actor_if: format!("swa{id}"),
             learner_ip: format!("10.213.{}.1", id % 250),
+            actor_ip: format!("10.213.{}.2", id % 250),
         };
         let learner_if = format!("swl{id}");
-        let actor_ip = format!("10.213.{}.2/24", id % 250);
+        let actor_ip = format!("{}/24", net.actor_ip);
         ip(&["netns", "add", &net.learner_ns]);
         ip(&["netns", "add", &net.actor_ns]);
         ip(&[
@@ -261,8 +265,8 @@ fn remote_actors_over_zenoh_across_namespaces() {
         log()
     );
 
-    // A peer with the wrong token cannot open a session: it never sees the learner and exits
-    // after its no-learner timeout.
+    // A peer with the wrong token cannot open a session. It is told why and exits at once
+    // (long before its no-learner timeout); the learner logs it once, with its address.
     let wrong = dir.join("wrong-token");
     fs::write(&wrong, "not-the-token\n").unwrap();
     {
@@ -282,11 +286,30 @@ fn remote_actors_over_zenoh_across_namespaces() {
         std::thread::sleep(Duration::from_millis(100));
     };
     assert!(!status.success());
+    let refused_after = start.elapsed();
     let intruder_log = fs::read_to_string(dir.join("remote-20.log")).unwrap();
     assert!(
-        intruder_log.contains("no learner") && intruder_log.contains("--token"),
+        intruder_log.contains("ended the handshake")
+            && intruder_log.contains("--token must name a copy"),
         "{intruder_log}"
     );
+    assert!(
+        refused_after < Duration::from_secs(20),
+        "the refused actor took {refused_after:?} to stop (its no-learner timeout is 30 s)"
+    );
+    let actor_host = net.actor_ip.split('/').next().unwrap().to_string();
+    let refusal =
+        format!("zenoh: refused a peer at {actor_host}: it does not hold this run's token");
+    wait_for("the learner to log the refused peer", long, || {
+        log().contains(&refusal)
+    });
+    // Once, though zenoh retried the handshake: a second attempt from that host is not logged.
+    let mut again = remote(21, &wrong);
+    wait_for("the second intruder to stop", long, || {
+        again.0.try_wait().unwrap().is_some()
+    });
+    std::thread::sleep(Duration::from_secs(2));
+    assert_eq!(log().matches(&refusal).count(), 1, "{}", log());
     assert!(
         !log().contains("actor=20"),
         "the intruder got in:\n{}",
@@ -323,6 +346,56 @@ fn remote_actors_over_zenoh_across_namespaces() {
         steps.windows(2).all(|w| w[1] - w[0] == 384.0),
         "every update consumed exactly one buffer of accepted transitions: {steps:?}"
     );
+
+    // SIGKILL the learner and resume it from its newest checkpoint: the remote actors keep
+    // waiting (their no-learner timeout is 30 s), reconnect and join the new epoch; its new
+    // local actor replaces the one that died with the old learner.
+    learner.0.kill().unwrap();
+    let _ = learner.0.wait();
+    let updates_before = column(&metrics(&run), "update")
+        .last()
+        .copied()
+        .unwrap_or(0.0);
+    let learner_log = fs::File::options()
+        .append(true)
+        .open(dir.join("learner.err"))
+        .unwrap();
+    learner = Proc(
+        net.exec(&net.learner_ns, &bin("learner"))
+            .args([
+                "--spawn-actors",
+                "1",
+                "--min-actors",
+                "3",
+                "--service",
+                &service,
+            ])
+            .args(["--listen", &endpoint])
+            .arg("--resume")
+            .arg(&run)
+            .env("RUST_LOG", "info")
+            .stdin(Stdio::null())
+            .stdout(Stdio::null())
+            .stderr(learner_log)
+            .spawn()
+            .unwrap(),
+    );
+    wait_for(
+        "two updates of the resumed learner with all three actors",
+        long,
+        || {
+            let rows = metrics(&run);
+            let updates = column(&rows, "update");
+            updates.last().is_some_and(|&u| u >= updates_before + 2.0)
+                && column(&rows, "actors").last() == Some(&3.0)
+        },
+    );
+    for r in &mut remotes {
+        assert!(
+            r.0.try_wait().unwrap().is_none(),
+            "a remote actor exited instead of following the resumed learner"
+        );
+    }
 
     // SIGINT: checkpoint, the actors (local and remote) are shut down, exit 0.
     let status = Command::new("kill")

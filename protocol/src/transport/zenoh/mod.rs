@@ -25,6 +25,9 @@
 //! ([`read_or_create_token`], a file of mode 0600 the learner creates). A peer without it
 //! cannot open a session with the learner.
 //!
+//! A refused peer is named by address in the learner's log, once per host, and a refused
+//! actor stops with an error saying why, when the process has [`handshakes::layer`] installed.
+//!
 //! **Delivery**: a send is [`Delivery::NoReceiver`] when no subscriber matches its key
 //! expression (zenoh's matching status); otherwise the learner counts the actor sessions
 //! connected to it (zenoh says whether any subscriber matched, not how many).
@@ -44,6 +47,8 @@ use ::zenoh::qos::CongestionControl;
 use ::zenoh::query::Queryable;
 use ::zenoh::sample::Sample;
 use ::zenoh::{Session, Wait};
+
+pub mod handshakes;
 
 use super::{ActorPort, Delivery, LearnerPort, Received, TransportError};
 use crate::control::Control;
@@ -429,6 +434,12 @@ impl LearnerPort for ZenohLearner {
     }
 
     fn maintain(&mut self) -> Result<(), TransportError> {
+        for (host, remote) in handshakes::take_refused_peers() {
+            tracing::warn!(
+                peer = %remote,
+                "zenoh: refused a peer at {host}: it does not hold this run's token (its further attempts are not logged)"
+            );
+        }
         Ok(())
     }
 }
@@ -451,6 +462,8 @@ pub struct ZenohActor {
     have_weights: bool,
     last_query: Option<Instant>,
     latest_key: String,
+    /// The learner's endpoints, for messages.
+    connect: Vec<String>,
     session: Session,
 }
 
@@ -501,6 +514,7 @@ impl ZenohActor {
             have_weights: false,
             last_query: None,
             latest_key: key(settings, "weights/latest"),
+            connect: settings.connect.clone(),
             session,
         })
     }
@@ -595,6 +609,16 @@ impl ActorPort for ZenohActor {
     }
 
     fn maintain(&mut self) -> Result<(), TransportError> {
-        Ok(())
+        match handshakes::refusal() {
+            None => Ok(()),
+            Some(link) => Err(setup(
+                format!("zenoh session towards {}", self.connect.join(", ")),
+                format!(
+                    "the learner at {link} ended the handshake (zenoh reason GENERIC), as it \
+                     does for a peer without the run's token: --token must name a copy of the \
+                     learner's RUN_DIR/token"
+                ),
+            )),
+        }
     }
 }

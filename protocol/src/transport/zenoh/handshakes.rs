@@ -1,0 +1,248 @@
+//! Failed zenoh handshakes, told in swarmrl's words and named by address.
+//!
+//! zenoh refuses a peer without the run's token inside its handshake and says so only in its
+//! own debug log, without the peer's address; the refused side sees an error that does not say
+//! why. zenoh has no API for failed handshakes, so [`layer`] (a `tracing` layer, installed by
+//! the learner and actor binaries) reads zenoh's establishment events:
+//! * learner: "Accepting link… L" (the peer's address is L's remote end), then either "New
+//!   transport link accepted" or a user/password failure. A failure is paired with the oldest
+//!   link still in its handshake, which is exact unless two peers handshake in the same moment.
+//!   Each refused host is reported once ([`take_refused_peers`], logged by
+//!   [`super::ZenohLearner`]'s housekeeping: a layer cannot log from inside a log event).
+//! * actor: "Received a close message (reason GENERIC) in response to an OpenSyn", which is
+//!   how the learner's side ends a handshake whose authentication failed
+//!   ([`refusal`], which [`super::ZenohActor`] turns into an error instead of retrying).
+//!
+//! Without the layer both still hold (the peer cannot connect); only the messages are missing.
+
+use std::collections::{HashSet, VecDeque};
+use std::fmt::Write as _;
+use std::sync::Mutex;
+use std::time::{Duration, Instant};
+
+use tracing::field::{Field, Visit};
+use tracing::{Event, Level, Subscriber};
+use tracing_subscriber::filter::Targets;
+use tracing_subscriber::layer::{Context, Layer};
+
+/// zenoh's module that logs each incoming link before its handshake.
+const MANAGER_TARGET: &str = "zenoh_transport::unicast::manager";
+/// zenoh's module of the accepting (learner's) side of a handshake.
+const ACCEPT_TARGET: &str = "zenoh_transport::unicast::establishment::accept";
+/// zenoh's module of the opening (actor's) side of a handshake.
+const OPEN_TARGET: &str = "zenoh_transport::unicast::establishment::open";
+/// A link still in its handshake after this long has failed some other way (zenoh's accept
+/// timeout is 10 s); it is forgotten.
+const PENDING_FOR: Duration = Duration::from_secs(30);
+
+/// What the layer has seen, shared by every session of the process.
+#[derive(Default)]
+struct Seen {
+    /// Remote ends of incoming links in their handshake, oldest first.
+    pending: VecDeque<(String, Instant)>,
+    /// Hosts already reported as refused.
+    reported: HashSet<String>,
+    /// Refusals not yet logged: (host, the link's remote end).
+    unlogged: Vec<(String, String)>,
+    /// The actor side: the learner's address on a link where it ended the handshake.
+    refused_on: Option<String>,
+}
+
+static SEEN: Mutex<Option<Seen>> = Mutex::new(None);
+
+fn with_seen<T>(f: impl FnOnce(&mut Seen) -> T) -> T {
+    let mut guard = SEEN.lock().unwrap_or_else(|p| p.into_inner());
+    f(guard.get_or_insert_with(Seen::default))
+}
+
+/// The layer that watches zenoh's handshakes; add it to the process's subscriber.
+pub fn layer<S: Subscriber + for<'a> tracing_subscriber::registry::LookupSpan<'a>>() -> impl Layer<S>
+{
+    Handshakes.with_filter(
+        Targets::new()
+            .with_target(MANAGER_TARGET, Level::TRACE)
+            .with_target(ACCEPT_TARGET, Level::DEBUG)
+            .with_target(OPEN_TARGET, Level::ERROR),
+    )
+}
+
+/// Hosts refused since the last call, each at most once per process: (host, remote end of
+/// the link it came on).
+pub fn take_refused_peers() -> Vec<(String, String)> {
+    with_seen(|s| std::mem::take(&mut s.unlogged))
+}
+
+/// The learner's end (`tcp/HOST:PORT`) of a link on which it ended this process's handshake,
+/// as it does for a wrong token.
+pub fn refusal() -> Option<String> {
+    with_seen(|s| s.refused_on.clone())
+}
+
+struct Handshakes;
+
+#[derive(Default)]
+struct Message(String);
+
+impl Visit for Message {
+    fn record_str(&mut self, field: &Field, value: &str) {
+        if field.name() == "message" {
+            self.0.push_str(value);
+        }
+    }
+
+    fn record_debug(&mut self, field: &Field, value: &dyn std::fmt::Debug) {
+        if field.name() == "message" {
+            let _ = write!(self.0, "{value:?}");
+        }
+    }
+}
+
+/// The host of a locator such as `tcp/10.0.0.2:45678` or `tcp/[::1]:45678`.
+fn host_of(locator: &str) -> String {
+    let address = locator.split_once('/').map_or(locator, |(_, a)| a);
+    let address = address.split('#').next().unwrap_or(address);
+    match address.rsplit_once(':') {
+        Some((host, port)) if port.chars().all(|c| c.is_ascii_digit()) => host
+            .trim_start_matches('[')
+            .trim_end_matches(']')
+            .to_string(),
+        _ => address.to_string(),
+    }
+}
+
+/// Applies one of zenoh's messages from `target` to what was seen.
+fn observe(seen: &mut Seen, target: &str, message: &str, now: Instant) {
+    seen.pending
+        .retain(|(_, t)| now.duration_since(*t) < PENDING_FOR);
+    if target.starts_with(MANAGER_TARGET) {
+        // "Accepting link... tcp/LOCAL => tcp/REMOTE"
+        if let Some(link) = message.strip_prefix("Accepting link... ") {
+            let remote = link.rsplit("=> ").next().unwrap_or(link).trim();
+            seen.pending.push_back((remote.to_string(), now));
+        }
+    } else if target.starts_with(ACCEPT_TARGET) {
+        if message.starts_with("New transport link accepted") {
+            // The message names the link; without a match the oldest is taken (it finished).
+            match seen.pending.iter().position(|(r, _)| message.contains(r)) {
+                Some(i) => {
+                    seen.pending.remove(i);
+                }
+                None => {
+                    seen.pending.pop_front();
+                }
+            }
+        } else if message.contains("UsrPwd extension") {
+            let remote = seen
+                .pending
+                .pop_front()
+                .map_or_else(|| "an unknown address".to_string(), |(r, _)| r);
+            let host = host_of(&remote);
+            if seen.reported.insert(host.clone()) {
+                seen.unlogged.push((host, remote));
+            }
+        }
+    } else if target.starts_with(OPEN_TARGET)
+        && message.contains("(reason GENERIC) in response to an OpenSyn")
+    {
+        // "... on: TransportLinkUnicast { link: Link { src: tcp/A, dst: tcp/B, ... } ... }"
+        let link = message.split_once(" on: ").map_or(message, |(_, l)| l);
+        let learner = link
+            .split_once("dst: ")
+            .and_then(|(_, rest)| rest.split([',', ' ', '}']).next())
+            .unwrap_or(link);
+        seen.refused_on.get_or_insert(learner.to_string());
+    }
+}
+
+impl<S: Subscriber> Layer<S> for Handshakes {
+    fn on_event(&self, event: &Event<'_>, _ctx: Context<'_, S>) {
+        let mut message = Message::default();
+        event.record(&mut message);
+        let target = event.metadata().target();
+        with_seen(|s| observe(s, target, &message.0, Instant::now()));
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const FAILED: &str = "UsrPwd extension - Recv OpenSyn. Invalid password.";
+
+    #[test]
+    fn hosts_of_locators() {
+        assert_eq!(host_of("tcp/10.213.4.2:45678"), "10.213.4.2");
+        assert_eq!(host_of("tcp/[::1]:7447"), "::1");
+        assert_eq!(host_of("an unknown address"), "an unknown address");
+    }
+
+    #[test]
+    fn a_failed_handshake_names_its_host_once() {
+        let mut s = Seen::default();
+        let t = Instant::now();
+        let accept = |s: &mut Seen, remote: &str| {
+            let m = format!("Accepting link... tcp/10.0.0.1:7447 => tcp/{remote}");
+            observe(s, MANAGER_TARGET, &m, t);
+        };
+        // A good peer, then an intruder retrying three times from new ports.
+        accept(&mut s, "10.0.0.2:40000");
+        observe(
+            &mut s,
+            ACCEPT_TARGET,
+            "New transport link accepted from 1a to 2b: Link { src: tcp/10.0.0.1:7447, dst: tcp/10.0.0.2:40000 }",
+            t,
+        );
+        for port in [50000, 50001, 50002] {
+            accept(&mut s, &format!("10.0.0.9:{port}"));
+            observe(&mut s, ACCEPT_TARGET, FAILED, t);
+        }
+        assert_eq!(
+            std::mem::take(&mut s.unlogged),
+            vec![("10.0.0.9".to_string(), "tcp/10.0.0.9:50000".to_string())]
+        );
+        assert!(s.pending.is_empty(), "{:?}", s.pending);
+        // Another host is reported too; an unrelated message changes nothing.
+        accept(&mut s, "10.0.0.7:1234");
+        observe(&mut s, ACCEPT_TARGET, "something else", t);
+        observe(&mut s, ACCEPT_TARGET, FAILED, t);
+        assert_eq!(s.unlogged.len(), 1);
+        assert_eq!(s.unlogged[0].0, "10.0.0.7");
+        assert_eq!(s.refused_on, None);
+    }
+
+    #[test]
+    fn stale_links_are_forgotten() {
+        let mut s = Seen::default();
+        let t = Instant::now();
+        observe(
+            &mut s,
+            MANAGER_TARGET,
+            "Accepting link... tcp/a:1 => tcp/10.0.0.3:9",
+            t,
+        );
+        observe(&mut s, ACCEPT_TARGET, "", t + PENDING_FOR);
+        assert!(s.pending.is_empty());
+    }
+
+    #[test]
+    fn the_actor_side_sees_the_learner_end_its_handshake() {
+        let mut s = Seen::default();
+        let t = Instant::now();
+        observe(
+            &mut s,
+            OPEN_TARGET,
+            "Received a close message (reason MAX_LINKS) in response to an OpenSyn on: x",
+            t,
+        );
+        assert_eq!(s.refused_on, None);
+        observe(
+            &mut s,
+            OPEN_TARGET,
+            "Received a close message (reason GENERIC) in response to an OpenSyn on: \
+             TransportLinkUnicast { link: Link { src: tcp/10.0.0.2:5, dst: tcp/10.0.0.1:7447, \
+             mtu: 65160 }, config: .. }",
+            t,
+        );
+        assert_eq!(s.refused_on.as_deref(), Some("tcp/10.0.0.1:7447"));
+    }
+}
