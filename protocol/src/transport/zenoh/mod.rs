@@ -187,6 +187,12 @@ fn session_config(
         "transport/link/tx/queue/congestion_control/block/wait_before_close",
         settings.send_timeout.as_micros().to_string(),
     )?;
+    // Large messages: a fragment (256 KB) is 5 of zenoh's 64 KB batches and weights (1.25 MB)
+    // 20. The data queue's 16 batches (zenoh's maximum, default 2) let a fragment be queued
+    // without waiting for the link, and a 4 MiB receive buffer reads many batches per call.
+    set("transport/link/tx/queue/size/data", "16".into())?;
+    set("transport/link/rx/buffer_size", (4usize << 20).to_string())?;
+    set("transport/link/tx/queue/batching/enabled", "false".into())?;
     Ok(c)
 }
 
@@ -228,24 +234,46 @@ fn encode(message: &Outgoing<'_>) -> Vec<u8> {
 #[derive(Debug, Clone)]
 pub struct ZenohReceived {
     header: MessageHeader,
-    bytes: Arc<Vec<u8>>,
+    bytes: SampleBytes,
+}
+
+/// A sample's bytes: zenoh's own buffer when it is one contiguous slice (no copy; a large
+/// message reassembled from its fragments usually is), else a copy made contiguous.
+#[derive(Debug, Clone)]
+enum SampleBytes {
+    Zenoh(ZBytes),
+    Copied(Arc<Vec<u8>>),
+}
+
+impl SampleBytes {
+    fn as_slice(&self) -> &[u8] {
+        match self {
+            // One slice, checked when it was taken.
+            Self::Zenoh(z) => z.slices().next().unwrap_or(&[]),
+            Self::Copied(v) => v,
+        }
+    }
 }
 
 impl ZenohReceived {
-    fn from_bytes(bytes: Vec<u8>) -> Self {
+    fn from_bytes(bytes: SampleBytes) -> Self {
         // A sample shorter than a header gets an all-zero header, which decode rejects.
         let header = bytes
+            .as_slice()
             .get(..HEADER_LEN)
             .map(|h| MessageHeader::from_bytes(h.try_into().expect("HEADER_LEN bytes")))
             .unwrap_or_default();
-        Self {
-            header,
-            bytes: Arc::new(bytes),
-        }
+        Self { header, bytes }
     }
 
     fn from_sample(sample: &Sample) -> Self {
-        Self::from_bytes(sample.payload().to_bytes().into_owned())
+        let payload = sample.payload();
+        let bytes = if payload.slices().count() <= 1 {
+            SampleBytes::Zenoh(payload.clone())
+        } else {
+            SampleBytes::Copied(Arc::new(payload.to_bytes().into_owned()))
+        };
+        Self::from_bytes(bytes)
     }
 }
 
@@ -255,7 +283,7 @@ impl Received for ZenohReceived {
     }
 
     fn payload(&self) -> &[u8] {
-        self.bytes.get(HEADER_LEN..).unwrap_or(&[])
+        self.bytes.as_slice().get(HEADER_LEN..).unwrap_or(&[])
     }
 }
 
