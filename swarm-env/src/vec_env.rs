@@ -88,6 +88,9 @@ pub struct VecEnv {
     seeds: Vec<u64>,
     observation_len: usize,
     observations: Vec<f64>,
+    /// Row-major E × D: the last observation of each env's episode that ended in the last
+    /// step (rows of other envs are stale), for bootstrapping across the time limit.
+    final_observations: Vec<f64>,
     rewards: Vec<f64>,
     dones: Vec<bool>,
     finished: Vec<FinishedEpisode>,
@@ -106,6 +109,7 @@ impl VecEnv {
             seeds: vec![0; num_envs],
             observation_len,
             observations: vec![0.0; num_envs * observation_len],
+            final_observations: vec![0.0; num_envs * observation_len],
             rewards: vec![0.0; num_envs],
             dones: vec![false; num_envs],
             finished: Vec::with_capacity(num_envs),
@@ -158,6 +162,23 @@ impl VecEnv {
         &self.observations
     }
 
+    /// Row-major E × D last observations of the episodes that ended in the last step: row i
+    /// is meaningful where [`Self::dones`]`[i]` (the observation after the final slot, before
+    /// the reset that [`Self::observations`] shows).
+    pub fn final_observations(&self) -> &[f64] {
+        &self.final_observations
+    }
+
+    /// r(t) of each env in the last step.
+    pub fn rewards(&self) -> &[f64] {
+        &self.rewards
+    }
+
+    /// Whether each env's episode ended in the last step.
+    pub fn dones(&self) -> &[bool] {
+        &self.dones
+    }
+
     /// The envs, for inspection.
     pub fn envs(&self) -> &[SwarmEnv] {
         &self.envs
@@ -184,6 +205,8 @@ impl VecEnv {
             self.rewards[i] = t.reward;
             self.dones[i] = t.done;
             if t.done {
+                let d = self.observation_len;
+                self.final_observations[i * d..(i + 1) * d].copy_from_slice(t.observation);
                 self.finished.push(FinishedEpisode {
                     env_index: i,
                     episode: self.episodes[i],

@@ -593,12 +593,20 @@ fn vec_env_matches_single_envs_and_auto_resets() {
                 s.dones.to_vec(),
             )
         };
+        assert_eq!(vec_env.rewards(), &rewards[..]);
+        assert_eq!(vec_env.dones(), &dones[..]);
         for (i, env) in singles.iter_mut().enumerate() {
             let t = env.step(&actions[i]).unwrap();
             assert_eq!(rewards[i].to_bits(), t.reward.to_bits());
             assert_eq!(dones[i], t.done);
             assert_eq!(dones[i], step % 5 == 0);
             if t.done {
+                // The observation after the final slot, kept apart from the reset one.
+                assert_eq!(
+                    &vec_env.final_observations()[i * d..(i + 1) * d],
+                    t.observation,
+                    "env {i} step {step}"
+                );
                 let episode = (step / 5 - 1) as u64;
                 let f = finished
                     .iter()
