@@ -24,3 +24,9 @@ cargo test --workspace --locked "$@"
 cargo test --workspace --benches --locked
 # Every command the README shows, in a cheap form (test build, a tiny run).
 ./deploy/readme-commands.sh
+# The Python package (python/): its tests, the example and a short benchmark, in the
+# virtualenv deploy/python-env.sh makes (readme-commands.sh made it already).
+python_bin="$(./deploy/python-env.sh)"
+"$python_bin" -m pytest -q python/tests
+"$python_bin" python/examples/random_rollout.py
+"$python_bin" python/bench/bench_steps.py --seconds 0.2

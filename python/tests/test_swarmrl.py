@@ -1,0 +1,396 @@
+"""The Python package against PettingZoo's and Gymnasium's contracts, the golden values, its
+own seeds and every error path. Run by deploy/test.sh in the virtualenv it makes."""
+
+import json
+import math
+import os
+from pathlib import Path
+
+import numpy as np
+import pytest
+from gymnasium.vector import AutoresetMode
+from pettingzoo.test import parallel_api_test, parallel_seed_test
+
+import swarmrl
+
+REPO = Path(__file__).resolve().parents[2]
+GOLDEN = Path(os.environ.get("SWARMRL_GOLDEN", REPO.parent / "shared/reference/golden.json"))
+TOL = 1e-9  # golden.json's: |got - expected| / max(|expected|, 1)
+
+
+def close(got, expected):
+    return abs(got - expected) / max(abs(expected), 1.0) <= TOL
+
+
+@pytest.fixture(scope="module")
+def golden():
+    return json.loads(GOLDEN.read_text())
+
+
+# --- PettingZoo / Gymnasium contracts -----------------------------------------------------
+
+
+def test_pettingzoo_parallel_api():
+    # Random samples of the Dict space break eq. 33 and the power budget: repair mode.
+    parallel_api_test(swarmrl.parallel_env(invalid_actions="repair"), num_cycles=300)
+
+
+def test_pettingzoo_seed_test():
+    parallel_seed_test(lambda: swarmrl.parallel_env(invalid_actions="repair"), num_cycles=100)
+
+
+def test_an_episode_is_truncated_at_the_time_limit_and_agents_leave():
+    env = swarmrl.parallel_env(slots_per_episode=7)
+    obs, infos = env.reset(seed=1)
+    assert env.agents == ["uav_0", "uav_1", "uav_2"]
+    assert set(infos["uav_0"]["action_mask"]) == {
+        "assignment", "power_w", "speed_mps", "azimuth_rad", "polar_rad"}
+    rng = np.random.default_rng(0)
+    for t in range(1, 8):
+        obs, rew, term, trunc, infos = env.step(env.sample_actions(rng))
+        assert not any(term.values())
+        assert all(v == (t == 7) for v in trunc.values())
+        assert len(set(rew.values())) == 1  # the shared reward
+        info = infos["uav_1"]
+        assert info["slot"] == t
+        assert info["reward"] == pytest.approx(rew["uav_1"])
+        assert info["user_rates"].shape == (9,) and info["uav_energy_j"].shape == (3,)
+        assert info["eta"] == pytest.approx(
+            info["fairness"] * info["sum_rate"] / info["energy_j"])
+        for a in env.possible_agents:
+            assert env.observation_space(a).contains(obs[a])
+    assert env.agents == []
+    with pytest.raises(ValueError, match="episode is over"):
+        env.step({})
+    assert env.episode_metrics()["slots"] == 7
+
+
+def test_vec_env_is_a_gymnasium_vector_env_with_same_step_autoreset():
+    v = swarmrl.VecEnv(4, seed=3, slots_per_episode=5)
+    assert v.metadata["autoreset_mode"] == AutoresetMode.SAME_STEP
+    obs, info = v.reset()
+    assert obs.shape == (4, v.single_observation_space.shape[0]) and info == {}
+    assert v.observation_space.contains(np.array(obs))
+    assert all(v.single_observation_space.contains(o) for o in np.array(obs))
+    rng = np.random.default_rng(0)
+    for t in range(1, 11):
+        actions = sample_batch(v, rng)
+        obs, rew, term, trunc, infos = v.step(actions)
+        assert rew.shape == (4,) and not term.any()
+        assert trunc.all() == (t % 5 == 0) and trunc.any() == (t % 5 == 0)
+        if t % 5 == 0:
+            assert infos["_final_obs"].all() and infos["_final_info"].all()
+            assert infos["final_info"][2]["slots"] == 5
+            assert infos["final_info"][2]["episode"] == t // 5 - 1
+            # The reset observation is shown; the final one is apart.
+            assert not np.array_equal(infos["final_obs"][2], obs[2])
+        else:
+            assert infos == {}
+    assert v.episodes() == [2, 2, 2, 2]
+
+
+def sample_batch(v, rng):
+    s = v.scenario
+    e, m, k, n = v.num_envs, s["num_uavs"], s["num_users"], s["num_subcarriers"]
+    share = rng.dirichlet(np.ones(n + 1), size=(e, m))[..., :n]
+    return {
+        "assignment": np.stack([swarmrl.sample_assignment(rng, m, k, n) for _ in range(e)]),
+        "power_w": share * s["p_max_w"],
+        "speed_mps": rng.uniform(0, s["v_max_mps"], (e, m)),
+        "azimuth_rad": rng.uniform(0, 2 * math.pi, (e, m)),
+        "polar_rad": rng.uniform(math.pi / 3, 2 * math.pi / 3, (e, m)),
+    }
+
+
+def test_vec_env_arrays_are_views_of_rust_buffers():
+    v = swarmrl.VecEnv(8, seed=0)
+    obs, _ = v.reset()
+    pointer = obs.__array_interface__["data"][0]
+    rng = np.random.default_rng(1)
+    before = np.array(obs)
+    obs2, rew, _, trunc, _ = v.step(sample_batch(v, rng))
+    assert obs2 is obs and obs2.__array_interface__["data"][0] == pointer
+    assert not np.array_equal(before, obs)  # overwritten in place
+    for a in (obs, rew, trunc):
+        assert not a.flags.writeable
+        with pytest.raises(ValueError):
+            a[0] = 0
+
+
+def test_gymnasium_space_samples_step_in_repair_mode():
+    v = swarmrl.VecEnv(3, seed=0, invalid_actions="repair")
+    v.reset()
+    v.action_space.seed(0)
+    for _ in range(5):
+        v.step(v.action_space.sample())
+    repairs = v.info(0)["repairs"]
+    assert repairs["power_scaled"] + repairs["assignments_idled"] > 0
+
+
+# --- the golden values through the binding --------------------------------------------------
+
+
+def test_los_probability_and_path_loss(golden):
+    for c in golden["los_probability"]:
+        assert close(swarmrl.los_probability(c["d2d_m"], c["h_m"]), c["p_los"]), c
+    for c in golden["path_loss_db"]:
+        los, nlos = swarmrl.path_losses_db(c["d2d_m"], c["h_m"], c["fc_ghz"])
+        assert close(los, c["los_db"]) and close(nlos, c["nlos_db"]), c
+        args = (c["d2d_m"], c["h_m"], c["fc_ghz"])
+        extra = c["obstruction_extra_db"]
+        assert close(swarmrl.mean_path_loss_db(*args, False, extra), c["mean_db"])
+        assert close(swarmrl.mean_path_loss_db(*args, True, extra), c["obstructed_mean_db"])
+
+
+def test_propulsion_energy_and_jain(golden):
+    for c in golden["propulsion_energy_j"]:
+        e = lambda **kw: swarmrl.propulsion_energy_j(c["v"], c["v_prev"], c["ts_s"], **kw)
+        assert close(e(acceleration_energy="tangential"), c["energy_j"]), c
+        assert close(e(acceleration_energy="full"), c["energy_j_full_accel"]), c
+        assert close(
+            e(acceleration_energy="tangential", descent_recovers_energy=True),
+            c["energy_j_descent_recovers"],
+        ), c
+    for c in golden["jain"]:
+        assert close(swarmrl.jain_index(c["x"]), c["jain"]), c
+
+
+def test_slot_cases(golden):
+    for c in golden["slots"]:
+        uav, users = np.array(c["uav_pos"]), np.array(c["user_pos"])
+        gains = np.empty((len(uav), len(users)))
+        for m, q in enumerate(uav):
+            for k, u in enumerate(users):
+                d2d = math.hypot(q[0] - u[0], q[1] - u[1])
+                loss = swarmrl.mean_path_loss_db(
+                    d2d, q[2], c["fc_ghz"], bool(c["obstructed"][k]), c["obstruction_extra_db"])
+                gains[m, k] = c["fading_power_gain_by_uav_user"][m][k] * 10 ** (-loss / 10)
+        rates, sum_rate = swarmrl.user_rates(
+            np.array(c["assign_user_by_uav_channel"], dtype=np.int64),
+            np.array(c["power_w"]), gains, c["noise_dbm"])
+        for got, expected in zip(rates, c["rate_bits_per_hz_by_user"]):
+            assert close(got, expected)
+        assert close(sum_rate, c["sum_rate"])
+        fairness = swarmrl.jain_index(list(rates))
+        assert close(fairness, c["jain_this_slot_only"])
+        for reading, key in (("tangential", ""), ("full", "_full_accel")):
+            energy = sum(
+                swarmrl.propulsion_energy_j(v, vp, c["ts_s"], acceleration_energy=reading)
+                for v, vp in zip(c["uav_velocity"], c["uav_velocity_prev"]))
+            assert close(energy, c["swarm_energy_j" + key])
+            assert close(fairness * sum_rate / energy, c["eta" + key])
+
+
+# --- determinism ----------------------------------------------------------------------------
+
+
+def rollout(env, seed, slots=20):
+    obs, _ = env.reset(seed=seed)
+    rng = np.random.default_rng(seed)
+    out = [obs["uav_0"].copy()]
+    for _ in range(slots):
+        obs, rew, *_ = env.step(env.sample_actions(rng))
+        out.append(np.append(obs["uav_0"], rew["uav_0"]))
+    return out
+
+
+def test_same_seed_same_episode_other_seed_other_episode():
+    a = rollout(swarmrl.parallel_env(), 5)
+    b = rollout(swarmrl.parallel_env(), 5)
+    c = rollout(swarmrl.parallel_env(), 6)
+    assert all(np.array_equal(x, y) for x, y in zip(a, b))
+    assert not np.array_equal(a[0], c[0])
+
+    def vec_run(seed):
+        v = swarmrl.VecEnv(3, seed=seed)
+        v.reset()
+        rng = np.random.default_rng(0)
+        return [np.array(v.step(sample_batch(v, rng))[0]) for _ in range(70)]
+
+    assert all(np.array_equal(x, y) for x, y in zip(vec_run(2), vec_run(2)))
+    assert not np.array_equal(vec_run(2)[0], vec_run(3)[0])
+
+
+def test_policies_and_evaluate_are_deterministic():
+    e1 = swarmrl.evaluate("heuristic", episodes=3, seed=4)
+    e2 = swarmrl.evaluate("heuristic", episodes=3, seed=4)
+    assert e1["return"] == e2["return"] and len(e1["episodes"]) == 3
+    r = swarmrl.evaluate("random", episodes=3, seed=4)
+    assert e1["return"]["mean"] > r["return"]["mean"]
+    env = swarmrl.parallel_env()
+    obs, _ = env.reset(seed=0)
+    p = swarmrl.Policy("heuristic-loiter")
+    p.reset(0)
+    assignment, power, speed, azimuth, polar = p.act(obs["uav_0"])
+    actions = {
+        a: {"assignment": assignment[m], "power_w": power[m], "speed_mps": [speed[m]],
+            "azimuth_rad": [azimuth[m]], "polar_rad": [polar[m]]}
+        for m, a in enumerate(env.agents)
+    }
+    env.step(actions)  # the Rust heuristic's action is valid in raise mode
+
+
+# --- the mask (eq. 33) --------------------------------------------------------------------
+
+
+def satisfies_eq33(assignment, k):
+    served = [int(u) for u in np.ravel(assignment) if 0 <= u < k]
+    return len(served) == len(set(served)) and all(0 <= u <= k for u in np.ravel(assignment))
+
+
+def test_every_sampled_joint_assignment_satisfies_eq33():
+    rng = np.random.default_rng(11)
+    for m, k, n in [(3, 9, 3), (4, 5, 3), (2, 2, 4), (10, 100, 3)]:
+        for _ in range(200):
+            a = swarmrl.sample_assignment(rng, m, k, n)
+            assert a.shape == (m, n) and satisfies_eq33(a, k)
+        logits = rng.normal(size=(m, n, k + 1)) * 3
+        for _ in range(50):
+            assert satisfies_eq33(swarmrl.sample_assignment(rng, m, k, n, logits), k)
+    # With more subcarriers than GUs, the GUs run out and the rest is idle.
+    a = swarmrl.sample_assignment(rng, 2, 2, 4)
+    assert (a == 2).sum() >= 6
+
+
+def test_sampled_actions_are_accepted_in_raise_mode_for_whole_episodes():
+    env = swarmrl.parallel_env(num_users=4, slots_per_episode=30)
+    rng = np.random.default_rng(2)
+    for seed in range(3):
+        env.reset(seed=seed)
+        while env.agents:
+            actions = env.sample_actions(rng)
+            joint = np.stack([actions[a]["assignment"] for a in env.agents])
+            assert satisfies_eq33(joint, 4)
+            *_, infos = env.step(actions)
+            assert infos["uav_0"]["repairs"] == {"assignments_idled": 0, "power_scaled": 0}
+
+
+def test_assignment_mask():
+    mask = swarmrl.assignment_mask(5, 3, taken=[1, 4])
+    assert mask.shape == (3, 6) and mask.dtype == np.int8
+    assert (mask[:, [1, 4]] == 0).all() and (mask[:, [0, 2, 3, 5]] == 1).all()
+
+
+# --- errors: every one a ValueError (or TypeError) naming its cause ---------------------------
+
+
+def test_config_errors_name_the_field(tmp_path):
+    with pytest.raises(ValueError, match=r"field `num_users`.*expected usize"):
+        swarmrl.parallel_env(num_users="x")
+    with pytest.raises(ValueError, match=r"unknown field `num_userz`"):
+        swarmrl.parallel_env(num_userz=3)
+    with pytest.raises(ValueError, match=r"config field `slot_s`"):
+        swarmrl.VecEnv(2, {"slot_s": -1.0})
+    with pytest.raises(ValueError, match=r"`obstruction.count`"):
+        swarmrl.parallel_env(obstruction={"count": "two"})
+    with pytest.raises(ValueError, match=r"uav_initial_positions_m"):
+        swarmrl.parallel_env(num_uavs=4)
+    with pytest.raises(ValueError, match=r"no-such.toml"):
+        swarmrl.parallel_env(tmp_path / "no-such.toml")
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[env\nnum_users = 3\n")
+    with pytest.raises(ValueError, match=r"bad.toml"):
+        swarmrl.parallel_env(bad)
+    with pytest.raises(TypeError, match=r"config must be None, a dict or a path"):
+        swarmrl.parallel_env(42)
+    with pytest.raises(TypeError, match=r"`num_users`.*not a config value"):
+        swarmrl.parallel_env(num_users=object())
+
+
+def test_config_from_a_run_file_dict_and_overrides(tmp_path):
+    run = tmp_path / "run.toml"
+    run.write_text("[env]\nnum_users = 12\n[mahppo]\nlearning_rate = 0.001\n")
+    assert swarmrl.parallel_env(run).num_users == 12
+    assert swarmrl.parallel_env(str(run), num_users=6).num_users == 6
+    assert swarmrl.parallel_env({"num_users": np.int64(7)}).num_users == 7
+    resolved = swarmrl.resolve_config(REPO / "deploy/default.toml")
+    assert resolved["num_users"] == 9 and resolved["acceleration_energy"] == "full"
+    assert swarmrl.resolve_config(obstruction={"count": 0})["obstruction"]["side_m"] == 150.0
+
+
+def valid_actions(env, rng=None):
+    return env.sample_actions(np.random.default_rng(0) if rng is None else rng)
+
+
+@pytest.mark.parametrize(
+    "change, message",
+    [
+        (lambda a: a["uav_1"].update(assignment=a["uav_0"]["assignment"].copy()), "already served"),
+        (lambda a: a["uav_0"].update(power_w=np.array([0.5, 0.5, 0.5])), "p_max|budget"),
+        (lambda a: a["uav_0"].update(power_w=np.array([-0.1, 0.0, 0.0])), "uav_0|UAV 0"),
+        (lambda a: a["uav_2"].update(polar_rad=[0.1]), "UAV 2|uav_2"),
+        (lambda a: a["uav_2"].update(speed_mps=[float("nan")]), "UAV 2|uav_2"),
+        (lambda a: a["uav_0"].update(assignment=np.array([0, 1, 10])), "not a GU"),
+        (lambda a: a["uav_0"].update(assignment=np.array([0, 1])), "assignment must be 3"),
+        (lambda a: a["uav_0"].update(power_w=np.zeros(4)), "power_w must have shape"),
+        (lambda a: a["uav_0"].pop("speed_mps"), "'speed_mps' is missing"),
+        (lambda a: a["uav_0"].update(thrust=1.0), "unknown action keys"),
+        (lambda a: a.pop("uav_1"), "missing \\['uav_1'\\]"),
+        (lambda a: a.update(uav_9={}), "unknown \\['uav_9'\\]"),
+    ],
+)
+def test_invalid_actions_raise_and_change_nothing(change, message):
+    env = swarmrl.parallel_env()
+    env.reset(seed=0)
+    before = env.state()
+    actions = valid_actions(env)
+    # A duplicate must be a real one: make uav_0 serve someone.
+    actions["uav_0"]["assignment"] = np.array([0, 1, 2])
+    actions["uav_1"]["assignment"] = np.array([3, 9, 9])
+    actions["uav_2"]["assignment"] = np.array([9, 9, 9])
+    change(actions)
+    with pytest.raises(ValueError, match=message):
+        env.step(actions)
+    assert np.array_equal(before, env.state())
+
+
+def test_repair_mode_idles_duplicates_and_scales_power():
+    env = swarmrl.parallel_env(invalid_actions="repair")
+    env.reset(seed=0)
+    actions = valid_actions(env)
+    actions["uav_0"].update(assignment=np.array([4, 4, 5]), power_w=np.array([1.0, 1.0, 2.0]))
+    actions["uav_1"].update(assignment=np.array([5, 9, 9]))
+    actions["uav_2"].update(assignment=np.array([9, 9, 9]))
+    *_, infos = env.step(actions)
+    assert infos["uav_0"]["repairs"] == {"assignments_idled": 2, "power_scaled": 1}
+    # What cannot be repaired still raises.
+    actions["uav_0"].update(polar_rad=[0.0])
+    with pytest.raises(ValueError):
+        env.step(actions)
+
+
+def test_other_errors():
+    with pytest.raises(ValueError, match="invalid_actions"):
+        swarmrl.parallel_env(invalid_actions="ignore")
+    with pytest.raises(ValueError, match="num_envs"):
+        swarmrl.VecEnv(0)
+    with pytest.raises(ValueError, match="seed"):
+        swarmrl.parallel_env().reset(seed=-1)
+    with pytest.raises(ValueError, match="unknown policy"):
+        swarmrl.Policy("greedy")
+    with pytest.raises(ValueError, match="episode"):
+        swarmrl.evaluate("heuristic", episodes=0)
+    with pytest.raises(ValueError, match="observation"):
+        swarmrl.Policy("heuristic").act(np.zeros(3))
+    v = swarmrl.VecEnv(2)
+    good = sample_batch(v, np.random.default_rng(0))
+    with pytest.raises(ValueError, match=r"`assignment` has shape"):
+        v.step(dict(good, assignment=good["assignment"][:1]))
+    bad = dict(good, polar_rad=np.zeros((2, 3)))
+    with pytest.raises(ValueError, match="env 0"):
+        v.step(bad)
+    with pytest.raises(ValueError, match="actions must be a dict"):
+        v.step([1, 2, 3])
+    with pytest.raises(ValueError, match="does not exist"):
+        v.info(5)
+    with pytest.raises(ValueError, match="already served"):
+        swarmrl.user_rates(np.array([[1, 1]]), np.ones((1, 2)), np.ones((1, 3)), -100.0)
+
+
+def test_the_readme_snippet_runs_as_printed(monkeypatch, capsys):
+    text = (REPO / "README.md").read_text()
+    section = text.split("### From Python", 1)[1]
+    snippet = section.split("```python\n", 1)[1].split("```", 1)[0]
+    monkeypatch.chdir(REPO)
+    exec(compile(snippet, "README.md", "exec"), {})
+    assert "'mean'" in capsys.readouterr().out
