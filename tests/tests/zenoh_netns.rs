@@ -330,11 +330,12 @@ fn remote_actors_over_zenoh_across_namespaces() {
         rows.len() > before + 2 && column(&rows, "actors").last() == Some(&3.0)
     });
 
-    // The link down for 3 s, then up: the run goes on, and no accepted transition is lost
-    // (every update's env steps add up, and no episode is counted twice).
+    // The link down for 10 s (the outage; zenoh's link lease is 10 s too), then up:
+    // the run goes on, and no accepted transition is lost (every update consumed exactly one
+    // buffer of env steps).
     let before = metrics(&run).len();
     net.link(false);
-    std::thread::sleep(Duration::from_secs(3));
+    std::thread::sleep(Duration::from_secs(10));
     net.link(true);
     wait_for("updates after the link came back", long, || {
         let rows = metrics(&run);
