@@ -579,6 +579,39 @@ unsafe fn view<'py, T: numpy::Element>(
 /// An episode that ended in a `VecEnv.step`: (env index, episode number, seed, metrics).
 type Finished<'py> = (usize, u64, u64, Bound<'py, PyDict>);
 
+/// Refuses an E that would not fit in memory (an allocation failure aborts the interpreter).
+/// The estimate is generous: the env state's per-UAV, per-GU and per-pair arrays, the
+/// observation buffers and a fixed overhead, per env.
+fn check_memory(num_envs: usize, c: &Config) -> PyResult<()> {
+    let (m, k, n, d) = (
+        c.num_uavs as f64,
+        c.num_users as f64,
+        c.num_subcarriers as f64,
+        c.observation_len() as f64,
+    );
+    let per_env = 8.0 * (4.0 * d + 4.0 * m * k + 6.0 * m * n + 8.0 * k + 16.0 * m) + 4096.0;
+    let need = per_env * num_envs as f64;
+    let available = std::fs::read_to_string("/proc/meminfo")
+        .ok()
+        .and_then(|t| {
+            t.lines()
+                .find(|l| l.starts_with("MemAvailable:"))
+                .and_then(|l| l.split_whitespace().nth(1)?.parse::<f64>().ok())
+        })
+        .map_or(f64::INFINITY, |kib| kib * 1024.0);
+    let gib = |b: f64| b / f64::from(1u32 << 30);
+    if need > available.min(1e15) {
+        return Err(value_error(format!(
+            "num_envs = {num_envs} would need about {:.1} GiB ({:.0} KiB per env), more than \
+             the {:.1} GiB this machine has available",
+            gib(need),
+            per_env / 1024.0,
+            gib(available.min(1e15))
+        )));
+    }
+    Ok(())
+}
+
 #[pymethods]
 impl VecEnv {
     #[new]
@@ -594,6 +627,7 @@ impl VecEnv {
             return Err(value_error("num_envs must be at least 1"));
         }
         let c = config_of(config, overrides)?;
+        check_memory(num_envs, &c)?;
         let inner = RustVecEnv::new(&c, num_envs, seed).map_err(|e| value_error(e.to_string()))?;
         Ok(Self {
             inner,
@@ -849,6 +883,12 @@ fn evaluate<'py>(
     config: Option<&Bound<'py, PyAny>>,
     overrides: Option<&Bound<'py, PyDict>>,
 ) -> PyResult<Bound<'py, PyDict>> {
+    const MAX_EPISODES: usize = 1_000_000;
+    if episodes > MAX_EPISODES {
+        return Err(value_error(format!(
+            "episodes = {episodes}: at most {MAX_EPISODES} per evaluation"
+        )));
+    }
     let c = config_of(config, overrides)?;
     let mut p = policy_of(policy, &c, seed)?;
     let e = py
@@ -910,6 +950,12 @@ fn user_rates<'py>(
     noise_dbm: f64,
 ) -> PyResult<(Bound<'py, PyArray1<f64>>, f64)> {
     let (m, n) = (assignment.shape()[0], assignment.shape()[1]);
+    if m == 0 || n == 0 {
+        return Err(value_error(format!(
+            "`assignment` has shape {:?}: at least one UAV and one subcarrier",
+            assignment.shape()
+        )));
+    }
     check_shape("power_w", power_w.shape(), &[m, n])?;
     if gains.shape()[0] != m {
         return Err(value_error(format!(

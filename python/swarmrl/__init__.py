@@ -42,7 +42,6 @@ from pettingzoo import ParallelEnv
 from . import _core
 from ._core import (
     Policy,
-    evaluate,
     jain_index,
     los_probability,
     mean_path_loss_db,
@@ -72,6 +71,23 @@ __all__ = [
 Config = Union[None, Mapping[str, Any], str, "os.PathLike[str]"]
 
 _ACTION_KEYS = ("assignment", "power_w", "speed_mps", "azimuth_rad", "polar_rad")
+
+
+def _check_seed(seed: Any, name: str = "seed") -> int:
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or not 0 <= seed < 2**64:
+        raise ValueError(f"{name} must be an int in [0, 2**64), got {seed!r}")
+    return int(seed)
+
+
+def evaluate(
+    policy: str, episodes: int = 100, seed: int = 0, config: Config = None, **overrides: Any
+) -> dict:
+    """Runs the Rust policy ``policy`` (random, heuristic, heuristic-loiter) for ``episodes``
+    episodes on the evaluation seeds of ``seed``, as the ``eval`` binary does. Returns
+    ``{metric: {mean, std, min, max}}`` and the per-episode metrics under ``"episodes"``."""
+    if isinstance(episodes, bool) or not isinstance(episodes, (int, np.integer)) or episodes < 1:
+        raise ValueError(f"episodes must be an int ≥ 1, got {episodes!r}")
+    return _core.evaluate(policy, int(episodes), _check_seed(seed), config, **overrides)
 
 
 def _invalid_actions(value: str) -> bool:
@@ -190,10 +206,8 @@ class SwarmParallelEnv(ParallelEnv):
         """Starts an episode. ``seed`` fixes this episode and, through it, the seeds of the
         following resets without a seed; the same seed gives the same episode."""
         if seed is not None:
-            if not isinstance(seed, (int, np.integer)) or seed < 0:
-                raise ValueError(f"seed must be a non-negative int, got {seed!r}")
-            self._rng = np.random.default_rng(int(seed))
-            env_seed = int(seed)
+            env_seed = _check_seed(seed)
+            self._rng = np.random.default_rng(env_seed)
         else:
             env_seed = int(self._rng.integers(0, 2**63))
         self._env.reset(env_seed)
@@ -332,9 +346,9 @@ class VecEnv(_GymVectorEnv):
         if not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
             raise ValueError(f"num_envs must be an int ≥ 1, got {num_envs!r}")
         self._config, self._overrides, self._repair = config, overrides, repair
-        if not isinstance(seed, (int, np.integer)) or seed < 0:
-            raise ValueError(f"seed must be a non-negative int, got {seed!r}")
-        self._core = _core.VecEnv(int(num_envs), config, overrides, seed=int(seed), repair=repair)
+        self._core = _core.VecEnv(
+            int(num_envs), config, overrides, seed=_check_seed(seed), repair=repair
+        )
         s = self._core.scenario()
         self.scenario = s
         self.num_envs = int(num_envs)
@@ -370,9 +384,7 @@ class VecEnv(_GymVectorEnv):
         next stream drawn from the constructor's seed (the first reset after construction
         keeps the constructor's stream). The same seeds give the same episodes."""
         if seed is not None:
-            if not isinstance(seed, (int, np.integer)) or seed < 0:
-                raise ValueError(f"seed must be a non-negative int, got {seed!r}")
-            self._new_core(int(seed))
+            self._new_core(_check_seed(seed))
         elif not self._fresh:
             self._new_core(int(self._seed_rng.integers(0, 2**63)))
         self._fresh = False

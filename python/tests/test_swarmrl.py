@@ -366,6 +366,16 @@ def test_other_errors():
         swarmrl.VecEnv(0)
     with pytest.raises(ValueError, match="seed"):
         swarmrl.parallel_env().reset(seed=-1)
+    with pytest.raises(ValueError, match="seed"):
+        swarmrl.VecEnv(2, seed=2**70)
+    with pytest.raises(ValueError, match="episodes"):
+        swarmrl.evaluate("heuristic", episodes=-1)
+    with pytest.raises(ValueError, match="at most"):
+        swarmrl.evaluate("heuristic", episodes=2**63)
+    with pytest.raises(ValueError, match="more than the"):
+        swarmrl.VecEnv(10**12)  # an allocation failure would abort the interpreter
+    with pytest.raises(ValueError, match="at least one UAV"):
+        swarmrl.user_rates(np.zeros((0, 0), np.int64), np.zeros((0, 0)), np.zeros((0, 0)), -1.0)
     with pytest.raises(ValueError, match="unknown policy"):
         swarmrl.Policy("greedy")
     with pytest.raises(ValueError, match="episode"):
