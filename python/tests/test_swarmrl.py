@@ -404,3 +404,35 @@ def test_the_readme_snippet_runs_as_printed(monkeypatch, capsys):
     monkeypatch.chdir(REPO)
     exec(compile(snippet, "README.md", "exec"), {})
     assert "'mean'" in capsys.readouterr().out
+
+
+def test_any_value_in_any_config_field_makes_an_env_or_a_named_error():
+    """Fuzz-style, like the Rust run-config test: random values of every kind in every field
+    either make an env that steps, or raise ValueError/TypeError naming the field — never a
+    panic (pyo3's PanicException is a BaseException, which this test would not catch)."""
+    rng = np.random.default_rng(2026)
+    fields = swarmrl.resolve_config()
+    kinds = [
+        lambda: int(rng.choice([-1, 0, 1, 2, 3, 7, 10**6, 2**40, 2**63 - 1])),
+        lambda: float(rng.choice([-1.0, 0.0, 0.5, 1.0, 3.0, 1e9, float("nan"), float("inf")])),
+        lambda: bool(rng.integers(2)),
+        lambda: str(rng.choice(["", "full", "none", "rician", "tangential", "x"])),
+        lambda: [float(x) for x in rng.uniform(-10, 2000, int(rng.integers(0, 4)))],
+        lambda: {"count": int(rng.integers(-1, 4))},
+    ]
+    made = refused = 0
+    for field in fields:
+        for _ in range(12):
+            value = kinds[int(rng.integers(len(kinds)))]()
+            try:
+                env = swarmrl.parallel_env(invalid_actions="repair", **{field: value})
+            except (ValueError, TypeError) as e:
+                assert field.split(".")[0] in str(e) or "config" in str(e), (field, value, e)
+                refused += 1
+                continue
+            made += 1
+            s = env.scenario
+            if s["num_uavs"] * max(s["num_users"], s["num_subcarriers"]) <= 2000:
+                env.reset(seed=0)
+                env.step(env.sample_actions(np.random.default_rng(0)))
+    assert made > 20 and refused > 100, (made, refused)
