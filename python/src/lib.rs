@@ -221,6 +221,16 @@ fn resolve_config<'py>(
 // ---------------------------------------------------------------------------------------------
 // Actions: arrays into the preallocated `JointAction`, with or without repair.
 
+/// An assignment entry as a choice: GU `a` for `0..k`, idle for `k` or -1, `None` otherwise.
+fn decode_choice(a: i64, k: usize) -> Option<Option<usize>> {
+    match usize::try_from(a) {
+        Ok(u) if u < k => Some(Some(u)),
+        Ok(u) if u == k => Some(None),
+        _ if a == -1 => Some(None),
+        _ => None,
+    }
+}
+
 /// What `repair` changed in a joint action.
 #[derive(Debug, Default, Clone, Copy)]
 struct Repairs {
@@ -283,19 +293,14 @@ fn fill_action(
     for (m, uav) in action.uavs.iter_mut().enumerate() {
         for n in 0..d.n {
             let a = assignment[[m, n]];
-            let choice = match a {
-                -1 => None,
-                a if a >= 0 && (a as usize) == d.k => None,
-                a if a >= 0 && (a as usize) < d.k => Some(a as usize),
-                a => {
-                    return Err(value_error(format!(
-                        "{}: assignment {a} is not a GU (0..{}) or idle ({} or -1)",
-                        at(m, n),
-                        d.k - 1,
-                        d.k
-                    )))
-                }
-            };
+            let choice = decode_choice(a, d.k).ok_or_else(|| {
+                value_error(format!(
+                    "{}: assignment {a} is not a GU (0..{}) or idle ({} or -1)",
+                    at(m, n),
+                    d.k - 1,
+                    d.k
+                ))
+            })?;
             uav.assignment[n] = match (&mut repair, choice) {
                 (Some((mask, r)), Some(u)) if !mask.is_available(u) => {
                     r.assignments_idled += 1;
@@ -966,18 +971,13 @@ fn user_rates<'py>(
     let k = gains.shape()[1];
     let mut choices = Vec::with_capacity(m * n);
     for (i, &a) in assignment.as_array().iter().enumerate() {
-        choices.push(match a {
-            -1 => None,
-            a if a >= 0 && (a as usize) == k => None,
-            a if a >= 0 && (a as usize) < k => Some(a as usize),
-            a => {
-                return Err(value_error(format!(
-                    "assignment[{}][{}] = {a} is not a GU or idle",
-                    i / n,
-                    i % n
-                )))
-            }
-        });
+        choices.push(decode_choice(a, k).ok_or_else(|| {
+            value_error(format!(
+                "assignment[{}][{}] = {a} is not a GU or idle",
+                i / n,
+                i % n
+            ))
+        })?);
     }
     let mut taken = AssignmentMask::new(k);
     for (i, &c) in choices.iter().enumerate() {
