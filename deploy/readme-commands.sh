@@ -98,6 +98,7 @@ step "cargo run -p experiments --bin study-table" \
   --out "$work/study.md"
 grep -q "loiter, pooled" "$work/study.md" || { echo "readme-commands: no study table" >&2; exit 1; }
 step "deploy/study.sh --help" ./deploy/study.sh --help
+step "deploy/remote-e2e.sh --help" ./deploy/remote-e2e.sh --help
 step "cargo run -p experiments --bin report" \
   cargo run -q --locked -p experiments --bin report -- --runs "$work/run" "$work/hppo-1" \
   --evals "$work/evals/mine" "$work/evals/heuristic" --out "$work/report"
