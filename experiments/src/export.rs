@@ -238,9 +238,13 @@ pub fn export(checkpoint: &Path, out: &Path) -> Result<PolicyJson, ExperimentErr
         assignment: format!(
             "For UAV m = 0..M-1, then subcarrier n = 0..{}: option k < K serves GU k on that \
              subcarrier, option K idles it. A GU chosen by an earlier (m, n) is not allowed \
-             (eq. 33: each GU on at most one subcarrier of one UAV); idle always is. \
+             (eq. 33: each GU on at most one subcarrier of one UAV); {}. \
              Deterministic: the allowed option with the largest logit.",
-            n - 1
+            n - 1,
+            match manifest.mahppo.idle {
+                mahppo::config::Idle::Always => "idle always is",
+                mahppo::config::Idle::LastResort => "idle only once every GU is taken in the slot",
+            }
         ),
         continuous: continuous_outputs(&env, &manifest.mahppo),
         deterministic_action: "assignments as above; every continuous value from its mean \

@@ -94,6 +94,18 @@ pub enum PowerShares {
     Subcarriers,
 }
 
+/// When a subcarrier may be left idle in the sequential assignment (eq. 33–34).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Idle {
+    /// Idle is always one of the options (default, the paper's mask).
+    Always,
+    /// Idle only when every GU is already taken in the slot (beyond the paper): a subcarrier
+    /// never stays silent while a GU is free. The same mask is applied at sampling and in
+    /// the update, so log-probabilities stay exact.
+    LastResort,
+}
+
 /// How raw Gaussian samples are squashed into their physical ranges.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -177,6 +189,8 @@ pub struct MahppoConfig {
     pub power_shares: PowerShares,
     /// Squashing of the continuous actions; default `sigmoid`.
     pub action_squash: Squash,
+    /// When idle is an assignment option; default `always`.
+    pub idle: Idle,
     /// Learning-rate schedule; default `constant`.
     pub lr_schedule: LrSchedule,
 }
@@ -212,6 +226,7 @@ impl Default for MahppoConfig {
             azimuth: Azimuth::Sigmoid,
             power_shares: PowerShares::WithIdle,
             action_squash: Squash::Sigmoid,
+            idle: Idle::Always,
             lr_schedule: LrSchedule::Constant,
         }
     }

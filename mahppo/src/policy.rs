@@ -19,7 +19,7 @@ use swarm_env::mask::AssignmentMask;
 use swarm_env::{JointAction, UavAction};
 use tch::{Kind, Tensor};
 
-use crate::config::{Azimuth, MahppoConfig, PowerShares, Squash};
+use crate::config::{Azimuth, Idle, MahppoConfig, PowerShares, Squash};
 use crate::network::{gaussian_log_prob, ActionLayout, Networks};
 
 /// Logit given to masked-out options in evaluation: finite, so 0 · logit stays 0 in the entropy.
@@ -56,6 +56,8 @@ pub struct ActionBounds {
     pub power_shares: PowerShares,
     /// Sigmoid/softmax or clipped-linear squashing.
     pub squash: Squash,
+    /// When idle is an assignment option.
+    pub idle: Idle,
 }
 
 impl ActionBounds {
@@ -67,6 +69,7 @@ impl ActionBounds {
             azimuth: config.azimuth,
             power_shares: config.power_shares,
             squash: config.action_squash,
+            idle: config.idle,
         }
     }
 
@@ -180,6 +183,7 @@ pub fn sample<R: Rng + ?Sized>(
                 let (choice, lp) = choose_option(
                     &logits[base..base + options],
                     &mask,
+                    idle_allowed(bounds.idle, &mask),
                     deterministic,
                     &mut probs,
                     rng,
@@ -211,19 +215,28 @@ pub fn sample<R: Rng + ?Sized>(
     out
 }
 
-/// One assignment head: the option chosen among those `mask` allows (idle, the last, always),
-/// by its masked softmax or, `deterministic`, its largest logit; and its log-probability.
-/// `probs` is scratch of K + 1 entries.
+/// Whether idle is an option for the next head, given the GUs `mask` says are taken.
+fn idle_allowed(idle: Idle, mask: &AssignmentMask) -> bool {
+    match idle {
+        Idle::Always => true,
+        Idle::LastResort => mask.available_count() == 0,
+    }
+}
+
+/// One assignment head: the option chosen among those `mask` allows (idle, the last, where
+/// `idle` says), by its masked softmax or, `deterministic`, its largest logit; and its
+/// log-probability. `probs` is scratch of K + 1 entries.
 fn choose_option<R: Rng + ?Sized>(
     l: &[f32],
     mask: &AssignmentMask,
+    idle: bool,
     deterministic: bool,
     probs: &mut [f64],
     rng: &mut R,
 ) -> (usize, f64) {
     let options = l.len();
     let k = options - 1;
-    let allowed = |o: usize| o == k || mask.is_available(o);
+    let allowed = |o: usize| if o == k { idle } else { mask.is_available(o) };
     let max = (0..options)
         .filter(|&o| allowed(o))
         .fold(f64::NEG_INFINITY, |a, o| a.max(f64::from(l[o])));
@@ -240,7 +253,7 @@ fn choose_option<R: Rng + ?Sized>(
         (0..options)
             .filter(|&o| allowed(o))
             .max_by(|&a, &b| l[a].total_cmp(&l[b]).then(b.cmp(&a)))
-            .expect("idle is allowed")
+            .expect("a free GU or idle is allowed")
     } else {
         let mut u = rng.random::<f64>() * total;
         let mut pick = k;
@@ -290,16 +303,21 @@ fn sample_gaussians<R: Rng + ?Sized>(
 }
 
 /// Expands taken-GU bitsets `[B, M, N, W]` into the allowed-options mask `[B, M, N, K + 1]`
-/// (idle always allowed).
-pub fn allowed_mask(masks: &[u64], layout: &ActionLayout) -> Tensor {
+/// (idle where `idle` allows it, as at sampling).
+pub fn allowed_mask(masks: &[u64], layout: &ActionLayout, idle: Idle) -> Tensor {
     let k = layout.num_users as usize;
     let words = AssignmentMask::words_for(k);
     let heads = masks.len() / words;
     let mut allowed = Vec::with_capacity(heads * (k + 1));
     for h in 0..heads {
         let bits = &masks[h * words..(h + 1) * words];
+        let start = allowed.len();
         allowed.extend((0..k).map(|u| bits[u / 64] & (1 << (u % 64)) == 0));
-        allowed.push(true);
+        let any_free = allowed[start..].iter().any(|&a| a);
+        allowed.push(match idle {
+            Idle::Always => true,
+            Idle::LastResort => !any_free,
+        });
     }
     Tensor::from_slice(&allowed).view([
         -1,

@@ -275,7 +275,7 @@ impl Agent {
                 l.num_agents,
                 l.continuous_len(),
             ]),
-            allowed: allowed_mask(&t.masks, &l),
+            allowed: allowed_mask(&t.masks, &l, self.bounds.idle),
             log_probs_old: Tensor::from_slice(&t.log_probs).view([t_len, l.num_agents]),
             advantages: f32s(&adv),
             explained_variance: explained_variance(&values, &targets),

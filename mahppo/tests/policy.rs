@@ -7,7 +7,7 @@ use swarm_env::action::validate;
 use swarm_env::mask::{check_assignment, AssignmentMask};
 use swarm_env::{Config, VecEnv};
 
-use mahppo::config::{Algo, LogStd, MahppoConfig};
+use mahppo::config::{Algo, Idle, LogStd, MahppoConfig};
 use mahppo::policy::{allowed_mask, evaluate};
 use mahppo::ppo::{collect, Agent};
 use tch::{Kind, Tensor};
@@ -95,7 +95,7 @@ fn sampling_and_evaluation_log_probs_agree() {
         )
         .view([64, l.num_agents, l.num_subcarriers]);
         let raw = Tensor::from_slice(&s.continuous).view([64, l.num_agents, l.continuous_len()]);
-        let allowed = allowed_mask(&s.masks, &l);
+        let allowed = allowed_mask(&s.masks, &l, Idle::Always);
         let (logp, entropy, value) =
             tch::no_grad(|| evaluate(agent.nets(), &t_obs, &assign, &raw, &allowed));
         let logp: Vec<f32> = Vec::try_from(logp.view(-1)).unwrap();
@@ -126,12 +126,12 @@ fn masked_options_carry_no_probability_and_no_entropy() {
     let obs = Tensor::zeros([1, l.observation_len], (Kind::Float, tch::Device::Cpu));
     // Every GU taken: only idle is allowed on every head.
     let all_taken = vec![(1u64 << 9) - 1; 9];
-    let allowed = allowed_mask(&all_taken, &l);
+    let allowed = allowed_mask(&all_taken, &l, Idle::Always);
     let assign = Tensor::full([1, 3, 3], 9, (Kind::Int64, tch::Device::Cpu));
     let raw = Tensor::zeros([1, 3, l.continuous_len()], (Kind::Float, tch::Device::Cpu));
     let (with_mask, entropy_masked, _) =
         tch::no_grad(|| evaluate(agent.nets(), &obs, &assign, &raw, &allowed));
-    let free = allowed_mask(&[0u64; 9], &l);
+    let free = allowed_mask(&[0u64; 9], &l, Idle::Always);
     let (without, entropy_free, _) =
         tch::no_grad(|| evaluate(agent.nets(), &obs, &assign, &raw, &free));
     // Idle is certain under the full mask, so the discrete part adds 0 to the log-prob and the
@@ -331,6 +331,21 @@ fn option_configs() -> Vec<(&'static str, MahppoConfig)> {
             },
         ),
         (
+            "idle = last_resort",
+            MahppoConfig {
+                idle: Idle::LastResort,
+                ..base()
+            },
+        ),
+        (
+            "idle = last_resort, HPPO",
+            MahppoConfig {
+                algo: Algo::Hppo,
+                idle: Idle::LastResort,
+                ..base()
+            },
+        ),
+        (
             "all, HPPO",
             MahppoConfig {
                 algo: Algo::Hppo,
@@ -360,6 +375,13 @@ fn every_option_samples_valid_actions_whose_log_probs_evaluate_exactly() {
         let s = agent.act(&obs, false, &mut rng);
         for a in &s.actions {
             validate(a, &config, &mut mask).unwrap_or_else(|e| panic!("{name}: {e}"));
+            if agent.config().idle == Idle::LastResort {
+                // K = 9 GUs for M·N = 9 subcarriers: a GU is always free, so none is idle.
+                assert!(
+                    a.assignment().all(|c| c.is_some()),
+                    "{name}: a subcarrier idled while a GU was free: {a:?}"
+                );
+            }
             if full_budget {
                 for u in &a.uavs {
                     let total: f64 = u.power_w.iter().sum();
@@ -376,7 +398,7 @@ fn every_option_samples_valid_actions_whose_log_probs_evaluate_exactly() {
         let assign: Vec<i64> = s.assignments.iter().map(|&a| i64::from(a)).collect();
         let assign = Tensor::from_slice(&assign).view([64, l.num_agents, l.num_subcarriers]);
         let raw = Tensor::from_slice(&s.continuous).view([64, l.num_agents, l.continuous_len()]);
-        let allowed = allowed_mask(&s.masks, &l);
+        let allowed = allowed_mask(&s.masks, &l, agent.config().idle);
         let (logp, _, _) = tch::no_grad(|| evaluate(agent.nets(), &t_obs, &assign, &raw, &allowed));
         let logp: Vec<f32> = Vec::try_from(logp.view(-1)).unwrap();
         for (a, b) in s.log_probs.iter().zip(&logp) {
@@ -539,4 +561,51 @@ fn the_linear_schedule_reaches_adam() {
     let rollout = collect(&agent, &mut envs, 32, &mut rng);
     agent.update(&rollout);
     assert_eq!(agent.export_weights(), before);
+}
+
+#[test]
+fn idle_as_last_resort_serves_every_free_gu_first_and_its_log_probs_evaluate_exactly() {
+    tch::set_num_threads(1);
+    // K = 4 GUs for M·N = 9 subcarriers: the first 4 heads serve, the other 5 must idle.
+    let mut config = Config::default();
+    config.num_users = 4;
+    let mahppo = MahppoConfig {
+        idle: Idle::LastResort,
+        ..MahppoConfig::default()
+    };
+    let agent = Agent::new(&config, mahppo).unwrap();
+    let obs = obs_batch(&config, 64, 7);
+    let mut rng = Xoshiro256PlusPlus::seed_from_u64(7);
+    for deterministic in [false, true] {
+        let s = agent.act(&obs, deterministic, &mut rng);
+        for a in &s.actions {
+            let choices: Vec<Option<usize>> = a.assignment().collect();
+            assert!(choices[..4].iter().all(Option::is_some), "{choices:?}");
+            assert!(choices[4..].iter().all(Option::is_none), "{choices:?}");
+        }
+        let l = agent.nets().layout;
+        let obs32: Vec<f32> = obs.iter().map(|&x| x as f32).collect();
+        let t_obs = Tensor::from_slice(&obs32).view([64, l.observation_len]);
+        let assign: Vec<i64> = s.assignments.iter().map(|&a| i64::from(a)).collect();
+        let assign = Tensor::from_slice(&assign).view([64, l.num_agents, l.num_subcarriers]);
+        let raw = Tensor::from_slice(&s.continuous).view([64, l.num_agents, l.continuous_len()]);
+        let allowed = allowed_mask(&s.masks, &l, Idle::LastResort);
+        let (logp, _, _) = tch::no_grad(|| evaluate(agent.nets(), &t_obs, &assign, &raw, &allowed));
+        let logp: Vec<f32> = Vec::try_from(logp.view(-1)).unwrap();
+        for (a, b) in s.log_probs.iter().zip(&logp) {
+            assert!(
+                (a - b).abs() <= 1e-5 * b.abs().max(1.0),
+                "sampled {a} vs evaluated {b}"
+            );
+        }
+        // The paper's mask would give the same draws other log-probs: the option matters.
+        let paper = allowed_mask(&s.masks, &l, Idle::Always);
+        let (logp_paper, _, _) =
+            tch::no_grad(|| evaluate(agent.nets(), &t_obs, &assign, &raw, &paper));
+        let logp_paper: Vec<f32> = Vec::try_from(logp_paper.view(-1)).unwrap();
+        assert!(logp
+            .iter()
+            .zip(&logp_paper)
+            .any(|(a, b)| (a - b).abs() > 1e-3));
+    }
 }
