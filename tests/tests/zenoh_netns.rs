@@ -198,31 +198,42 @@ fn remote_actors_over_zenoh_across_namespaces() {
     let run = dir.join("run");
     let service = format!("swarmrl-netns-{}", std::process::id());
     let endpoint = format!("tcp/{}:7447", net.learner_ip);
-    let long = Duration::from_secs(90);
+    // Generous: on a loaded 2-core machine a reconnect after the outage has taken over 90 s.
+    let long = Duration::from_secs(180);
 
-    let learner_log = fs::File::create(dir.join("learner.err")).unwrap();
-    let mut learner = Proc(
-        net.exec(&net.learner_ns, &bin("learner"))
-            .args([
-                "--spawn-actors",
-                "1",
-                "--min-actors",
-                "3",
-                "--service",
-                &service,
-            ])
-            .args(["--listen", &endpoint])
-            .arg("--config")
-            .arg(&input)
-            .arg("--out")
-            .arg(&run)
-            .env("RUST_LOG", "info")
-            .stdin(Stdio::null())
-            .stdout(Stdio::null())
-            .stderr(learner_log)
-            .spawn()
-            .unwrap(),
-    );
+    // The learner (fresh with --config, or resumed), its stderr appended to learner.err.
+    let start_learner = |how: &[&std::ffi::OsStr]| {
+        let log = fs::File::options()
+            .create(true)
+            .append(true)
+            .open(dir.join("learner.err"))
+            .unwrap();
+        Proc(
+            net.exec(&net.learner_ns, &bin("learner"))
+                .args([
+                    "--spawn-actors",
+                    "1",
+                    "--min-actors",
+                    "3",
+                    "--service",
+                    &service,
+                ])
+                .args(["--listen", &endpoint])
+                .args(how)
+                .env("RUST_LOG", "info")
+                .stdin(Stdio::null())
+                .stdout(Stdio::null())
+                .stderr(log)
+                .spawn()
+                .unwrap(),
+        )
+    };
+    let mut learner = start_learner(&[
+        "--config".as_ref(),
+        input.as_os_str(),
+        "--out".as_ref(),
+        run.as_os_str(),
+    ]);
     let token = run.join("token");
     wait_for("the token and config.toml", long, || {
         token.is_file() && run.join("config.toml").is_file()
@@ -357,30 +368,7 @@ fn remote_actors_over_zenoh_across_namespaces() {
         .last()
         .copied()
         .unwrap_or(0.0);
-    let learner_log = fs::File::options()
-        .append(true)
-        .open(dir.join("learner.err"))
-        .unwrap();
-    learner = Proc(
-        net.exec(&net.learner_ns, &bin("learner"))
-            .args([
-                "--spawn-actors",
-                "1",
-                "--min-actors",
-                "3",
-                "--service",
-                &service,
-            ])
-            .args(["--listen", &endpoint])
-            .arg("--resume")
-            .arg(&run)
-            .env("RUST_LOG", "info")
-            .stdin(Stdio::null())
-            .stdout(Stdio::null())
-            .stderr(learner_log)
-            .spawn()
-            .unwrap(),
-    );
+    learner = start_learner(&["--resume".as_ref(), run.as_os_str()]);
     wait_for(
         "two updates of the resumed learner with all three actors",
         long,
