@@ -8,7 +8,7 @@ use swarm_env::mask::{check_assignment, AssignmentMask};
 use swarm_env::{Config, VecEnv};
 
 use mahppo::config::{Algo, Idle, LogStd, MahppoConfig};
-use mahppo::policy::{allowed_mask, evaluate};
+use mahppo::policy::{allowed_mask, evaluate, Sampled};
 use mahppo::ppo::{collect, Agent};
 use tch::{Kind, Tensor};
 
@@ -392,15 +392,7 @@ fn every_option_samples_valid_actions_whose_log_probs_evaluate_exactly() {
                 }
             }
         }
-        let l = agent.nets().layout;
-        let obs32: Vec<f32> = obs.iter().map(|&x| x as f32).collect();
-        let t_obs = Tensor::from_slice(&obs32).view([64, l.observation_len]);
-        let assign: Vec<i64> = s.assignments.iter().map(|&a| i64::from(a)).collect();
-        let assign = Tensor::from_slice(&assign).view([64, l.num_agents, l.num_subcarriers]);
-        let raw = Tensor::from_slice(&s.continuous).view([64, l.num_agents, l.continuous_len()]);
-        let allowed = allowed_mask(&s.masks, &l, agent.config().idle);
-        let (logp, _, _) = tch::no_grad(|| evaluate(agent.nets(), &t_obs, &assign, &raw, &allowed));
-        let logp: Vec<f32> = Vec::try_from(logp.view(-1)).unwrap();
+        let logp = evaluated_log_probs(&agent, &obs, &s, agent.config().idle);
         for (a, b) in s.log_probs.iter().zip(&logp) {
             assert!(
                 (a - b).abs() <= 1e-5 * b.abs().max(1.0),
@@ -411,7 +403,7 @@ fn every_option_samples_valid_actions_whose_log_probs_evaluate_exactly() {
             // The unused share is its mean, not a draw: the mode has the same value there.
             let mode = agent.act(&obs, true, &mut rng);
             let n = config.num_subcarriers;
-            let c = l.continuous_len() as usize;
+            let c = agent.nets().layout.continuous_len() as usize;
             for (i, (x, y)) in s.continuous.iter().zip(&mode.continuous).enumerate() {
                 if i % c == n {
                     assert_eq!(x, y, "{name}: unused share sampled");
@@ -583,15 +575,7 @@ fn idle_as_last_resort_serves_every_free_gu_first_and_its_log_probs_evaluate_exa
             assert!(choices[..4].iter().all(Option::is_some), "{choices:?}");
             assert!(choices[4..].iter().all(Option::is_none), "{choices:?}");
         }
-        let l = agent.nets().layout;
-        let obs32: Vec<f32> = obs.iter().map(|&x| x as f32).collect();
-        let t_obs = Tensor::from_slice(&obs32).view([64, l.observation_len]);
-        let assign: Vec<i64> = s.assignments.iter().map(|&a| i64::from(a)).collect();
-        let assign = Tensor::from_slice(&assign).view([64, l.num_agents, l.num_subcarriers]);
-        let raw = Tensor::from_slice(&s.continuous).view([64, l.num_agents, l.continuous_len()]);
-        let allowed = allowed_mask(&s.masks, &l, Idle::LastResort);
-        let (logp, _, _) = tch::no_grad(|| evaluate(agent.nets(), &t_obs, &assign, &raw, &allowed));
-        let logp: Vec<f32> = Vec::try_from(logp.view(-1)).unwrap();
+        let logp = evaluated_log_probs(&agent, &obs, &s, Idle::LastResort);
         for (a, b) in s.log_probs.iter().zip(&logp) {
             assert!(
                 (a - b).abs() <= 1e-5 * b.abs().max(1.0),
@@ -599,13 +583,24 @@ fn idle_as_last_resort_serves_every_free_gu_first_and_its_log_probs_evaluate_exa
             );
         }
         // The paper's mask would give the same draws other log-probs: the option matters.
-        let paper = allowed_mask(&s.masks, &l, Idle::Always);
-        let (logp_paper, _, _) =
-            tch::no_grad(|| evaluate(agent.nets(), &t_obs, &assign, &raw, &paper));
-        let logp_paper: Vec<f32> = Vec::try_from(logp_paper.view(-1)).unwrap();
+        let logp_paper = evaluated_log_probs(&agent, &obs, &s, Idle::Always);
         assert!(logp
             .iter()
             .zip(&logp_paper)
             .any(|(a, b)| (a - b).abs() > 1e-3));
     }
+}
+
+/// The log-probabilities the update's `evaluate` gives the 64 sampled actions `s` of `obs`,
+/// under the assignment mask rule `idle`.
+fn evaluated_log_probs(agent: &Agent, obs: &[f64], s: &Sampled, idle: Idle) -> Vec<f32> {
+    let l = agent.nets().layout;
+    let obs32: Vec<f32> = obs.iter().map(|&x| x as f32).collect();
+    let t_obs = Tensor::from_slice(&obs32).view([64, l.observation_len]);
+    let assign: Vec<i64> = s.assignments.iter().map(|&a| i64::from(a)).collect();
+    let assign = Tensor::from_slice(&assign).view([64, l.num_agents, l.num_subcarriers]);
+    let raw = Tensor::from_slice(&s.continuous).view([64, l.num_agents, l.continuous_len()]);
+    let allowed = allowed_mask(&s.masks, &l, idle);
+    let (logp, _, _) = tch::no_grad(|| evaluate(agent.nets(), &t_obs, &assign, &raw, &allowed));
+    Vec::try_from(logp.view(-1)).unwrap()
 }
