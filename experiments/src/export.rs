@@ -239,11 +239,22 @@ pub fn export(checkpoint: &Path, out: &Path) -> Result<PolicyJson, ExperimentErr
             "For UAV m = 0..M-1, then subcarrier n = 0..{}: option k < K serves GU k on that \
              subcarrier, option K idles it. A GU chosen by an earlier (m, n) is not allowed \
              (eq. 33: each GU on at most one subcarrier of one UAV); {}. \
-             Deterministic: the allowed option with the largest logit.",
+             Deterministic: the allowed option with the largest logit. Logits: {}.",
             n - 1,
             match manifest.mahppo.idle {
                 mahppo::config::Idle::Always => "idle always is",
                 mahppo::config::Idle::LastResort => "idle only once every GU is taken in the slot",
+            },
+            match manifest.mahppo.assignment_head {
+                mahppo::config::AssignmentHead::Indexed =>
+                    "actor.assignment, one output per (subcarrier, option)",
+                mahppo::config::AssignmentHead::Pointer =>
+                    "the pointer head: GU k's logit on subcarrier n is \
+                     score_n(tanh(assignment_hidden_gu(f_mk) + assignment_hidden_query(z_m))), \
+                     f_mk the GU's features (its x, y; its offsets from UAV m, then from the \
+                     other UAVs in index order; with the observation extras its served share \
+                     and its distances from UAV m, then from the others); idle's logit is \
+                     assignment_idle(z_m)",
             }
         ),
         continuous: continuous_outputs(&env, &manifest.mahppo),

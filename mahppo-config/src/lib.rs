@@ -69,6 +69,24 @@ pub enum Init {
     Orthogonal,
 }
 
+/// How an actor's assignment logits are computed from its branch (SPEC §7 leaves the head
+/// to the implementation; the paper's figure shows one linear output per option).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum AssignmentHead {
+    #[default]
+    /// One linear output per (subcarrier, GU) from the assignment branch (default): option k
+    /// is GU k by index, so the network must learn from raw coordinates which GU is near.
+    Indexed,
+    /// A pointer-style head (beyond the paper): every GU's logit comes from the same small
+    /// network of that GU's features (its position, its offsets from each UAV and, with
+    /// `env.observation_extras`, its served share and distances) and the agent's branch, so
+    /// what is learned for one GU holds for every GU in its situation (two GUs with the same
+    /// features get the same logit, whatever their indices); idle keeps its own linear
+    /// output. Same mask and log-probabilities as the indexed head.
+    Pointer,
+}
+
 /// How the raw Gaussian azimuth sample x becomes θ ∈ [0, 2π).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -193,6 +211,8 @@ pub struct MahppoConfig {
     pub idle: Idle,
     /// Learning-rate schedule; default `constant`.
     pub lr_schedule: LrSchedule,
+    /// Assignment head; default `indexed` (one output per GU index).
+    pub assignment_head: AssignmentHead,
 }
 
 impl Default for MahppoConfig {
@@ -228,6 +248,7 @@ impl Default for MahppoConfig {
             action_squash: Squash::Sigmoid,
             idle: Idle::Always,
             lr_schedule: LrSchedule::Constant,
+            assignment_head: AssignmentHead::Indexed,
         }
     }
 }

@@ -15,7 +15,7 @@ use std::path::{Path, PathBuf};
 use safetensors::tensor::{Dtype, SafeTensors, TensorView};
 use serde::{Deserialize, Serialize};
 
-use crate::config::{Activation, Algo, LogStd};
+use crate::config::{Activation, Algo, AssignmentHead, LogStd};
 use crate::ppo::Agent;
 
 /// The file name of the model inside a checkpoint directory.
@@ -62,6 +62,11 @@ pub struct ModelMeta {
     pub branch_width: i64,
     /// State-independent `actor.log_std`, or `actor.<branch>_log_std` heads.
     pub log_std: LogStd,
+    /// `indexed`: `actor.assignment` gives the logits; `pointer`: `actor.assignment_*`
+    /// score each GU from its features ([`network`](crate::network)'s `PointerHead`). Files
+    /// without the key are `indexed`.
+    #[serde(default)]
+    pub assignment_head: AssignmentHead,
     /// Whether the critic's tensors are in the file.
     pub has_critic: bool,
     /// (name, shape) of every tensor, in the order of the networks' flat weights.
@@ -110,6 +115,7 @@ pub fn meta(agent: &Agent, part: Part) -> ModelMeta {
         trunk_layers: config.actor_trunk.len(),
         branch_width: config.branch_width,
         log_std: config.log_std,
+        assignment_head: config.assignment_head,
         has_critic: part == Part::Whole,
         layout: agent
             .weights_layout()

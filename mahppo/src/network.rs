@@ -1,5 +1,8 @@
 //! The networks of SPEC §7: per-UAV actors (a shared trunk and five branches: assignment,
-//! power, speed, azimuth, polar) and a centralised critic.
+//! power, speed, azimuth, polar) and a centralised critic. The assignment branch ends in one
+//! linear output per (subcarrier, option) by default, or, with `assignment_head =
+//! "pointer"`, in a pointer-style head that scores every GU with one small network of that
+//! GU's features (`PointerHead`).
 //!
 //! Both architectures produce the same stacked outputs, so sampling and evaluation do not care
 //! which one made them: assignment logits `[B, M, N, K + 1]` (the last option is idle) and
@@ -11,7 +14,7 @@ use tch::{Kind, Tensor};
 
 use trajectory::Dims;
 
-use crate::config::{Activation, Algo, LogStd, MahppoConfig, PowerShares};
+use crate::config::{Activation, Algo, AssignmentHead, LogStd, MahppoConfig, PowerShares};
 
 /// A scenario's [`Dims`] as the i64 sizes tensor shapes are built from.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -112,6 +115,163 @@ impl GroupMlp {
     }
 }
 
+/// Hidden units of the pointer head's per-GU scoring network.
+const POINTER_HIDDEN: i64 = 64;
+
+/// Each (agent, GU) pair's features for the pointer head, gathered from the observation
+/// (SPEC §6 layout, [`swarm_env::ObservationLayout`]) as `obs[a] − c · obs[b]` per entry:
+/// the GU's (x, y); its offsets from the agent's UAV, then from every other UAV in index
+/// order; and with the observation extras its served share and its distance from the
+/// agent's UAV, then from every other UAV. The agent's own UAV always comes first, so one
+/// network serves every agent.
+#[derive(Debug)]
+struct GuFeatures {
+    minuend: Tensor,
+    subtrahend: Tensor,
+    coefficient: Tensor,
+    /// F, features per pair.
+    len: i64,
+}
+
+impl GuFeatures {
+    fn new(layout: ActionLayout) -> Self {
+        let (m_uavs, k_users) = (layout.num_agents as usize, layout.num_users as usize);
+        let with = |extras| swarm_env::observation::ObservationLayout {
+            num_users: k_users,
+            num_uavs: m_uavs,
+            extras,
+        };
+        // The observation's length says whether the extras are in it (the two lengths differ
+        // by K + M·K ≥ 2); anything else is a layout this head does not know.
+        let obs = if with(true).len() as i64 == layout.observation_len {
+            with(true)
+        } else {
+            assert_eq!(
+                with(false).len() as i64,
+                layout.observation_len,
+                "the pointer head needs SPEC §6's observation layout"
+            );
+            with(false)
+        };
+        let (mut a, mut b, mut c) = (Vec::new(), Vec::new(), Vec::new());
+        for m in 0..m_uavs {
+            let order: Vec<usize> = std::iter::once(m)
+                .chain((0..m_uavs).filter(|&j| j != m))
+                .collect();
+            for k in 0..k_users {
+                let mut push = |x: usize, y: Option<usize>| {
+                    a.push(x as i64);
+                    b.push(y.unwrap_or(0) as i64);
+                    c.push(if y.is_some() { 1.0f32 } else { 0.0 });
+                };
+                push(obs.user(k), None);
+                push(obs.user(k) + 1, None);
+                for &j in &order {
+                    push(obs.user(k), Some(obs.uav_position(j)));
+                    push(obs.user(k) + 1, Some(obs.uav_position(j) + 1));
+                }
+                if obs.extras {
+                    push(obs.served_share(k), None);
+                    for &j in &order {
+                        push(obs.distance(j, k), None);
+                    }
+                }
+            }
+        }
+        let len = (a.len() / (m_uavs * k_users)) as i64;
+        Self {
+            minuend: Tensor::from_slice(&a),
+            subtrahend: Tensor::from_slice(&b),
+            coefficient: Tensor::from_slice(&c),
+            len,
+        }
+    }
+
+    /// `[B, M, K, F]`.
+    fn gather(&self, obs: &Tensor, layout: ActionLayout) -> Tensor {
+        let b = obs.size()[0];
+        let x = obs.index_select(1, &self.minuend)
+            - obs.index_select(1, &self.subtrahend) * &self.coefficient;
+        x.view([b, layout.num_agents, layout.num_users, self.len])
+    }
+}
+
+/// `assignment_head = "pointer"`: GU k's logit on subcarrier n is
+/// `w_n · tanh(W f_{m,k} + U z_m) + c_n` for the agent's assignment branch z_m and the pair's
+/// features f_{m,k}, the same W, U, w for every GU; idle's logits are a linear output of z_m.
+#[derive(Debug)]
+struct PointerHead {
+    features: GuFeatures,
+    /// W: features → hidden, per group (shared by the agents of a group and by every GU).
+    gu: GroupLinear,
+    /// U: branch → agents × hidden.
+    query: GroupLinear,
+    /// w, c: hidden → N.
+    score: GroupLinear,
+    /// Branch → agents × N idle logits.
+    idle: GroupLinear,
+}
+
+impl PointerHead {
+    fn new(
+        path: &nn::Path<'_>,
+        layout: ActionLayout,
+        groups: i64,
+        agents: i64,
+        width: i64,
+    ) -> Self {
+        let features = GuFeatures::new(layout);
+        let n = layout.num_subcarriers;
+        Self {
+            gu: GroupLinear::new(
+                &(path / "assignment_hidden_gu"),
+                groups,
+                features.len,
+                POINTER_HIDDEN,
+            ),
+            query: GroupLinear::new(
+                &(path / "assignment_hidden_query"),
+                groups,
+                width,
+                agents * POINTER_HIDDEN,
+            ),
+            score: GroupLinear::new(&(path / "assignment_score"), groups, POINTER_HIDDEN, n),
+            idle: GroupLinear::new(&(path / "assignment_idle"), groups, width, agents * n),
+            features,
+        }
+    }
+
+    /// Logits `[B, M, N, K + 1]` from the observation `[B, D]` and the assignment branch
+    /// `[G, B, width]`.
+    fn forward(&self, obs: &Tensor, branch: &Tensor, layout: ActionLayout, agents: i64) -> Tensor {
+        let (g, b) = (branch.size()[0], branch.size()[1]);
+        let (k, n, h) = (layout.num_users, layout.num_subcarriers, POINTER_HIDDEN);
+        let f = self.features.gather(obs, layout);
+        // [B, M, K, F] → [G, B·A·K, F]
+        let f = f
+            .view([b, g, agents * k, self.features.len])
+            .permute([1, 0, 2, 3])
+            .reshape([g, b * agents * k, self.features.len]);
+        let per_gu = self.gu.forward(&f).view([g, b, agents, k, h]);
+        let per_agent = self.query.forward(branch).view([g, b, agents, 1, h]);
+        let hidden = (per_gu + per_agent).tanh().view([g, b * agents * k, h]);
+        // [G, B·A·K, N] → [B, G·A, N, K]
+        let scores = self
+            .score
+            .forward(&hidden)
+            .view([g, b, agents, k, n])
+            .permute([1, 0, 2, 4, 3])
+            .reshape([b, g * agents, n, k]);
+        let idle = self
+            .idle
+            .forward(branch)
+            .view([g, b, agents, n])
+            .permute([1, 0, 2, 3])
+            .reshape([b, g * agents, n, 1]);
+        Tensor::cat(&[scores, idle], 3)
+    }
+}
+
 /// Actors as `groups` networks each deciding for `agents` UAVs: MAHPPO-AM has M groups of 1
 /// (one actor per UAV), HPPO one group of M (a shared actor whose branches output every UAV's
 /// action). Each network is a trunk and five branches of `branch_width` units (assignment,
@@ -121,8 +281,11 @@ impl GroupMlp {
 pub struct Actor {
     trunk: GroupMlp,
     branches: GroupMlp,
-    /// Output heads in branch order: assignment, power, speed, azimuth, polar.
-    heads: Vec<GroupLinear>,
+    /// Output heads in branch order: assignment (the indexed head; absent with the pointer
+    /// head), power, speed, azimuth, polar.
+    heads: Vec<Option<GroupLinear>>,
+    /// The pointer-style assignment head, if configured.
+    pointer: Option<PointerHead>,
     /// State-dependent log-std heads for the four Gaussian branches, if configured.
     log_std_heads: Option<Vec<GroupLinear>>,
     /// State-independent log-stds `[G, agents, C]`.
@@ -167,10 +330,16 @@ impl Actor {
             agents,
         ];
         let names = ["assignment", "power", "speed", "azimuth", "polar"];
+        let pointer = (config.assignment_head == AssignmentHead::Pointer)
+            .then(|| PointerHead::new(path, layout, groups, agents, width));
         let heads = names
             .iter()
             .zip(outputs)
-            .map(|(name, out)| GroupLinear::new(&(path / *name), groups, width, out))
+            .enumerate()
+            .map(|(i, (name, out))| {
+                (i > 0 || pointer.is_none())
+                    .then(|| GroupLinear::new(&(path / *name), groups, width, out))
+            })
             .collect();
         let log_std_heads = (config.log_std == LogStd::StateDependent).then(|| {
             names[1..]
@@ -192,6 +361,7 @@ impl Actor {
             trunk,
             branches,
             heads,
+            pointer,
             log_std_heads,
             log_std,
             groups,
@@ -225,15 +395,20 @@ impl Actor {
                 .permute([1, 0, 2, 3])
                 .reshape([b, m, out])
         };
-        let logits = per_agent(self.heads[0].forward(branch(0)), n * self.layout.options()).view([
-            b,
-            m,
-            n,
-            self.layout.options(),
-        ]);
+        let logits = match (&self.pointer, &self.heads[0]) {
+            (Some(pointer), _) => pointer.forward(obs, branch(0), self.layout, a),
+            (None, Some(head)) => per_agent(head.forward(branch(0)), n * self.layout.options())
+                .view([b, m, n, self.layout.options()]),
+            (None, None) => unreachable!("one assignment head is always built"),
+        };
         let widths = [n + 1, 1, 1, 1];
+        let head = |i: usize| {
+            self.heads[i]
+                .as_ref()
+                .expect("continuous heads always exist")
+        };
         let means: Vec<Tensor> = (1..5)
-            .map(|i| per_agent(self.heads[i].forward(branch(i as i64)), widths[i - 1]))
+            .map(|i| per_agent(head(i).forward(branch(i as i64)), widths[i - 1]))
             .collect();
         let mean = Tensor::cat(&means, 2);
         let log_std = match (&self.log_std, &self.log_std_heads) {
@@ -352,4 +527,63 @@ pub fn gaussian_log_prob(
         terms *= used;
     }
     terms.sum_dim_intlist(-1, false, Kind::Float)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::{ActionLayout, GuFeatures};
+    use tch::Tensor;
+
+    /// M = 2 UAVs, K = 2 GUs: every feature written out by hand from the SPEC §6 layout.
+    #[test]
+    fn gu_features_are_the_gus_position_offsets_share_and_distances_own_uav_first() {
+        let layout = |observation_len| ActionLayout {
+            num_agents: 2,
+            num_subcarriers: 1,
+            num_users: 2,
+            observation_len,
+        };
+        // GU 0 (0.1, 0.2), GU 1 (0.3, 0.4); UAV 0 (0.5, 0.6, h), UAV 1 (0.7, 0.9, h);
+        // velocities, t/T; then the extras: shares (0.25, 1), distances d[m][k].
+        let paper = [
+            0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.05, 0.7, 0.9, 0.06, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.5,
+        ];
+        let extras = [0.25, 1.0, 0.11, 0.12, 0.21, 0.22];
+        let features = |obs: &[f32]| -> Vec<f32> {
+            let f = GuFeatures::new(layout(obs.len() as i64));
+            let t = f.gather(
+                &Tensor::from_slice(obs).view([1, -1]),
+                layout(obs.len() as i64),
+            );
+            assert_eq!(t.size()[..3], [1, 2, 2]);
+            Vec::try_from(t.contiguous().view(-1)).unwrap()
+        };
+        let close = |got: Vec<f32>, expected: Vec<f32>| {
+            assert_eq!(got.len(), expected.len());
+            for (i, (a, b)) in got.iter().zip(&expected).enumerate() {
+                assert!((a - b).abs() < 1e-6, "feature {i}: {a} against {b}");
+            }
+        };
+        close(
+            features(&paper),
+            vec![
+                // UAV 0: GU 0 then GU 1: (x, y), offsets from UAV 0, then from UAV 1.
+                0.1, 0.2, -0.4, -0.4, -0.6, -0.7, //
+                0.3, 0.4, -0.2, -0.2, -0.4, -0.5, //
+                // UAV 1: its own offsets first.
+                0.1, 0.2, -0.6, -0.7, -0.4, -0.4, //
+                0.3, 0.4, -0.4, -0.5, -0.2, -0.2,
+            ],
+        );
+        let with_extras: Vec<f32> = paper.iter().chain(&extras).copied().collect();
+        close(
+            features(&with_extras),
+            vec![
+                0.1, 0.2, -0.4, -0.4, -0.6, -0.7, 0.25, 0.11, 0.21, //
+                0.3, 0.4, -0.2, -0.2, -0.4, -0.5, 1.0, 0.12, 0.22, //
+                0.1, 0.2, -0.6, -0.7, -0.4, -0.4, 0.25, 0.21, 0.11, //
+                0.3, 0.4, -0.4, -0.5, -0.2, -0.2, 1.0, 0.22, 0.12,
+            ],
+        );
+    }
 }

@@ -7,7 +7,7 @@ use swarm_env::{Config, VecEnv};
 use tch::Tensor;
 
 use mahppo::checkpoint;
-use mahppo::config::{Algo, LogStd, MahppoConfig};
+use mahppo::config::{Algo, AssignmentHead, LogStd, MahppoConfig};
 use mahppo::model::{self, Part, MODEL_FILE};
 use mahppo::ppo::{collect, Agent};
 
@@ -44,13 +44,31 @@ fn outputs(agent: &Agent, obs: &Tensor) -> Vec<Vec<f32>> {
 fn a_checkpoints_model_file_holds_the_networks_and_loads_into_fresh_ones() {
     tch::set_num_threads(1);
     let env = Config::default();
-    for (algo, log_std) in [
-        (Algo::Mahppo, LogStd::StateIndependent),
-        (Algo::Hppo, LogStd::StateIndependent),
-        (Algo::Mahppo, LogStd::StateDependent),
+    for (algo, log_std, head) in [
+        (
+            Algo::Mahppo,
+            LogStd::StateIndependent,
+            AssignmentHead::Indexed,
+        ),
+        (
+            Algo::Hppo,
+            LogStd::StateIndependent,
+            AssignmentHead::Indexed,
+        ),
+        (
+            Algo::Mahppo,
+            LogStd::StateDependent,
+            AssignmentHead::Indexed,
+        ),
+        (
+            Algo::Mahppo,
+            LogStd::StateIndependent,
+            AssignmentHead::Pointer,
+        ),
     ] {
         let config = MahppoConfig {
             log_std,
+            assignment_head: head,
             ..small(algo)
         };
         let mut agent = Agent::new(&env, config.clone()).unwrap();
@@ -59,7 +77,7 @@ fn a_checkpoints_model_file_holds_the_networks_and_loads_into_fresh_ones() {
         let mut rng = Xoshiro256PlusPlus::seed_from_u64(2);
         let rollout = collect(&agent, &mut envs, 16, &mut rng);
         agent.update(&rollout);
-        let dir = tmp(&format!("{algo:?}-{log_std:?}"));
+        let dir = tmp(&format!("{algo:?}-{log_std:?}-{head:?}"));
         checkpoint::save(&agent, &dir, &env, serde_json::Map::new()).unwrap();
 
         let path = dir.join(MODEL_FILE);
@@ -74,6 +92,17 @@ fn a_checkpoints_model_file_holds_the_networks_and_loads_into_fresh_ones() {
             (groups, per_group)
         );
         assert_eq!(m.meta.trunk_layers, 2);
+        assert_eq!(m.meta.assignment_head, head);
+        // The pointer head replaces `actor.assignment` by its four layers.
+        let has = |name: &str| m.tensors.contains_key(name);
+        assert_eq!(
+            has("actor.assignment.weight"),
+            head == AssignmentHead::Indexed
+        );
+        assert_eq!(
+            has("actor.assignment_hidden_gu.weight") && has("actor.assignment_idle.weight"),
+            head == AssignmentHead::Pointer
+        );
         assert_eq!(m.meta.options, env.num_users as i64 + 1);
         assert_eq!(m.meta.layout, agent.weights_layout().entries);
         assert!(m.meta.has_critic);

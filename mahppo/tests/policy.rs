@@ -7,7 +7,7 @@ use swarm_env::action::validate;
 use swarm_env::mask::{check_assignment, AssignmentMask};
 use swarm_env::{Config, VecEnv};
 
-use mahppo::config::{Algo, Idle, LogStd, MahppoConfig};
+use mahppo::config::{Algo, AssignmentHead, Idle, LogStd, MahppoConfig};
 use mahppo::policy::{allowed_mask, evaluate, Sampled};
 use mahppo::ppo::{collect, Agent};
 use tch::{Kind, Tensor};
@@ -160,9 +160,17 @@ fn the_policy_learns_a_known_best_action() {
     config.slots_per_episode = 1;
     config.fading = swarm_env::channel::FadingModel::None;
     config.obstruction.count = 0;
+    for head in [AssignmentHead::Indexed, AssignmentHead::Pointer] {
+        learn_to_serve(&config, head);
+    }
+}
+
+fn learn_to_serve(config: &Config, head: AssignmentHead) {
+    let config = config.clone();
     let agent_config = MahppoConfig {
         learning_rate: 3e-3,
         entropy_coef: 0.0,
+        assignment_head: head,
         ..small(Algo::Mahppo)
     };
     let mut agent = Agent::new(&config, agent_config).unwrap();
@@ -187,7 +195,7 @@ fn the_policy_learns_a_known_best_action() {
             }
         }
     }
-    assert!(after > 0.9, "P(serve) {before} → {after}");
+    assert!(after > 0.9, "{head:?}: P(serve) {before} → {after}");
 }
 
 #[test]
@@ -341,6 +349,22 @@ fn option_configs() -> Vec<(&'static str, MahppoConfig)> {
             "idle = last_resort, HPPO",
             MahppoConfig {
                 algo: Algo::Hppo,
+                idle: Idle::LastResort,
+                ..base()
+            },
+        ),
+        (
+            "assignment_head = pointer",
+            MahppoConfig {
+                assignment_head: AssignmentHead::Pointer,
+                ..base()
+            },
+        ),
+        (
+            "assignment_head = pointer, idle = last_resort, HPPO",
+            MahppoConfig {
+                algo: Algo::Hppo,
+                assignment_head: AssignmentHead::Pointer,
                 idle: Idle::LastResort,
                 ..base()
             },
@@ -603,4 +627,63 @@ fn evaluated_log_probs(agent: &Agent, obs: &[f64], s: &Sampled, idle: Idle) -> V
     let allowed = allowed_mask(&s.masks, &l, idle);
     let (logp, _, _) = tch::no_grad(|| evaluate(agent.nets(), &t_obs, &assign, &raw, &allowed));
     Vec::try_from(logp.view(-1)).unwrap()
+}
+
+#[test]
+fn the_pointer_head_scores_every_gu_with_one_network() {
+    tch::set_num_threads(1);
+    for extras in [false, true] {
+        let mut config = Config::default();
+        config.observation_extras = extras;
+        let layout = swarm_env::observation::ObservationLayout::new(&config);
+        let mut obs = obs_batch(&config, 8, 6);
+        // GU 5 where GU 2 is, in every row: same position, so the same offsets and distances,
+        // and the same served share.
+        let d = config.observation_len();
+        for row in obs.chunks_mut(d) {
+            for i in 0..2 {
+                row[layout.user(5) + i] = row[layout.user(2) + i];
+            }
+            if extras {
+                row[layout.served_share(5)] = row[layout.served_share(2)];
+                for m in 0..config.num_uavs {
+                    row[layout.distance(m, 5)] = row[layout.distance(m, 2)];
+                }
+            }
+        }
+        let obs_t = Tensor::from_slice(&obs.iter().map(|&x| x as f32).collect::<Vec<_>>())
+            .view([8, d as i64]);
+        for algo in [Algo::Mahppo, Algo::Hppo] {
+            for (head, same) in [
+                (AssignmentHead::Pointer, true),
+                (AssignmentHead::Indexed, false),
+            ] {
+                let agent = Agent::new(
+                    &config,
+                    MahppoConfig {
+                        algo,
+                        assignment_head: head,
+                        ..MahppoConfig::default()
+                    },
+                )
+                .unwrap();
+                let (logits, _, _) = tch::no_grad(|| agent.nets().policy(&obs_t));
+                assert_eq!(logits.size(), [8, 3, 3, 10]);
+                let gap = f64::try_from(
+                    (logits.select(3, 2) - logits.select(3, 5))
+                        .abs()
+                        .max()
+                        .to_kind(Kind::Double),
+                )
+                .unwrap();
+                let scale = f64::try_from(logits.abs().max().to_kind(Kind::Double)).unwrap();
+                let what = format!("{head:?} {algo:?} extras={extras}: gap {gap}, scale {scale}");
+                if same {
+                    assert!(gap <= 1e-6 * scale.max(1.0), "{what}");
+                } else {
+                    assert!(gap > 1e-3 * scale, "{what}");
+                }
+            }
+        }
+    }
 }
