@@ -114,7 +114,8 @@ pub struct Summary {
     /// The scenario evaluated (T included), so a report draws the right area and names the
     /// energy reading.
     pub scenario: swarm_env::Config,
-    /// Per metric (see `EpisodeMetrics::named_values`).
+    /// Per metric (see `EpisodeMetrics::named_values`), and the service geometry of
+    /// [`crate::service::NAMES`].
     pub metrics: std::collections::BTreeMap<String, Stat>,
 }
 
@@ -127,6 +128,27 @@ pub struct Evaluation {
     pub episodes: Vec<EpisodeMetrics>,
     /// `trajectories.csv` text.
     pub trajectories: String,
+}
+
+/// A policy whose every action is kept for the service geometry ([`crate::service`]).
+struct Recorded<'a> {
+    inner: &'a mut dyn Policy,
+    last: std::rc::Rc<std::cell::RefCell<JointAction>>,
+}
+
+impl Policy for Recorded<'_> {
+    fn name(&self) -> &str {
+        self.inner.name()
+    }
+
+    fn reset(&mut self, seed: u64) {
+        self.inner.reset(seed);
+    }
+
+    fn act(&mut self, observation: &[f64], action: &mut JointAction) {
+        self.inner.act(observation, action);
+        self.last.borrow_mut().clone_from(action);
+    }
 }
 
 /// A learned policy acting through `swarm_env::Policy`.
@@ -298,14 +320,23 @@ pub fn evaluate(opts: &EvalOptions) -> Result<Evaluation, ExperimentError> {
     env_config.validate()?;
     let mut trajectories = format!("{TRAJECTORIES_HEADER}\n");
     let total = opts.episodes;
+    let last = std::rc::Rc::new(std::cell::RefCell::new(JointAction::idle(&env_config)));
+    let mut geometry = vec![crate::service::ServiceGeometry::default(); total];
     let mut on_slot = |episode: usize, env: &SwarmEnv| {
         record_slot(&mut trajectories, episode, env);
+        if env.slot() > 0 {
+            geometry[episode].record(&last.borrow(), env);
+        }
         if env.is_done() && (episode + 1).is_multiple_of(25) {
             tracing::info!(episode = episode + 1, of = total, "evaluating");
         }
     };
+    let mut recorded = Recorded {
+        inner: policy.as_mut(),
+        last: last.clone(),
+    };
     let evaluation = swarm_env::evaluate_observed(
-        policy.as_mut(),
+        &mut recorded,
         &env_config,
         opts.episodes,
         opts.seed,
@@ -313,7 +344,7 @@ pub fn evaluate(opts: &EvalOptions) -> Result<Evaluation, ExperimentError> {
     )?;
     let episodes = evaluation.episodes;
     let names = EpisodeMetrics::default().named_values().map(|(n, _)| n);
-    let metrics = names
+    let mut metrics: std::collections::BTreeMap<String, Stat> = names
         .iter()
         .enumerate()
         .map(|(i, name)| {
@@ -321,6 +352,11 @@ pub fn evaluate(opts: &EvalOptions) -> Result<Evaluation, ExperimentError> {
             (name.to_string(), Stat::of(&values))
         })
         .collect();
+    // The service geometry lives in summary.json only (episodes.csv keeps the env's metrics).
+    for (i, name) in crate::service::NAMES.iter().enumerate() {
+        let values: Vec<f64> = geometry.iter().map(|g| g.values()[i]).collect();
+        metrics.insert(name.to_string(), Stat::of(&values));
+    }
     Ok(Evaluation {
         summary: Summary {
             method,

@@ -2,7 +2,8 @@
 //! (a checkpoint, Exploration's untrained networks, swarm-env's random or heuristic policy) over
 //! evaluation episodes no training run sees, and [`report`] turns training runs and evaluations
 //! into the figures and tables of the paper's Section IV; [`table`] tabulates labelled
-//! evaluations for the learning study; [`export`] writes a checkpoint's actor as a deployable
+//! evaluations for the learning study; [`service`] measures who serves whom from how far;
+//! [`export`] writes a checkpoint's actor as a deployable
 //! policy.
 //!
 //! Binaries: `eval` (`cargo run --release -p experiments --bin eval -- --help`), `report`,
@@ -13,6 +14,7 @@ pub mod eval;
 pub mod export;
 pub mod method;
 pub mod report;
+pub mod service;
 pub mod table;
 
 use std::path::PathBuf;
