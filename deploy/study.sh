@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# ./deploy/study.sh [--stages LIST] [--seeds N] [--eval-episodes K] [--actors A] [--work DIR] [--out DIR]
+# ./deploy/study.sh [--stages LIST] [--seeds N] [--first-seed S] [--eval-episodes K] [--actors A] [--work DIR] [--out DIR]
 #
 # Issue 12's learning study, unattended and resumable: re-run the same command and finished
 # runs and evaluations are skipped, an interrupted run resumes from its newest checkpoint.
@@ -12,8 +12,13 @@
 #   tuned       deploy/tuned.toml (the combination the ablation supports), N seeds to 20k,
 #               evaluated at the same milestones;
 #   hppo        HPPO under the paper's and the tuned configuration, seed 0, 20k episodes;
+#   pointer     deploy/pointer.toml: the tuned configuration with the pointer-style
+#               assignment head (mahppo.assignment_head = "pointer"), N seeds to 20k, the
+#               same milestones
+#               (not in the default list: run it with --stages pointer);
 #   readings    Exploration under the readings that could explain the paper's Exploration
 #               (clipped-linear actions, the printed signed climb term, tangential energy).
+# --first-seed S trains seeds S..N-1 only (the tables still pool every seed evaluated).
 # Every evaluation: K episodes (default 100) on evaluation seeds no training sees, the mode of
 # each distribution and sampling. Tables (mean ± 95% CI, seeds pooled) go to DIR (default
 # docs/results/study): references.md, paper.md, ablation.md, tuned.md, hppo.md, readings.md,
@@ -28,26 +33,29 @@ cd "$(dirname "$0")/.."
 
 die() { echo "study.sh: error: $*" >&2; exit 2; }
 stages=references,paper,ablation,tuned,hppo,readings
-seeds=3 eval_episodes=100 actors=2 work=runs/study out=docs/results/study
+seeds=3 first_seed=0 eval_episodes=100 actors=2 work=runs/study out=docs/results/study
 while [ $# -gt 0 ]; do
   case "$1" in
     --stages) stages="${2:?}"; shift 2 ;;
     --seeds) seeds="${2:?}"; shift 2 ;;
+    --first-seed) first_seed="${2:?}"; shift 2 ;;
     --eval-episodes) eval_episodes="${2:?}"; shift 2 ;;
     --actors) actors="${2:?}"; shift 2 ;;
     --work) work="${2:?}"; shift 2 ;;
     --out) out="${2:?}"; shift 2 ;;
-    -h|--help) sed -n 2,25p "$0"; exit 0 ;;
+    -h|--help) sed -n 2,29p "$0"; exit 0 ;;
     *) die "unknown argument '$1' (see --help)" ;;
   esac
 done
 for v in "$seeds" "$eval_episodes" "$actors"; do
   [[ "$v" =~ ^[0-9]+$ ]] && [ "$v" -ge 1 ] || die "counts must be numbers ≥ 1, got '$v'"
 done
+[[ "$first_seed" =~ ^[0-9]+$ ]] && [ "$first_seed" -lt "$seeds" ] ||
+  die "--first-seed must be a number below --seeds ($seeds), got '$first_seed'"
 IFS=, read -r -a stage_list <<<"$stages"
 for s in "${stage_list[@]}"; do
-  case "$s" in references|paper|ablation|tuned|hppo|readings) ;;
-    *) die "unknown stage '$s' (references, paper, ablation, tuned, hppo, readings)" ;; esac
+  case "$s" in references|paper|ablation|tuned|hppo|readings|pointer) ;;
+    *) die "unknown stage '$s' (references, paper, ablation, tuned, hppo, readings, pointer)" ;; esac
 done
 
 start=$(date +%s)
@@ -81,6 +89,15 @@ write_tuned() {
        { print } /^\[run\]/ { print "keep_checkpoints = 100000"; done = 1 }
        END { if (!done) { print "[run]"; print "keep_checkpoints = 100000" } }' \
     deploy/tuned.toml >"$work/configs/tuned.toml"
+}
+# The tuned configuration with the pointer-style assignment head: deploy/pointer.toml with the
+# study's [run] section.
+write_pointer() {
+  [ -f deploy/pointer.toml ] || die "deploy/pointer.toml is missing"
+  awk 'BEGIN { done = 0 } /^keep_checkpoints/ { next }
+       { print } /^\[run\]/ { print "keep_checkpoints = 100000"; done = 1 }
+       END { if (!done) { print "[run]"; print "keep_checkpoints = 100000" } }' \
+    deploy/pointer.toml >"$work/configs/pointer.toml"
 }
 
 finished_episodes() {
@@ -180,7 +197,8 @@ row_over_seeds() {
   done
   [ ${#dirs[@]} -gt 0 ] || return 0
   local IFS=+
-  echo "$3 (${#dirs[@]} seeds)=${dirs[*]}"
+  local what="${#dirs[@]} seeds"; [ ${#dirs[@]} -eq 1 ] && what="1 seed"
+  echo "$3 ($what)=${dirs[*]}"
 }
 
 table() { # out file, rows...
@@ -232,7 +250,7 @@ milestone_rows() { # run prefix, label
 
 stage_paper() {
   write_config paper "" ""
-  train_config paper mahppo $(seq 0 $((seeds - 1)))
+  train_config paper mahppo $(seq "$first_seed" $((seeds - 1)))
   mapfile -t rows < <(milestone_rows paper "paper"; references_rows)
   table paper.md "${rows[@]}"
 }
@@ -270,9 +288,17 @@ stage_ablation() {
 
 stage_tuned() {
   write_tuned
-  train_config tuned mahppo $(seq 0 $((seeds - 1)))
+  train_config tuned mahppo $(seq "$first_seed" $((seeds - 1)))
   mapfile -t rows < <(milestone_rows tuned "tuned"; milestone_rows paper "paper"; references_rows)
   table tuned.md "${rows[@]}"
+}
+
+stage_pointer() {
+  write_pointer
+  train_config pointer mahppo $(seq "$first_seed" $((seeds - 1)))
+  mapfile -t rows < <(milestone_rows pointer "tuned + pointer head"; milestone_rows tuned "tuned";
+    references_rows)
+  table pointer.md "${rows[@]}"
 }
 
 stage_hppo() {

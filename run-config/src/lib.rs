@@ -524,6 +524,20 @@ mod tests {
     }
 
     #[test]
+    fn deploy_pointer_toml_is_the_tuned_one_with_the_pointer_head() {
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../deploy");
+        let tuned = RunConfig::from_file(&dir.join("tuned.toml")).unwrap();
+        let pointer = RunConfig::from_file(&dir.join("pointer.toml")).unwrap();
+        assert_eq!(
+            pointer.mahppo.assignment_head,
+            mahppo_config::AssignmentHead::Pointer
+        );
+        let mut expected = tuned.clone();
+        expected.mahppo.assignment_head = mahppo_config::AssignmentHead::Pointer;
+        assert_eq!(pointer, expected);
+    }
+
+    #[test]
     fn hash_ignores_episodes_and_run_section_but_not_the_scenario() {
         let a = RunConfig::default();
         let mut b = a.clone();
