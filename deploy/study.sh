@@ -82,22 +82,23 @@ write_config() { # name, env lines, mahppo lines
   printf '# %s (written by deploy/study.sh; every field not here is the paper'"'"'s)\n[env]\n%b\n[mahppo]\n%b\n[run]\nkeep_checkpoints = 100000\n' \
     "$1" "$2" "$3" >"$work/configs/$1.toml"
 }
-# The tuned configuration is deploy/tuned.toml with the study's [run] section.
+# deploy/$1.toml as study configuration $1: every checkpoint kept (the milestones are
+# evaluated from them), the rest of its [run] section as it is.
+write_deploy_config() {
+  awk 'BEGIN { done = 0 } /^keep_checkpoints/ { next }
+       { print } /^\[run\]/ { print "keep_checkpoints = 100000"; done = 1 }
+       END { if (!done) { print "[run]"; print "keep_checkpoints = 100000" } }' \
+    "deploy/$1.toml" >"$work/configs/$1.toml"
+}
+# The tuned configuration: deploy/tuned.toml.
 write_tuned() {
   [ -f deploy/tuned.toml ] || die "deploy/tuned.toml is missing: choose it from $out/ablation.md"
-  awk 'BEGIN { done = 0 } /^keep_checkpoints/ { next }
-       { print } /^\[run\]/ { print "keep_checkpoints = 100000"; done = 1 }
-       END { if (!done) { print "[run]"; print "keep_checkpoints = 100000" } }' \
-    deploy/tuned.toml >"$work/configs/tuned.toml"
+  write_deploy_config tuned
 }
-# The tuned configuration with the pointer-style assignment head: deploy/pointer.toml with the
-# study's [run] section.
+# The tuned configuration with the pointer-style assignment head: deploy/pointer.toml.
 write_pointer() {
   [ -f deploy/pointer.toml ] || die "deploy/pointer.toml is missing"
-  awk 'BEGIN { done = 0 } /^keep_checkpoints/ { next }
-       { print } /^\[run\]/ { print "keep_checkpoints = 100000"; done = 1 }
-       END { if (!done) { print "[run]"; print "keep_checkpoints = 100000" } }' \
-    deploy/pointer.toml >"$work/configs/pointer.toml"
+  write_deploy_config pointer
 }
 
 finished_episodes() {
