@@ -89,11 +89,20 @@ fn checkpoint_evaluation_is_reproducible_and_files_are_complete() {
         "sum_rate",
         "speed_clipped",
         "separation_stopped",
+        "served_by_nearest_uav",
+        "served_distance_m",
+        "gu_nearest_uav_distance_m",
     ] {
         let m = &summary["metrics"][key];
         for field in ["mean", "std", "ci95", "min", "max"] {
             assert!(m[field].is_number(), "{key}.{field}: {m}");
         }
+    }
+    // The service geometry: a share, and distances inside the 1500 m square's diagonal.
+    let mean = |key: &str| summary["metrics"][key]["mean"].as_f64().unwrap();
+    assert!((0.0..=1.0).contains(&mean("served_by_nearest_uav")));
+    for key in ["served_distance_m", "gu_nearest_uav_distance_m"] {
+        assert!(mean(key) > 0.0 && mean(key) < 1500.0 * 2f64.sqrt(), "{key}");
     }
     assert_eq!(
         std::fs::read_to_string(out.join("episodes.csv"))
