@@ -119,7 +119,7 @@ impl GroupMlp {
 const POINTER_HIDDEN: i64 = 64;
 
 /// Each (agent, GU) pair's features for the pointer head, gathered from the observation
-/// (SPEC §6 layout, [`swarm_env::ObservationLayout`]) as `obs[a] − c · obs[b]` per entry:
+/// (SPEC §6 layout, [`swarm_env::observation::ObservationLayout`]) as `obs[a] − c · obs[b]` per entry:
 /// the GU's (x, y); its offsets from the agent's UAV, then from every other UAV in index
 /// order; and with the observation extras its served share and its distance from the
 /// agent's UAV, then from every other UAV. The agent's own UAV always comes first, so one
