@@ -272,6 +272,15 @@ impl PointerHead {
     }
 }
 
+/// The assignment branch's output layer (`assignment_head`).
+#[derive(Debug)]
+enum AssignmentOutput {
+    /// One linear output per (subcarrier, option): `actor.assignment`.
+    Indexed(GroupLinear),
+    /// The pointer-style head: `actor.assignment_*`.
+    Pointer(PointerHead),
+}
+
 /// Actors as `groups` networks each deciding for `agents` UAVs: MAHPPO-AM has M groups of 1
 /// (one actor per UAV), HPPO one group of M (a shared actor whose branches output every UAV's
 /// action). Each network is a trunk and five branches of `branch_width` units (assignment,
@@ -281,11 +290,10 @@ impl PointerHead {
 pub struct Actor {
     trunk: GroupMlp,
     branches: GroupMlp,
-    /// Output heads in branch order: assignment (the indexed head; absent with the pointer
-    /// head), power, speed, azimuth, polar.
-    heads: Vec<Option<GroupLinear>>,
-    /// The pointer-style assignment head, if configured.
-    pointer: Option<PointerHead>,
+    /// The assignment branch's output.
+    assignment: AssignmentOutput,
+    /// The continuous branches' output heads: power, speed, azimuth, polar.
+    heads: Vec<GroupLinear>,
     /// State-dependent log-std heads for the four Gaussian branches, if configured.
     log_std_heads: Option<Vec<GroupLinear>>,
     /// State-independent log-stds `[G, agents, C]`.
@@ -330,16 +338,21 @@ impl Actor {
             agents,
         ];
         let names = ["assignment", "power", "speed", "azimuth", "polar"];
-        let pointer = (config.assignment_head == AssignmentHead::Pointer)
-            .then(|| PointerHead::new(path, layout, groups, agents, width));
-        let heads = names
+        let assignment = match config.assignment_head {
+            AssignmentHead::Indexed => AssignmentOutput::Indexed(GroupLinear::new(
+                &(path / names[0]),
+                groups,
+                width,
+                outputs[0],
+            )),
+            AssignmentHead::Pointer => {
+                AssignmentOutput::Pointer(PointerHead::new(path, layout, groups, agents, width))
+            }
+        };
+        let heads = names[1..]
             .iter()
-            .zip(outputs)
-            .enumerate()
-            .map(|(i, (name, out))| {
-                (i > 0 || pointer.is_none())
-                    .then(|| GroupLinear::new(&(path / *name), groups, width, out))
-            })
+            .zip(&outputs[1..])
+            .map(|(name, &out)| GroupLinear::new(&(path / *name), groups, width, out))
             .collect();
         let log_std_heads = (config.log_std == LogStd::StateDependent).then(|| {
             names[1..]
@@ -360,8 +373,8 @@ impl Actor {
         Self {
             trunk,
             branches,
+            assignment,
             heads,
-            pointer,
             log_std_heads,
             log_std,
             groups,
@@ -395,20 +408,20 @@ impl Actor {
                 .permute([1, 0, 2, 3])
                 .reshape([b, m, out])
         };
-        let logits = match (&self.pointer, &self.heads[0]) {
-            (Some(pointer), _) => pointer.forward(obs, branch(0), self.layout, a),
-            (None, Some(head)) => per_agent(head.forward(branch(0)), n * self.layout.options())
-                .view([b, m, n, self.layout.options()]),
-            (None, None) => unreachable!("one assignment head is always built"),
+        let logits = match &self.assignment {
+            AssignmentOutput::Pointer(pointer) => pointer.forward(obs, branch(0), self.layout, a),
+            AssignmentOutput::Indexed(head) => {
+                per_agent(head.forward(branch(0)), n * self.layout.options()).view([
+                    b,
+                    m,
+                    n,
+                    self.layout.options(),
+                ])
+            }
         };
         let widths = [n + 1, 1, 1, 1];
-        let head = |i: usize| {
-            self.heads[i]
-                .as_ref()
-                .expect("continuous heads always exist")
-        };
         let means: Vec<Tensor> = (1..5)
-            .map(|i| per_agent(head(i).forward(branch(i as i64)), widths[i - 1]))
+            .map(|i| per_agent(self.heads[i - 1].forward(branch(i as i64)), widths[i - 1]))
             .collect();
         let mean = Tensor::cat(&means, 2);
         let log_std = match (&self.log_std, &self.log_std_heads) {
