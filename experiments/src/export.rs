@@ -61,6 +61,8 @@ pub struct PolicyJson {
     pub env: swarm_env::Config,
     /// The observation, block by block.
     pub observation: Vec<ObservationBlock>,
+    /// What the five branches read.
+    pub branches: String,
     /// How the assignment logits `[M, N, K + 1]` become assignments.
     pub assignment: String,
     /// How the means `[M, C]` become powers, speed and heading.
@@ -192,6 +194,10 @@ fn continuous_outputs(
         squash: match config.azimuth {
             Azimuth::Sigmoid => format!("2π · {unit}, wrapped into [0, 2π)"),
             Azimuth::Circular => "π · x, wrapped into [0, 2π)".into(),
+            Azimuth::Turn => format!(
+                "θ₀ + π · (2 · {unit} − 1), wrapped into [0, 2π); θ₀ = atan2(v_y, v_x) of the \
+                 UAV's velocity in the observation, 0 when both are 0"
+            ),
         },
     });
     out.push(ContinuousOutput {
@@ -235,6 +241,20 @@ pub fn export(checkpoint: &Path, out: &Path) -> Result<PolicyJson, ExperimentErr
         model: model::meta(&agent, Part::Actor),
         env: env.clone(),
         observation: observation_blocks(&env),
+        branches: match manifest.mahppo.branch_input {
+            mahppo::config::BranchInput::Trunk => {
+                "actor.branches.l0 reads the trunk's output z_m".into()
+            }
+            mahppo::config::BranchInput::GuAttention => {
+                "actor.branches.l0 reads [z_m, s_m], the trunk's output and the GU summary \
+                 s_m = Σ_k α_mk e_mk, e_mk = tanh(attention_hidden_gu(f_mk)), α_m = \
+                 softmax_k(attention_query(z_m) · e_mk / √64), f_mk GU k's features (its x, y; \
+                 its offsets from UAV m, then from the other UAVs in index order; with the \
+                 observation extras its served share and its distances from UAV m, then from \
+                 the others)"
+                    .into()
+            }
+        },
         assignment: format!(
             "For UAV m = 0..M-1, then subcarrier n = 0..{}: option k < K serves GU k on that \
              subcarrier, option K idles it. A GU chosen by an earlier (m, n) is not allowed \

@@ -87,6 +87,23 @@ pub enum AssignmentHead {
     Pointer,
 }
 
+/// What an actor's five branches read (SPEC §7: the trunk's output).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum BranchInput {
+    #[default]
+    /// The trunk's output (default, the paper's).
+    Trunk,
+    /// The trunk's output and an attention summary of the GUs (beyond the paper): every GU
+    /// gets an embedding from the pointer head's per-GU features (its position, its offsets
+    /// from each UAV, own UAV first, and with `env.observation_extras` its served share and
+    /// distances); a query from the trunk's output weighs them (softmax over the GUs) and
+    /// their weighted sum joins the trunk's output. So the motion branches read, in the UAV's
+    /// own frame, where the GUs it attends to are, whatever their indices. Sampling, mask and
+    /// log-probabilities are unchanged.
+    GuAttention,
+}
+
 /// How the raw Gaussian azimuth sample x becomes θ ∈ [0, 2π).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -97,6 +114,12 @@ pub enum Azimuth {
     /// θ = π x mod 2π (beyond the paper): a Gaussian on the unbounded angle, wrapped; every
     /// heading is reached by a small change of the mean.
     Circular,
+    /// A turn from the current heading (beyond the paper): θ = θ₀ + π (2σ(x) − 1) mod 2π, θ₀ =
+    /// atan2(v_y, v_x) of the UAV's velocity in the observation (0 while it does not move
+    /// horizontally). Flying straight, and circling, are then one constant action each, and
+    /// the exploration noise is a small turn (cheap under `acceleration_energy = "full"`)
+    /// instead of a random heading. The raw sample and its log-probability are unchanged.
+    Turn,
 }
 
 /// How the raw power samples become the N transmit powers.
@@ -213,6 +236,8 @@ pub struct MahppoConfig {
     pub lr_schedule: LrSchedule,
     /// Assignment head; default `indexed` (one output per GU index).
     pub assignment_head: AssignmentHead,
+    /// What the five branches read; default `trunk`.
+    pub branch_input: BranchInput,
 }
 
 impl Default for MahppoConfig {
@@ -249,6 +274,7 @@ impl Default for MahppoConfig {
             idle: Idle::Always,
             lr_schedule: LrSchedule::Constant,
             assignment_head: AssignmentHead::Indexed,
+            branch_input: BranchInput::Trunk,
         }
     }
 }

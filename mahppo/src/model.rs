@@ -15,7 +15,7 @@ use std::path::{Path, PathBuf};
 use safetensors::tensor::{Dtype, SafeTensors, TensorView};
 use serde::{Deserialize, Serialize};
 
-use crate::config::{Activation, Algo, AssignmentHead, LogStd};
+use crate::config::{Activation, Algo, AssignmentHead, BranchInput, LogStd};
 use crate::ppo::Agent;
 
 /// The file name of the model inside a checkpoint directory.
@@ -67,6 +67,11 @@ pub struct ModelMeta {
     /// without the key are `indexed`.
     #[serde(default)]
     pub assignment_head: AssignmentHead,
+    /// `trunk`: the branches read the trunk's output; `gu_attention`: also
+    /// `actor.attention_*`'s summary of the GUs ([`network`](crate::network)'s `GuAttention`),
+    /// so `actor.branches.l0` is wider. Files without the key are `trunk`.
+    #[serde(default)]
+    pub branch_input: BranchInput,
     /// Whether the critic's tensors are in the file.
     pub has_critic: bool,
     /// (name, shape) of every tensor, in the order of the networks' flat weights.
@@ -116,6 +121,7 @@ pub fn meta(agent: &Agent, part: Part) -> ModelMeta {
         branch_width: config.branch_width,
         log_std: config.log_std,
         assignment_head: config.assignment_head,
+        branch_input: config.branch_input,
         has_critic: part == Part::Whole,
         layout: agent
             .weights_layout()

@@ -14,7 +14,9 @@ use tch::{Kind, Tensor};
 
 use trajectory::Dims;
 
-use crate::config::{Activation, Algo, AssignmentHead, LogStd, MahppoConfig, PowerShares};
+use crate::config::{
+    Activation, Algo, AssignmentHead, BranchInput, LogStd, MahppoConfig, PowerShares,
+};
 
 /// A scenario's [`Dims`] as the i64 sizes tensor shapes are built from.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -117,6 +119,8 @@ impl GroupMlp {
 
 /// Hidden units of the pointer head's per-GU scoring network.
 const POINTER_HIDDEN: i64 = 64;
+/// Units of each GU's embedding in the attention summary (`GuAttention`).
+const ATTENTION_HIDDEN: i64 = 64;
 
 /// Each (agent, GU) pair's features for the pointer head, gathered from the observation
 /// (SPEC §6 layout, [`swarm_env::observation::ObservationLayout`]) as `obs[a] − c · obs[b]` per entry:
@@ -272,6 +276,69 @@ impl PointerHead {
     }
 }
 
+/// `branch_input = "gu_attention"`: agent m's summary of the GUs, Σ_k α_{m,k} e_{m,k}, with
+/// e_{m,k} = tanh(W f_{m,k}) for the pointer head's features f_{m,k} and
+/// α_{m,k} = softmax_k(q_m · e_{m,k} / √H), q_m a linear function of the trunk's output. The
+/// same W for every GU, so the summary does not depend on the GUs' order.
+#[derive(Debug)]
+struct GuAttention {
+    features: GuFeatures,
+    /// W: features → H, per group (`actor.attention_hidden_gu`).
+    gu: GroupLinear,
+    /// Trunk output → agents × H (`actor.attention_query`). A policy-head gain under the
+    /// orthogonal initialisation, so the attention starts near uniform (the GUs' mean).
+    query: GroupLinear,
+}
+
+impl GuAttention {
+    fn new(
+        path: &nn::Path<'_>,
+        layout: ActionLayout,
+        groups: i64,
+        agents: i64,
+        trunk: i64,
+    ) -> Self {
+        let features = GuFeatures::new(layout);
+        Self {
+            gu: GroupLinear::new(
+                &(path / "attention_hidden_gu"),
+                groups,
+                features.len,
+                ATTENTION_HIDDEN,
+            ),
+            query: GroupLinear::new(
+                &(path / "attention_query"),
+                groups,
+                trunk,
+                agents * ATTENTION_HIDDEN,
+            ),
+            features,
+        }
+    }
+
+    /// The summaries `[G, B, agents · H]` from the observation `[B, D]` and the trunk's output
+    /// `[G, B, trunk]`.
+    fn forward(&self, obs: &Tensor, trunk: &Tensor, layout: ActionLayout, agents: i64) -> Tensor {
+        let (g, b) = (trunk.size()[0], trunk.size()[1]);
+        let (k, h) = (layout.num_users, ATTENTION_HIDDEN);
+        // [B, M, K, F] → [G, B·A·K, F]
+        let f = self
+            .features
+            .gather(obs, layout)
+            .view([b, g, agents * k, self.features.len])
+            .permute([1, 0, 2, 3])
+            .reshape([g, b * agents * k, self.features.len]);
+        let embedding = self.gu.forward(&f).tanh().view([g, b, agents, k, h]);
+        let query = self.query.forward(trunk).view([g, b, agents, 1, h]);
+        let weights = ((&embedding * query).sum_dim_intlist(4, true, Kind::Float)
+            / (h as f64).sqrt())
+        .softmax(3, Kind::Float);
+        (embedding * weights)
+            .sum_dim_intlist(3, false, Kind::Float)
+            .view([g, b, agents * h])
+    }
+}
+
 /// The assignment branch's output layer (`assignment_head`).
 #[derive(Debug)]
 enum AssignmentOutput {
@@ -289,6 +356,8 @@ enum AssignmentOutput {
 #[derive(Debug)]
 pub struct Actor {
     trunk: GroupMlp,
+    /// The GU summary the branches read beside the trunk's output, if configured.
+    attention: Option<GuAttention>,
     branches: GroupMlp,
     /// The assignment branch's output.
     assignment: AssignmentOutput,
@@ -322,10 +391,17 @@ impl Actor {
         );
         let t = *config.actor_trunk.last().expect("validated: non-empty");
         let width = config.branch_width;
+        let attention = (config.branch_input == BranchInput::GuAttention)
+            .then(|| GuAttention::new(path, layout, groups, agents, t));
+        let summary = if attention.is_some() {
+            agents * ATTENTION_HIDDEN
+        } else {
+            0
+        };
         let branches = GroupMlp::new(
             &(path / "branches"),
             groups,
-            t,
+            t + summary,
             &[5 * width],
             config.activation,
         );
@@ -372,6 +448,7 @@ impl Actor {
         });
         Self {
             trunk,
+            attention,
             branches,
             assignment,
             heads,
@@ -397,7 +474,14 @@ impl Actor {
         let x = obs
             .unsqueeze(0)
             .expand([g, b, self.layout.observation_len], false);
-        let z = self.branches.forward(&self.trunk.forward(&x));
+        let trunk = self.trunk.forward(&x);
+        let z = match &self.attention {
+            None => self.branches.forward(&trunk),
+            Some(attention) => {
+                let summary = attention.forward(obs, &trunk, self.layout, a);
+                self.branches.forward(&Tensor::cat(&[trunk, summary], 2))
+            }
+        };
         // One split (its backward is one cat) rather than five narrows (five zero-filled
         // full-width gradients summed).
         let parts = z.split(self.width, 2);
@@ -544,8 +628,71 @@ pub fn gaussian_log_prob(
 
 #[cfg(test)]
 mod tests {
-    use super::{ActionLayout, GuFeatures};
-    use tch::Tensor;
+    use super::{ActionLayout, GuAttention, GuFeatures};
+    use swarm_env::observation::ObservationLayout;
+    use tch::{nn, Device, Kind, Tensor};
+
+    /// M = 2 UAVs, K = 3 GUs with the extras, as MAHPPO-AM's 2 groups of 1 and HPPO's 1 group
+    /// of 2: renumbering the GUs (their positions, shares and distances together) leaves every
+    /// agent's summary as it was; moving one GU changes it.
+    #[test]
+    fn the_attention_summary_depends_on_where_the_gus_are_not_on_their_order() {
+        let obs_layout = ObservationLayout {
+            num_users: 3,
+            num_uavs: 2,
+            extras: true,
+        };
+        let layout = ActionLayout {
+            num_agents: 2,
+            num_subcarriers: 1,
+            num_users: 3,
+            observation_len: obs_layout.len() as i64,
+        };
+        let obs: Vec<f32> = (0..obs_layout.len())
+            .map(|i| (i * 37 % 17) as f32 / 17.0)
+            .collect();
+        // GU k of the renumbered observation is GU σ(k) of the original.
+        let sigma = [2, 0, 1];
+        let mut renumbered = obs.clone();
+        for (k, &from) in sigma.iter().enumerate() {
+            for d in 0..2 {
+                renumbered[obs_layout.user(k) + d] = obs[obs_layout.user(from) + d];
+            }
+            renumbered[obs_layout.served_share(k)] = obs[obs_layout.served_share(from)];
+            for j in 0..2 {
+                renumbered[obs_layout.distance(j, k)] = obs[obs_layout.distance(j, from)];
+            }
+        }
+        assert_ne!(renumbered, obs);
+        let mut moved = obs.clone();
+        moved[obs_layout.user(1)] += 0.3;
+        tch::manual_seed(3);
+        for (groups, agents) in [(2, 1), (1, 2)] {
+            let vs = nn::VarStore::new(Device::Cpu);
+            let attention = GuAttention::new(&vs.root(), layout, groups, agents, 8);
+            tch::no_grad(|| {
+                for (_, mut v) in vs.variables() {
+                    v.copy_(&Tensor::randn(v.size(), (Kind::Float, Device::Cpu)));
+                }
+            });
+            let trunk = Tensor::randn([groups, 1, 8], (Kind::Float, Device::Cpu));
+            let summary = |o: &[f32]| {
+                let s =
+                    attention.forward(&Tensor::from_slice(o).view([1, -1]), &trunk, layout, agents);
+                assert_eq!(s.size(), [groups, 1, agents * super::ATTENTION_HIDDEN]);
+                Vec::<f32>::try_from(s.contiguous().view(-1)).unwrap()
+            };
+            let gap = |a: Vec<f32>, b: Vec<f32>| {
+                a.iter()
+                    .zip(&b)
+                    .map(|(x, y)| (x - y).abs())
+                    .fold(0.0f32, f32::max)
+            };
+            let original = summary(&obs);
+            assert!(gap(summary(&renumbered), original.clone()) < 1e-5);
+            assert!(gap(summary(&moved), original) > 1e-3);
+        }
+    }
 
     /// M = 2 UAVs, K = 2 GUs: every feature written out by hand from the SPEC §6 layout.
     #[test]

@@ -99,8 +99,9 @@ fn sigmoid(x: f64) -> f64 {
 /// the physical ranges of SPEC §2/§4. By default: powers p_max · softmax over the N + 1 shares
 /// (the last unused, so Σ p ≤ p_max), speed v_max · σ(x) ∈ [0, v_max], azimuth 2π · σ(x)
 /// wrapped into [0, 2π), polar π/3 + (π/3) σ(x) ∈ [π/3, 2π/3]; `bounds` holds the
-/// alternatives (softmax over N shares, θ = π x mod 2π, clip((x + 1)/2, 0, 1) for σ).
-pub fn squash(raw: &[f32], bounds: &ActionBounds, uav: &mut UavAction) {
+/// alternatives (softmax over N shares, θ = π x mod 2π or a turn π (2σ(x) − 1) from
+/// `heading_rad`, the UAV's current heading, clip((x + 1)/2, 0, 1) for σ).
+pub fn squash(raw: &[f32], bounds: &ActionBounds, heading_rad: f64, uav: &mut UavAction) {
     let n = uav.power_w.len();
     let shares = &raw[..bounds.shares(n)];
     match bounds.squash {
@@ -127,6 +128,7 @@ pub fn squash(raw: &[f32], bounds: &ActionBounds, uav: &mut UavAction) {
     uav.azimuth_rad = match bounds.azimuth {
         Azimuth::Sigmoid => TAU * bounds.unit(azimuth),
         Azimuth::Circular => PI * f64::from(azimuth),
+        Azimuth::Turn => heading_rad + PI * (2.0 * bounds.unit(azimuth) - 1.0),
     }
     .rem_euclid(TAU);
     // rem_euclid can round up to exactly 2π for tiny negative angles.
@@ -169,6 +171,23 @@ pub fn sample<R: Rng + ?Sized>(
     };
     let mut mask = AssignmentMask::new(k);
     let mut probs = vec![0.0f64; options];
+    // `azimuth = "turn"` turns from each UAV's current heading, read from its velocity in
+    // the observation (SPEC §6: v_x, v_y over v_max; the scale does not change the angle).
+    let headings: Option<Vec<f32>> = (bounds.azimuth == Azimuth::Turn)
+        .then(|| Vec::try_from(obs.contiguous().view(-1)).expect("f32 observations"));
+    let obs_layout = swarm_env::observation::ObservationLayout {
+        num_users: k,
+        num_uavs: m_agents,
+        extras: false,
+    };
+    let d = layout.observation_len as usize;
+    let heading = |row: usize, m: usize| match &headings {
+        None => 0.0,
+        Some(obs) => {
+            let v = row * d + obs_layout.uav_velocity(m);
+            current_heading_rad(f64::from(obs[v]), f64::from(obs[v + 1]))
+        }
+    };
     for row in 0..b {
         mask.clear();
         let mut joint = JointAction {
@@ -206,13 +225,22 @@ pub fn sample<R: Rng + ?Sized>(
                 &mut out.continuous,
                 &mut log_prob,
             );
-            squash(&out.continuous[start..], bounds, &mut uav);
+            squash(&out.continuous[start..], bounds, heading(row, m), &mut uav);
             out.log_probs.push(log_prob as f32);
             joint.uavs.push(uav);
         }
         out.actions.push(joint);
     }
     out
+}
+
+/// The heading atan2(v_y, v_x) of a horizontal velocity, 0 for none.
+pub fn current_heading_rad(vx: f64, vy: f64) -> f64 {
+    if vx == 0.0 && vy == 0.0 {
+        0.0
+    } else {
+        vy.atan2(vx)
+    }
 }
 
 /// Whether idle is an option for the next head, given the GUs `mask` says are taken.

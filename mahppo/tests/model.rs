@@ -7,7 +7,7 @@ use swarm_env::{Config, VecEnv};
 use tch::Tensor;
 
 use mahppo::checkpoint;
-use mahppo::config::{Algo, AssignmentHead, LogStd, MahppoConfig};
+use mahppo::config::{Algo, AssignmentHead, BranchInput, LogStd, MahppoConfig};
 use mahppo::model::{self, Part, MODEL_FILE};
 use mahppo::ppo::{collect, Agent};
 
@@ -44,31 +44,43 @@ fn outputs(agent: &Agent, obs: &Tensor) -> Vec<Vec<f32>> {
 fn a_checkpoints_model_file_holds_the_networks_and_loads_into_fresh_ones() {
     tch::set_num_threads(1);
     let env = Config::default();
-    for (algo, log_std, head) in [
+    use BranchInput::{GuAttention, Trunk};
+    for (algo, log_std, head, branch_input) in [
         (
             Algo::Mahppo,
             LogStd::StateIndependent,
             AssignmentHead::Indexed,
+            Trunk,
         ),
         (
             Algo::Hppo,
             LogStd::StateIndependent,
             AssignmentHead::Indexed,
+            Trunk,
         ),
         (
             Algo::Mahppo,
             LogStd::StateDependent,
             AssignmentHead::Indexed,
+            Trunk,
         ),
         (
             Algo::Mahppo,
             LogStd::StateIndependent,
             AssignmentHead::Pointer,
+            Trunk,
+        ),
+        (
+            Algo::Hppo,
+            LogStd::StateIndependent,
+            AssignmentHead::Pointer,
+            GuAttention,
         ),
     ] {
         let config = MahppoConfig {
             log_std,
             assignment_head: head,
+            branch_input,
             ..small(algo)
         };
         let mut agent = Agent::new(&env, config.clone()).unwrap();
@@ -77,7 +89,7 @@ fn a_checkpoints_model_file_holds_the_networks_and_loads_into_fresh_ones() {
         let mut rng = Xoshiro256PlusPlus::seed_from_u64(2);
         let rollout = collect(&agent, &mut envs, 16, &mut rng);
         agent.update(&rollout);
-        let dir = tmp(&format!("{algo:?}-{log_std:?}-{head:?}"));
+        let dir = tmp(&format!("{algo:?}-{log_std:?}-{head:?}-{branch_input:?}"));
         checkpoint::save(&agent, &dir, &env, serde_json::Map::new()).unwrap();
 
         let path = dir.join(MODEL_FILE);
@@ -93,6 +105,7 @@ fn a_checkpoints_model_file_holds_the_networks_and_loads_into_fresh_ones() {
         );
         assert_eq!(m.meta.trunk_layers, 2);
         assert_eq!(m.meta.assignment_head, head);
+        assert_eq!(m.meta.branch_input, branch_input);
         // The pointer head replaces `actor.assignment` by its four layers.
         let has = |name: &str| m.tensors.contains_key(name);
         assert_eq!(
@@ -102,6 +115,21 @@ fn a_checkpoints_model_file_holds_the_networks_and_loads_into_fresh_ones() {
         assert_eq!(
             has("actor.assignment_hidden_gu.weight") && has("actor.assignment_idle.weight"),
             head == AssignmentHead::Pointer
+        );
+        // The attention summary adds its two layers and widens the branch layer by A · 64.
+        assert_eq!(
+            has("actor.attention_hidden_gu.weight") && has("actor.attention_query.weight"),
+            branch_input == GuAttention
+        );
+        let summary: usize = if branch_input == GuAttention {
+            64 * per_group as usize
+        } else {
+            0
+        };
+        assert_eq!(
+            m.tensors["actor.branches.l0.weight"].0[1],
+            24 + summary,
+            "the branch layer reads the trunk's 24 units and the summary"
         );
         assert_eq!(m.meta.options, env.num_users as i64 + 1);
         assert_eq!(m.meta.layout, agent.weights_layout().entries);

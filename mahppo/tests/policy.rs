@@ -7,7 +7,7 @@ use swarm_env::action::validate;
 use swarm_env::mask::{check_assignment, AssignmentMask};
 use swarm_env::{Config, VecEnv};
 
-use mahppo::config::{Algo, AssignmentHead, Idle, LogStd, MahppoConfig};
+use mahppo::config::{Algo, AssignmentHead, BranchInput, Idle, LogStd, MahppoConfig};
 use mahppo::policy::{allowed_mask, evaluate, Sampled};
 use mahppo::ppo::{collect, Agent};
 use tch::{Kind, Tensor};
@@ -318,6 +318,13 @@ fn option_configs() -> Vec<(&'static str, MahppoConfig)> {
             },
         ),
         (
+            "azimuth = turn",
+            MahppoConfig {
+                azimuth: Azimuth::Turn,
+                ..base()
+            },
+        ),
+        (
             "azimuth = circular",
             MahppoConfig {
                 azimuth: Azimuth::Circular,
@@ -366,6 +373,23 @@ fn option_configs() -> Vec<(&'static str, MahppoConfig)> {
                 algo: Algo::Hppo,
                 assignment_head: AssignmentHead::Pointer,
                 idle: Idle::LastResort,
+                ..base()
+            },
+        ),
+        (
+            "branch_input = gu_attention",
+            MahppoConfig {
+                branch_input: BranchInput::GuAttention,
+                ..base()
+            },
+        ),
+        (
+            "branch_input = gu_attention, assignment_head = pointer, orthogonal, HPPO",
+            MahppoConfig {
+                algo: Algo::Hppo,
+                branch_input: BranchInput::GuAttention,
+                assignment_head: AssignmentHead::Pointer,
+                init: Init::Orthogonal,
                 ..base()
             },
         ),
@@ -460,6 +484,7 @@ fn squashing_options_by_hand() {
     squash(
         &raw,
         &bounds(PowerShares::WithIdle, Azimuth::Sigmoid, Squash::Sigmoid),
+        0.0,
         &mut uav,
     );
     assert!(
@@ -470,6 +495,7 @@ fn squashing_options_by_hand() {
     squash(
         &raw,
         &bounds(PowerShares::Subcarriers, Azimuth::Circular, Squash::Sigmoid),
+        0.0,
         &mut uav,
     );
     assert!(
@@ -483,6 +509,7 @@ fn squashing_options_by_hand() {
     squash(
         &raw,
         &bounds(PowerShares::WithIdle, Azimuth::Sigmoid, Squash::Clip),
+        0.0,
         &mut uav,
     );
     assert!((uav.power_w[0] - 1.0 / 3.0).abs() < 1e-12 && uav.power_w[2] == 0.0);
@@ -496,12 +523,72 @@ fn squashing_options_by_hand() {
     squash(
         &raw,
         &bounds(PowerShares::Subcarriers, Azimuth::Sigmoid, Squash::Clip),
+        0.0,
         &mut uav,
     );
     // Shares (0, 0.1, 0): under the budget, kept as they are.
     assert!((uav.power_w[1] - 0.1).abs() < 1e-7 && uav.power_w[0] == 0.0);
     assert_eq!(uav.speed_mps, 0.0);
     assert!((uav.polar_rad - FRAC_PI_2).abs() < 1e-12);
+    // Turn: θ = θ₀ + π (2σ(x) − 1). From heading 3π/4, x = 0 flies straight on, σ(x) = 3/4
+    // turns left by π/2 (to 5π/4), and from heading 0 a right turn wraps round to 3π/2.
+    let turn = bounds(PowerShares::WithIdle, Azimuth::Turn, Squash::Sigmoid);
+    let raw = |x: f32| [0.0f32, 0.0, 0.0, 0.0, 0.0, x, 0.0];
+    squash(&raw(0.0), &turn, 0.75 * PI, &mut uav);
+    assert!((uav.azimuth_rad - 0.75 * PI).abs() < 1e-12);
+    squash(&raw(3f32.ln()), &turn, 0.75 * PI, &mut uav);
+    assert!((uav.azimuth_rad - 1.25 * PI).abs() < 1e-6);
+    squash(&raw(-(3f32.ln())), &turn, 0.0, &mut uav);
+    assert!((uav.azimuth_rad - 1.5 * PI).abs() < 1e-6);
+    // The heading comes from the velocity; a UAV at rest turns from 0.
+    use mahppo::policy::current_heading_rad;
+    assert!((current_heading_rad(-1.0, 1.0) - 0.75 * PI).abs() < 1e-12);
+    assert!((current_heading_rad(0.0, -0.5) + FRAC_PI_2).abs() < 1e-12);
+    assert_eq!(current_heading_rad(0.0, 0.0), 0.0);
+}
+
+/// `azimuth = "turn"` in the sampler: every UAV's mode heading is its current heading (from
+/// its velocity in the observation) turned by π (2σ(mean) − 1), wrapped.
+#[test]
+fn turn_azimuth_turns_from_each_uavs_heading_in_the_observation() {
+    use mahppo::config::Azimuth;
+    use mahppo::policy::current_heading_rad;
+    use std::f64::consts::{PI, TAU};
+    tch::set_num_threads(1);
+    let config = Config::default();
+    let obs = obs_batch(&config, 8, 6);
+    let agent = Agent::new(
+        &config,
+        MahppoConfig {
+            azimuth: Azimuth::Turn,
+            ..small(Algo::Mahppo)
+        },
+    )
+    .unwrap();
+    let layout = swarm_env::observation::ObservationLayout::new(&config);
+    let d = layout.len();
+    let s = agent.act(&obs, true, &mut Xoshiro256PlusPlus::seed_from_u64(0));
+    let c = config.num_subcarriers + 4;
+    let mut turned = 0;
+    for (row, action) in s.actions.iter().enumerate() {
+        for (m, uav) in action.uavs.iter().enumerate() {
+            let v = row * d + layout.uav_velocity(m);
+            let heading = current_heading_rad(obs[v] as f32 as f64, obs[v + 1] as f32 as f64);
+            // The mode's raw value is the mean, recorded as the raw sample.
+            let x = f64::from(
+                s.continuous[(row * config.num_uavs + m) * c + config.num_subcarriers + 2],
+            );
+            let expected = (heading + PI * (2.0 / (1.0 + (-x).exp()) - 1.0)).rem_euclid(TAU);
+            let gap = (uav.azimuth_rad - expected).abs();
+            assert!(
+                gap.min(TAU - gap) < 1e-9,
+                "row {row}, UAV {m}: {} against {expected}",
+                uav.azimuth_rad
+            );
+            turned += usize::from(heading != 0.0);
+        }
+    }
+    assert!(turned > 0, "some UAVs move after obs_batch's random steps");
 }
 
 #[test]

@@ -538,6 +538,16 @@ mod tests {
     }
 
     #[test]
+    fn deploy_attention_toml_is_the_pointer_one_with_the_gu_attention() {
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../deploy");
+        let pointer = RunConfig::from_file(&dir.join("pointer.toml")).unwrap();
+        let attention = RunConfig::from_file(&dir.join("attention.toml")).unwrap();
+        let mut expected = pointer.clone();
+        expected.mahppo.branch_input = mahppo_config::BranchInput::GuAttention;
+        assert_eq!(attention, expected);
+    }
+
+    #[test]
     fn hash_ignores_episodes_and_run_section_but_not_the_scenario() {
         let a = RunConfig::default();
         let mut b = a.clone();
