@@ -16,13 +16,16 @@
 #               assignment head (mahppo.assignment_head = "pointer"), N seeds to 20k, the
 #               same milestones
 #               (not in the default list: run it with --stages pointer);
+#   attention   deploy/attention.toml: pointer.toml with an attention summary of the GUs for
+#               every branch (mahppo.branch_input = "gu_attention"), N seeds to 20k, the same
+#               milestones (not in the default list either);
 #   readings    Exploration under the readings that could explain the paper's Exploration
 #               (clipped-linear actions, the printed signed climb term, tangential energy).
 # --first-seed S trains seeds S..N-1 only (the tables still pool every seed evaluated).
 # Every evaluation: K episodes (default 100) on evaluation seeds no training sees, the mode of
 # each distribution and sampling. Tables (mean ± 95% CI, seeds pooled) go to DIR (default
 # docs/results/study): references.md, paper.md, ablation.md, tuned.md, hppo.md, readings.md,
-# with each run's metrics.csv and config.toml under DIR/runs/ and each evaluation under
+# pointer.md, attention.md, with each run's metrics.csv and config.toml under DIR/runs/ and each evaluation under
 # DIR/evals/. A run whose milestone evaluations are all in DIR/evals is not trained again, so a
 # fresh clone rebuilds the tables from the published evaluations and trains only what is missing.
 # The study runs on the binaries of the checkout it is started from, copied to WORK/bin, so
@@ -43,7 +46,7 @@ while [ $# -gt 0 ]; do
     --actors) actors="${2:?}"; shift 2 ;;
     --work) work="${2:?}"; shift 2 ;;
     --out) out="${2:?}"; shift 2 ;;
-    -h|--help) sed -n 2,29p "$0"; exit 0 ;;
+    -h|--help) sed -n 2,33p "$0"; exit 0 ;;
     *) die "unknown argument '$1' (see --help)" ;;
   esac
 done
@@ -54,8 +57,8 @@ done
   die "--first-seed must be a number below --seeds ($seeds), got '$first_seed'"
 IFS=, read -r -a stage_list <<<"$stages"
 for s in "${stage_list[@]}"; do
-  case "$s" in references|paper|ablation|tuned|hppo|readings|pointer) ;;
-    *) die "unknown stage '$s' (references, paper, ablation, tuned, hppo, readings, pointer)" ;; esac
+  case "$s" in references|paper|ablation|tuned|hppo|readings|pointer|attention) ;;
+    *) die "unknown stage '$s' (references, paper, ablation, tuned, hppo, readings, pointer, attention)" ;; esac
 done
 
 start=$(date +%s)
@@ -85,6 +88,7 @@ write_config() { # name, env lines, mahppo lines
 # deploy/$1.toml as study configuration $1: every checkpoint kept (the milestones are
 # evaluated from them), the rest of its [run] section as it is.
 write_deploy_config() {
+  [ -f "deploy/$1.toml" ] || die "deploy/$1.toml is missing"
   awk 'BEGIN { done = 0 } /^keep_checkpoints/ { next }
        { print } /^\[run\]/ { print "keep_checkpoints = 100000"; done = 1 }
        END { if (!done) { print "[run]"; print "keep_checkpoints = 100000" } }' \
@@ -94,11 +98,6 @@ write_deploy_config() {
 write_tuned() {
   [ -f deploy/tuned.toml ] || die "deploy/tuned.toml is missing: choose it from $out/ablation.md"
   write_deploy_config tuned
-}
-# The tuned configuration with the pointer-style assignment head: deploy/pointer.toml.
-write_pointer() {
-  [ -f deploy/pointer.toml ] || die "deploy/pointer.toml is missing"
-  write_deploy_config pointer
 }
 
 finished_episodes() {
@@ -295,11 +294,19 @@ stage_tuned() {
 }
 
 stage_pointer() {
-  write_pointer
+  write_deploy_config pointer
   train_config pointer mahppo $(seq "$first_seed" $((seeds - 1)))
   mapfile -t rows < <(milestone_rows pointer "tuned + pointer head"; milestone_rows tuned "tuned";
     references_rows)
   table pointer.md "${rows[@]}"
+}
+
+stage_attention() {
+  write_deploy_config attention
+  train_config attention mahppo $(seq "$first_seed" $((seeds - 1)))
+  mapfile -t rows < <(milestone_rows attention "pointer + GU attention";
+    milestone_rows pointer "tuned + pointer head"; references_rows)
+  table attention.md "${rows[@]}"
 }
 
 stage_hppo() {
