@@ -198,6 +198,16 @@ impl GuFeatures {
             - obs.index_select(1, &self.subtrahend) * &self.coefficient;
         x.view([b, layout.num_agents, layout.num_users, self.len])
     }
+
+    /// The same features per group of `agents` agents, as a [`GroupLinear`] reads them:
+    /// `[G, B · agents · K, F]`.
+    fn per_group(&self, obs: &Tensor, layout: ActionLayout, groups: i64, agents: i64) -> Tensor {
+        let b = obs.size()[0];
+        self.gather(obs, layout)
+            .view([b, groups, agents * layout.num_users, self.len])
+            .permute([1, 0, 2, 3])
+            .reshape([groups, b * agents * layout.num_users, self.len])
+    }
 }
 
 /// `assignment_head = "pointer"`: GU k's logit on subcarrier n is
@@ -250,12 +260,7 @@ impl PointerHead {
     fn forward(&self, obs: &Tensor, branch: &Tensor, layout: ActionLayout, agents: i64) -> Tensor {
         let (g, b) = (branch.size()[0], branch.size()[1]);
         let (k, n, h) = (layout.num_users, layout.num_subcarriers, POINTER_HIDDEN);
-        let f = self.features.gather(obs, layout);
-        // [B, M, K, F] → [G, B·A·K, F]
-        let f = f
-            .view([b, g, agents * k, self.features.len])
-            .permute([1, 0, 2, 3])
-            .reshape([g, b * agents * k, self.features.len]);
+        let f = self.features.per_group(obs, layout, g, agents);
         let per_gu = self.gu.forward(&f).view([g, b, agents, k, h]);
         let per_agent = self.query.forward(branch).view([g, b, agents, 1, h]);
         let hidden = (per_gu + per_agent).tanh().view([g, b * agents * k, h]);
@@ -321,13 +326,7 @@ impl GuAttention {
     fn forward(&self, obs: &Tensor, trunk: &Tensor, layout: ActionLayout, agents: i64) -> Tensor {
         let (g, b) = (trunk.size()[0], trunk.size()[1]);
         let (k, h) = (layout.num_users, ATTENTION_HIDDEN);
-        // [B, M, K, F] → [G, B·A·K, F]
-        let f = self
-            .features
-            .gather(obs, layout)
-            .view([b, g, agents * k, self.features.len])
-            .permute([1, 0, 2, 3])
-            .reshape([g, b * agents * k, self.features.len]);
+        let f = self.features.per_group(obs, layout, g, agents);
         let embedding = self.gu.forward(&f).tanh().view([g, b, agents, k, h]);
         let query = self.query.forward(trunk).view([g, b, agents, 1, h]);
         let weights = ((&embedding * query).sum_dim_intlist(4, true, Kind::Float)
