@@ -215,7 +215,6 @@ impl GuFeatures {
 /// features f_{m,k}, the same W, U, w for every GU; idle's logits are a linear output of z_m.
 #[derive(Debug)]
 struct PointerHead {
-    features: GuFeatures,
     /// W: features → hidden, per group (shared by the agents of a group and by every GU).
     gu: GroupLinear,
     /// U: branch → agents × hidden.
@@ -233,14 +232,14 @@ impl PointerHead {
         groups: i64,
         agents: i64,
         width: i64,
+        features: i64,
     ) -> Self {
-        let features = GuFeatures::new(layout);
         let n = layout.num_subcarriers;
         Self {
             gu: GroupLinear::new(
                 &(path / "assignment_hidden_gu"),
                 groups,
-                features.len,
+                features,
                 POINTER_HIDDEN,
             ),
             query: GroupLinear::new(
@@ -251,17 +250,15 @@ impl PointerHead {
             ),
             score: GroupLinear::new(&(path / "assignment_score"), groups, POINTER_HIDDEN, n),
             idle: GroupLinear::new(&(path / "assignment_idle"), groups, width, agents * n),
-            features,
         }
     }
 
-    /// Logits `[B, M, N, K + 1]` from the observation `[B, D]` and the assignment branch
-    /// `[G, B, width]`.
-    fn forward(&self, obs: &Tensor, branch: &Tensor, layout: ActionLayout, agents: i64) -> Tensor {
+    /// Logits `[B, M, N, K + 1]` from the per-GU features `[G, B·A·K, F]`
+    /// ([`GuFeatures::per_group`]) and the assignment branch `[G, B, width]`.
+    fn forward(&self, f: &Tensor, branch: &Tensor, layout: ActionLayout, agents: i64) -> Tensor {
         let (g, b) = (branch.size()[0], branch.size()[1]);
         let (k, n, h) = (layout.num_users, layout.num_subcarriers, POINTER_HIDDEN);
-        let f = self.features.per_group(obs, layout, g, agents);
-        let per_gu = self.gu.forward(&f).view([g, b, agents, k, h]);
+        let per_gu = self.gu.forward(f).view([g, b, agents, k, h]);
         let per_agent = self.query.forward(branch).view([g, b, agents, 1, h]);
         let hidden = (per_gu + per_agent).tanh().view([g, b * agents * k, h]);
         // [G, B·A·K, N] → [B, G·A, N, K]
@@ -287,7 +284,6 @@ impl PointerHead {
 /// same W for every GU, so the summary does not depend on the GUs' order.
 #[derive(Debug)]
 struct GuAttention {
-    features: GuFeatures,
     /// W: features → H, per group (`actor.attention_hidden_gu`).
     gu: GroupLinear,
     /// Trunk output → agents × H (`actor.attention_query`). A policy-head gain under the
@@ -296,19 +292,12 @@ struct GuAttention {
 }
 
 impl GuAttention {
-    fn new(
-        path: &nn::Path<'_>,
-        layout: ActionLayout,
-        groups: i64,
-        agents: i64,
-        trunk: i64,
-    ) -> Self {
-        let features = GuFeatures::new(layout);
+    fn new(path: &nn::Path<'_>, groups: i64, agents: i64, trunk: i64, features: i64) -> Self {
         Self {
             gu: GroupLinear::new(
                 &(path / "attention_hidden_gu"),
                 groups,
-                features.len,
+                features,
                 ATTENTION_HIDDEN,
             ),
             query: GroupLinear::new(
@@ -317,17 +306,15 @@ impl GuAttention {
                 trunk,
                 agents * ATTENTION_HIDDEN,
             ),
-            features,
         }
     }
 
-    /// The summaries `[G, B, agents · H]` from the observation `[B, D]` and the trunk's output
-    /// `[G, B, trunk]`.
-    fn forward(&self, obs: &Tensor, trunk: &Tensor, layout: ActionLayout, agents: i64) -> Tensor {
+    /// The summaries `[G, B, agents · H]` from the per-GU features `[G, B·A·K, F]`
+    /// ([`GuFeatures::per_group`]) and the trunk's output `[G, B, trunk]`.
+    fn forward(&self, f: &Tensor, trunk: &Tensor, layout: ActionLayout, agents: i64) -> Tensor {
         let (g, b) = (trunk.size()[0], trunk.size()[1]);
         let (k, h) = (layout.num_users, ATTENTION_HIDDEN);
-        let f = self.features.per_group(obs, layout, g, agents);
-        let embedding = self.gu.forward(&f).tanh().view([g, b, agents, k, h]);
+        let embedding = self.gu.forward(f).tanh().view([g, b, agents, k, h]);
         let query = self.query.forward(trunk).view([g, b, agents, 1, h]);
         let weights = ((&embedding * query).sum_dim_intlist(4, true, Kind::Float)
             / (h as f64).sqrt())
@@ -355,6 +342,9 @@ enum AssignmentOutput {
 #[derive(Debug)]
 pub struct Actor {
     trunk: GroupMlp,
+    /// The per-GU features, gathered once per forward for the pointer head and the attention
+    /// summary, if either is configured.
+    features: Option<GuFeatures>,
     /// The GU summary the branches read beside the trunk's output, if configured.
     attention: Option<GuAttention>,
     branches: GroupMlp,
@@ -390,8 +380,12 @@ impl Actor {
         );
         let t = *config.actor_trunk.last().expect("validated: non-empty");
         let width = config.branch_width;
+        let features = (config.branch_input == BranchInput::GuAttention
+            || config.assignment_head == AssignmentHead::Pointer)
+            .then(|| GuFeatures::new(layout));
+        let features_len = features.as_ref().map_or(0, |f| f.len);
         let attention = (config.branch_input == BranchInput::GuAttention)
-            .then(|| GuAttention::new(path, layout, groups, agents, t));
+            .then(|| GuAttention::new(path, groups, agents, t, features_len));
         let summary = if attention.is_some() {
             agents * ATTENTION_HIDDEN
         } else {
@@ -420,9 +414,14 @@ impl Actor {
                 width,
                 outputs[0],
             )),
-            AssignmentHead::Pointer => {
-                AssignmentOutput::Pointer(PointerHead::new(path, layout, groups, agents, width))
-            }
+            AssignmentHead::Pointer => AssignmentOutput::Pointer(PointerHead::new(
+                path,
+                layout,
+                groups,
+                agents,
+                width,
+                features_len,
+            )),
         };
         let heads = names[1..]
             .iter()
@@ -447,6 +446,7 @@ impl Actor {
         });
         Self {
             trunk,
+            features,
             attention,
             branches,
             assignment,
@@ -474,10 +474,18 @@ impl Actor {
             .unsqueeze(0)
             .expand([g, b, self.layout.observation_len], false);
         let trunk = self.trunk.forward(&x);
+        let f = self
+            .features
+            .as_ref()
+            .map(|features| features.per_group(obs, self.layout, g, a));
+        let f = || {
+            f.as_ref()
+                .expect("built with the pointer head or the attention summary")
+        };
         let z = match &self.attention {
             None => self.branches.forward(&trunk),
             Some(attention) => {
-                let summary = attention.forward(obs, &trunk, self.layout, a);
+                let summary = attention.forward(f(), &trunk, self.layout, a);
                 self.branches.forward(&Tensor::cat(&[trunk, summary], 2))
             }
         };
@@ -492,7 +500,7 @@ impl Actor {
                 .reshape([b, m, out])
         };
         let logits = match &self.assignment {
-            AssignmentOutput::Pointer(pointer) => pointer.forward(obs, branch(0), self.layout, a),
+            AssignmentOutput::Pointer(pointer) => pointer.forward(f(), branch(0), self.layout, a),
             AssignmentOutput::Indexed(head) => {
                 per_agent(head.forward(branch(0)), n * self.layout.options()).view([
                     b,
@@ -668,7 +676,8 @@ mod tests {
         tch::manual_seed(3);
         for (groups, agents) in [(2, 1), (1, 2)] {
             let vs = nn::VarStore::new(Device::Cpu);
-            let attention = GuAttention::new(&vs.root(), layout, groups, agents, 8);
+            let features = GuFeatures::new(layout);
+            let attention = GuAttention::new(&vs.root(), groups, agents, 8, features.len);
             tch::no_grad(|| {
                 for (_, mut v) in vs.variables() {
                     v.copy_(&Tensor::randn(v.size(), (Kind::Float, Device::Cpu)));
@@ -676,8 +685,9 @@ mod tests {
             });
             let trunk = Tensor::randn([groups, 1, 8], (Kind::Float, Device::Cpu));
             let summary = |o: &[f32]| {
-                let s =
-                    attention.forward(&Tensor::from_slice(o).view([1, -1]), &trunk, layout, agents);
+                let o = Tensor::from_slice(o).view([1, -1]);
+                let f = features.per_group(&o, layout, groups, agents);
+                let s = attention.forward(&f, &trunk, layout, agents);
                 assert_eq!(s.size(), [groups, 1, agents * super::ATTENTION_HIDDEN]);
                 Vec::<f32>::try_from(s.contiguous().view(-1)).unwrap()
             };
