@@ -149,6 +149,41 @@ impl Drop for Proc {
     }
 }
 
+/// On a failing test (dropped while panicking), prints the tail of every log of the run, so
+/// that CI's output says what the processes saw.
+struct LogsOnFailure(std::path::PathBuf);
+
+impl Drop for LogsOnFailure {
+    fn drop(&mut self) {
+        if !std::thread::panicking() {
+            return;
+        }
+        let mut logs: Vec<_> = [
+            self.0.join("run/learner.log"),
+            self.0.join("run/actor-0.log"),
+        ]
+        .into_iter()
+        .chain(
+            fs::read_dir(&self.0)
+                .into_iter()
+                .flatten()
+                .flatten()
+                .map(|e| e.path())
+                .filter(|p| p.extension().is_some_and(|x| x == "log")),
+        )
+        .collect();
+        logs.sort();
+        for path in logs {
+            let text = fs::read_to_string(&path).unwrap_or_default();
+            let lines: Vec<&str> = text.lines().filter(|l| !l.trim().is_empty()).collect();
+            eprintln!("---- the last lines of {} ----", path.display());
+            for line in &lines[lines.len().saturating_sub(30)..] {
+                eprintln!("{}", line.chars().take(300).collect::<String>());
+            }
+        }
+    }
+}
+
 fn wait_for(what: &str, timeout: Duration, mut ok: impl FnMut() -> bool) {
     let start = Instant::now();
     while !ok() {
@@ -193,6 +228,7 @@ fn remote_actors_over_zenoh_across_namespaces() {
     let dir = std::env::temp_dir().join(format!("swarmrl-netns-{}", std::process::id()));
     let _ = fs::remove_dir_all(&dir);
     fs::create_dir_all(&dir).unwrap();
+    let _logs = LogsOnFailure(dir.clone());
     let input = dir.join("input.toml");
     fs::write(&input, CONFIG).unwrap();
     let run = dir.join("run");

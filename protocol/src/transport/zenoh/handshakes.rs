@@ -11,7 +11,12 @@
 //!   [`super::ZenohLearner`]'s housekeeping: a layer cannot log from inside a log event).
 //! * actor: "Received a close message (reason GENERIC) in response to an OpenSyn", which is
 //!   how the learner's side ends a handshake whose authentication failed
-//!   ([`refusal`], which [`super::ZenohActor`] turns into an error instead of retrying).
+//!   ([`take_refusal`]). zenoh ends a handshake the same way when it arrives while the
+//!   learner is still tearing down its previous session with this peer (the transport is
+//!   marked closed but not yet removed), which is what happens when an actor reconnects the
+//!   moment the learner drops a dead link. The wire cannot tell the two apart, so
+//!   [`super::ZenohActor`] decides from its history: a refusal before it ever had a session
+//!   is a wrong token (an error, no retry); after one it is that race (retried).
 //!
 //! Without the layer both still hold (the peer cannot connect); only the messages are missing.
 
@@ -44,7 +49,8 @@ struct Seen {
     reported: HashSet<String>,
     /// Refusals not yet logged: (host, the link's remote end).
     unlogged: Vec<(String, String)>,
-    /// The actor side: the learner's address on a link where it ended the handshake.
+    /// The actor side: the learner's address on a link where it ended the handshake, until
+    /// taken.
     refused_on: Option<String>,
 }
 
@@ -72,10 +78,10 @@ pub fn take_refused_peers() -> Vec<(String, String)> {
     with_seen(|s| std::mem::take(&mut s.unlogged))
 }
 
-/// The learner's end (`tcp/HOST:PORT`) of a link on which it ended this process's handshake,
-/// as it does for a wrong token.
-pub fn refusal() -> Option<String> {
-    with_seen(|s| s.refused_on.clone())
+/// The learner's end (`tcp/HOST:PORT`) of a link on which it ended this process's handshake
+/// (as it does for a wrong token) since the last call.
+pub fn take_refusal() -> Option<String> {
+    with_seen(|s| s.refused_on.take())
 }
 
 struct Handshakes;
@@ -244,5 +250,22 @@ mod tests {
             t,
         );
         assert_eq!(s.refused_on.as_deref(), Some("tcp/10.0.0.1:7447"));
+        // The first refusal is kept until taken; a later one is seen again after that.
+        observe(
+            &mut s,
+            OPEN_TARGET,
+            "Received a close message (reason GENERIC) in response to an OpenSyn on: \
+             TransportLinkUnicast { link: Link { src: tcp/10.0.0.2:6, dst: tcp/10.0.0.8:7447 } }",
+            t,
+        );
+        assert_eq!(s.refused_on.take().as_deref(), Some("tcp/10.0.0.1:7447"));
+        observe(
+            &mut s,
+            OPEN_TARGET,
+            "Received a close message (reason GENERIC) in response to an OpenSyn on: \
+             TransportLinkUnicast { link: Link { src: tcp/10.0.0.2:7, dst: tcp/10.0.0.8:7447 } }",
+            t,
+        );
+        assert_eq!(s.refused_on.as_deref(), Some("tcp/10.0.0.8:7447"));
     }
 }

@@ -27,6 +27,8 @@
 //!
 //! A refused peer is named by address in the learner's log, once per host, and a refused
 //! actor stops with an error saying why, when the process has [`handshakes::layer`] installed.
+//! An actor that has held a session with the learner retries instead: zenoh refuses a
+//! reconnection the same way while the learner is still closing the old session.
 //!
 //! **Delivery**: a send is [`Delivery::NoReceiver`] when no subscriber matches its key
 //! expression (zenoh's matching status); otherwise the learner counts the actor sessions
@@ -492,6 +494,12 @@ pub struct ZenohActor {
     latest_key: String,
     /// The learner's endpoints, for messages.
     connect: Vec<String>,
+    /// This session has been connected to a learner's (a send matched its subscriber or a
+    /// message arrived): a refused handshake after that is the learner still tearing down
+    /// the old session, not a wrong token (see [`handshakes`]).
+    had_session: bool,
+    /// A retried refusal was logged since the last delivered send.
+    warned_refusal: bool,
     session: Session,
 }
 
@@ -543,6 +551,8 @@ impl ZenohActor {
             last_query: None,
             latest_key: key(settings, "weights/latest"),
             connect: settings.connect.clone(),
+            had_session: false,
+            warned_refusal: false,
             session,
         })
     }
@@ -574,6 +584,7 @@ impl ZenohActor {
     }
 
     fn file(&mut self, inbound: Inbound) {
+        self.had_session = true;
         match inbound {
             Inbound::Control(c) => self.controls.push_back(c),
             Inbound::Weights(w) => {
@@ -600,7 +611,12 @@ impl ActorPort for ZenohActor {
     type Received = ZenohReceived;
 
     fn send(&mut self, message: &Outgoing<'_>) -> Result<Delivery, TransportError> {
-        publish(&self.up, encode(message), || 1)
+        let delivery = publish(&self.up, encode(message), || 1)?;
+        if delivery.delivered() {
+            self.had_session = true;
+            self.warned_refusal = false;
+        }
+        Ok(delivery)
     }
 
     fn recv(&mut self, timeout: Duration) -> Result<Option<ZenohReceived>, TransportError> {
@@ -637,16 +653,30 @@ impl ActorPort for ZenohActor {
     }
 
     fn maintain(&mut self) -> Result<(), TransportError> {
-        match handshakes::refusal() {
-            None => Ok(()),
-            Some(link) => Err(setup(
+        let Some(link) = handshakes::take_refusal() else {
+            return Ok(());
+        };
+        if !self.had_session && self.session.info().peers_zid().wait().next().is_none() {
+            return Err(setup(
                 format!("zenoh session towards {}", self.connect.join(", ")),
                 format!(
                     "the learner at {link} ended the handshake (zenoh reason GENERIC), as it \
                      does for a peer without the run's token: --token must name a copy of the \
                      learner's RUN_DIR/token"
                 ),
-            )),
+            ));
         }
+        // Held a session before: the learner is still closing it (or a new learner with
+        // another token took over; then the actor's no-learner timeout ends it).
+        if !self.warned_refusal {
+            self.warned_refusal = true;
+            tracing::warn!(
+                learner = %link,
+                "zenoh: the learner ended a reconnection handshake; this actor held a session \
+                 with it before, so it is taken as the learner still closing the old one (a \
+                 learner with another token would end it the same way); retrying"
+            );
+        }
+        Ok(())
     }
 }
