@@ -13,6 +13,8 @@ use protocol::transport::zenoh::{handshakes, ZenohActor, ZenohLearner, ZenohSett
 use protocol::transport::{ActorPort, LearnerPort};
 use tracing_subscriber::layer::SubscriberExt;
 
+mod common;
+
 fn settings(endpoint: &str, token: &str) -> ZenohSettings {
     ZenohSettings {
         listen: vec![endpoint.to_string()],
@@ -59,12 +61,7 @@ fn a_refused_handshake_stops_only_an_actor_that_never_had_a_session() {
         tracing_subscriber::registry().with(handshakes::layer()),
     )
     .unwrap();
-    let port = std::net::TcpListener::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port();
-    let endpoint = format!("tcp/127.0.0.1:{port}");
+    let endpoint = common::loopback_endpoint();
     let good = settings(&endpoint, "token-of-the-first-run");
 
     // A session with the first learner.
