@@ -20,6 +20,11 @@ pub const UMI_AV_MAX_ALTITUDE_M: f64 = 300.0;
 /// with `u16::MAX` reserved for "idle".
 pub const MAX_USERS: usize = u16::MAX as usize - 1;
 
+/// The most obstructed squares a scenario may have: every reset places each one and every
+/// slot tests every GU against each, so far more is surely a typo (and a huge count would
+/// exhaust memory instead of failing with the field's name).
+pub const MAX_OBSTRUCTIONS: usize = 10_000;
+
 /// Obstructed areas (SPEC §1–3).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -358,6 +363,15 @@ impl Config {
             ));
         }
         check_at_least("rician_k_factor", self.rician_k_factor, 0.0, "")?;
+        if self.obstruction.count > MAX_OBSTRUCTIONS {
+            return Err(invalid(
+                "obstruction.count",
+                format!(
+                    "must be at most {MAX_OBSTRUCTIONS}, got {}",
+                    self.obstruction.count
+                ),
+            ));
+        }
         check_above("obstruction.side_m", self.obstruction.side_m, 0.0, "m")?;
         if self.obstruction.count > 0 && self.obstruction.side_m > min_side {
             return Err(invalid(

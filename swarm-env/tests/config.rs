@@ -134,6 +134,10 @@ fn every_validation_error_names_its_field() {
         (|c| c.carrier_ghz = 0.0, "carrier_ghz"),
         (|c| c.noise_dbm = f64::NAN, "noise_dbm"),
         (|c| c.rician_k_factor = -1.0, "rician_k_factor"),
+        (
+            |c| c.obstruction.count = usize::MAX / 2,
+            "obstruction.count",
+        ),
         (|c| c.obstruction.side_m = 0.0, "obstruction.side_m"),
         (|c| c.obstruction.side_m = 1600.0, "obstruction.side_m"),
         (
