@@ -19,13 +19,16 @@
 #   attention   deploy/attention.toml: pointer.toml with an attention summary of the GUs for
 #               every branch (mahppo.branch_input = "gu_attention"), N seeds to 20k, the same
 #               milestones (not in the default list either);
+#   imitation   deploy/imitation.toml: attention.toml started from a behaviour clone of
+#               heuristic-loiter (mahppo.imitation), seed 0 to 10k episodes, evaluated at 2k,
+#               6k and 10k, and the clone alone before any PPO update (not in the default list);
 #   readings    Exploration under the readings that could explain the paper's Exploration
 #               (clipped-linear actions, the printed signed climb term, tangential energy).
 # --first-seed S trains seeds S..N-1 only (the tables still pool every seed evaluated).
 # Every evaluation: K episodes (default 100) on evaluation seeds no training sees, the mode of
 # each distribution and sampling. Tables (mean ± 95% CI, seeds pooled) go to DIR (default
 # docs/results/study): references.md, paper.md, ablation.md, tuned.md, hppo.md, readings.md,
-# pointer.md, attention.md, with each run's metrics.csv and config.toml under DIR/runs/ and each evaluation under
+# pointer.md, attention.md, imitation.md, with each run's metrics.csv and config.toml under DIR/runs/ and each evaluation under
 # DIR/evals/. A run whose milestone evaluations are all in DIR/evals is not trained again, so a
 # fresh clone rebuilds the tables from the published evaluations and trains only what is missing.
 # The study runs on the binaries of the checkout it is started from, copied to WORK/bin, so
@@ -46,7 +49,7 @@ while [ $# -gt 0 ]; do
     --actors) actors="${2:?}"; shift 2 ;;
     --work) work="${2:?}"; shift 2 ;;
     --out) out="${2:?}"; shift 2 ;;
-    -h|--help) sed -n 2,33p "$0"; exit 0 ;;
+    -h|--help) sed -n 2,36p "$0"; exit 0 ;;
     *) die "unknown argument '$1' (see --help)" ;;
   esac
 done
@@ -57,8 +60,8 @@ done
   die "--first-seed must be a number below --seeds ($seeds), got '$first_seed'"
 IFS=, read -r -a stage_list <<<"$stages"
 for s in "${stage_list[@]}"; do
-  case "$s" in references|paper|ablation|tuned|hppo|readings|pointer|attention) ;;
-    *) die "unknown stage '$s' (references, paper, ablation, tuned, hppo, readings, pointer, attention)" ;; esac
+  case "$s" in references|paper|ablation|tuned|hppo|readings|pointer|attention|imitation) ;;
+    *) die "unknown stage '$s' (references, paper, ablation, tuned, hppo, readings, pointer, attention, imitation)" ;; esac
 done
 
 start=$(date +%s)
@@ -307,6 +310,31 @@ stage_attention() {
   mapfile -t rows < <(milestone_rows attention "pointer + GU attention";
     milestone_rows pointer "tuned + pointer head"; references_rows)
   table attention.md "${rows[@]}"
+}
+
+stage_imitation() {
+  local clone="$work/imitation-clone-seed0" m rows=()
+  write_deploy_config imitation
+  # The clone alone: Exploration (no gradient step) for one buffer keeps the cloned weights.
+  [ -f "$work/eval/imitation-clone-seed0/episodes.csv" ] ||
+    train "$clone" "$work/configs/imitation.toml" 0 exploration 1
+  evaluate imitation-clone-seed0 --policy "$clone"
+  if published imitation-seed0 2000 6000 10000; then
+    log "imitation-seed0: evaluations published in $out/evals, not trained again"
+  else
+    train "$work/imitation-seed0" "$work/configs/imitation.toml" 0 mahppo 10000
+  fi
+  evaluate_milestones "$work/imitation-seed0" 2000 6000 10000
+  rows+=("clone of heuristic-loiter, before PPO (1 seed)=$work/eval/imitation-clone-seed0"
+    "clone of heuristic-loiter, before PPO, sampled (1 seed)=$work/eval/imitation-clone-seed0-sampled")
+  for m in 2 6 10; do
+    rows+=("$(row_over_seeds imitation "${m}k" "clone + PPO, ${m}k episodes")"
+      "$(row_over_seeds imitation "${m}k-sampled" "clone + PPO, ${m}k episodes, sampled")"
+      "$(row_over_seeds attention "${m}k" "pointer + GU attention, ${m}k episodes")"
+      "$(row_over_seeds attention "${m}k-sampled" "pointer + GU attention, ${m}k episodes, sampled")")
+  done
+  mapfile -t -O "${#rows[@]}" rows < <(references_rows)
+  table imitation.md "${rows[@]}"
 }
 
 stage_hppo() {

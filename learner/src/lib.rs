@@ -81,6 +81,9 @@ pub enum LearnerError {
     /// Writing or reading a checkpoint failed.
     #[error(transparent)]
     Checkpoint(#[from] mahppo::checkpoint::CheckpointError),
+    /// The reference policy of `mahppo.imitation` could not be recorded.
+    #[error(transparent)]
+    Imitation(#[from] mahppo::imitation::ImitationError),
     /// The transport failed.
     #[error(transparent)]
     Transport(#[from] protocol::transport::TransportError),

@@ -193,6 +193,53 @@ fn check_compatible(
     }
 }
 
+/// Before a fresh run's first weights: behaviour cloning of `mahppo.imitation`'s reference
+/// policy (nothing for `none`), each pass's losses in `RUN_DIR/imitation.csv`.
+fn imitate_reference(
+    agent: &mut Agent,
+    cfg: &RunConfig,
+    run_dir: &Path,
+) -> Result<(), LearnerError> {
+    let m = &cfg.mahppo;
+    let Some(mut reference) = mahppo::imitation::reference_policy(m.imitation, &cfg.env) else {
+        return Ok(());
+    };
+    let t0 = Instant::now();
+    tracing::info!(
+        reference = swarm_env::Policy::name(&reference),
+        episodes = m.imitation_episodes,
+        epochs = m.imitation_epochs,
+        rounds = m.imitation_rounds,
+        "imitation: behaviour cloning before the first update"
+    );
+    let (stats, returns) = mahppo::imitation::clone_reference(agent, &cfg.env, &mut reference)?;
+    let path = run_dir.join("imitation.csv");
+    let mut text = String::from(
+        "round,epoch,stepping_return,assignment_ce,assignment_accuracy,power_ce,motion_se,azimuth_loss,value_mse\n",
+    );
+    for s in &stats {
+        text.push_str(&format!(
+            "{},{},{},{},{},{},{},{},{}\n",
+            s.round,
+            s.epoch,
+            returns[s.round],
+            s.assignment_ce,
+            s.assignment_accuracy,
+            s.power_ce,
+            s.motion_se,
+            s.azimuth_loss,
+            s.value_mse
+        ));
+    }
+    std::fs::write(&path, text).map_err(|source| LearnerError::Io { path, source })?;
+    tracing::info!(
+        elapsed_s = format!("{:.1}", t0.elapsed().as_secs_f64()),
+        stepping_returns = ?returns,
+        "imitation done"
+    );
+    Ok(())
+}
+
 /// Min, mean and max of `latest` − v over the transitions, `used_by_version` counting them
 /// by the weights version v that collected them.
 fn policy_lag(latest: u64, used_by_version: &BTreeMap<u64, usize>) -> [f64; 3] {
@@ -689,7 +736,7 @@ impl<'a> Learner<'a> {
         F: FnOnce() -> Result<P, TransportError> + Send + 'static,
     {
         let cfg = &opts.config;
-        let (agent, counters) = checked_start(opts)?;
+        let (mut agent, counters) = checked_start(opts)?;
         let run_lock = match &opts.run_lock {
             Some(lock) if lock.dir() == opts.out_dir => Arc::clone(lock),
             _ => Arc::new(RunLock::acquire(&opts.out_dir)?),
@@ -708,6 +755,11 @@ impl<'a> Learner<'a> {
             opts.learner_epoch,
             Duration::from_secs_f64(cfg.run.actor_timeout_s),
         )?;
+        // After the transport is up: the actors' joins and heartbeats are then delivered while
+        // imitation runs, so they do not give up on the learner (no_learner_timeout_s).
+        if opts.resume.is_none() {
+            imitate_reference(&mut agent, cfg, &run.path)?;
+        }
         tracing::info!(
             out = %run.path.display(),
             service = %opts.service,

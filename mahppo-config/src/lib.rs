@@ -159,6 +159,24 @@ pub enum Squash {
     Clip,
 }
 
+/// A reference policy the actors imitate before the first PPO update (beyond the paper).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Imitation {
+    #[default]
+    /// None: PPO starts from the initial weights (default, the paper's).
+    None,
+    /// Behaviour cloning of `swarm-env`'s hovering heuristic.
+    Heuristic,
+    /// Behaviour cloning of `heuristic-loiter` (the heuristic that circles its centroid): the
+    /// learner records `imitation_episodes` episodes of it and fits the actors to its actions
+    /// (cross-entropy on the assignments and power shares, squared error on speed and polar
+    /// angle, 1 − cos on the azimuth: the policy's *mode* is fitted, its standard deviations
+    /// are left as initialised so PPO still explores) and the critic to its discounted
+    /// returns, for `imitation_epochs` passes. Only at a fresh start, never on `--resume`.
+    HeuristicLoiter,
+}
+
 /// How the learning rate moves over a run.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -238,6 +256,18 @@ pub struct MahppoConfig {
     pub assignment_head: AssignmentHead,
     /// What the five branches read; default `trunk`.
     pub branch_input: BranchInput,
+    /// A reference policy to imitate before PPO; default `none`.
+    pub imitation: Imitation,
+    /// Episodes of the reference policy recorded for imitation; default 200.
+    pub imitation_episodes: usize,
+    /// Passes over the recorded transitions (minibatches of B) per round; default 20.
+    pub imitation_epochs: usize,
+    /// DAgger rounds after the reference's own episodes: each adds `imitation_episodes`
+    /// episodes stepped by the learner's sampled policy and labelled by the reference, then
+    /// fits the aggregate again; default 3.
+    pub imitation_rounds: usize,
+    /// Adam learning rate of imitation; default 1e-3.
+    pub imitation_learning_rate: f64,
 }
 
 impl Default for MahppoConfig {
@@ -275,6 +305,11 @@ impl Default for MahppoConfig {
             lr_schedule: LrSchedule::Constant,
             assignment_head: AssignmentHead::Indexed,
             branch_input: BranchInput::Trunk,
+            imitation: Imitation::None,
+            imitation_episodes: 200,
+            imitation_epochs: 20,
+            imitation_rounds: 3,
+            imitation_learning_rate: 1e-3,
         }
     }
 }
@@ -291,6 +326,12 @@ pub const MAX_BUFFER: usize = 1 << 22;
 pub const MAX_REUSE: usize = 1000;
 /// Most training episodes E_p.
 pub const MAX_EPISODES: usize = 100_000_000;
+
+/// Most reference episodes recorded for imitation (each is T transitions held in memory).
+pub const MAX_IMITATION_EPISODES: usize = 100_000;
+
+/// Most DAgger rounds of imitation (each refits on all the slots gathered so far).
+pub const MAX_IMITATION_ROUNDS: usize = 100;
 
 /// A hyperparameter that cannot be used.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
@@ -393,6 +434,7 @@ impl MahppoConfig {
         for (field, value) in [
             ("learning_rate", self.learning_rate),
             ("adam_eps", self.adam_eps),
+            ("imitation_learning_rate", self.imitation_learning_rate),
         ] {
             if !(value.is_finite() && value > 0.0) {
                 return bad(field, format!("must be finite and > 0, got {value}"));
@@ -418,6 +460,40 @@ impl MahppoConfig {
         }
         if self.episodes == 0 {
             return bad("episodes", "must be ≥ 1, got 0".into());
+        }
+        if self.imitation != Imitation::None {
+            for (field, value, max) in [
+                (
+                    "imitation_episodes",
+                    self.imitation_episodes,
+                    MAX_IMITATION_EPISODES,
+                ),
+                ("imitation_epochs", self.imitation_epochs, MAX_REUSE),
+            ] {
+                if !(1..=max).contains(&value) {
+                    return bad(
+                        field,
+                        format!("must be in 1..={max} with imitation on, got {value}"),
+                    );
+                }
+            }
+            if self.imitation_rounds > MAX_IMITATION_ROUNDS {
+                return bad(
+                    "imitation_rounds",
+                    format!(
+                        "must be at most {MAX_IMITATION_ROUNDS}, got {}",
+                        self.imitation_rounds
+                    ),
+                );
+            }
+            if self.action_squash != Squash::Sigmoid {
+                return bad(
+                    "imitation",
+                    "fits the policy through its sigmoid and softmax squashing; it needs \
+                     action_squash = \"sigmoid\""
+                        .into(),
+                );
+            }
         }
         Ok(())
     }
@@ -493,6 +569,46 @@ mod tests {
             ..MahppoConfig::default()
         };
         edge.validate().unwrap();
+    }
+
+    #[test]
+    fn imitation_settings_are_checked_only_when_imitation_is_on() {
+        let field = |c: MahppoConfig| c.validate().unwrap_err().field;
+        let off = MahppoConfig {
+            imitation_epochs: 0,
+            ..MahppoConfig::default()
+        };
+        off.validate().unwrap();
+        let on = MahppoConfig {
+            imitation: super::Imitation::HeuristicLoiter,
+            ..MahppoConfig::default()
+        };
+        on.validate().unwrap();
+        let no_epochs = MahppoConfig {
+            imitation_epochs: 0,
+            ..on.clone()
+        };
+        assert_eq!(field(no_epochs), "imitation_epochs");
+        let no_episodes = MahppoConfig {
+            imitation_episodes: 0,
+            ..on.clone()
+        };
+        assert_eq!(field(no_episodes), "imitation_episodes");
+        let rounds = MahppoConfig {
+            imitation_rounds: 101,
+            ..on.clone()
+        };
+        assert_eq!(field(rounds), "imitation_rounds");
+        let clip = MahppoConfig {
+            action_squash: super::Squash::Clip,
+            ..on.clone()
+        };
+        assert_eq!(field(clip), "imitation");
+        let lr = MahppoConfig {
+            imitation_learning_rate: f64::NAN,
+            ..on
+        };
+        assert_eq!(field(lr), "imitation_learning_rate");
     }
 
     #[test]

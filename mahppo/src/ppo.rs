@@ -150,14 +150,8 @@ impl Agent {
         // libtorch's global RNG is shared by every thread, so initialise from our own.
         initialise(&vs, &weights_layout, &config);
         // Adam's parameter order is the layout order, so checkpoints line up.
-        let vars = vs.variables();
-        let params = weights_layout
-            .entries
-            .iter()
-            .map(|(name, _)| vars[name].shallow_clone())
-            .collect();
         let adam = Adam::new(
-            params,
+            weights::ordered(&vs, &weights_layout),
             config.learning_rate,
             config.adam_beta1,
             config.adam_beta2,
@@ -220,6 +214,11 @@ impl Agent {
         let obs32: Vec<f32> = obs.iter().map(|&x| x as f32).collect();
         let t = Tensor::from_slice(&obs32).view([-1, d]);
         policy::sample(&self.nets, &t, &self.bounds, deterministic, rng)
+    }
+
+    /// Every parameter, in the layout's order (shallow: they share storage with the networks).
+    pub(crate) fn parameters(&self) -> Vec<Tensor> {
+        weights::ordered(&self.vs, &self.weights_layout)
     }
 
     /// The parameter layout (names, shapes, hash).

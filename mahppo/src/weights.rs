@@ -76,8 +76,8 @@ impl WeightsLayout {
     }
 }
 
-/// The variables of `vs` in layout order.
-fn ordered(vs: &VarStore, layout: &WeightsLayout) -> Vec<Tensor> {
+/// The variables of `vs` in layout order (shallow: they share storage with `vs`).
+pub(crate) fn ordered(vs: &VarStore, layout: &WeightsLayout) -> Vec<Tensor> {
     let vars = vs.variables();
     layout
         .entries

@@ -548,6 +548,18 @@ mod tests {
     }
 
     #[test]
+    fn deploy_imitation_toml_is_the_attention_one_started_from_a_clone() {
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../deploy");
+        let attention = RunConfig::from_file(&dir.join("attention.toml")).unwrap();
+        let imitation = RunConfig::from_file(&dir.join("imitation.toml")).unwrap();
+        let mut expected = attention.clone();
+        expected.mahppo.imitation = mahppo_config::Imitation::HeuristicLoiter;
+        expected.mahppo.initial_log_std = -1.5;
+        expected.mahppo.episodes = 10_000;
+        assert_eq!(imitation, expected);
+    }
+
+    #[test]
     fn hash_ignores_episodes_and_run_section_but_not_the_scenario() {
         let a = RunConfig::default();
         let mut b = a.clone();

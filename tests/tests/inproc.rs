@@ -437,3 +437,57 @@ fn a_run_from_before_the_full_acceleration_default_resumes_only_as_tangential() 
     );
     let _ = std::fs::remove_dir_all(&out);
 }
+
+#[test]
+fn a_fresh_run_starts_from_the_clone_of_the_reference_and_a_resume_does_not_clone_again() {
+    // Exploration takes no gradient step, so the checkpoint's weights are the clone's.
+    let mut config = small_config(8);
+    config.mahppo.algo = mahppo::config::Algo::Exploration;
+    config.mahppo.imitation = mahppo::config::Imitation::HeuristicLoiter;
+    config.mahppo.imitation_episodes = 2;
+    config.mahppo.imitation_epochs = 2;
+    config.mahppo.imitation_rounds = 1;
+    let out = scratch("imitation");
+    let (first, _) = run(&config, &out, None);
+    // The same cloning outside the learner: the same weights, bit for bit.
+    tch::set_num_threads(1);
+    let mut clone = Agent::new(&config.env, config.mahppo.clone()).unwrap();
+    let mut reference =
+        mahppo::imitation::reference_policy(config.mahppo.imitation, &config.env).unwrap();
+    let (stats, returns) =
+        mahppo::imitation::clone_reference(&mut clone, &config.env, &mut reference).unwrap();
+    assert_eq!(
+        final_weights(&config, &first.checkpoint),
+        clone.export_weights()
+    );
+    let untrained = Agent::new(&config.env, config.mahppo.clone()).unwrap();
+    assert_ne!(clone.export_weights(), untrained.export_weights());
+    // RUN_DIR/imitation.csv: one row per pass, with the round's stepping return.
+    let rows = csv_rows(&out.join("imitation.csv"));
+    assert_eq!(rows.len(), stats.len());
+    assert_eq!(
+        rows.iter()
+            .map(|r| (r[0].clone(), r[1].clone()))
+            .collect::<Vec<_>>(),
+        [("0", "1"), ("0", "2"), ("1", "1"), ("1", "2")]
+            .map(|(a, b)| (a.to_string(), b.to_string()))
+    );
+    assert_eq!(rows[0][2].parse::<f64>().unwrap(), returns[0]);
+    // A resume continues from the checkpoint: no cloning, no new imitation.csv.
+    std::fs::remove_file(out.join("imitation.csv")).unwrap();
+    let (second, _) = run(&small_config_with(&config, 16), &out, Some(&out));
+    assert!(second.episodes >= 16);
+    assert!(!out.join("imitation.csv").exists());
+    assert_eq!(
+        final_weights(&config, &second.checkpoint),
+        clone.export_weights()
+    );
+    let _ = std::fs::remove_dir_all(&out);
+}
+
+/// `config` with E_p = `episodes`.
+fn small_config_with(config: &RunConfig, episodes: usize) -> RunConfig {
+    let mut c = config.clone();
+    c.mahppo.episodes = episodes;
+    c
+}

@@ -1,0 +1,440 @@
+//! Behaviour cloning of a reference policy before PPO (beyond the paper; issue 12,
+//! `mahppo.imitation`).
+//!
+//! The learned swarms of the study fly straight lines far from their GUs while
+//! `heuristic-loiter` circles each cluster's centroid. Cloning the heuristic first asks
+//! whether PPO keeps a good positioning once it has one. Two steps, both deterministic given
+//! the seed:
+//! 1. [`record`]: run the reference policy for some episodes and keep, per slot, the
+//!    observation, its assignment (with the sequential mask of eq. 33 before each choice), its
+//!    continuous action read back into the policy's squashed coordinates, and the discounted
+//!    return-to-go.
+//! 2. [`imitate`]: fit the actors' *modes* to those actions (cross-entropy on the assignments
+//!    and on the power shares, squared error on speed and polar angle in [0, 1], 1 − cos on
+//!    the azimuth, since it lives on a circle) and the critic to the returns, with its own
+//!    Adam, in minibatches of B. The standard deviations are not fitted: PPO then starts from
+//!    the heuristic's behaviour with the configured exploration noise.
+
+use std::f64::consts::{FRAC_PI_3, PI, TAU};
+
+use rand::seq::SliceRandom;
+use rand::SeedableRng;
+use rand_xoshiro::Xoshiro256PlusPlus;
+use swarm_env::mask::AssignmentMask;
+use swarm_env::policy::{HeuristicPolicy, Policy};
+use swarm_env::{JointAction, SwarmEnv};
+use tch::{Kind, Tensor};
+
+use crate::adam::Adam;
+use crate::config::{Azimuth, Imitation, MahppoConfig, PowerShares};
+use crate::policy::{allowed_mask, current_heading_rad, MASKED_LOGIT};
+use crate::ppo::Agent;
+
+/// Salt of the reference episodes' seeds, so they are none of the actors' training episodes.
+const EPISODE_SEED_SALT: u64 = 0x1a1b_c10e_0000_0001;
+
+/// Smallest share target: the heuristic spends no power on the unused share, and a target
+/// of exactly 0 would ask for an infinitely negative logit.
+const MIN_SHARE: f64 = 1e-4;
+
+/// Why imitation could not run.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum ImitationError {
+    /// The scenario is invalid for the environment.
+    #[error("imitation: the scenario is invalid: {0}")]
+    Scenario(#[from] swarm_env::ConfigError),
+    /// The reference policy produced an action the environment refused.
+    #[error("imitation: the reference policy's action was refused: {0}")]
+    Step(#[from] swarm_env::StepError),
+}
+
+/// The seed of reference episode `episode` for a run seeded `config_seed` (`mahppo.seed`).
+pub fn episode_seed(config_seed: u64, episode: u64) -> u64 {
+    swarm_env::vec_env::episode_seed(config_seed ^ EPISODE_SEED_SALT, 0, episode)
+}
+
+/// The reference policy of `imitation` for `env`'s scenario (`None` for `Imitation::None`).
+pub fn reference_policy(imitation: Imitation, env: &swarm_env::Config) -> Option<HeuristicPolicy> {
+    match imitation {
+        Imitation::None => None,
+        Imitation::Heuristic => Some(HeuristicPolicy::new(env)),
+        Imitation::HeuristicLoiter => Some(HeuristicPolicy::loiter(env)),
+    }
+}
+
+/// A reference policy's slots, in the layouts [`imitate`] fits.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Demonstrations {
+    /// `[T, D]` observations.
+    pub observations: Vec<f32>,
+    /// `[T, M, N]` choices, K = idle.
+    pub assignments: Vec<i64>,
+    /// `[T, M, N, W]` taken-GU bitsets before each choice.
+    pub masks: Vec<u64>,
+    /// `[T, M, S]` power shares p_n / p_max (S = N + 1 with the unused share, else N), each at
+    /// least [`MIN_SHARE`] and renormalised to sum 1.
+    pub power_shares: Vec<f32>,
+    /// `[T, M]` speed / v_max ∈ [0, 1].
+    pub speed: Vec<f32>,
+    /// `[T, M]` the angle the azimuth output must produce: θ, or θ − θ₀ (the turn from the
+    /// current heading) under `azimuth = "turn"`.
+    pub azimuth_rad: Vec<f32>,
+    /// `[T, M]` (φ − π/3) / (π/3) ∈ [0, 1].
+    pub polar: Vec<f32>,
+    /// `[T]` discounted return-to-go of the policy that stepped (γ of the config).
+    pub returns: Vec<f32>,
+    /// `[T]` 1 where the reference policy stepped, 0 where the learner did: the critic is
+    /// fitted to the reference's returns only.
+    pub value_weights: Vec<f32>,
+    /// Mean undiscounted episode return of the policy that stepped.
+    pub mean_episode_return: f64,
+}
+
+impl Demonstrations {
+    /// Slots held.
+    pub fn len(&self) -> usize {
+        self.returns.len()
+    }
+
+    /// Whether it holds none.
+    pub fn is_empty(&self) -> bool {
+        self.returns.is_empty()
+    }
+
+    /// Appends `other`'s slots (DAgger's aggregation).
+    pub fn extend(&mut self, other: &Demonstrations) {
+        self.observations.extend_from_slice(&other.observations);
+        self.assignments.extend_from_slice(&other.assignments);
+        self.masks.extend_from_slice(&other.masks);
+        self.power_shares.extend_from_slice(&other.power_shares);
+        self.speed.extend_from_slice(&other.speed);
+        self.azimuth_rad.extend_from_slice(&other.azimuth_rad);
+        self.polar.extend_from_slice(&other.polar);
+        self.returns.extend_from_slice(&other.returns);
+        self.value_weights.extend_from_slice(&other.value_weights);
+    }
+}
+
+/// Who steps the environment while the reference policy labels the slots.
+pub enum Driver<'a> {
+    /// The reference policy itself (behaviour cloning).
+    Reference,
+    /// The agent's sampled policy, as PPO will act (a DAgger round: the reference labels the
+    /// states the learner reaches, so its mistakes are corrected where it makes them).
+    Learner(&'a Agent, &'a mut Xoshiro256PlusPlus),
+}
+
+/// Runs episodes `first_episode..first_episode + episodes` of `env`'s scenario (seeds from
+/// `config.seed`), stepped by `driver`, and records every slot for [`imitate`] with the
+/// action `reference` takes on its observation.
+pub fn record(
+    env: &swarm_env::Config,
+    config: &MahppoConfig,
+    reference: &mut dyn Policy,
+    first_episode: u64,
+    episodes: usize,
+    mut driver: Driver<'_>,
+) -> Result<Demonstrations, ImitationError> {
+    let policy = reference;
+    let mut sim = SwarmEnv::new(env.clone())?;
+    let (m_agents, n_sub, k) = (env.num_uavs, env.num_subcarriers, env.num_users);
+    let shares = match config.power_shares {
+        PowerShares::WithIdle => n_sub + 1,
+        PowerShares::Subcarriers => n_sub,
+    };
+    let layout = swarm_env::observation::ObservationLayout::new(env);
+    let mut demos = Demonstrations::default();
+    let mut action = JointAction::idle(env);
+    let mut mask = AssignmentMask::new(k);
+    let mut total_return = 0.0;
+    for episode in first_episode..first_episode + episodes as u64 {
+        let seed = episode_seed(config.seed, episode);
+        policy.reset(seed);
+        sim.reset(seed);
+        let mut rewards = Vec::new();
+        loop {
+            let obs = sim.observation();
+            demos.observations.extend(obs.iter().map(|&x| x as f32));
+            policy.act(obs, &mut action);
+            mask.clear();
+            for (m, uav) in action.uavs.iter().enumerate() {
+                for &option in &uav.assignment {
+                    demos.masks.extend_from_slice(mask.taken_bits());
+                    demos.assignments.push(option.unwrap_or(k) as i64);
+                    // The environment checks the action again in `step`.
+                    let _ = mask.choose(option);
+                }
+                let spent: f64 = uav.power_w.iter().sum();
+                let mut targets: Vec<f64> = uav.power_w.iter().map(|p| p / env.p_max_w).collect();
+                if shares > n_sub {
+                    targets.push((1.0 - spent / env.p_max_w).max(0.0));
+                }
+                let floored: Vec<f64> = targets.iter().map(|t| t.max(MIN_SHARE)).collect();
+                let total: f64 = floored.iter().sum();
+                demos
+                    .power_shares
+                    .extend(floored.iter().map(|t| (t / total) as f32));
+                demos
+                    .speed
+                    .push((uav.speed_mps / env.v_max_mps).clamp(0.0, 1.0) as f32);
+                let v = layout.uav_velocity(m);
+                let azimuth = match config.azimuth {
+                    Azimuth::Turn => {
+                        uav.azimuth_rad
+                            - current_heading_rad(
+                                f64::from(obs[v] as f32),
+                                f64::from(obs[v + 1] as f32),
+                            )
+                    }
+                    Azimuth::Sigmoid | Azimuth::Circular => uav.azimuth_rad,
+                };
+                demos.azimuth_rad.push(azimuth.rem_euclid(TAU) as f32);
+                demos
+                    .polar
+                    .push(((uav.polar_rad - FRAC_PI_3) / FRAC_PI_3).clamp(0.0, 1.0) as f32);
+            }
+            debug_assert_eq!(demos.speed.len() % m_agents, 0);
+            let t = match &mut driver {
+                Driver::Reference => sim.step(&action)?,
+                Driver::Learner(agent, rng) => {
+                    let sampled = agent.act(obs, false, *rng);
+                    sim.step(&sampled.actions[0])?
+                }
+            };
+            rewards.push(t.reward);
+            if t.done {
+                break;
+            }
+        }
+        total_return += rewards.iter().sum::<f64>();
+        let mut ret = 0.0;
+        let mut returns = vec![0.0f32; rewards.len()];
+        for (r, out) in rewards.iter().zip(returns.iter_mut()).rev() {
+            ret = r + config.gamma * ret;
+            *out = ret as f32;
+        }
+        demos.returns.extend(returns);
+    }
+    let weight = match driver {
+        Driver::Reference => 1.0,
+        Driver::Learner(..) => 0.0,
+    };
+    demos.value_weights = vec![weight; demos.returns.len()];
+    demos.mean_episode_return = total_return / episodes.max(1) as f64;
+    Ok(demos)
+}
+
+/// The losses of one pass over the demonstrations, averaged over its minibatches.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct ImitationStats {
+    /// Round: 0 on the reference's own episodes, r ≥ 1 after the r-th DAgger aggregation.
+    pub round: usize,
+    /// Pass (1-based) within the round.
+    pub epoch: usize,
+    /// Cross-entropy of the reference assignments, summed over the M · N heads.
+    pub assignment_ce: f64,
+    /// Cross-entropy of the reference power shares, summed over the M UAVs.
+    pub power_ce: f64,
+    /// Squared error of speed / v_max plus that of the polar angle in [0, 1], over the UAVs.
+    pub motion_se: f64,
+    /// 1 − cos of the azimuth error, summed over the UAVs.
+    pub azimuth_loss: f64,
+    /// Critic MSE on the returns.
+    pub value_mse: f64,
+    /// Fraction of assignment heads whose mode is the reference's choice.
+    pub assignment_accuracy: f64,
+}
+
+/// The angle the azimuth output `x` produces under `azimuth`, before any turn from the
+/// current heading (as [`crate::policy::squash`]).
+fn azimuth_angle(x: &Tensor, azimuth: Azimuth) -> Tensor {
+    match azimuth {
+        Azimuth::Sigmoid => x.sigmoid() * TAU,
+        Azimuth::Circular => x * PI,
+        Azimuth::Turn => (x.sigmoid() * 2.0 - 1.0) * PI,
+    }
+}
+
+/// The whole of `mahppo.imitation` on `agent`: the reference's own `imitation_episodes`
+/// episodes fitted for `imitation_epochs` passes, then `imitation_rounds` DAgger rounds, each
+/// adding `imitation_episodes` episodes stepped by the agent's sampled policy and labelled
+/// by the reference, and fitting the aggregate again. Returns every pass's losses and the
+/// mean return of each round's stepping policy (round 0: the reference's).
+pub fn clone_reference(
+    agent: &mut Agent,
+    env: &swarm_env::Config,
+    reference: &mut dyn Policy,
+) -> Result<(Vec<ImitationStats>, Vec<f64>), ImitationError> {
+    let c = agent.config().clone();
+    let episodes = c.imitation_episodes;
+    let mut demos = record(env, &c, reference, 0, episodes, Driver::Reference)?;
+    let mut returns = vec![demos.mean_episode_return];
+    tracing::info!(
+        slots = demos.len(),
+        reference_return = format!("{:.3}", demos.mean_episode_return),
+        "imitation: the reference's episodes recorded; fitting"
+    );
+    let mut stats = imitate(agent, &demos, 0);
+    let mut rng = Xoshiro256PlusPlus::seed_from_u64(c.seed ^ EPISODE_SEED_SALT ^ 1);
+    for round in 1..=c.imitation_rounds {
+        let first = (round * episodes) as u64;
+        let more = record(
+            env,
+            &c,
+            reference,
+            first,
+            episodes,
+            Driver::Learner(agent, &mut rng),
+        )?;
+        tracing::info!(
+            round,
+            slots = demos.len() + more.len(),
+            learner_return = format!("{:.3}", more.mean_episode_return),
+            "imitation: DAgger episodes recorded; fitting the aggregate"
+        );
+        returns.push(more.mean_episode_return);
+        demos.extend(&more);
+        stats.extend(imitate(agent, &demos, round));
+    }
+    Ok((stats, returns))
+}
+
+/// Fits `agent`'s actors and critic to `demos` for `config.imitation_epochs` passes; returns
+/// each pass's losses (labelled `round`). Leaves the PPO optimiser and the update count
+/// untouched.
+pub fn imitate(agent: &mut Agent, demos: &Demonstrations, round: usize) -> Vec<ImitationStats> {
+    let c = agent.config().clone();
+    let layout = agent.nets().layout;
+    let (m, n, d) = (
+        layout.num_agents,
+        layout.num_subcarriers,
+        layout.observation_len,
+    );
+    let t_len = demos.len() as i64;
+    if t_len == 0 {
+        return Vec::new();
+    }
+    let shares = (demos.power_shares.len() as i64) / (t_len * m);
+    let obs = Tensor::from_slice(&demos.observations).view([t_len, d]);
+    let assignments = Tensor::from_slice(&demos.assignments).view([t_len, m, n]);
+    let allowed = allowed_mask(&demos.masks, &layout, c.idle);
+    // A choice the mask forbids (idle under `idle = "last_resort"` while a GU is free) is not
+    // fitted.
+    let fitted = allowed
+        .gather(-1, &assignments.unsqueeze(-1), false)
+        .squeeze_dim(-1)
+        .to_kind(Kind::Float);
+    let power = Tensor::from_slice(&demos.power_shares).view([t_len, m, shares]);
+    let speed = Tensor::from_slice(&demos.speed).view([t_len, m]);
+    let azimuth = Tensor::from_slice(&demos.azimuth_rad).view([t_len, m]);
+    let polar = Tensor::from_slice(&demos.polar).view([t_len, m]);
+    let returns = Tensor::from_slice(&demos.returns);
+    let value_weights = Tensor::from_slice(&demos.value_weights);
+
+    let mut adam = Adam::new(
+        agent.parameters(),
+        c.imitation_learning_rate,
+        c.adam_beta1,
+        c.adam_beta2,
+        c.adam_eps,
+    );
+    let mut rng = Xoshiro256PlusPlus::seed_from_u64(c.seed ^ EPISODE_SEED_SALT);
+    let batch = c.minibatch_size.min(demos.len());
+    let steps_per_epoch = demos.len() / batch;
+    let mut order: Vec<i64> = (0..t_len).collect();
+    let mut all_stats = Vec::with_capacity(c.imitation_epochs);
+    adam.zero_grad();
+    for epoch in 1..=c.imitation_epochs {
+        order.shuffle(&mut rng);
+        let mut stats = ImitationStats {
+            round,
+            epoch,
+            ..ImitationStats::default()
+        };
+        for step in 0..steps_per_epoch {
+            let idx = Tensor::from_slice(&order[step * batch..(step + 1) * batch]);
+            let (logits, mean, _) = agent.nets().policy(&obs.index_select(0, &idx));
+            let mb_allowed = allowed.index_select(0, &idx);
+            let mb_choice = assignments.index_select(0, &idx);
+            let mb_fitted = fitted.index_select(0, &idx);
+            let log_p = logits
+                .masked_fill(&mb_allowed.logical_not(), MASKED_LOGIT)
+                .log_softmax(-1, Kind::Float);
+            let chosen = log_p
+                .gather(-1, &mb_choice.unsqueeze(-1), false)
+                .squeeze_dim(-1);
+            let assignment_ce = -(&chosen * &mb_fitted)
+                .sum_dim_intlist([-1, -2].as_slice(), false, Kind::Float)
+                .mean(Kind::Float);
+            let share_log_p = mean.narrow(-1, 0, shares).log_softmax(-1, Kind::Float);
+            let power_ce = -(power.index_select(0, &idx) * share_log_p)
+                .sum_dim_intlist([-1, -2].as_slice(), false, Kind::Float)
+                .mean(Kind::Float);
+            let sq = |x: Tensor, target: &Tensor| {
+                (x - target.index_select(0, &idx))
+                    .square()
+                    .sum_dim_intlist(-1, false, Kind::Float)
+                    .mean(Kind::Float)
+            };
+            let motion_se = sq(mean.select(-1, n + 1).sigmoid(), &speed)
+                + sq(mean.select(-1, n + 3).sigmoid(), &polar);
+            let azimuth_error =
+                azimuth_angle(&mean.select(-1, n + 2), c.azimuth) - azimuth.index_select(0, &idx);
+            let azimuth_loss = (azimuth_error.cos().neg() + 1.0)
+                .sum_dim_intlist(-1, false, Kind::Float)
+                .mean(Kind::Float);
+            let w = value_weights.index_select(0, &idx);
+            let value_mse = ((agent.nets().value(&obs.index_select(0, &idx))
+                - returns.index_select(0, &idx))
+            .square()
+                * &w)
+                .sum(Kind::Float)
+                / w.sum(Kind::Float).clamp_min(1.0);
+            let loss =
+                &assignment_ce + &power_ce + &motion_se + &azimuth_loss + c.value_coef * &value_mse;
+            loss.backward();
+            adam.step(c.max_grad_norm);
+            tch::no_grad(|| {
+                stats.assignment_ce += assignment_ce.double_value(&[]);
+                stats.power_ce += power_ce.double_value(&[]);
+                stats.motion_se += motion_se.double_value(&[]);
+                stats.azimuth_loss += azimuth_loss.double_value(&[]);
+                stats.value_mse += value_mse.double_value(&[]);
+                let mode = logits
+                    .masked_fill(&mb_allowed.logical_not(), MASKED_LOGIT)
+                    .argmax(-1, false);
+                stats.assignment_accuracy += mode
+                    .eq_tensor(&mb_choice)
+                    .to_kind(Kind::Float)
+                    .mean(Kind::Float)
+                    .double_value(&[]);
+            });
+        }
+        let k = steps_per_epoch.max(1) as f64;
+        for v in [
+            &mut stats.assignment_ce,
+            &mut stats.power_ce,
+            &mut stats.motion_se,
+            &mut stats.azimuth_loss,
+            &mut stats.value_mse,
+            &mut stats.assignment_accuracy,
+        ] {
+            *v /= k;
+        }
+        tracing::info!(
+            round,
+            epoch,
+            of = c.imitation_epochs,
+            assignment_ce = format!("{:.4}", stats.assignment_ce),
+            assignment_accuracy = format!("{:.3}", stats.assignment_accuracy),
+            power_ce = format!("{:.4}", stats.power_ce),
+            motion_se = format!("{:.4}", stats.motion_se),
+            azimuth_loss = format!("{:.4}", stats.azimuth_loss),
+            value_mse = format!("{:.4}", stats.value_mse),
+            "imitation pass done"
+        );
+        all_stats.push(stats);
+    }
+    all_stats
+}
