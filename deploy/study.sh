@@ -327,11 +327,14 @@ stage_imitation() {
   evaluate_milestones "$work/imitation-seed0" 2000 6000 10000
   rows+=("clone of heuristic-loiter, before PPO (1 seed)=$work/eval/imitation-clone-seed0"
     "clone of heuristic-loiter, before PPO, sampled (1 seed)=$work/eval/imitation-clone-seed0-sampled")
+  # Against attention.toml's seed 0, the same seed from scratch (if the attention stage ran).
   for m in 2 6 10; do
     rows+=("$(row_over_seeds imitation "${m}k" "clone + PPO, ${m}k episodes")"
-      "$(row_over_seeds imitation "${m}k-sampled" "clone + PPO, ${m}k episodes, sampled")"
-      "$(row_over_seeds attention "${m}k" "pointer + GU attention, ${m}k episodes")"
-      "$(row_over_seeds attention "${m}k-sampled" "pointer + GU attention, ${m}k episodes, sampled")")
+      "$(row_over_seeds imitation "${m}k-sampled" "clone + PPO, ${m}k episodes, sampled")")
+    if [ -f "$work/eval/attention-seed0-${m}k/episodes.csv" ]; then
+      rows+=("pointer + GU attention, ${m}k episodes (1 seed)=$work/eval/attention-seed0-${m}k"
+        "pointer + GU attention, ${m}k episodes, sampled (1 seed)=$work/eval/attention-seed0-${m}k-sampled")
+    fi
   done
   mapfile -t -O "${#rows[@]}" rows < <(references_rows)
   table imitation.md "${rows[@]}"

@@ -5,15 +5,17 @@
 //! `heuristic-loiter` circles each cluster's centroid. Cloning the heuristic first asks
 //! whether PPO keeps a good positioning once it has one. Two steps, both deterministic given
 //! the seed:
-//! 1. [`record`]: run the reference policy for some episodes and keep, per slot, the
-//!    observation, its assignment (with the sequential mask of eq. 33 before each choice), its
-//!    continuous action read back into the policy's squashed coordinates, and the discounted
-//!    return-to-go.
+//! 1. [`record`]: run episodes stepped by the reference policy (or, in a DAgger round, by the
+//!    learner) and keep, per slot, the observation, the reference's assignment for it (with
+//!    the sequential mask of eq. 33 before each choice), its continuous action read back into
+//!    the policy's squashed coordinates, and the discounted return-to-go.
 //! 2. [`imitate`]: fit the actors' *modes* to those actions (cross-entropy on the assignments
 //!    and on the power shares, squared error on speed and polar angle in [0, 1], 1 − cos on
 //!    the azimuth, since it lives on a circle) and the critic to the returns, with its own
 //!    Adam, in minibatches of B. The standard deviations are not fitted: PPO then starts from
 //!    the heuristic's behaviour with the configured exploration noise.
+//!
+//! [`clone_reference`] runs both: the reference's own episodes, then the DAgger rounds.
 
 use std::f64::consts::{FRAC_PI_3, PI, TAU};
 
@@ -44,8 +46,8 @@ pub enum ImitationError {
     /// The scenario is invalid for the environment.
     #[error("imitation: the scenario is invalid: {0}")]
     Scenario(#[from] swarm_env::ConfigError),
-    /// The reference policy produced an action the environment refused.
-    #[error("imitation: the reference policy's action was refused: {0}")]
+    /// The policy stepping a recorded episode produced an action the environment refused.
+    #[error("imitation: an action was refused while recording: {0}")]
     Step(#[from] swarm_env::StepError),
 }
 
@@ -136,9 +138,8 @@ pub fn record(
     episodes: usize,
     mut driver: Driver<'_>,
 ) -> Result<Demonstrations, ImitationError> {
-    let policy = reference;
     let mut sim = SwarmEnv::new(env.clone())?;
-    let (m_agents, n_sub, k) = (env.num_uavs, env.num_subcarriers, env.num_users);
+    let (n_sub, k) = (env.num_subcarriers, env.num_users);
     let shares = match config.power_shares {
         PowerShares::WithIdle => n_sub + 1,
         PowerShares::Subcarriers => n_sub,
@@ -150,13 +151,13 @@ pub fn record(
     let mut total_return = 0.0;
     for episode in first_episode..first_episode + episodes as u64 {
         let seed = episode_seed(config.seed, episode);
-        policy.reset(seed);
+        reference.reset(seed);
         sim.reset(seed);
         let mut rewards = Vec::new();
         loop {
             let obs = sim.observation();
             demos.observations.extend(obs.iter().map(|&x| x as f32));
-            policy.act(obs, &mut action);
+            reference.act(obs, &mut action);
             mask.clear();
             for (m, uav) in action.uavs.iter().enumerate() {
                 for &option in &uav.assignment {
@@ -179,6 +180,7 @@ pub fn record(
                     .speed
                     .push((uav.speed_mps / env.v_max_mps).clamp(0.0, 1.0) as f32);
                 let v = layout.uav_velocity(m);
+                // A turn is from the heading the sampler reads: the f32 observation's velocity.
                 let azimuth = match config.azimuth {
                     Azimuth::Turn => {
                         uav.azimuth_rad
@@ -194,7 +196,6 @@ pub fn record(
                     .polar
                     .push(((uav.polar_rad - FRAC_PI_3) / FRAC_PI_3).clamp(0.0, 1.0) as f32);
             }
-            debug_assert_eq!(demos.speed.len() % m_agents, 0);
             let t = match &mut driver {
                 Driver::Reference => sim.step(&action)?,
                 Driver::Learner(agent, rng) => {
