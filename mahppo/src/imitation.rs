@@ -402,9 +402,7 @@ pub fn imitate(agent: &mut Agent, demos: &Demonstrations, round: usize) -> Vec<I
                 stats.motion_se += motion_se.double_value(&[]);
                 stats.azimuth_loss += azimuth_loss.double_value(&[]);
                 stats.value_mse += value_mse.double_value(&[]);
-                let mode = logits
-                    .masked_fill(&mb_allowed.logical_not(), MASKED_LOGIT)
-                    .argmax(-1, false);
+                let mode = log_p.argmax(-1, false);
                 stats.assignment_accuracy += mode
                     .eq_tensor(&mb_choice)
                     .to_kind(Kind::Float)
