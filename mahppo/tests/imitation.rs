@@ -7,7 +7,7 @@ use swarm_env::mask::AssignmentMask;
 use swarm_env::policy::{HeuristicPolicy, Policy};
 use swarm_env::{Config, JointAction, SwarmEnv};
 
-use mahppo::config::{AssignmentHead, BranchInput, Imitation, MahppoConfig};
+use mahppo::config::{Algo, AssignmentHead, BranchInput, Imitation, MahppoConfig};
 use mahppo::imitation::{clone_reference, episode_seed, imitate, record, reference_policy, Driver};
 use mahppo::ppo::Agent;
 
@@ -110,11 +110,17 @@ fn demonstrations_are_the_reference_policys_slots() {
 fn imitation_makes_the_mode_act_like_the_reference_and_leaves_ppo_untouched() {
     tch::set_num_threads(1);
     let env = Config::default();
-    for (head, branch) in [
-        (AssignmentHead::Indexed, BranchInput::Trunk),
-        (AssignmentHead::Pointer, BranchInput::GuAttention),
+    for (algo, head, branch) in [
+        (Algo::Mahppo, AssignmentHead::Indexed, BranchInput::Trunk),
+        (
+            Algo::Mahppo,
+            AssignmentHead::Pointer,
+            BranchInput::GuAttention,
+        ),
+        (Algo::Hppo, AssignmentHead::Indexed, BranchInput::Trunk),
     ] {
         let cfg = MahppoConfig {
+            algo,
             assignment_head: head,
             branch_input: branch,
             imitation_epochs: 30,
@@ -161,7 +167,7 @@ fn imitation_makes_the_mode_act_like_the_reference_and_leaves_ppo_untouched() {
         let (after, speed_error) = agreement(&agent, &mut rng);
         assert!(
             after > before + 0.3 && last.assignment_accuracy > 0.7,
-            "{head:?}: assignment agreement {before:.3} → {after:.3} ({last:?})"
+            "{algo:?} {head:?}: assignment agreement {before:.3} → {after:.3} ({last:?})"
         );
         assert!(speed_error < 0.05, "{head:?}: speed error {speed_error}");
         // The PPO state is untouched: no update counted, PPO's Adam has taken no step.
