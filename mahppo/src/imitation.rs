@@ -355,7 +355,8 @@ pub fn imitate(agent: &mut Agent, demos: &Demonstrations, round: usize) -> Vec<I
         };
         for step in 0..steps_per_epoch {
             let idx = Tensor::from_slice(&order[step * batch..(step + 1) * batch]);
-            let (logits, mean, _) = agent.nets().policy(&obs.index_select(0, &idx));
+            let mb_obs = obs.index_select(0, &idx);
+            let (logits, mean, _) = agent.nets().policy(&mb_obs);
             let mb_allowed = allowed.index_select(0, &idx);
             let mb_choice = assignments.index_select(0, &idx);
             let mb_fitted = fitted.index_select(0, &idx);
@@ -386,12 +387,10 @@ pub fn imitate(agent: &mut Agent, demos: &Demonstrations, round: usize) -> Vec<I
                 .sum_dim_intlist(-1, false, Kind::Float)
                 .mean(Kind::Float);
             let w = value_weights.index_select(0, &idx);
-            let value_mse = ((agent.nets().value(&obs.index_select(0, &idx))
-                - returns.index_select(0, &idx))
-            .square()
-                * &w)
-                .sum(Kind::Float)
-                / w.sum(Kind::Float).clamp_min(1.0);
+            let value_mse =
+                ((agent.nets().value(&mb_obs) - returns.index_select(0, &idx)).square() * &w)
+                    .sum(Kind::Float)
+                    / w.sum(Kind::Float).clamp_min(1.0);
             let loss =
                 &assignment_ce + &power_ce + &motion_se + &azimuth_loss + c.value_coef * &value_mse;
             loss.backward();
