@@ -198,6 +198,12 @@ fn continuous_outputs(
                 "θ₀ + π · (2 · {unit} − 1), wrapped into [0, 2π); θ₀ = atan2(v_y, v_x) of the \
                  UAV's velocity in the observation, 0 when both are 0"
             ),
+            Azimuth::TowardServed => format!(
+                "β + π · (2 · {unit} − 1), wrapped into [0, 2π); β = the horizontal bearing \
+                 from the UAV to the centroid of the GUs its subcarriers are assigned (its \
+                 nearest GU when none), positions from the observation in metres, 0 when it is \
+                 right above it"
+            ),
         },
     });
     out.push(ContinuousOutput {

@@ -120,6 +120,13 @@ pub enum Azimuth {
     /// the exploration noise is a small turn (cheap under `acceleration_energy = "full"`)
     /// instead of a random heading. The raw sample and its log-probability are unchanged.
     Turn,
+    /// A turn from the bearing to the GUs the UAV serves (beyond the paper): θ = β + π (2σ(x)
+    /// − 1) mod 2π, β the horizontal bearing from the UAV to the centroid of the GUs its
+    /// subcarriers are assigned in the same action (to its nearest GU when it serves none;
+    /// 0 when it is right above that point), from the positions in the observation. The mode
+    /// of an untrained policy flies to its users; circling them is one constant action (a
+    /// quarter turn). The raw sample and its log-probability are unchanged.
+    TowardServed,
 }
 
 /// How the raw power samples become the N transmit powers.

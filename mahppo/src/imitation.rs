@@ -29,7 +29,7 @@ use tch::{Kind, Tensor};
 
 use crate::adam::Adam;
 use crate::config::{Azimuth, Imitation, MahppoConfig, PowerShares};
-use crate::policy::{allowed_mask, current_heading_rad, MASKED_LOGIT};
+use crate::policy::{allowed_mask, current_heading_rad, served_bearing_rad, MASKED_LOGIT};
 use crate::ppo::Agent;
 
 /// Salt of the reference episodes' seeds, so they are none of the actors' training episodes.
@@ -80,7 +80,8 @@ pub struct Demonstrations {
     /// `[T, M]` speed / v_max ∈ [0, 1].
     pub speed: Vec<f32>,
     /// `[T, M]` the angle the azimuth output must produce: θ, or θ − θ₀ (the turn from the
-    /// current heading) under `azimuth = "turn"`.
+    /// current heading) under `azimuth = "turn"`, θ − β (from the served GUs' bearing) under
+    /// `"toward_served"`.
     pub azimuth_rad: Vec<f32>,
     /// `[T, M]` (φ − π/3) / (π/3) ∈ [0, 1].
     pub polar: Vec<f32>,
@@ -180,14 +181,18 @@ pub fn record(
                     .speed
                     .push((uav.speed_mps / env.v_max_mps).clamp(0.0, 1.0) as f32);
                 let v = layout.uav_velocity(m);
-                // A turn is from the heading the sampler reads: the f32 observation's velocity.
+                // A turn is from the angle the sampler reads off the f32 observation: the
+                // velocity's heading, or the bearing to the GUs the reference assigns.
+                let row = &demos.observations[demos.observations.len() - layout.len()..];
                 let azimuth = match config.azimuth {
                     Azimuth::Turn => {
                         uav.azimuth_rad
-                            - current_heading_rad(
-                                f64::from(obs[v] as f32),
-                                f64::from(obs[v + 1] as f32),
-                            )
+                            - current_heading_rad(f64::from(row[v]), f64::from(row[v + 1]))
+                    }
+                    Azimuth::TowardServed => {
+                        let area_m = [env.area_x_m, env.area_y_m];
+                        uav.azimuth_rad
+                            - served_bearing_rad(row, &layout, area_m, m, &uav.assignment)
                     }
                     Azimuth::Sigmoid | Azimuth::Circular => uav.azimuth_rad,
                 };
@@ -248,12 +253,12 @@ pub struct ImitationStats {
 }
 
 /// The angle the azimuth output `x` produces under `azimuth`, before any turn from the
-/// current heading (as [`crate::policy::squash`]).
+/// current heading or the served GUs' bearing (as [`crate::policy::squash`]).
 fn azimuth_angle(x: &Tensor, azimuth: Azimuth) -> Tensor {
     match azimuth {
         Azimuth::Sigmoid => x.sigmoid() * TAU,
         Azimuth::Circular => x * PI,
-        Azimuth::Turn => (x.sigmoid() * 2.0 - 1.0) * PI,
+        Azimuth::Turn | Azimuth::TowardServed => (x.sigmoid() * 2.0 - 1.0) * PI,
     }
 }
 

@@ -58,6 +58,8 @@ pub struct ActionBounds {
     pub squash: Squash,
     /// When idle is an assignment option.
     pub idle: Idle,
+    /// The area X × Y (m), to read positions back from the observation (`toward_served`).
+    pub area_m: [f64; 2],
 }
 
 impl ActionBounds {
@@ -70,6 +72,7 @@ impl ActionBounds {
             power_shares: config.power_shares,
             squash: config.action_squash,
             idle: config.idle,
+            area_m: [env.area_x_m, env.area_y_m],
         }
     }
 
@@ -100,8 +103,10 @@ fn sigmoid(x: f64) -> f64 {
 /// (the last unused, so Σ p ≤ p_max), speed v_max · σ(x) ∈ [0, v_max], azimuth 2π · σ(x)
 /// wrapped into [0, 2π), polar π/3 + (π/3) σ(x) ∈ [π/3, 2π/3]; `bounds` holds the
 /// alternatives (softmax over N shares, θ = π x mod 2π or a turn π (2σ(x) − 1) from
-/// `heading_rad`, the UAV's current heading, clip((x + 1)/2, 0, 1) for σ).
-pub fn squash(raw: &[f32], bounds: &ActionBounds, heading_rad: f64, uav: &mut UavAction) {
+/// `reference_rad`, clip((x + 1)/2, 0, 1) for σ). `reference_rad` is what a turn starts from:
+/// the UAV's current heading under `turn`, the bearing to its served GUs
+/// ([`served_bearing_rad`]) under `toward_served`; the other parametrisations ignore it.
+pub fn squash(raw: &[f32], bounds: &ActionBounds, reference_rad: f64, uav: &mut UavAction) {
     let n = uav.power_w.len();
     let shares = &raw[..bounds.shares(n)];
     match bounds.squash {
@@ -128,7 +133,9 @@ pub fn squash(raw: &[f32], bounds: &ActionBounds, heading_rad: f64, uav: &mut Ua
     uav.azimuth_rad = match bounds.azimuth {
         Azimuth::Sigmoid => TAU * bounds.unit(azimuth),
         Azimuth::Circular => PI * f64::from(azimuth),
-        Azimuth::Turn => heading_rad + PI * (2.0 * bounds.unit(azimuth) - 1.0),
+        Azimuth::Turn | Azimuth::TowardServed => {
+            reference_rad + PI * (2.0 * bounds.unit(azimuth) - 1.0)
+        }
     }
     .rem_euclid(TAU);
     // rem_euclid can round up to exactly 2π for tiny negative angles.
@@ -172,20 +179,30 @@ pub fn sample<R: Rng + ?Sized>(
     let mut mask = AssignmentMask::new(k);
     let mut probs = vec![0.0f64; options];
     // `azimuth = "turn"` turns from each UAV's current heading, read from its velocity in
-    // the observation (SPEC §6: v_x, v_y over v_max; the scale does not change the angle).
-    let headings: Option<Vec<f32>> = (bounds.azimuth == Azimuth::Turn)
-        .then(|| Vec::try_from(obs.contiguous().view(-1)).expect("f32 observations"));
+    // the observation (SPEC §6: v_x, v_y over v_max; the scale does not change the angle);
+    // `"toward_served"` from the bearing to the GUs it was just assigned.
+    let relative = matches!(bounds.azimuth, Azimuth::Turn | Azimuth::TowardServed);
+    let obs_values: Option<Vec<f32>> =
+        relative.then(|| Vec::try_from(obs.contiguous().view(-1)).expect("f32 observations"));
     let obs_layout = swarm_env::observation::ObservationLayout {
         num_users: k,
         num_uavs: m_agents,
         extras: false,
     };
     let d = layout.observation_len as usize;
-    let heading = |row: usize, m: usize| match &headings {
+    let reference = |row: usize, m: usize, assignment: &[Option<usize>]| match &obs_values {
         None => 0.0,
         Some(obs) => {
-            let v = row * d + obs_layout.uav_velocity(m);
-            current_heading_rad(f64::from(obs[v]), f64::from(obs[v + 1]))
+            let o = &obs[row * d..(row + 1) * d];
+            match bounds.azimuth {
+                Azimuth::TowardServed => {
+                    served_bearing_rad(o, &obs_layout, bounds.area_m, m, assignment)
+                }
+                _ => {
+                    let v = obs_layout.uav_velocity(m);
+                    current_heading_rad(f64::from(o[v]), f64::from(o[v + 1]))
+                }
+            }
         }
     };
     for row in 0..b {
@@ -225,13 +242,51 @@ pub fn sample<R: Rng + ?Sized>(
                 &mut out.continuous,
                 &mut log_prob,
             );
-            squash(&out.continuous[start..], bounds, heading(row, m), &mut uav);
+            let reference_rad = reference(row, m, &uav.assignment);
+            squash(&out.continuous[start..], bounds, reference_rad, &mut uav);
             out.log_probs.push(log_prob as f32);
             joint.uavs.push(uav);
         }
         out.actions.push(joint);
     }
     out
+}
+
+/// The horizontal bearing (rad, from the x axis) from UAV `m` to the centroid of the GUs
+/// `assignment` gives its subcarriers, or to its nearest GU when it serves none; 0 when the UAV is right above that point.
+/// Positions are read from one observation row `obs` (SPEC §6 layout) and scaled back to
+/// metres by `area_m` = (X, Y), so the angle is the physical one when X ≠ Y.
+pub fn served_bearing_rad(
+    obs: &[f32],
+    layout: &swarm_env::observation::ObservationLayout,
+    area_m: [f64; 2],
+    m: usize,
+    assignment: &[Option<usize>],
+) -> f64 {
+    let position = |o: usize| {
+        [
+            f64::from(obs[o]) * area_m[0],
+            f64::from(obs[o + 1]) * area_m[1],
+        ]
+    };
+    let uav = position(layout.uav_position(m));
+    let (mut sum, mut count) = ([0.0f64; 2], 0usize);
+    // Eq. 33: a GU is on one subcarrier at most, so each counts once.
+    for k in assignment.iter().flatten() {
+        let g = position(layout.user(*k));
+        sum = [sum[0] + g[0], sum[1] + g[1]];
+        count += 1;
+    }
+    let target = if count > 0 {
+        [sum[0] / count as f64, sum[1] / count as f64]
+    } else {
+        let distance2 = |g: [f64; 2]| (g[0] - uav[0]).powi(2) + (g[1] - uav[1]).powi(2);
+        (0..layout.num_users)
+            .map(|k| position(layout.user(k)))
+            .min_by(|a, b| distance2(*a).total_cmp(&distance2(*b)))
+            .unwrap_or(uav)
+    };
+    current_heading_rad(target[0] - uav[0], target[1] - uav[1])
 }
 
 /// The heading atan2(v_y, v_x) of a horizontal velocity, 0 for none.

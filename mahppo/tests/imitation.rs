@@ -106,6 +106,61 @@ fn demonstrations_are_the_reference_policys_slots() {
     assert!((demos.mean_episode_return - episode_returns / 2.0).abs() < 1e-9);
 }
 
+/// Under `azimuth = "toward_served"` the azimuth label is the reference's heading less the
+/// bearing from the UAV to the centroid of the GUs the reference assigns it (its nearest GU
+/// when none), recomputed here from the physical positions.
+#[test]
+fn toward_served_labels_are_the_turn_from_the_served_gus_bearing() {
+    use std::f64::consts::TAU;
+    let env = Config::default();
+    let cfg = MahppoConfig {
+        azimuth: mahppo::config::Azimuth::TowardServed,
+        ..small()
+    };
+    let mut reference = reference_policy(cfg.imitation, &env).unwrap();
+    let demos = record(&env, &cfg, &mut reference, 0, 1, Driver::Reference).unwrap();
+    let mut sim = SwarmEnv::new(env.clone()).unwrap();
+    let mut loiter = HeuristicPolicy::loiter(&env);
+    let mut action = JointAction::idle(&env);
+    loiter.reset(episode_seed(cfg.seed, 0));
+    sim.reset(episode_seed(cfg.seed, 0));
+    let m = env.num_uavs;
+    let mut turned = 0;
+    for slot in 0..env.slots_per_episode {
+        let obs = sim.observation().to_vec();
+        loiter.act(&obs, &mut action);
+        let gus = sim.user_positions_m().to_vec();
+        for (u, uav) in action.uavs.iter().enumerate() {
+            let q = sim.uav_positions_m()[u];
+            let served: Vec<[f64; 2]> = uav.assignment.iter().flatten().map(|&k| gus[k]).collect();
+            let target = if served.is_empty() {
+                let d = |g: &&[f64; 2]| (g[0] - q.x).hypot(g[1] - q.y);
+                *gus.iter().min_by(|a, b| d(a).total_cmp(&d(b))).unwrap()
+            } else {
+                let n = served.len() as f64;
+                [
+                    served.iter().map(|g| g[0]).sum::<f64>() / n,
+                    served.iter().map(|g| g[1]).sum::<f64>() / n,
+                ]
+            };
+            let bearing = (target[1] - q.y).atan2(target[0] - q.x);
+            let expected = (uav.azimuth_rad - bearing).rem_euclid(TAU);
+            let label = f64::from(demos.azimuth_rad[slot * m + u]);
+            let gap = (label - expected).abs();
+            assert!(
+                gap.min(TAU - gap) < 1e-4,
+                "slot {slot}, UAV {u}: {label} vs {expected}"
+            );
+            turned += usize::from((label - uav.azimuth_rad).abs() > 1e-3);
+        }
+        sim.step(&action).unwrap();
+    }
+    assert!(
+        turned > 0,
+        "the labels are turns from the bearing, not the headings"
+    );
+}
+
 #[test]
 fn imitation_makes_the_mode_act_like_the_reference_and_leaves_ppo_untouched() {
     tch::set_num_threads(1);

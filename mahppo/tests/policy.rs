@@ -325,6 +325,13 @@ fn option_configs() -> Vec<(&'static str, MahppoConfig)> {
             },
         ),
         (
+            "azimuth = toward_served",
+            MahppoConfig {
+                azimuth: Azimuth::TowardServed,
+                ..base()
+            },
+        ),
+        (
             "azimuth = circular",
             MahppoConfig {
                 azimuth: Azimuth::Circular,
@@ -589,6 +596,110 @@ fn turn_azimuth_turns_from_each_uavs_heading_in_the_observation() {
         }
     }
     assert!(turned > 0, "some UAVs move after obs_batch's random steps");
+}
+
+/// The bearing `azimuth = "toward_served"` turns from, by hand: in metres (the area is not
+/// square, so the normalised coordinates would give other angles), to the served GUs'
+/// centroid, else to the nearest GU, 0 right above it.
+#[test]
+fn served_bearing_by_hand() {
+    use mahppo::policy::served_bearing_rad;
+    use std::f64::consts::FRAC_PI_2;
+    let layout = swarm_env::observation::ObservationLayout {
+        num_users: 3,
+        num_uavs: 2,
+        extras: false,
+    };
+    let area_m = [1000.0, 500.0];
+    let mut obs = vec![0.0f32; layout.len()];
+    let mut place = |o: usize, x_m: f64, y_m: f64| {
+        obs[o] = (x_m / area_m[0]) as f32;
+        obs[o + 1] = (y_m / area_m[1]) as f32;
+    };
+    place(layout.uav_position(0), 100.0, 100.0);
+    place(layout.uav_position(1), 400.0, 100.0);
+    place(layout.user(0), 400.0, 100.0); // 300 m east of UAV 0
+    place(layout.user(1), 100.0, 350.0); // 250 m north of UAV 0: its nearest
+    place(layout.user(2), 900.0, 450.0);
+    let bearing =
+        |m, assignment: &[Option<usize>]| served_bearing_rad(&obs, &layout, area_m, m, assignment);
+    let close = |a: f64, b: f64| assert!((a - b).abs() < 1e-6, "{a} against {b}");
+    // GUs 0 and 1 served: their centroid (250, 225) m is (150, 125) m away.
+    close(bearing(0, &[Some(0), None, Some(1)]), 125f64.atan2(150.0));
+    close(bearing(0, &[Some(2), None, None]), 350f64.atan2(800.0));
+    // Serving none: towards the nearest GU, 1, due north.
+    close(bearing(0, &[None, None, None]), FRAC_PI_2);
+    // UAV 1 is right above GU 0.
+    assert_eq!(bearing(1, &[Some(0), None, None]), 0.0);
+    // From UAV 1, GU 2's bearing; GU 0 (under it) pulls the centroid to (650, 275).
+    close(bearing(1, &[None, Some(2), None]), 350f64.atan2(500.0));
+    close(bearing(1, &[Some(0), Some(2), None]), 175f64.atan2(250.0));
+}
+
+/// `azimuth = "toward_served"` in the sampler: every UAV's mode heading is the bearing to
+/// the centroid of the GUs its own action assigns (recomputed here in f64 from the physical
+/// positions), turned by π (2σ(mean) − 1).
+#[test]
+fn toward_served_azimuth_turns_from_the_bearing_to_the_served_gus() {
+    use mahppo::config::Azimuth;
+    use std::f64::consts::{PI, TAU};
+    use swarm_env::observation::{uav_position_m, user_position_m};
+    tch::set_num_threads(1);
+    let mut config = Config::default();
+    config.area_x_m = 1200.0; // not square: the bearing is in metres
+    let obs = obs_batch(&config, 8, 7);
+    let agent = Agent::new(
+        &config,
+        MahppoConfig {
+            azimuth: Azimuth::TowardServed,
+            ..small(Algo::Mahppo)
+        },
+    )
+    .unwrap();
+    let d = swarm_env::observation::ObservationLayout::new(&config).len();
+    let s = agent.act(&obs, true, &mut Xoshiro256PlusPlus::seed_from_u64(0));
+    let c = config.num_subcarriers + 4;
+    let mut served = 0;
+    for (row, action) in s.actions.iter().enumerate() {
+        let o = &obs[row * d..(row + 1) * d];
+        for (m, uav) in action.uavs.iter().enumerate() {
+            let q = uav_position_m(&config, o, m);
+            let gus: Vec<[f64; 2]> = uav
+                .assignment
+                .iter()
+                .flatten()
+                .map(|&k| user_position_m(&config, o, k))
+                .collect();
+            let target = if gus.is_empty() {
+                (0..config.num_users)
+                    .map(|k| user_position_m(&config, o, k))
+                    .min_by(|a, b| {
+                        let d = |g: &[f64; 2]| (g[0] - q.x).hypot(g[1] - q.y);
+                        d(a).total_cmp(&d(b))
+                    })
+                    .unwrap()
+            } else {
+                served += 1;
+                let n = gus.len() as f64;
+                [
+                    gus.iter().map(|g| g[0]).sum::<f64>() / n,
+                    gus.iter().map(|g| g[1]).sum::<f64>() / n,
+                ]
+            };
+            let bearing = (target[1] - q.y).atan2(target[0] - q.x);
+            let x = f64::from(
+                s.continuous[(row * config.num_uavs + m) * c + config.num_subcarriers + 2],
+            );
+            let expected = (bearing + PI * (2.0 / (1.0 + (-x).exp()) - 1.0)).rem_euclid(TAU);
+            let gap = (uav.azimuth_rad - expected).abs();
+            assert!(
+                gap.min(TAU - gap) < 1e-4,
+                "row {row}, UAV {m}: {} against {expected}",
+                uav.azimuth_rad
+            );
+        }
+    }
+    assert!(served > 0, "the mode serves some GUs");
 }
 
 #[test]
