@@ -253,9 +253,10 @@ pub fn sample<R: Rng + ?Sized>(
 }
 
 /// The horizontal bearing (rad, from the x axis) from UAV `m` to the centroid of the GUs
-/// `assignment` gives its subcarriers, or to its nearest GU when it serves none; 0 when the UAV is right above that point.
-/// Positions are read from one observation row `obs` (SPEC §6 layout) and scaled back to
-/// metres by `area_m` = (X, Y), so the angle is the physical one when X ≠ Y.
+/// `assignment` gives its subcarriers, or to its nearest GU when it serves none; 0 when the
+/// UAV is right above that point. Positions are read from one observation row `obs` (SPEC §6
+/// layout) and scaled back to metres by `area_m` = (X, Y), so the angle is the physical one
+/// when X ≠ Y.
 pub fn served_bearing_rad(
     obs: &[f32],
     layout: &swarm_env::observation::ObservationLayout,

@@ -106,6 +106,42 @@ fn demonstrations_are_the_reference_policys_slots() {
     assert!((demos.mean_episode_return - episode_returns / 2.0).abs() < 1e-9);
 }
 
+/// `imitation = "heuristic"` records the hovering heuristic (not loiter): its assignments
+/// and speeds, replayed independently.
+#[test]
+fn the_hovering_heuristic_is_the_reference_of_imitation_heuristic() {
+    let env = Config::default();
+    let cfg = MahppoConfig {
+        imitation: Imitation::Heuristic,
+        ..small()
+    };
+    let mut reference = reference_policy(cfg.imitation, &env).unwrap();
+    let demos = record(&env, &cfg, &mut reference, 0, 1, Driver::Reference).unwrap();
+    let mut sim = SwarmEnv::new(env.clone()).unwrap();
+    let mut hover = HeuristicPolicy::new(&env);
+    let mut action = JointAction::idle(&env);
+    hover.reset(episode_seed(cfg.seed, 0));
+    sim.reset(episode_seed(cfg.seed, 0));
+    let (m, n, k) = (env.num_uavs, env.num_subcarriers, env.num_users);
+    let mut slow = 0;
+    for slot in 0..env.slots_per_episode {
+        let obs = sim.observation().to_vec();
+        hover.act(&obs, &mut action);
+        for (u, uav) in action.uavs.iter().enumerate() {
+            for (s, &option) in uav.assignment.iter().enumerate() {
+                let head = (slot * m + u) * n + s;
+                assert_eq!(demos.assignments[head], option.unwrap_or(k) as i64);
+            }
+            let speed = f64::from(demos.speed[slot * m + u]);
+            assert!((speed - uav.speed_mps / env.v_max_mps).abs() < 1e-6);
+            slow += usize::from(speed < 0.5);
+        }
+        sim.step(&action).unwrap();
+    }
+    // Unlike loiter's constant 10 m/s, the hovering heuristic stops at its centroids.
+    assert!(slow > 0, "no slot below 10 m/s: not the hovering heuristic");
+}
+
 /// Under `azimuth = "toward_served"` the azimuth label is the reference's heading less the
 /// bearing from the UAV to the centroid of the GUs the reference assigns it (its nearest GU
 /// when none), recomputed here from the physical positions.
