@@ -739,3 +739,71 @@ fn fading_draws_have_unit_mean() {
         1.0
     );
 }
+
+#[test]
+fn heuristic_fair_holds_back_the_gus_served_most() {
+    use swarm_env::policy::HeuristicError;
+    let paper = Config::default();
+    let mut config = paper.clone();
+    config.observation_extras = true;
+    // It reads the served shares, so it needs them; its margin is a number ≥ 0.
+    assert_eq!(
+        HeuristicPolicy::fair(&paper, 0.1).unwrap_err(),
+        HeuristicError::NeedsServedShares
+    );
+    for bad in [-0.1, f64::NAN, f64::INFINITY] {
+        assert!(HeuristicPolicy::fair(&config, bad).is_err(), "{bad}");
+    }
+    let mut fair = HeuristicPolicy::fair(&config, 0.1).unwrap();
+    assert_eq!(fair.name(), "heuristic-fair");
+
+    // Shares (1.0, 0.9, then 0.1 × 7): mean 2.6 / 9 = 0.289, so above 1.1 × 0.289 = 0.318 only
+    // GUs 0 and 1 wait; the 7 others take 7 of the 9 subcarriers, 2 stay idle and silent.
+    let mut env = SwarmEnv::new(config.clone()).unwrap();
+    let mut obs = env.reset(4).to_vec();
+    let layout = swarm_env::observation::ObservationLayout::new(&config);
+    let shares = [1.0, 0.9, 0.1, 0.1, 0.1, 0.1, 0.1, 0.1, 0.1];
+    for (k, s) in shares.iter().enumerate() {
+        obs[layout.served_share(k)] = *s;
+    }
+    let mut action = JointAction::idle(&config);
+    fair.act(&obs, &mut action);
+    let mut served: Vec<usize> = action
+        .uavs
+        .iter()
+        .flat_map(|u| u.assignment.iter().flatten().copied())
+        .collect();
+    served.sort_unstable();
+    assert_eq!(served, (2..9).collect::<Vec<_>>());
+    for u in &action.uavs {
+        for (a, p) in u.assignment.iter().zip(&u.power_w) {
+            assert_eq!(a.is_none(), *p == 0.0);
+        }
+    }
+    // With equal shares nobody waits: it acts as heuristic-loiter, motion included.
+    let mut loiter = HeuristicPolicy::loiter(&config);
+    let mut expected = JointAction::idle(&config);
+    obs[layout.served_share(0)..layout.served_share(0) + 9].fill(0.5);
+    let mut fair = HeuristicPolicy::fair(&config, 0.1).unwrap();
+    fair.act(&obs, &mut action);
+    loiter.act(&obs, &mut expected);
+    assert_eq!(action, expected);
+
+    // Over whole episodes: the same episodes as heuristic-loiter's (the extras change nothing
+    // else), a margin no share can exceed reproduces it bit for bit, and 0.1 is fairer.
+    let run = |policy: &mut dyn Policy, c: &Config| evaluate(policy, c, 10, 7).unwrap();
+    let loiter_paper = run(&mut HeuristicPolicy::loiter(&paper), &paper);
+    let loiter_extras = run(&mut HeuristicPolicy::loiter(&config), &config);
+    assert_eq!(loiter_paper.episodes, loiter_extras.episodes);
+    let never = run(&mut HeuristicPolicy::fair(&config, 9.0).unwrap(), &config);
+    assert_eq!(never.episodes, loiter_paper.episodes);
+    let fair = run(&mut HeuristicPolicy::fair(&config, 0.1).unwrap(), &config);
+    let mean = |e: &swarm_env::Evaluation, name| e.metric(name).unwrap().mean;
+    assert!(
+        mean(&fair, "final_fairness") > mean(&loiter_paper, "final_fairness") + 0.05,
+        "fair {} against loiter {}",
+        mean(&fair, "final_fairness"),
+        mean(&loiter_paper, "final_fairness")
+    );
+    assert!(mean(&fair, "idle_fraction") > mean(&loiter_paper, "idle_fraction"));
+}

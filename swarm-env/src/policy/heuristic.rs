@@ -11,6 +11,17 @@ use crate::mask::AssignmentMask;
 use crate::observation::{uav_position_m, user_position_m, ObservationLayout};
 use crate::Config;
 
+/// Why a heuristic cannot be built for a scenario.
+#[derive(Debug, thiserror::Error, PartialEq)]
+pub enum HeuristicError {
+    /// `heuristic-fair` reads the served shares from the observation.
+    #[error("heuristic-fair reads each GU's served share from the observation: set env.observation_extras = true")]
+    NeedsServedShares,
+    /// The hold-back margin must be a finite number ≥ 0.
+    #[error("heuristic-fair's hold-back margin must be a finite number ≥ 0, got {0}")]
+    Margin(f64),
+}
+
 /// Speed at which the default airframe flies a metre for the least energy, about 10 m/s
 /// (the bottom of the rotary-wing U-curve: 28.9 J/s at 10 m/s against 70.6 J/s hovering).
 pub const ENERGY_OPTIMAL_CRUISE_MPS: f64 = 10.0;
@@ -25,6 +36,11 @@ const ALTITUDE_STEP_M: f64 = 10.0;
 /// centripetal 2 m/s², so circling costs far less thrust than hovering under either energy
 /// reading while staying within 50 m of the centroid.
 pub const LOITER_RADIUS_M: f64 = 50.0;
+
+/// `heuristic-fair`'s default hold-back margin: the largest of the study's sweep (findings
+/// §12) whose final fairness reaches the issue's 0.95 (0.959 on 500 evaluation episodes).
+/// The margin of the best return is larger, about 0.7 (final fairness 0.78).
+pub const DEFAULT_HOLD_BACK_MARGIN: f64 = 0.1;
 
 /// What a UAV does once it is over its centroid.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -48,11 +64,15 @@ enum Motion {
 ///
 /// [`HeuristicPolicy::loiter`] is the same policy except that it never hovers: it circles its
 /// centroid at the cruise speed ([`LOITER_RADIUS_M`]), since flying at 10 m/s costs about 40%
-/// of hovering's power (issue 12's stronger reference).
+/// of hovering's power (issue 12's stronger reference). [`HeuristicPolicy::fair`] circles too,
+/// and holds back the GUs served most so far.
 #[derive(Debug, Clone)]
 pub struct HeuristicPolicy {
     config: Config,
     motion: Motion,
+    /// `heuristic-fair`: GUs whose served share exceeds (1 + margin) × the mean wait a slot.
+    hold_back_margin: Option<f64>,
+    held_back: Vec<bool>,
     layout: ObservationLayout,
     noise_w: f64,
     cruise_speed_mps: f64,
@@ -78,6 +98,8 @@ impl HeuristicPolicy {
         altitudes_m.push(config.h_max_m);
         Self {
             motion: Motion::Hover,
+            hold_back_margin: None,
+            held_back: vec![false; config.num_users],
             layout: ObservationLayout::new(config),
             noise_w: config.noise_w(),
             cruise_speed_mps: ENERGY_OPTIMAL_CRUISE_MPS.min(config.v_max_mps),
@@ -100,6 +122,41 @@ impl HeuristicPolicy {
                 radius_m: LOITER_RADIUS_M,
             },
             ..Self::new(config)
+        }
+    }
+
+    /// `heuristic-loiter` that holds back the GUs served most so far (`heuristic-fair`): a GU
+    /// whose served share R̄_k / max R̄ (read from the observation) exceeds (1 + `margin`)
+    /// times the mean share is not served this slot, so the others catch up and Jain's index of
+    /// the cumulative rates (SPEC §4) rises, at the cost of sum rate. Its subcarrier stays idle
+    /// (less co-channel interference for the rest); the power split is unchanged.
+    ///
+    /// Needs the served shares in the observation (`observation_extras`; they change nothing
+    /// else, so the episodes are those of the scenario without them).
+    pub fn fair(config: &Config, margin: f64) -> Result<Self, HeuristicError> {
+        if !config.observation_extras {
+            return Err(HeuristicError::NeedsServedShares);
+        }
+        if !(margin.is_finite() && margin >= 0.0) {
+            return Err(HeuristicError::Margin(margin));
+        }
+        Ok(Self {
+            hold_back_margin: Some(margin),
+            ..Self::loiter(config)
+        })
+    }
+
+    /// Marks the GUs `heuristic-fair` holds back this slot (none for the other variants).
+    fn update_held_back(&mut self, observation: &[f64]) {
+        self.held_back.fill(false);
+        let Some(margin) = self.hold_back_margin else {
+            return;
+        };
+        let k_users = self.config.num_users;
+        let share = |k: usize| observation[self.layout.served_share(k)];
+        let mean = (0..k_users).map(share).sum::<f64>() / k_users as f64;
+        for k in 0..k_users {
+            self.held_back[k] = share(k) > (1.0 + margin) * mean;
         }
     }
 
@@ -233,6 +290,7 @@ impl Policy for HeuristicPolicy {
     fn name(&self) -> &str {
         match self.motion {
             Motion::Hover => "heuristic",
+            Motion::Loiter { .. } if self.hold_back_margin.is_some() => "heuristic-fair",
             Motion::Loiter { .. } => "heuristic-loiter",
         }
     }
@@ -256,6 +314,7 @@ impl Policy for HeuristicPolicy {
             self.initialised = true;
         }
         self.update_clusters();
+        self.update_held_back(observation);
 
         // Motion: towards (centroid, best altitude) at the cruise speed.
         for m in 0..self.config.num_uavs {
@@ -292,7 +351,7 @@ impl Policy for HeuristicPolicy {
         for m in 0..c.num_uavs {
             for n in 0..n_sub {
                 let mut best: Option<(usize, f64)> = None;
-                for k in self.mask.available() {
+                for k in self.mask.available().filter(|&k| !self.held_back[k]) {
                     let interference_w: f64 = (0..m)
                         .filter_map(|j| {
                             action.uavs[j].assignment[n]
