@@ -31,18 +31,41 @@ pub enum PolicyChoice {
     Heuristic,
     /// The same, circling each centroid at the cruise speed instead of hovering.
     HeuristicLoiter,
+    /// heuristic-loiter holding back the GUs served most so far: those whose served share
+    /// exceeds (1 + `margin`) × the mean share wait (swarm-env's `HeuristicPolicy::fair`).
+    HeuristicFair {
+        /// The hold-back margin, ≥ 0.
+        margin: f64,
+    },
 }
 
 impl PolicyChoice {
-    /// `exploration`, `random`, `heuristic`, `heuristic-loiter`, or a path.
-    pub fn parse(text: &str) -> Self {
-        match text {
+    /// `exploration`, `random`, `heuristic`, `heuristic-loiter`, `heuristic-fair` (margin
+    /// [`swarm_env::policy::DEFAULT_HOLD_BACK_MARGIN`]), `heuristic-fair:MARGIN`, or a path.
+    pub fn parse(text: &str) -> Result<Self, ExperimentError> {
+        Ok(match text {
             "exploration" => Self::Exploration,
             "random" => Self::Random,
             "heuristic" => Self::Heuristic,
             "heuristic-loiter" => Self::HeuristicLoiter,
-            path => Self::Checkpoint(PathBuf::from(path)),
-        }
+            "heuristic-fair" => Self::HeuristicFair {
+                margin: swarm_env::policy::DEFAULT_HOLD_BACK_MARGIN,
+            },
+            _ => match text.strip_prefix("heuristic-fair:") {
+                Some(margin) => Self::HeuristicFair {
+                    margin: margin
+                        .parse::<f64>()
+                        .ok()
+                        .filter(|m| m.is_finite() && *m >= 0.0)
+                        .ok_or_else(|| ExperimentError::PolicyName {
+                            text: text.to_string(),
+                            message: "the margin after `heuristic-fair:` must be a number ≥ 0"
+                                .into(),
+                        })?,
+                },
+                None => Self::Checkpoint(PathBuf::from(text)),
+            },
+        })
     }
 }
 
@@ -64,6 +87,9 @@ pub struct EvalOptions {
     pub slots: Option<usize>,
     /// Sample actions instead of taking each distribution's mode.
     pub stochastic: bool,
+    /// A learned policy's fairness hold-back margin for this evaluation (`[mahppo]
+    /// hold_back_margin`), in place of the one it was trained with [default: its own].
+    pub hold_back: Option<f64>,
 }
 
 /// Mean, standard deviation, 95% confidence interval of the mean, minimum and maximum.
@@ -226,7 +252,8 @@ fn record_slot(out: &mut String, episode: usize, env: &SwarmEnv) {
 struct Subject {
     policy: Box<dyn Policy>,
     scenario: swarm_env::Config,
-    /// `mahppo`, `hppo`, `exploration`, `random`, `heuristic` or `heuristic-loiter`.
+    /// `mahppo`, `hppo`, `exploration`, `random`, `heuristic`, `heuristic-loiter` or
+    /// `heuristic-fair`.
     method: String,
     /// The checkpoint's path, or the method.
     label: String,
@@ -235,12 +262,28 @@ struct Subject {
 /// Builds the policy and its scenario.
 fn policy_of(opts: &EvalOptions) -> Result<Subject, ExperimentError> {
     let deterministic = !opts.stochastic;
+    let learned = matches!(
+        opts.policy,
+        PolicyChoice::Checkpoint(_) | PolicyChoice::Exploration
+    );
+    if let (false, Some(margin)) = (learned, opts.hold_back) {
+        return Err(ExperimentError::PolicyName {
+            text: format!("{:?} with a hold-back of {margin}", opts.policy),
+            message: "the hold-back masks a learned policy's assignment (a checkpoint or \
+                      exploration); the heuristic that holds back is heuristic-fair:MARGIN"
+                .into(),
+        });
+    }
     match &opts.policy {
         PolicyChoice::Checkpoint(path) => {
             let dir = mahppo::checkpoint::resolve(path)?;
             let manifest = mahppo::checkpoint::read_manifest(&dir)?;
             let env = opts.env.clone().unwrap_or_else(|| manifest.env.clone());
-            let mut agent = Agent::new(&env, manifest.mahppo.clone())?;
+            let mut mahppo = manifest.mahppo.clone();
+            if opts.hold_back.is_some() {
+                mahppo.hold_back_margin = opts.hold_back;
+            }
+            let mut agent = Agent::new(&env, mahppo)?;
             mahppo::checkpoint::load(&mut agent, &dir)?;
             let method = manifest.mahppo.algo.name().to_string();
             let policy = AgentPolicy {
@@ -253,15 +296,18 @@ fn policy_of(opts: &EvalOptions) -> Result<Subject, ExperimentError> {
                 policy: Box::new(policy),
                 scenario: env,
                 method,
-                label: dir.display().to_string(),
+                label: with_hold_back(dir.display().to_string(), opts.hold_back),
             })
         }
         PolicyChoice::Exploration => {
             let env = opts.env.clone().unwrap_or_default();
-            let config = mahppo::MahppoConfig {
+            let mut config = mahppo::MahppoConfig {
                 seed: opts.seed,
                 ..opts.exploration.clone().unwrap_or_default()
             };
+            if opts.hold_back.is_some() {
+                config.hold_back_margin = opts.hold_back;
+            }
             let agent = Agent::new(&env, config)?;
             let policy = AgentPolicy {
                 agent,
@@ -273,7 +319,7 @@ fn policy_of(opts: &EvalOptions) -> Result<Subject, ExperimentError> {
                 policy: Box::new(policy),
                 scenario: env,
                 method: "exploration".into(),
-                label: "exploration".into(),
+                label: with_hold_back("exploration".into(), opts.hold_back),
             })
         }
         PolicyChoice::Random => {
@@ -300,6 +346,31 @@ fn policy_of(opts: &EvalOptions) -> Result<Subject, ExperimentError> {
                 label: name,
             })
         }
+        PolicyChoice::HeuristicFair { margin } => {
+            // The served shares it reads are an observation extra; they change nothing else,
+            // so these are the same episodes as every other policy's.
+            let mut env = opts.env.clone().unwrap_or_default();
+            env.observation_extras = true;
+            let p =
+                HeuristicPolicy::fair(&env, *margin).map_err(|e| ExperimentError::PolicyName {
+                    text: format!("heuristic-fair:{margin}"),
+                    message: e.to_string(),
+                })?;
+            Ok(Subject {
+                policy: Box::new(p),
+                scenario: env,
+                method: "heuristic-fair".into(),
+                label: format!("heuristic-fair:{margin}"),
+            })
+        }
+    }
+}
+
+/// `label`, and the hold-back margin when the evaluation sets one.
+fn with_hold_back(label: String, hold_back: Option<f64>) -> String {
+    match hold_back {
+        None => label,
+        Some(margin) => format!("{label} with hold_back_margin = {margin}"),
     }
 }
 

@@ -264,9 +264,16 @@ pub fn export(checkpoint: &Path, out: &Path) -> Result<PolicyJson, ExperimentErr
         assignment: format!(
             "For UAV m = 0..M-1, then subcarrier n = 0..{}: option k < K serves GU k on that \
              subcarrier, option K idles it. A GU chosen by an earlier (m, n) is not allowed \
-             (eq. 33: each GU on at most one subcarrier of one UAV); {}. \
+             (eq. 33: each GU on at most one subcarrier of one UAV){}; {}. \
              Deterministic: the allowed option with the largest logit. Logits: {}.",
             n - 1,
+            match manifest.mahppo.hold_back_margin {
+                None => String::new(),
+                Some(margin) => format!(
+                    ", nor, for the whole slot, a GU whose served share (observation extras) \
+                     exceeds (1 + {margin}) times the mean of the K served shares"
+                ),
+            },
             match manifest.mahppo.idle {
                 mahppo::config::Idle::Always => "idle always is",
                 mahppo::config::Idle::LastResort => "idle only once every GU is taken in the slot",

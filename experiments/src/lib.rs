@@ -57,6 +57,14 @@ pub enum ExperimentError {
         /// The directory refused.
         path: PathBuf,
     },
+    /// `--policy` names no policy this build knows.
+    #[error("policy {text:?}: {message}")]
+    PolicyName {
+        /// The text given.
+        text: String,
+        /// What is wrong with it.
+        message: String,
+    },
     /// An evaluation of no episodes.
     #[error("episodes must be ≥ 1, got 0")]
     NoEpisodes,

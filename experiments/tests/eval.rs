@@ -11,6 +11,7 @@ fn opts(policy: PolicyChoice) -> EvalOptions {
         exploration: None,
         slots: Some(12),
         stochastic: false,
+        hold_back: None,
     }
 }
 
@@ -28,7 +29,7 @@ fn heuristic_and_random_match_swarm_env_evaluate() {
             Box::new(swarm_env::RandomPolicy::new(&config, 3)),
         ),
         (
-            PolicyChoice::parse("heuristic-loiter"),
+            PolicyChoice::parse("heuristic-loiter").unwrap(),
             Box::new(swarm_env::HeuristicPolicy::loiter(&config)),
         ),
     ] {
@@ -68,6 +69,7 @@ fn checkpoint_evaluation_is_reproducible_and_files_are_complete() {
     assert_eq!(a.summary.slots_per_episode, 12);
     let stochastic = eval::evaluate(&EvalOptions {
         stochastic: true,
+        hold_back: None,
         ..opts(PolicyChoice::Checkpoint(ckpt))
     })
     .unwrap();
@@ -128,7 +130,7 @@ fn zero_episodes_and_a_missing_checkpoint_are_clear_errors() {
     .unwrap_err();
     assert!(matches!(e, experiments::ExperimentError::NoEpisodes), "{e}");
     assert_eq!(e.to_string(), "episodes must be ≥ 1, got 0");
-    let e = eval::evaluate(&opts(PolicyChoice::parse("/nonexistent/ckpt"))).unwrap_err();
+    let e = eval::evaluate(&opts(PolicyChoice::parse("/nonexistent/ckpt").unwrap())).unwrap_err();
     assert!(e.to_string().contains("/nonexistent/ckpt"), "{e}");
 }
 
@@ -162,4 +164,77 @@ fn evaluations_and_reports_never_write_into_a_run_directory() {
         "{err}"
     );
     let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn heuristic_fair_and_the_hold_back_are_evaluated_on_the_same_episodes() {
+    tch::set_num_threads(1);
+    let parse = PolicyChoice::parse;
+    assert_eq!(
+        parse("heuristic-fair").unwrap(),
+        PolicyChoice::HeuristicFair {
+            margin: swarm_env::policy::DEFAULT_HOLD_BACK_MARGIN
+        }
+    );
+    assert_eq!(
+        parse("heuristic-fair:0.7").unwrap(),
+        PolicyChoice::HeuristicFair { margin: 0.7 }
+    );
+    for bad in ["heuristic-fair:", "heuristic-fair:x", "heuristic-fair:-1"] {
+        let e = parse(bad).unwrap_err().to_string();
+        assert!(e.contains(bad) && e.contains("≥ 0"), "{e}");
+    }
+
+    // heuristic-fair is swarm-env's policy on the scenario with the served shares observed.
+    let mut config = swarm_env::Config::default();
+    config.slots_per_episode = 12;
+    config.observation_extras = true;
+    let ours = eval::evaluate(&opts(parse("heuristic-fair:0.3").unwrap())).unwrap();
+    let mut policy = swarm_env::HeuristicPolicy::fair(&config, 0.3).unwrap();
+    let theirs = swarm_env::evaluate(&mut policy, &config, 4, 3).unwrap();
+    for s in &theirs.summary {
+        assert_eq!(
+            ours.summary.metrics[s.name].mean.to_bits(),
+            s.mean.to_bits()
+        );
+    }
+    assert_eq!(ours.summary.method, "heuristic-fair");
+    assert!(ours.summary.scenario.observation_extras);
+    // The same episodes as heuristic-loiter's: with nobody held back it is heuristic-loiter.
+    let never = eval::evaluate(&opts(parse("heuristic-fair:9").unwrap())).unwrap();
+    let loiter = eval::evaluate(&opts(PolicyChoice::HeuristicLoiter)).unwrap();
+    assert_eq!(never.episodes, loiter.episodes);
+
+    // The hold-back is for learned policies only; on them it masks the GUs served most.
+    let e = eval::evaluate(&EvalOptions {
+        hold_back: Some(0.1),
+        ..opts(PolicyChoice::HeuristicLoiter)
+    })
+    .unwrap_err();
+    assert!(e.to_string().contains("heuristic-fair:MARGIN"), "{e}");
+    let exploration = |hold_back| {
+        eval::evaluate(&EvalOptions {
+            env: Some(config.clone()),
+            hold_back,
+            ..opts(PolicyChoice::Exploration)
+        })
+        .unwrap()
+    };
+    let (free, held) = (exploration(None), exploration(Some(0.0)));
+    let mean = |e: &eval::Evaluation, name: &str| e.summary.metrics[name].mean;
+    assert!(mean(&held, "idle_fraction") > mean(&free, "idle_fraction"));
+    assert!(
+        mean(&held, "final_fairness") > mean(&free, "final_fairness"),
+        "held {} against free {}",
+        mean(&held, "final_fairness"),
+        mean(&free, "final_fairness")
+    );
+    assert_eq!(held.summary.policy, "exploration with hold_back_margin = 0");
+    // Without the served shares in the observation it cannot hold back: a named error.
+    let e = eval::evaluate(&EvalOptions {
+        hold_back: Some(0.1),
+        ..opts(PolicyChoice::Exploration)
+    })
+    .unwrap_err();
+    assert!(e.to_string().contains("hold_back_margin"), "{e}");
 }

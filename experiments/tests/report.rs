@@ -64,6 +64,7 @@ fn the_report_has_every_figure_and_table() {
             exploration: None,
             slots,
             stochastic: false,
+            hold_back: None,
         })
         .unwrap();
         let out = dir.join("eval").join(name);
@@ -78,6 +79,7 @@ fn the_report_has_every_figure_and_table() {
         exploration: None,
         slots: None,
         stochastic: true,
+        hold_back: None,
     })
     .unwrap();
     eval::write(&sampled, &dir.join("eval/sampled")).unwrap();
@@ -165,6 +167,7 @@ fn the_trajectory_figures_draw_the_evaluated_scenarios_area() {
         exploration: None,
         slots: None,
         stochastic: false,
+        hold_back: None,
     })
     .unwrap();
     assert_eq!(e.summary.scenario, env);

@@ -257,6 +257,12 @@ pub struct MahppoConfig {
     pub action_squash: Squash,
     /// When idle is an assignment option; default `always`.
     pub idle: Idle,
+    /// Fairness hold-back (beyond the paper); default none. With a margin, every GU whose
+    /// served share R̄_k / max R̄ exceeds (1 + margin) × the mean share is masked out of the
+    /// slot's assignment before the first head (as heuristic-fair does), and the mask is
+    /// stored with the transition, so log-probabilities stay exact. Reads the served shares
+    /// from the observation: needs `env.observation_extras = true`.
+    pub hold_back_margin: Option<f64>,
     /// Learning-rate schedule; default `constant`.
     pub lr_schedule: LrSchedule,
     /// Assignment head; default `indexed` (one output per GU index).
@@ -309,6 +315,7 @@ impl Default for MahppoConfig {
             power_shares: PowerShares::WithIdle,
             action_squash: Squash::Sigmoid,
             idle: Idle::Always,
+            hold_back_margin: None,
             lr_schedule: LrSchedule::Constant,
             assignment_head: AssignmentHead::Indexed,
             branch_input: BranchInput::Trunk,
@@ -467,6 +474,22 @@ impl MahppoConfig {
         }
         if self.episodes == 0 {
             return bad("episodes", "must be ≥ 1, got 0".into());
+        }
+        if let Some(margin) = self.hold_back_margin {
+            if !(margin.is_finite() && margin >= 0.0) {
+                return bad(
+                    "hold_back_margin",
+                    format!("must be finite and ≥ 0, got {margin}"),
+                );
+            }
+            if self.imitation != Imitation::None {
+                return bad(
+                    "hold_back_margin",
+                    "imitation labels are recorded without the hold-back mask; use one or \
+                     the other"
+                        .into(),
+                );
+            }
         }
         if self.imitation != Imitation::None {
             for (field, value, max) in [

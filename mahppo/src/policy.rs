@@ -60,6 +60,8 @@ pub struct ActionBounds {
     pub idle: Idle,
     /// The area X × Y (m), to read positions back from the observation (`toward_served`).
     pub area_m: [f64; 2],
+    /// The fairness hold-back margin, if any (`hold_back_margin`).
+    pub hold_back_margin: Option<f64>,
 }
 
 impl ActionBounds {
@@ -73,6 +75,7 @@ impl ActionBounds {
             squash: config.action_squash,
             idle: config.idle,
             area_m: [env.area_x_m, env.area_y_m],
+            hold_back_margin: config.hold_back_margin,
         }
     }
 
@@ -182,8 +185,8 @@ pub fn sample<R: Rng + ?Sized>(
     // the observation (SPEC §6: v_x, v_y over v_max; the scale does not change the angle);
     // `"toward_served"` from the bearing to the GUs it was just assigned.
     let relative = matches!(bounds.azimuth, Azimuth::Turn | Azimuth::TowardServed);
-    let obs_values: Option<Vec<f32>> =
-        relative.then(|| Vec::try_from(obs.contiguous().view(-1)).expect("f32 observations"));
+    let obs_values: Option<Vec<f32>> = (relative || bounds.hold_back_margin.is_some())
+        .then(|| Vec::try_from(obs.contiguous().view(-1)).expect("f32 observations"));
     let obs_layout = swarm_env::observation::ObservationLayout {
         num_users: k,
         num_uavs: m_agents,
@@ -192,6 +195,7 @@ pub fn sample<R: Rng + ?Sized>(
     let d = layout.observation_len as usize;
     let reference = |row: usize, m: usize, assignment: &[Option<usize>]| match &obs_values {
         None => 0.0,
+        Some(_) if !relative => 0.0,
         Some(obs) => {
             let o = &obs[row * d..(row + 1) * d];
             match bounds.azimuth {
@@ -207,6 +211,9 @@ pub fn sample<R: Rng + ?Sized>(
     };
     for row in 0..b {
         mask.clear();
+        if let (Some(margin), Some(obs)) = (bounds.hold_back_margin, &obs_values) {
+            hold_back(&obs[row * d..(row + 1) * d], &obs_layout, margin, &mut mask);
+        }
         let mut joint = JointAction {
             uavs: Vec::with_capacity(m_agents),
         };
@@ -288,6 +295,25 @@ pub fn served_bearing_rad(
             .unwrap_or(uav)
     };
     current_heading_rad(target[0] - uav[0], target[1] - uav[1])
+}
+
+/// Marks as taken in `mask` every GU whose served share (read from one observation row `obs`,
+/// `observation_extras` layout) exceeds (1 + `margin`) × the mean share: the fairness
+/// hold-back of `hold_back_margin`, swarm-env's heuristic-fair rule.
+pub fn hold_back(
+    obs: &[f32],
+    layout: &swarm_env::observation::ObservationLayout,
+    margin: f64,
+    mask: &mut AssignmentMask,
+) {
+    let k_users = layout.num_users;
+    let share = |k: usize| f64::from(obs[layout.served_share(k)]);
+    let mean = (0..k_users).map(share).sum::<f64>() / k_users as f64;
+    for k in 0..k_users {
+        if share(k) > (1.0 + margin) * mean {
+            mask.choose(Some(k)).expect("each GU once, in range");
+        }
+    }
 }
 
 /// The heading atan2(v_y, v_x) of a horizontal velocity, 0 for none.

@@ -143,6 +143,14 @@ impl Agent {
     /// order of construction gives the same weights).
     pub fn new(env: &swarm_env::Config, config: MahppoConfig) -> Result<Self, MahppoConfigError> {
         config.validate()?;
+        if config.hold_back_margin.is_some() && !env.observation_extras {
+            return Err(MahppoConfigError {
+                field: "hold_back_margin",
+                message: "reads each GU's served share from the observation: needs \
+                          env.observation_extras = true"
+                    .into(),
+            });
+        }
         let vs = VarStore::new(Device::Cpu);
         let dims = Dims::of(env);
         let nets = Networks::new(&vs, ActionLayout::of(&dims), &config);

@@ -885,3 +885,110 @@ fn the_pointer_head_scores_every_gu_with_one_network() {
         }
     }
 }
+
+#[test]
+fn hold_back_masks_the_gus_served_most_and_log_probs_stay_exact() {
+    tch::set_num_threads(1);
+    let mut config = Config::default();
+    config.observation_extras = true;
+    let layout = swarm_env::observation::ObservationLayout::new(&config);
+    let (k, d) = (config.num_users, config.observation_len());
+    let obs = obs_batch(&config, 64, 9);
+    // Held back, recomputed from the f32 observation the sampler reads.
+    let held = |row: &[f64], margin: f64| -> Vec<bool> {
+        let share: Vec<f64> = (0..k)
+            .map(|g| f64::from(row[layout.served_share(g)] as f32))
+            .collect();
+        let mean = share.iter().sum::<f64>() / k as f64;
+        share.iter().map(|&s| s > (1.0 + margin) * mean).collect()
+    };
+    let hold = |margin, idle| MahppoConfig {
+        hold_back_margin: Some(margin),
+        idle,
+        ..small(Algo::Mahppo)
+    };
+    let mut rows_holding = 0;
+    for (name, mahppo) in [
+        ("margin 0.1", hold(0.1, Idle::Always)),
+        ("margin 0, idle last resort", hold(0.0, Idle::LastResort)),
+        (
+            "margin 0.1, pointer, HPPO",
+            MahppoConfig {
+                algo: Algo::Hppo,
+                assignment_head: AssignmentHead::Pointer,
+                ..hold(0.1, Idle::Always)
+            },
+        ),
+    ] {
+        let margin = mahppo.hold_back_margin.unwrap();
+        let agent = Agent::new(&config, mahppo).unwrap();
+        let mut rng = Xoshiro256PlusPlus::seed_from_u64(2);
+        let s = agent.act(&obs, false, &mut rng);
+        let words = AssignmentMask::words_for(k);
+        let heads = config.num_uavs * config.num_subcarriers;
+        let mut mask = AssignmentMask::new(k);
+        for (r, a) in s.actions.iter().enumerate() {
+            validate(a, &config, &mut mask).unwrap_or_else(|e| panic!("{name}: {e}"));
+            let held = held(&obs[r * d..(r + 1) * d], margin);
+            rows_holding += usize::from(held.iter().any(|&h| h));
+            let served: Vec<usize> = a.assignment().flatten().collect();
+            for (g, &h) in held.iter().enumerate() {
+                assert!(
+                    !(h && served.contains(&g)),
+                    "{name}: row {r} serves held GU {g}"
+                );
+            }
+            // The first head's stored mask is exactly the held-back set.
+            let first = &s.masks[r * heads * words..r * heads * words + words];
+            for (g, &h) in held.iter().enumerate() {
+                assert_eq!(first[g / 64] & (1 << (g % 64)) != 0, h, "{name}: row {r}");
+            }
+            if agent.config().idle == Idle::LastResort {
+                // 9 subcarriers for 9 GUs: every GU not held back is served.
+                assert_eq!(
+                    served.len(),
+                    held.iter().filter(|&&h| !h).count(),
+                    "{name}: row {r}"
+                );
+            }
+        }
+        let logp = evaluated_log_probs(&agent, &obs, &s, agent.config().idle);
+        for (a, b) in s.log_probs.iter().zip(&logp) {
+            assert!(
+                (a - b).abs() <= 1e-5 * b.abs().max(1.0),
+                "{name}: sampled {a} vs evaluated {b}"
+            );
+        }
+    }
+    assert!(rows_holding > 64, "the observations must hold some GU back");
+
+    // A margin no share can exceed (max share 1, mean ≥ 1/K) changes nothing.
+    let never = Agent::new(&config, hold(9.0, Idle::Always)).unwrap();
+    let none = Agent::new(&config, small(Algo::Mahppo)).unwrap();
+    let mut r1 = Xoshiro256PlusPlus::seed_from_u64(4);
+    let mut r2 = Xoshiro256PlusPlus::seed_from_u64(4);
+    let (a, b) = (
+        never.act(&obs, false, &mut r1),
+        none.act(&obs, false, &mut r2),
+    );
+    assert_eq!(a.actions, b.actions);
+    assert_eq!(a.masks, b.masks);
+
+    // It reads the served shares, so it needs them; the margin is a number ≥ 0.
+    let e = Agent::new(&Config::default(), hold(0.1, Idle::Always)).unwrap_err();
+    assert_eq!(e.field, "hold_back_margin");
+    for bad in [-0.5, f64::NAN] {
+        assert_eq!(
+            hold(bad, Idle::Always).validate().unwrap_err().field,
+            "hold_back_margin"
+        );
+    }
+    let with_imitation = MahppoConfig {
+        imitation: mahppo::config::Imitation::HeuristicLoiter,
+        ..hold(0.1, Idle::Always)
+    };
+    assert_eq!(
+        with_imitation.validate().unwrap_err().field,
+        "hold_back_margin"
+    );
+}

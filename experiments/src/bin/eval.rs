@@ -1,5 +1,5 @@
-//! `eval --policy CKPT|exploration|random|heuristic|heuristic-loiter --episodes 100 --seed 0 --out DIR
-//! [--config FILE] [--slots T] [--stochastic]`: evaluates a policy on episodes no training
+//! `eval --policy CKPT|exploration|random|heuristic|heuristic-loiter|heuristic-fair[:MARGIN] --episodes 100 --seed 0 --out DIR
+//! [--config FILE] [--slots T] [--stochastic] [--hold-back MARGIN]`: evaluates a policy on episodes no training
 //! run uses and writes DIR/summary.json, DIR/episodes.csv and DIR/trajectories.csv.
 
 use std::path::PathBuf;
@@ -15,7 +15,9 @@ use run_config::RunConfig;
 #[command(version, about)]
 struct Args {
     /// A checkpoint (or run directory: its newest checkpoint), or `exploration`, `random`,
-    /// `heuristic`, `heuristic-loiter`.
+    /// `heuristic`, `heuristic-loiter`, `heuristic-fair` or `heuristic-fair:MARGIN`
+    /// (heuristic-loiter holding back every GU served more than (1 + MARGIN) × the mean
+    /// share; MARGIN defaults to 0.1).
     #[arg(long)]
     policy: String,
     /// Evaluation episodes, 1 to 1,000,000 (each keeps its metrics and trajectory in memory).
@@ -37,6 +39,11 @@ struct Args {
     /// Sample actions instead of taking each distribution's mode.
     #[arg(long)]
     stochastic: bool,
+    /// A learned policy's fairness hold-back for this evaluation: GUs served more than
+    /// (1 + MARGIN) × the mean share are masked out of each slot's assignment (`[mahppo]
+    /// hold_back_margin`; needs the observation extras) [default: the policy's own].
+    #[arg(long, value_name = "MARGIN")]
+    hold_back: Option<f64>,
 }
 
 fn run(args: Args) -> Result<()> {
@@ -51,13 +58,14 @@ fn run(args: Args) -> Result<()> {
     experiments::check_output_dir(&args.out)?;
     mahppo::runtime::configure(1);
     let opts = EvalOptions {
-        policy: PolicyChoice::parse(&args.policy),
+        policy: PolicyChoice::parse(&args.policy)?,
         episodes: args.episodes as usize,
         seed: args.seed,
         env,
         exploration,
         slots: args.slots,
         stochastic: args.stochastic,
+        hold_back: args.hold_back,
     };
     let evaluation = eval::evaluate(&opts)?;
     eval::write(&evaluation, &args.out)?;

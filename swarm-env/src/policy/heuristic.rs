@@ -155,8 +155,8 @@ impl HeuristicPolicy {
         let k_users = self.config.num_users;
         let share = |k: usize| observation[self.layout.served_share(k)];
         let mean = (0..k_users).map(share).sum::<f64>() / k_users as f64;
-        for k in 0..k_users {
-            self.held_back[k] = share(k) > (1.0 + margin) * mean;
+        for (k, held) in self.held_back.iter_mut().enumerate() {
+            *held = share(k) > (1.0 + margin) * mean;
         }
     }
 
