@@ -190,6 +190,14 @@ impl RunConfig {
         self.mahppo
             .validate()
             .map_err(|e| invalid("mahppo", e.to_string()))?;
+        if self.mahppo.hold_back_margin.is_some() && !self.env.observation_extras {
+            return Err(invalid(
+                "mahppo",
+                "field `hold_back_margin` reads each GU's served share from the observation: \
+                 needs env.observation_extras = true"
+                    .into(),
+            ));
+        }
         self.check_memory(origin, mahppo_config::memory::memory_limit_bytes())?;
         let r = &self.run;
         let run = |field: &str, why: &str, value: String| {
@@ -413,6 +421,25 @@ mod tests {
             8.0 * GIB,
         );
         assert!(err.contains("field `minibatch_size`"), "{err}");
+    }
+
+    #[test]
+    fn the_hold_back_without_observed_served_shares_is_refused_naming_the_file() {
+        let text = "[mahppo]\nhold_back_margin = 1.0\n";
+        let e = RunConfig::from_toml_str(text, "fair.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.starts_with("fair.toml: [mahppo] field `hold_back_margin`")
+                && e.contains("env.observation_extras = true"),
+            "{e}"
+        );
+        let ok = format!("[env]\nobservation_extras = true\n{text}");
+        let c = RunConfig::from_toml_str(&ok, "fair.toml").unwrap();
+        assert_eq!(c.mahppo.hold_back_margin, Some(1.0));
+        // It round-trips through the file the learner writes into its run directory.
+        let again = RunConfig::from_toml_str(&c.to_toml_string(), "config.toml").unwrap();
+        assert_eq!(again, c);
     }
 
     #[test]

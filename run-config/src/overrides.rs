@@ -113,6 +113,7 @@ mod tests {
             "mahppo.actor_trunk=[64, 32]",
             "env.observation_extras=true",
             "env.num_users=10",
+            "mahppo.hold_back_margin=1.0",
         ])
         .unwrap();
         assert_eq!(c.mahppo.learning_rate, 3e-4);
@@ -121,6 +122,7 @@ mod tests {
         assert_eq!(c.mahppo.init, mahppo_config::Init::Orthogonal);
         assert_eq!(c.mahppo.actor_trunk, vec![64, 32]);
         assert!(c.env.observation_extras);
+        assert_eq!(c.mahppo.hold_back_margin, Some(1.0));
         // Everything else is untouched.
         let mut expected = RunConfig::default();
         expected.mahppo.learning_rate = 3e-4;
@@ -129,6 +131,7 @@ mod tests {
         expected.mahppo.init = mahppo_config::Init::Orthogonal;
         expected.mahppo.actor_trunk = vec![64, 32];
         expected.env.observation_extras = true;
+        expected.mahppo.hold_back_margin = Some(1.0);
         assert_eq!(c, expected);
     }
 
