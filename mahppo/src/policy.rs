@@ -297,22 +297,18 @@ pub fn served_bearing_rad(
     current_heading_rad(target[0] - uav[0], target[1] - uav[1])
 }
 
-/// Marks as taken in `mask` every GU whose served share (read from one observation row `obs`,
-/// `observation_extras` layout) exceeds (1 + `margin`) × the mean share: the fairness
-/// hold-back of `hold_back_margin`, swarm-env's heuristic-fair rule.
+/// Marks as taken in `mask` every GU [`swarm_env::policy::held_back`] holds back, its served
+/// shares read from one observation row `obs` (`observation_extras` layout): the fairness
+/// hold-back of `hold_back_margin`, heuristic-fair's rule.
 pub fn hold_back(
     obs: &[f32],
     layout: &swarm_env::observation::ObservationLayout,
     margin: f64,
     mask: &mut AssignmentMask,
 ) {
-    let k_users = layout.num_users;
     let share = |k: usize| f64::from(obs[layout.served_share(k)]);
-    let mean = (0..k_users).map(share).sum::<f64>() / k_users as f64;
-    for k in 0..k_users {
-        if share(k) > (1.0 + margin) * mean {
-            mask.choose(Some(k)).expect("each GU once, in range");
-        }
+    for k in swarm_env::policy::held_back(share, layout.num_users, margin) {
+        mask.choose(Some(k)).expect("each GU once, in range");
     }
 }
 

@@ -11,6 +11,18 @@ use crate::mask::AssignmentMask;
 use crate::observation::{uav_position_m, user_position_m, ObservationLayout};
 use crate::Config;
 
+/// The fairness hold-back of `heuristic-fair` and of `mahppo.hold_back_margin`: the GUs (of
+/// `num_users`) whose served share `share(k)` = R̄_k / max R̄ exceeds (1 + `margin`) × the mean
+/// share, in index order. They wait this slot so the others catch up (Jain's index, SPEC §4).
+pub fn held_back(
+    share: impl Fn(usize) -> f64,
+    num_users: usize,
+    margin: f64,
+) -> impl Iterator<Item = usize> {
+    let mean = (0..num_users).map(&share).sum::<f64>() / num_users as f64;
+    (0..num_users).filter(move |&k| share(k) > (1.0 + margin) * mean)
+}
+
 /// Why a heuristic cannot be built for a scenario.
 #[derive(Debug, thiserror::Error, PartialEq)]
 pub enum HeuristicError {
@@ -152,11 +164,10 @@ impl HeuristicPolicy {
         let Some(margin) = self.hold_back_margin else {
             return;
         };
-        let k_users = self.config.num_users;
-        let share = |k: usize| observation[self.layout.served_share(k)];
-        let mean = (0..k_users).map(share).sum::<f64>() / k_users as f64;
-        for (k, held) in self.held_back.iter_mut().enumerate() {
-            *held = share(k) > (1.0 + margin) * mean;
+        let layout = &self.layout;
+        let share = |k: usize| observation[layout.served_share(k)];
+        for k in held_back(share, self.config.num_users, margin) {
+            self.held_back[k] = true;
         }
     }
 
