@@ -17,6 +17,7 @@ use pyo3::types::{PyBool, PyDict, PyFloat, PyInt, PyList, PyString, PyTuple};
 
 use swarm_env::action::POWER_BUDGET_RELATIVE_TOLERANCE;
 use swarm_env::energy::{propulsion_energy_j as energy_j, AccelerationEnergy, Airframe};
+use swarm_env::policy::DEFAULT_HOLD_BACK_MARGIN;
 use swarm_env::rate::{user_rates as rates_of, Allocation};
 use swarm_env::{
     channel, AssignmentMask, Config, EpisodeMetrics, HeuristicPolicy, JointAction, Policy,
@@ -793,21 +794,48 @@ impl VecEnv {
 // ---------------------------------------------------------------------------------------------
 // The non-learning policies and evaluation.
 
+const POLICY_NAMES: &str = "random, heuristic, heuristic-loiter, heuristic-fair[:MARGIN]";
+
+/// `heuristic-fair` (margin `DEFAULT_HOLD_BACK_MARGIN`) or `heuristic-fair:MARGIN`: the margin,
+/// or `None` for another name.
+fn fair_margin(name: &str) -> PyResult<Option<f64>> {
+    if name == "heuristic-fair" {
+        return Ok(Some(DEFAULT_HOLD_BACK_MARGIN));
+    }
+    let Some(text) = name.strip_prefix("heuristic-fair:") else {
+        return Ok(None);
+    };
+    match text.parse::<f64>() {
+        Ok(m) if m.is_finite() && m >= 0.0 => Ok(Some(m)),
+        _ => Err(value_error(format!(
+            "policy {name:?}: the margin after `heuristic-fair:` must be a number ≥ 0"
+        ))),
+    }
+}
+
 fn policy_of(name: &str, c: &Config, seed: u64) -> PyResult<Box<dyn Policy + Send + Sync>> {
+    if let Some(margin) = fair_margin(name)? {
+        let p = HeuristicPolicy::fair(c, margin)
+            .map_err(|e| value_error(format!("policy {name:?}: {e}")))?;
+        return Ok(Box::new(p));
+    }
     Ok(match name {
         "random" => Box::new(RandomPolicy::new(c, seed)),
         "heuristic" => Box::new(HeuristicPolicy::new(c)),
         "heuristic-loiter" => Box::new(HeuristicPolicy::loiter(c)),
         other => {
             return Err(value_error(format!(
-                "unknown policy {other:?} (random, heuristic, heuristic-loiter)"
+                "unknown policy {other:?} ({POLICY_NAMES})"
             )))
         }
     })
 }
 
 /// A non-learning policy of the Rust crate: `random` (uniform over valid actions),
-/// `heuristic` (k-means coverage, best-SINR assignment, hovering) or `heuristic-loiter`.
+/// `heuristic` (k-means coverage, best-SINR assignment, hovering), `heuristic-loiter`, or
+/// `heuristic-fair[:MARGIN]` (loiter holding back every GU served more than (1 + MARGIN) × the
+/// mean share; it reads the shares from the observation, so it needs
+/// `observation_extras = True`).
 #[pyclass(module = "swarmrl._core", name = "Policy")]
 struct PyPolicy {
     policy: Box<dyn Policy + Send + Sync>,
@@ -875,8 +903,9 @@ impl PyPolicy {
     }
 }
 
-/// Runs policy `policy` (random, heuristic, heuristic-loiter) for `episodes` episodes on the
-/// evaluation seeds of `seed`, as `eval` does; returns {metric: {mean, std, min, max}} and the
+/// Runs policy `policy` (random, heuristic, heuristic-loiter, heuristic-fair[:MARGIN]) for
+/// `episodes` episodes on the evaluation seeds of `seed`, as `eval` does (heuristic-fair turns
+/// the observation extras on, which changes nothing else); returns {metric: {mean, std, min, max}} and the
 /// per-episode metrics under "episodes".
 #[pyfunction]
 #[pyo3(signature = (policy, episodes=100, seed=0, config=None, **overrides))]
@@ -894,7 +923,10 @@ fn evaluate<'py>(
             "episodes = {episodes}: at most {MAX_EPISODES} per evaluation"
         )));
     }
-    let c = config_of(config, overrides)?;
+    let mut c = config_of(config, overrides)?;
+    if fair_margin(policy)?.is_some() {
+        c.observation_extras = true;
+    }
     let mut p = policy_of(policy, &c, seed)?;
     let e = py
         .detach(|| swarm_env::evaluate(p.as_mut(), &c, episodes, seed))

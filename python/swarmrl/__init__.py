@@ -82,8 +82,9 @@ def _check_seed(seed: Any, name: str = "seed") -> int:
 def evaluate(
     policy: str, episodes: int = 100, seed: int = 0, config: Config = None, **overrides: Any
 ) -> dict:
-    """Runs the Rust policy ``policy`` (random, heuristic, heuristic-loiter) for ``episodes``
-    episodes on the evaluation seeds of ``seed``, as the ``eval`` binary does. Returns
+    """Runs the Rust policy ``policy`` (random, heuristic, heuristic-loiter,
+    heuristic-fair[:MARGIN]) for ``episodes`` episodes on the evaluation seeds of ``seed``, as
+    the ``eval`` binary does (heuristic-fair turns the observation extras on). Returns
     ``{metric: {mean, std, min, max}}`` and the per-episode metrics under ``"episodes"``."""
     if isinstance(episodes, bool) or not isinstance(episodes, (int, np.integer)) or episodes < 1:
         raise ValueError(f"episodes must be an int ≥ 1, got {episodes!r}")

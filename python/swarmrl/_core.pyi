@@ -59,7 +59,8 @@ class VecEnv:
     def info(self, index: int) -> dict[str, Any]: ...
 
 class Policy:
-    """`random`, `heuristic` or `heuristic-loiter`, from the Rust crate."""
+    """`random`, `heuristic`, `heuristic-loiter` or `heuristic-fair[:MARGIN]` (needs
+    `observation_extras=True`), from the Rust crate."""
 
     def __init__(
         self,

@@ -230,6 +230,33 @@ def test_policies_and_evaluate_are_deterministic():
     env.step(actions)  # the Rust heuristic's action is valid in raise mode
 
 
+def test_heuristic_fair_trades_return_for_fairness_and_names_its_errors():
+    # Independent of the Rust tests: a small margin holds back every GU served above the mean,
+    # so on the same episodes fairness rises above heuristic-loiter's and the return falls.
+    loiter = swarmrl.evaluate("heuristic-loiter", episodes=4, seed=3)
+    fair = swarmrl.evaluate("heuristic-fair:0.1", episodes=4, seed=3)
+    assert fair["final_fairness"]["mean"] > loiter["final_fairness"]["mean"] + 0.05
+    assert fair["return"]["mean"] < loiter["return"]["mean"]
+    assert swarmrl.evaluate("heuristic-fair", episodes=4, seed=3)["return"] == fair["return"]
+    for bad in ("heuristic-fair:-1", "heuristic-fair:x", "heuristic-fair:nan"):
+        with pytest.raises(ValueError, match="margin"):
+            swarmrl.evaluate(bad, episodes=1)
+    # As a Policy it reads the served shares from the observation: it needs the extras.
+    with pytest.raises(ValueError, match="observation_extras"):
+        swarmrl.Policy("heuristic-fair")
+    env = swarmrl.parallel_env(observation_extras=True)
+    obs, _ = env.reset(seed=0)
+    p = swarmrl.Policy("heuristic-fair:0.5", overrides={"observation_extras": True})
+    p.reset(0)
+    assignment, power, speed, azimuth, polar = p.act(obs["uav_0"])
+    actions = {
+        a: {"assignment": assignment[m], "power_w": power[m], "speed_mps": [speed[m]],
+            "azimuth_rad": [azimuth[m]], "polar_rad": [polar[m]]}
+        for m, a in enumerate(env.agents)
+    }
+    env.step(actions)  # valid in raise mode
+
+
 # --- the mask (eq. 33) --------------------------------------------------------------------
 
 
