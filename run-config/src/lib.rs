@@ -587,6 +587,16 @@ mod tests {
     }
 
     #[test]
+    fn deploy_toward_toml_is_the_attention_one_turning_towards_the_served_gus() {
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../deploy");
+        let attention = RunConfig::from_file(&dir.join("attention.toml")).unwrap();
+        let toward = RunConfig::from_file(&dir.join("toward.toml")).unwrap();
+        let mut expected = attention.clone();
+        expected.mahppo.azimuth = mahppo_config::Azimuth::TowardServed;
+        assert_eq!(toward, expected);
+    }
+
+    #[test]
     fn hash_ignores_episodes_and_run_section_but_not_the_scenario() {
         let a = RunConfig::default();
         let mut b = a.clone();
