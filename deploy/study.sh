@@ -22,14 +22,20 @@
 #   imitation   deploy/imitation.toml: attention.toml started from a behaviour clone of
 #               heuristic-loiter (mahppo.imitation), seed 0 to 10k episodes, evaluated at 2k,
 #               6k and 10k, and the clone alone before any PPO update (not in the default list);
+#   toward      deploy/toward.toml: attention.toml with each heading a turn from the served GUs'
+#               bearing (mahppo.azimuth = "toward_served"), N seeds to 20k, the same milestones
+#               (not in the default list);
+#   holdback    deploy/toward.toml trained with the fairness hold-back (mahppo.hold_back_margin
+#               = 1.0: GUs served more than 2× the mean share wait), N seeds to 20k, the same
+#               milestones, beside heuristic-fair at margins 0.7 and 0.1 (not in the default list);
 #   readings    Exploration under the readings that could explain the paper's Exploration
 #               (clipped-linear actions, the printed signed climb term, tangential energy).
 # --first-seed S trains seeds S..N-1 only (the tables still pool every seed evaluated).
 # Every evaluation: K episodes (default 100) on evaluation seeds no training sees, the mode of
 # each distribution and sampling. Tables (mean ± 95% CI, seeds pooled) go to DIR (default
 # docs/results/study): references.md, paper.md, ablation.md, tuned.md, hppo.md, readings.md,
-# pointer.md, attention.md, imitation.md, with each run's metrics.csv and config.toml under DIR/runs/ and each evaluation under
-# DIR/evals/. A run whose milestone evaluations are all in DIR/evals is not trained again, so a
+# pointer.md, attention.md, imitation.md, toward.md, holdback.md, with each run's metrics.csv
+# and config.toml under DIR/runs/ and each evaluation under DIR/evals/. A run whose milestone evaluations are all in DIR/evals is not trained again, so a
 # fresh clone rebuilds the tables from the published evaluations and trains only what is missing.
 # The study runs on the binaries of the checkout it is started from, copied to WORK/bin, so
 # rebuilding the tree while it runs changes nothing. Cost on 2 cores: about 8 min per 10k
@@ -49,7 +55,7 @@ while [ $# -gt 0 ]; do
     --actors) actors="${2:?}"; shift 2 ;;
     --work) work="${2:?}"; shift 2 ;;
     --out) out="${2:?}"; shift 2 ;;
-    -h|--help) sed -n 2,36p "$0"; exit 0 ;;
+    -h|--help) sed -n 2,42p "$0"; exit 0 ;;
     *) die "unknown argument '$1' (see --help)" ;;
   esac
 done
@@ -60,8 +66,8 @@ done
   die "--first-seed must be a number below --seeds ($seeds), got '$first_seed'"
 IFS=, read -r -a stage_list <<<"$stages"
 for s in "${stage_list[@]}"; do
-  case "$s" in references|paper|ablation|tuned|hppo|readings|pointer|attention|imitation) ;;
-    *) die "unknown stage '$s' (references, paper, ablation, tuned, hppo, readings, pointer, attention, imitation)" ;; esac
+  case "$s" in references|paper|ablation|tuned|hppo|readings|pointer|attention|imitation|toward|holdback) ;;
+    *) die "unknown stage '$s' (references, paper, ablation, tuned, hppo, readings, pointer, attention, imitation, toward, holdback)" ;; esac
 done
 
 start=$(date +%s)
@@ -88,14 +94,16 @@ write_config() { # name, env lines, mahppo lines
   printf '# %s (written by deploy/study.sh; every field not here is the paper'"'"'s)\n[env]\n%b\n[mahppo]\n%b\n[run]\nkeep_checkpoints = 100000\n' \
     "$1" "$2" "$3" >"$work/configs/$1.toml"
 }
-# deploy/$1.toml as study configuration $1: every checkpoint kept (the milestones are
-# evaluated from them), the rest of its [run] section as it is.
+# deploy/$1.toml as study configuration $2 (default $1): every checkpoint kept (the
+# milestones are evaluated from them), the line $3 (if given) added to [mahppo], the rest of
+# its [run] section as it is.
 write_deploy_config() {
   [ -f "deploy/$1.toml" ] || die "deploy/$1.toml is missing"
-  awk 'BEGIN { done = 0 } /^keep_checkpoints/ { next }
-       { print } /^\[run\]/ { print "keep_checkpoints = 100000"; done = 1 }
+  awk -v extra="${3:-}" 'BEGIN { done = 0 } /^keep_checkpoints/ { next }
+       { print } /^\[mahppo\]/ && extra != "" { print extra }
+       /^\[run\]/ { print "keep_checkpoints = 100000"; done = 1 }
        END { if (!done) { print "[run]"; print "keep_checkpoints = 100000" } }' \
-    "deploy/$1.toml" >"$work/configs/$1.toml"
+    "deploy/$1.toml" >"$work/configs/${2:-$1}.toml"
 }
 # The tuned configuration: deploy/tuned.toml.
 write_tuned() {
@@ -338,6 +346,32 @@ stage_imitation() {
   done
   mapfile -t -O "${#rows[@]}" rows < <(references_rows)
   table imitation.md "${rows[@]}"
+}
+
+# deploy/toward.toml; its runs are named attention-toward-seed<S> (findings §11).
+stage_toward() {
+  write_deploy_config toward attention-toward
+  train_config attention-toward mahppo $(seq "$first_seed" $((seeds - 1)))
+  mapfile -t rows < <(milestone_rows attention-toward "GU attention + toward_served";
+    milestone_rows attention "pointer + GU attention"; references_rows)
+  table toward.md "${rows[@]}"
+}
+
+# deploy/toward.toml trained with the hold-back at margin 1.0, the margin the hold-back at
+# evaluation did best with on evaluation seed 1's episodes (findings §12; the tables use seed 0's).
+stage_holdback() {
+  local m
+  write_deploy_config toward toward-holdback1 "hold_back_margin = 1.0"
+  train_config toward-holdback1 mahppo $(seq "$first_seed" $((seeds - 1)))
+  for m in 0.7 0.1; do evaluate "heuristic-fair-$m" --policy "heuristic-fair:$m"; done
+  mapfile -t rows < <(milestone_rows toward-holdback1 "toward_served, trained with hold_back_margin = 1.0";
+    milestone_rows attention-toward "GU attention + toward_served"
+    for m in 0.7 0.1; do
+      echo "heuristic-fair:$m=$work/eval/heuristic-fair-$m"
+      echo "heuristic-fair:$m (sampled)=$work/eval/heuristic-fair-$m-sampled"
+    done
+    references_rows)
+  table holdback.md "${rows[@]}"
 }
 
 stage_hppo() {
