@@ -211,6 +211,17 @@ def test_same_seed_same_episode_other_seed_other_episode():
     assert not np.array_equal(vec_run(2)[0], vec_run(3)[0])
 
 
+def step_with(env, obs, policy):
+    """One parallel_env step with the Rust policy's joint action (raise mode checks it)."""
+    policy.reset(0)
+    assignment, power, speed, azimuth, polar = policy.act(obs["uav_0"])
+    env.step({
+        a: {"assignment": assignment[m], "power_w": power[m], "speed_mps": [speed[m]],
+            "azimuth_rad": [azimuth[m]], "polar_rad": [polar[m]]}
+        for m, a in enumerate(env.agents)
+    })
+
+
 def test_policies_and_evaluate_are_deterministic():
     e1 = swarmrl.evaluate("heuristic", episodes=3, seed=4)
     e2 = swarmrl.evaluate("heuristic", episodes=3, seed=4)
@@ -219,15 +230,7 @@ def test_policies_and_evaluate_are_deterministic():
     assert e1["return"]["mean"] > r["return"]["mean"]
     env = swarmrl.parallel_env()
     obs, _ = env.reset(seed=0)
-    p = swarmrl.Policy("heuristic-loiter")
-    p.reset(0)
-    assignment, power, speed, azimuth, polar = p.act(obs["uav_0"])
-    actions = {
-        a: {"assignment": assignment[m], "power_w": power[m], "speed_mps": [speed[m]],
-            "azimuth_rad": [azimuth[m]], "polar_rad": [polar[m]]}
-        for m, a in enumerate(env.agents)
-    }
-    env.step(actions)  # the Rust heuristic's action is valid in raise mode
+    step_with(env, obs, swarmrl.Policy("heuristic-loiter"))  # valid in raise mode
 
 
 def test_heuristic_fair_trades_return_for_fairness_and_names_its_errors():
@@ -246,15 +249,7 @@ def test_heuristic_fair_trades_return_for_fairness_and_names_its_errors():
         swarmrl.Policy("heuristic-fair")
     env = swarmrl.parallel_env(observation_extras=True)
     obs, _ = env.reset(seed=0)
-    p = swarmrl.Policy("heuristic-fair:0.5", overrides={"observation_extras": True})
-    p.reset(0)
-    assignment, power, speed, azimuth, polar = p.act(obs["uav_0"])
-    actions = {
-        a: {"assignment": assignment[m], "power_w": power[m], "speed_mps": [speed[m]],
-            "azimuth_rad": [azimuth[m]], "polar_rad": [polar[m]]}
-        for m, a in enumerate(env.agents)
-    }
-    env.step(actions)  # valid in raise mode
+    step_with(env, obs, swarmrl.Policy("heuristic-fair:0.5", overrides={"observation_extras": True}))
 
 
 # --- the mask (eq. 33) --------------------------------------------------------------------
