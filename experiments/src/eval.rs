@@ -48,20 +48,12 @@ impl PolicyChoice {
             "random" => Self::Random,
             "heuristic" => Self::Heuristic,
             "heuristic-loiter" => Self::HeuristicLoiter,
-            "heuristic-fair" => Self::HeuristicFair {
-                margin: swarm_env::policy::DEFAULT_HOLD_BACK_MARGIN,
-            },
-            _ => match text.strip_prefix("heuristic-fair:") {
+            _ => match swarm_env::policy::fair_margin_of(text) {
                 Some(margin) => Self::HeuristicFair {
-                    margin: margin
-                        .parse::<f64>()
-                        .ok()
-                        .filter(|m| m.is_finite() && *m >= 0.0)
-                        .ok_or_else(|| ExperimentError::PolicyName {
-                            text: text.to_string(),
-                            message: "the margin after `heuristic-fair:` must be a number ≥ 0"
-                                .into(),
-                        })?,
+                    margin: margin.map_err(|e| ExperimentError::PolicyName {
+                        text: text.to_string(),
+                        message: e.to_string(),
+                    })?,
                 },
                 None => Self::Checkpoint(PathBuf::from(text)),
             },

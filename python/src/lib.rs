@@ -17,7 +17,7 @@ use pyo3::types::{PyBool, PyDict, PyFloat, PyInt, PyList, PyString, PyTuple};
 
 use swarm_env::action::POWER_BUDGET_RELATIVE_TOLERANCE;
 use swarm_env::energy::{propulsion_energy_j as energy_j, AccelerationEnergy, Airframe};
-use swarm_env::policy::DEFAULT_HOLD_BACK_MARGIN;
+use swarm_env::policy::fair_margin_of;
 use swarm_env::rate::{user_rates as rates_of, Allocation};
 use swarm_env::{
     channel, AssignmentMask, Config, EpisodeMetrics, HeuristicPolicy, JointAction, Policy,
@@ -797,20 +797,11 @@ impl VecEnv {
 const POLICY_NAMES: &str = "random, heuristic, heuristic-loiter, heuristic-fair[:MARGIN]";
 
 /// `heuristic-fair` (margin `DEFAULT_HOLD_BACK_MARGIN`) or `heuristic-fair:MARGIN`: the margin,
-/// or `None` for another name.
+/// or `None` for another name (swarm-env's `fair_margin_of`, as `eval --policy` reads it).
 fn fair_margin(name: &str) -> PyResult<Option<f64>> {
-    if name == "heuristic-fair" {
-        return Ok(Some(DEFAULT_HOLD_BACK_MARGIN));
-    }
-    let Some(text) = name.strip_prefix("heuristic-fair:") else {
-        return Ok(None);
-    };
-    match text.parse::<f64>() {
-        Ok(m) if m.is_finite() && m >= 0.0 => Ok(Some(m)),
-        _ => Err(value_error(format!(
-            "policy {name:?}: the margin after `heuristic-fair:` must be a number ≥ 0"
-        ))),
-    }
+    fair_margin_of(name)
+        .transpose()
+        .map_err(|e| value_error(format!("policy {name:?}: {e}")))
 }
 
 fn policy_of(name: &str, c: &Config, seed: u64) -> PyResult<Box<dyn Policy + Send + Sync>> {

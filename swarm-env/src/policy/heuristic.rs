@@ -32,6 +32,9 @@ pub enum HeuristicError {
     /// The hold-back margin must be a finite number ≥ 0.
     #[error("heuristic-fair's hold-back margin must be a finite number ≥ 0, got {0}")]
     Margin(f64),
+    /// The text after `heuristic-fair:` is not such a number.
+    #[error("the margin after `heuristic-fair:` must be a number ≥ 0, got {0:?}")]
+    MarginText(String),
 }
 
 /// Speed at which the default airframe flies a metre for the least energy, about 10 m/s
@@ -53,6 +56,22 @@ pub const LOITER_RADIUS_M: f64 = 50.0;
 /// §12) whose final fairness reaches the 0.95 (0.959 on 500 evaluation episodes).
 /// The margin of the best return is larger, about 0.7 (final fairness 0.78).
 pub const DEFAULT_HOLD_BACK_MARGIN: f64 = 0.1;
+
+/// The hold-back margin a policy name asks for, as `eval --policy` and the Python package spell
+/// it: `heuristic-fair` is [`DEFAULT_HOLD_BACK_MARGIN`], `heuristic-fair:MARGIN` is MARGIN (a
+/// finite number ≥ 0, else the error), any other name is `None`.
+pub fn fair_margin_of(name: &str) -> Option<Result<f64, HeuristicError>> {
+    if name == "heuristic-fair" {
+        return Some(Ok(DEFAULT_HOLD_BACK_MARGIN));
+    }
+    let text = name.strip_prefix("heuristic-fair:")?;
+    Some(
+        text.parse::<f64>()
+            .ok()
+            .filter(|m| m.is_finite() && *m >= 0.0)
+            .ok_or_else(|| HeuristicError::MarginText(text.to_string())),
+    )
+}
 
 /// What a UAV does once it is over its centroid.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -393,7 +412,26 @@ mod tests {
 
     use nalgebra::Vector3;
 
-    use super::{circle, fly_to};
+    use super::{circle, fair_margin_of, fly_to, HeuristicError, DEFAULT_HOLD_BACK_MARGIN};
+
+    #[test]
+    fn fair_margin_of_reads_the_policy_names_and_refuses_bad_margins() {
+        assert_eq!(
+            fair_margin_of("heuristic-fair").unwrap().unwrap(),
+            DEFAULT_HOLD_BACK_MARGIN
+        );
+        assert_eq!(fair_margin_of("heuristic-fair:0.7").unwrap().unwrap(), 0.7);
+        assert!(fair_margin_of("heuristic-loiter").is_none());
+        for bad in ["", "x", "-1", "nan", "inf"] {
+            let e = fair_margin_of(&format!("heuristic-fair:{bad}"))
+                .unwrap()
+                .unwrap_err();
+            assert!(
+                matches!(e, HeuristicError::MarginText(ref t) if t == bad),
+                "{e}"
+            );
+        }
+    }
 
     #[test]
     fn loitering_flies_the_tangent_on_the_circle_and_heads_in_from_afar() {

@@ -7,7 +7,9 @@
 mod heuristic;
 mod random;
 
-pub use heuristic::{held_back, HeuristicError, HeuristicPolicy, DEFAULT_HOLD_BACK_MARGIN};
+pub use heuristic::{
+    fair_margin_of, held_back, HeuristicError, HeuristicPolicy, DEFAULT_HOLD_BACK_MARGIN,
+};
 pub use random::RandomPolicy;
 
 use crate::action::JointAction;
