@@ -9,17 +9,16 @@
 # What it does:
 #   1. copies RUN_DIR/config.toml and RUN_DIR/token (mode 0600) to HOST:$REMOTE_DIR/run-<name>/;
 #   2. on HOST, in $REMOTE_DIR (a checkout of this repository, default ~/swarmrl):
-#      ./deploy/setup-libtorch.sh && cargo build --release -p actor;
+#      ./deploy/setup-libtorch.sh && cargo build --release -p actor --features remote;
 #   3. starts actors with ids $FIRST_ID.. (default 100, distinct from the learner's spawned
 #      ones) under nohup, logs in run-<name>/actor-<id>.log on HOST.
 # The service name is read from RUN_DIR/learner.log (the learner prints it), or SERVICE=...
 # Extra arguments go to every actor (e.g. --envs 8).
 set -euo pipefail
 
-if [[ $# -lt 4 || $1 == -h || $1 == --help ]]; then
-    sed -n '2,17p' "$0" | sed 's/^# \{0,1\}//'
-    exit 2
-fi
+usage() { sed -n '2,17p' "$0" | sed 's/^# \{0,1\}//'; }
+if [[ ${1:-} == -h || ${1:-} == --help ]]; then usage; exit 0; fi
+if [[ $# -lt 4 ]]; then usage >&2; exit 2; fi
 host=$1 n=$2 run=$3 endpoint=$4
 shift 4
 remote_dir=${REMOTE_DIR:-swarmrl}
@@ -36,7 +35,7 @@ dest="$remote_dir/run-$name"
 ssh "$host" "mkdir -p '$dest' && chmod 700 '$dest'"
 scp -q "$run/config.toml" "$host:$dest/config.toml"
 scp -q -p "$run/token" "$host:$dest/token"
-ssh "$host" "chmod 600 '$dest/token' && cd '$remote_dir' && ./deploy/setup-libtorch.sh >/dev/null && cargo build --release -p actor"
+ssh "$host" "chmod 600 '$dest/token' && cd '$remote_dir' && ./deploy/setup-libtorch.sh >/dev/null && cargo build --release --locked -p actor --features remote"
 extra=$(printf ' %q' "$@")
 for ((i = 0; i < n; i++)); do
     id=$((first + i))

@@ -12,6 +12,7 @@ use std::sync::Arc;
 use anyhow::{Context, Result};
 use clap::Parser;
 use protocol::transport::ipc::IpcActor;
+#[cfg(feature = "remote")]
 use protocol::transport::zenoh::{self, ZenohActor, ZenohSettings};
 use run_config::RunConfig;
 
@@ -36,7 +37,8 @@ struct Args {
     #[arg(long)]
     seed: Option<u64>,
     /// Join a learner on another host over zenoh at this endpoint (its `--listen`, e.g.
-    /// `tcp/HOST:7447`; repeatable) instead of over iceoryx2 on this one.
+    /// `tcp/HOST:7447`; repeatable) instead of over iceoryx2 on this one. Needs a build with
+    /// the cargo feature `remote`.
     #[arg(long, value_name = "ENDPOINT", requires = "token")]
     connect: Vec<String>,
     /// The learner's shared secret (its RUN_DIR/token, copied here with mode 0600).
@@ -45,6 +47,9 @@ struct Args {
 }
 
 fn run_cli(args: Args) -> Result<()> {
+    if !args.connect.is_empty() {
+        protocol::transport::require_remote("--connect", "actor", cfg!(feature = "remote"))?;
+    }
     let mut config = match &args.config {
         Some(path) => RunConfig::from_file(path)?,
         None => RunConfig::default(),
@@ -87,36 +92,7 @@ fn run_cli(args: Args) -> Result<()> {
         );
         crate::run(&mut port, &config, &settings, &stop)?
     } else {
-        let token_path = args
-            .token
-            .as_deref()
-            .expect("clap: --connect requires --token");
-        let token = zenoh::read_token(token_path)?;
-        let remote = ZenohSettings {
-            connect: args.connect.clone(),
-            ..ZenohSettings::new(args.service.clone(), token)
-        };
-        let mut port = ZenohActor::new(&remote, args.id)
-            .with_context(|| format!("connecting to {}", args.connect.join(", ")))?;
-        tracing::info!(
-            actor = args.id,
-            envs = settings.num_envs,
-            service = %args.service,
-            connect = %args.connect.join(", "),
-            "actor started over zenoh; waiting for the learner"
-        );
-        match crate::run(&mut port, &config, &settings, &stop) {
-            Ok(summary) => summary,
-            // Without the handshake log (or for an old learner) a wrong token looks like this.
-            Err(e @ crate::ActorError::NoLearner { .. }) => {
-                return Err(anyhow::Error::new(e).context(format!(
-                    "over zenoh to {} (a learner that is not listening there, or a --token \
-                     that is not its RUN_DIR/token, looks the same from here)",
-                    args.connect.join(", ")
-                )))
-            }
-            Err(e) => return Err(e.into()),
-        }
+        run_remote(&args, &config, &settings, &stop)?
     };
     tracing::info!(
         actor = args.id,
@@ -128,6 +104,75 @@ fn run_cli(args: Args) -> Result<()> {
         "actor stopped"
     );
     Ok(())
+}
+
+/// The actor over zenoh to a learner on another host (`--connect`).
+#[cfg(feature = "remote")]
+fn run_remote(
+    args: &Args,
+    config: &RunConfig,
+    settings: &crate::ActorSettings,
+    stop: &AtomicBool,
+) -> Result<crate::ActorSummary> {
+    let token_path = args
+        .token
+        .as_deref()
+        .expect("clap: --connect requires --token");
+    let token = zenoh::read_token(token_path)?;
+    let remote = ZenohSettings {
+        connect: args.connect.clone(),
+        ..ZenohSettings::new(args.service.clone(), token)
+    };
+    let mut port = ZenohActor::new(&remote, args.id)
+        .with_context(|| format!("connecting to {}", args.connect.join(", ")))?;
+    tracing::info!(
+        actor = args.id,
+        envs = settings.num_envs,
+        service = %args.service,
+        connect = %args.connect.join(", "),
+        "actor started over zenoh; waiting for the learner"
+    );
+    match crate::run(&mut port, config, settings, stop) {
+        Ok(summary) => Ok(summary),
+        // Without the handshake log (or for an old learner) a wrong token looks like this.
+        Err(e @ crate::ActorError::NoLearner { .. }) => {
+            Err(anyhow::Error::new(e).context(format!(
+                "over zenoh to {} (a learner that is not listening there, or a --token \
+                     that is not its RUN_DIR/token, looks the same from here)",
+                args.connect.join(", ")
+            )))
+        }
+        Err(e) => Err(e.into()),
+    }
+}
+
+/// Never called: [`run_cli`] refused `--connect` already (see [`protocol::transport::require_remote`]).
+#[cfg(not(feature = "remote"))]
+fn run_remote(
+    _: &Args,
+    _: &RunConfig,
+    _: &crate::ActorSettings,
+    _: &AtomicBool,
+) -> Result<crate::ActorSummary> {
+    Err(protocol::transport::RemoteNotBuilt {
+        flag: "--connect",
+        binary: "actor",
+    }
+    .into())
+}
+
+/// Over zenoh: a learner that refuses this actor's token is told apart from no learner.
+#[cfg(feature = "remote")]
+fn handshake_log<S>(args: &Args) -> Option<impl tracing_subscriber::Layer<S>>
+where
+    S: tracing::Subscriber + for<'a> tracing_subscriber::registry::LookupSpan<'a>,
+{
+    (!args.connect.is_empty()).then(zenoh::handshakes::layer)
+}
+
+#[cfg(not(feature = "remote"))]
+fn handshake_log(_: &Args) -> Option<tracing_subscriber::layer::Identity> {
+    None
 }
 
 /// Parses `args` (the first is the program name) and runs the actor; logs go to stderr.
@@ -147,8 +192,7 @@ pub fn main(args: impl IntoIterator<Item = std::ffi::OsString>) -> ExitCode {
                 .with_writer(std::io::stderr)
                 .with_filter(filter),
         )
-        // Over zenoh: a learner that refuses this actor's token is told apart from no learner.
-        .with((!args.connect.is_empty()).then(zenoh::handshakes::layer))
+        .with(handshake_log(&args))
         .init();
     match run_cli(args) {
         Ok(()) => ExitCode::SUCCESS,

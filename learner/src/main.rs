@@ -16,9 +16,11 @@ use learner::ownership::{self, RunLock, ServiceLock};
 use learner::train::Progress;
 use learner::{Exit, LearnerError, TrainOptions};
 use mahppo::checkpoint::run_dir_of;
+#[cfg(feature = "remote")]
 use protocol::transport::both::Both;
 use protocol::transport::inproc::InProcessHub;
-use protocol::transport::ipc::{self, IpcLearner};
+use protocol::transport::ipc::{self, IpcLearner, IpcSettings};
+#[cfg(feature = "remote")]
 use protocol::transport::zenoh::{self, ZenohLearner, ZenohSettings};
 use run_config::RunConfig;
 use tokio::sync::watch;
@@ -92,7 +94,8 @@ struct Args {
     #[arg(long)]
     actor_bin: Option<PathBuf>,
     /// Also serve remote actors over zenoh on this endpoint (e.g. `tcp/0.0.0.0:7447`;
-    /// repeatable). Without it there is no network port.
+    /// repeatable). Without it there is no network port. Needs a build with the cargo feature
+    /// `remote`.
     #[arg(long, value_name = "ENDPOINT")]
     listen: Vec<String>,
     /// Do not write TensorBoard event files (RUN_DIR/tb/; `tensorboard --logdir runs`).
@@ -231,10 +234,85 @@ fn init_logging(out: &Path, terminal: bool, listening: bool) -> Result<()> {
                 .with_writer(Mutex::new(file))
                 .with_filter(env("info")),
         )
-        // Listening on a network: refused peers are logged by address.
-        .with(listening.then(zenoh::handshakes::layer))
+        .with(handshake_log(listening))
         .init();
     Ok(())
+}
+
+/// Listening on a network: refused peers are logged by address.
+#[cfg(feature = "remote")]
+fn handshake_log<S>(listening: bool) -> Option<impl tracing_subscriber::Layer<S>>
+where
+    S: tracing::Subscriber + for<'a> tracing_subscriber::registry::LookupSpan<'a>,
+{
+    listening.then(zenoh::handshakes::layer)
+}
+
+#[cfg(not(feature = "remote"))]
+fn handshake_log(_: bool) -> Option<tracing_subscriber::layer::Identity> {
+    None
+}
+
+/// How remote actors are served (`--listen`).
+#[cfg(feature = "remote")]
+type Remote = ZenohSettings;
+/// Nothing: `--listen` was refused at the start (see [`protocol::transport::require_remote`]).
+#[cfg(not(feature = "remote"))]
+type Remote = std::convert::Infallible;
+
+/// Remote actors: the token (created once nothing can refuse the start any more) and the
+/// zenoh settings, when `--listen` was given.
+#[cfg(feature = "remote")]
+fn remote_settings(args: &Args, out: &Path, service: &str) -> Result<Option<Remote>> {
+    if args.listen.is_empty() {
+        return Ok(None);
+    }
+    let token_path = args.token.clone().unwrap_or_else(|| out.join("token"));
+    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+    let token = zenoh::read_or_create_token(&token_path)?;
+    eprintln!(
+        "learner: remote actors join with `actor --id N --service {service} --connect tcp/<this host>:<port> --token {} --config {}` (ids distinct from the {} spawned here)",
+        token_path.display(),
+        out.join("config.toml").display(),
+        args.spawn_actors
+    );
+    Ok(Some(ZenohSettings {
+        listen: args.listen.clone(),
+        ..ZenohSettings::new(service.to_string(), token)
+    }))
+}
+
+#[cfg(not(feature = "remote"))]
+fn remote_settings(_: &Args, _: &Path, _: &str) -> Result<Option<Remote>> {
+    Ok(None)
+}
+
+/// Trains with the local actors over iceoryx2 and the remote ones over zenoh.
+#[cfg(feature = "remote")]
+fn train_with_remote(
+    opts: TrainOptions,
+    settings: IpcSettings,
+    remote: Remote,
+) -> Result<learner::TrainSummary, LearnerError> {
+    learner::train(
+        opts,
+        move || {
+            Ok(Both::new(
+                IpcLearner::new(&settings)?,
+                ZenohLearner::new(&remote)?,
+            ))
+        },
+        &mut |_| {},
+    )
+}
+
+#[cfg(not(feature = "remote"))]
+fn train_with_remote(
+    _: TrainOptions,
+    _: IpcSettings,
+    remote: Remote,
+) -> Result<learner::TrainSummary, LearnerError> {
+    match remote {}
 }
 
 fn learner_epoch() -> u64 {
@@ -344,6 +422,9 @@ async fn run(args: Args) -> Result<ExitCode> {
     if args.listen.is_empty() && args.token.is_some() {
         bail!("--token is the secret of remote actors: it needs --listen");
     }
+    if !args.listen.is_empty() {
+        protocol::transport::require_remote("--listen", "learner", cfg!(feature = "remote"))?;
+    }
     let (config, checkpoint, out) = resolve(&args)?;
     let service = args
         .service
@@ -399,24 +480,7 @@ async fn run(args: Args) -> Result<ExitCode> {
             out.join("config.toml").display()
         );
     }
-    // Remote actors: the token (created now that nothing can refuse the start any more).
-    let remote = if args.listen.is_empty() {
-        None
-    } else {
-        let token_path = args.token.clone().unwrap_or_else(|| out.join("token"));
-        std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
-        let token = zenoh::read_or_create_token(&token_path)?;
-        eprintln!(
-            "learner: remote actors join with `actor --id N --service {service} --connect tcp/<this host>:<port> --token {} --config {}` (ids distinct from the {} spawned here)",
-            token_path.display(),
-            out.join("config.toml").display(),
-            args.spawn_actors
-        );
-        Some(ZenohSettings {
-            listen: args.listen.clone(),
-            ..ZenohSettings::new(service.clone(), token)
-        })
-    };
+    let remote = remote_settings(&args, &out, &service)?;
     let (done_tx, done_rx) = watch::channel(false);
     let mut supervisors = Vec::new();
     let mut threads = Vec::new();
@@ -445,16 +509,7 @@ async fn run(args: Args) -> Result<ExitCode> {
             let settings = config.ipc_settings(&service);
             tokio::task::spawn_blocking(move || match remote {
                 None => learner::train(opts, move || IpcLearner::new(&settings), &mut |_| {}),
-                Some(remote) => learner::train(
-                    opts,
-                    move || {
-                        Ok(Both::new(
-                            IpcLearner::new(&settings)?,
-                            ZenohLearner::new(&remote)?,
-                        ))
-                    },
-                    &mut |_| {},
-                ),
+                Some(remote) => train_with_remote(opts, settings, remote),
             })
             .await?
         }

@@ -3,6 +3,7 @@
 //! Over iceoryx2 it travels as the sample's user header (its type identity across processes is
 //! the pinned `type_name` plus size and alignment); over other transports it is the same struct.
 
+#[cfg(feature = "ipc")]
 use iceoryx2::prelude::ZeroCopySend;
 
 /// "SWRL" in ASCII, little-endian: the first field of every message.
@@ -37,8 +38,12 @@ impl MessageKind {
 }
 
 /// The header of a message: identity, kind, payload length and checksum.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, ZeroCopySend)]
-#[type_name("swarmrl::protocol::MessageHeader::v1")]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+#[cfg_attr(
+    feature = "ipc",
+    derive(ZeroCopySend),
+    type_name("swarmrl::protocol::MessageHeader::v1")
+)]
 #[repr(C)]
 pub struct MessageHeader {
     /// [`MAGIC`].

@@ -89,7 +89,7 @@ impl Default for RunSection {
             no_learner_timeout_s: 60.0,
             stall_timeout_s: 15.0,
             learner_threads: 1,
-            receive_spin_us: protocol::transport::ipc::DEFAULT_RECEIVE_SPIN.as_micros() as u64,
+            receive_spin_us: protocol::transport::DEFAULT_RECEIVE_SPIN.as_micros() as u64,
         }
     }
 }
@@ -256,7 +256,7 @@ impl RunConfig {
             .envs_per_actor
             .saturating_mul(r.fragment_steps / self.env.slots_per_episode.max(1) + 1);
         let bytes = shape.payload_len(most_episodes).unwrap_or(usize::MAX);
-        if bytes > protocol::transport::ipc::IpcSettings::new("").fragment_bytes {
+        if bytes > protocol::transport::FRAGMENT_BYTES {
             return Err(run(
                 "fragment_steps",
                 "makes fragments larger than the transport's 1 MiB buffer",
@@ -338,6 +338,7 @@ impl RunConfig {
 
     /// The iceoryx2 settings of this run under the service prefix `service`: the transport's
     /// sizing with this run's receive spin. Learner and actors both build theirs here.
+    #[cfg(feature = "ipc")]
     pub fn ipc_settings(&self, service: &str) -> protocol::transport::ipc::IpcSettings {
         protocol::transport::ipc::IpcSettings {
             receive_spin: std::time::Duration::from_micros(self.run.receive_spin_us),
@@ -494,6 +495,7 @@ mod tests {
         );
     }
 
+    #[cfg(feature = "ipc")]
     #[test]
     fn the_receive_spin_reaches_the_transport_settings() {
         let c = RunConfig::from_toml_str("[run]\nreceive_spin_us = 0\n", "x.toml").unwrap();

@@ -67,17 +67,14 @@ const CONNECTION_REFRESH: Duration = Duration::from_millis(100);
 const SENT_EVENT: usize = 1;
 /// Environment variable that moves iceoryx2's root directory (see [`default_root`]); spawned
 /// actors inherit it, actors started by hand need it too.
-pub const ROOT_ENV: &str = "SWARMRL_IPC_ROOT";
+pub const ROOT_ENV: &str = super::IPC_ROOT_ENV;
 
 type Service = ipc::Service;
 type PubSub = publish_subscribe::PortFactory<Service, [u8], MessageHeader>;
 type Pub = Publisher<Service, [u8], MessageHeader>;
 type Sub = Subscriber<Service, [u8], MessageHeader>;
 
-/// The default [`IpcSettings::receive_spin`]: longer than an actor's turnaround from one
-/// fragment to the next when they come back to back (about 60 µs for 256 KB here), short
-/// enough that a learner waiting through an actor's collection wastes a few percent of a core.
-pub const DEFAULT_RECEIVE_SPIN: Duration = Duration::from_micros(200);
+pub use super::DEFAULT_RECEIVE_SPIN;
 
 /// Sizing of the services. Every process of a run must use the same values.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -113,7 +110,7 @@ impl IpcSettings {
             root: default_root(),
             prefix: prefix.into(),
             max_actors: 16,
-            fragment_bytes: 1 << 20,
+            fragment_bytes: super::FRAGMENT_BYTES,
             weights_bytes: 2 << 20,
             up_buffer: 32,
             send_timeout: Duration::from_secs(2),

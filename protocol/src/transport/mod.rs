@@ -1,9 +1,10 @@
 //! The transport seam: how a learner and its actors exchange messages.
 //!
 //! Three implementations with the same semantics:
-//! * [`ipc`] — iceoryx2 shared memory between processes (zero-copy: messages are written into
+//! * `ipc` — iceoryx2 shared memory between processes (zero-copy: messages are written into
 //!   and read from loaned shared-memory samples);
-//! * [`zenoh`](self::zenoh) — zenoh over TCP, for actors on other hosts (authenticated by a shared token);
+//! * `zenoh` — zenoh over TCP, for actors on other hosts (authenticated by a shared token;
+//!   cargo feature `remote`);
 //! * [`inproc`] — channels in one process, deterministic and lossless, for tests and
 //!   single-process runs.
 //!
@@ -22,8 +23,56 @@ use crate::weights::WeightsInfo;
 
 pub mod both;
 pub mod inproc;
+#[cfg(feature = "ipc")]
 pub mod ipc;
+#[cfg(feature = "remote")]
 pub mod zenoh;
+
+/// Environment variable that moves iceoryx2's root directory (see `ipc::default_root`); spawned
+/// actors inherit it, actors started by hand need it too.
+pub const IPC_ROOT_ENV: &str = "SWARMRL_IPC_ROOT";
+
+/// The default receive spin of the iceoryx2 transport (`IpcSettings::receive_spin`): longer
+/// than an actor's turnaround from one fragment to the next when they come back to back (about
+/// 60 µs for 256 KB here), short enough that a learner waiting through an actor's collection
+/// wastes a few percent of a core. Here, not in `ipc`, because run files default to it.
+pub const DEFAULT_RECEIVE_SPIN: Duration = Duration::from_micros(200);
+
+/// The initial largest fragment of the iceoryx2 transport (`IpcSettings::fragment_bytes`,
+/// 1 MiB): a run file whose fragments would not fit is refused before it starts.
+pub const FRAGMENT_BYTES: usize = 1 << 20;
+
+/// `--listen` or `--connect` given to a binary built without the cargo feature `remote` (the
+/// zenoh transport, off for the main job so that it builds in minutes and opens no port).
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error(
+    "{flag} needs the zenoh transport for actors on other hosts, which this {binary} was built \
+     without (the cargo feature `remote`): rebuild with `cargo build --release -p learner -p \
+     actor --features learner/remote,actor/remote` (deploy/local.sh does when given --listen, \
+     deploy/remote-actors.sh and deploy/remote-e2e.sh always do), or leave out {flag} to train \
+     on this host over iceoryx2"
+)]
+pub struct RemoteNotBuilt {
+    /// The flag that needs it (`--listen`, `--connect`).
+    pub flag: &'static str,
+    /// The binary that was asked (`learner`, `actor`).
+    pub binary: &'static str,
+}
+
+/// Refuses `flag` of `binary` unless the binary was built with the zenoh transport: callers
+/// pass their own `cfg!(feature = "remote")` as `built_with_remote` (a crate's feature, not
+/// this one's, decides whether its code for remote actors exists).
+pub fn require_remote(
+    flag: &'static str,
+    binary: &'static str,
+    built_with_remote: bool,
+) -> Result<(), RemoteNotBuilt> {
+    if built_with_remote {
+        Ok(())
+    } else {
+        Err(RemoteNotBuilt { flag, binary })
+    }
+}
 
 /// A received, not yet validated message.
 pub trait Received {
@@ -80,13 +129,13 @@ pub enum TransportError {
         #[source]
         source: Cause,
     },
-    /// iceoryx2's root directory may not be used by this user (see [`ipc::check_root`]).
+    /// iceoryx2's root directory may not be used by this user (see `ipc::check_root`).
     #[error(
         "iceoryx2 directory {}: {reason}. Every process of a run must use a directory that \
          only its user can write: set {} to one (e.g. /tmp/iceoryx2-$USER) for the learner \
          and each actor, or run as the directory's owner",
         root.display(),
-        ipc::ROOT_ENV
+        IPC_ROOT_ENV
     )]
     UnsafeRoot {
         /// The directory.
@@ -177,4 +226,28 @@ pub trait ActorPort {
 
     /// Housekeeping after a failed send (reclaims the resources of a dead learner).
     fn maintain(&mut self) -> Result<(), TransportError>;
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_build_without_remote_refuses_the_flag_and_says_how_to_rebuild() {
+        assert_eq!(require_remote("--listen", "learner", true), Ok(()));
+        let e = require_remote("--connect", "actor", false).unwrap_err();
+        let text = e.to_string();
+        assert!(
+            text.starts_with("--connect needs the zenoh transport"),
+            "{text}"
+        );
+        assert!(
+            text.contains("which this actor was built without"),
+            "{text}"
+        );
+        assert!(
+            text.contains("--features learner/remote,actor/remote"),
+            "{text}"
+        );
+    }
 }
