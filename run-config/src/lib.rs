@@ -59,7 +59,10 @@ pub struct RunSection {
     /// If the actors of a synchronous round deliver nothing for this long, the learner asks
     /// again for what is missing (s); default 15.
     pub stall_timeout_s: f64,
-    /// libtorch threads of the learner's update; default 1 (actors always use 1).
+    /// libtorch threads of the learner's update; default 2, as in `deploy/default.toml`: in
+    /// synchronous mode the actors are idle during the update, so two cores go to it (actors
+    /// always use 1). A run without a config file (`learner --resume` of one) trains as fast
+    /// as `local.sh`.
     pub learner_threads: usize,
     /// How long an iceoryx2 receiver polls before it blocks (µs): messages that follow
     /// closely skip a blocked thread's wake-up, at up to this much CPU per wait; 0 blocks at
@@ -88,7 +91,7 @@ impl Default for RunSection {
             no_actor_timeout_s: 60.0,
             no_learner_timeout_s: 60.0,
             stall_timeout_s: 15.0,
-            learner_threads: 1,
+            learner_threads: 2,
             receive_spin_us: protocol::transport::DEFAULT_RECEIVE_SPIN.as_micros() as u64,
         }
     }
@@ -517,9 +520,9 @@ mod tests {
     fn deploy_default_toml_is_the_paper_configuration() {
         let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../deploy/default.toml");
         let file = RunConfig::from_file(&path).unwrap();
-        let mut expected = RunConfig::default();
-        expected.run.learner_threads = 2;
-        assert_eq!(file, expected);
+        // Every field, [run] included: the code's defaults are the file's.
+        assert_eq!(file, RunConfig::default());
+        assert_eq!(file.run.learner_threads, 2);
     }
 
     #[test]
@@ -532,9 +535,7 @@ mod tests {
         let mut env = paper.env.clone();
         env.observation_extras = tuned.env.observation_extras;
         assert_eq!(tuned.env, env);
-        let mut run = paper.run.clone();
-        run.learner_threads = 2;
-        assert_eq!(tuned.run, run);
+        assert_eq!(tuned.run, paper.run);
         assert_ne!(tuned.mahppo, paper.mahppo);
         let options = mahppo_config::MahppoConfig {
             init: tuned.mahppo.init,
