@@ -12,8 +12,9 @@
 #   ./deploy/local.sh 2
 #   ./deploy/local.sh 2 --algo hppo --seed 1 --out runs/hppo-1
 #   ./deploy/local.sh 2 --resume runs/hppo-1 --episodes 4000
-# SWARMRL_PROFILE=dev builds and runs the debug binaries instead (deploy/readme-commands.sh
-# uses it to check this script cheaply in the test build).
+# SWARMRL_PROFILE=dev builds and runs the debug binaries instead; SWARMRL_PROFILE=test runs
+# the binaries the test build (`cargo test --workspace`) made, building nothing
+# (deploy/readme-commands.sh uses it to check this script cheaply).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
@@ -25,9 +26,11 @@ n="$1"; shift
 command -v cargo >/dev/null 2>&1 || die "cargo not found; install the Rust toolchain (https://rustup.rs)"
 
 # The arguments the script itself needs to know.
-service="" has_config="" resume=""
+service="" has_config="" resume="" features=()
 for arg in "$@"; do
   case "$arg" in
+    # Remote actors over zenoh beside the local ones: a build with the feature `remote`.
+    --listen|--listen=*) features=(--features learner/remote,actor/remote) ;;
     --service|--service=*) service=1 ;;
     --config|--config=*) has_config=1 ;;
     --resume|--resume=*) resume=1 ;;
@@ -37,9 +40,14 @@ done
 
 ./deploy/setup-libtorch.sh
 case "${SWARMRL_PROFILE:-release}" in
-  release) cargo build --release --locked -p learner -p actor; bin=target/release ;;
-  dev) cargo build --locked -p learner -p actor; bin=target/debug ;;
-  *) die "SWARMRL_PROFILE must be release or dev, got '${SWARMRL_PROFILE}'" ;;
+  release) cargo build --release --locked -p learner -p actor "${features[@]}"; bin=target/release ;;
+  dev) cargo build --locked -p learner -p actor "${features[@]}"; bin=target/debug ;;
+  test)
+    bin=target/debug
+    for b in learner actor; do
+      [ -x "$bin/$b" ] || die "SWARMRL_PROFILE=test: $bin/$b not built; run cargo test --workspace first"
+    done ;;
+  *) die "SWARMRL_PROFILE must be release, dev or test, got '${SWARMRL_PROFILE}'" ;;
 esac
 
 extra=()

@@ -1,8 +1,11 @@
 #!/usr/bin/env bash
-# Runs every command of the README's Training and Results sections in a cheap form: the same
-# binaries and scripts, in the test build (debug), on a tiny run (2 updates of 128 transitions,
-# small networks, 16-slot episodes), so a README command that stops working fails CI.
-# Called by deploy/test.sh after the tests; takes about a minute.
+# Runs every command of the README in a cheap form: the same binaries and scripts, those of the
+# test build that `cargo test --workspace` made (target/debug; building nothing here, since a
+# `cargo run -p X` would resolve X's features apart from the workspace's and rebuild much of
+# the tree), on a tiny run (2 updates of 128 transitions, small networks, 16-slot episodes), so
+# a README command that stops working fails CI. `cargo run --release -p X --bin B -- ARGS` in
+# the README is `target/debug/B ARGS` here. Called by deploy/test.sh after the tests; takes
+# about a minute.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
@@ -43,36 +46,46 @@ envs_per_actor = 2
 fragment_steps = 16
 TOML
 
-export SWARMRL_PROFILE=dev
+bin="$PWD/target/debug"
+for b in learner actor eval report study-table export; do
+  [ -x "$bin/$b" ] || { echo "readme-commands: $bin/$b not built; run cargo test --workspace first" >&2; exit 1; }
+done
+export SWARMRL_PROFILE=test
 # ./deploy/local.sh 2 [--algo hppo --seed 1 --out DIR]; then --resume DIR --episodes (more).
 step "local.sh 2 --algo hppo --seed 1 --out" \
   ./deploy/local.sh 2 --config "$work/tiny.toml" --algo hppo --seed 1 --out "$work/hppo-1"
 expect_updates "$work/hppo-1" 2
 step "local.sh 2 --resume --episodes" ./deploy/local.sh 2 --resume "$work/hppo-1" --episodes 32
 expect_updates "$work/hppo-1" 4
+# local.sh 2 --listen ENDPOINT: remote actors may join (none do here; loopback only).
+port="$(python3 -c 'import socket; s = socket.socket(); s.bind(("127.0.0.1", 0)); print(s.getsockname()[1])')"
+step "local.sh 2 --listen" \
+  ./deploy/local.sh 2 --config "$work/tiny.toml" --out "$work/listen" --listen "tcp/127.0.0.1:$port"
+expect_updates "$work/listen" 2
+[ -s "$work/listen/token" ] || { echo "readme-commands: local.sh --listen made no token" >&2; exit 1; }
 
 # cargo run -p learner -- --help / --config / --resume / --transport inproc --spawn-actors 2.
-step "cargo run -p learner -- --help" cargo run -q --locked -p learner -- --help
+step "cargo run -p learner -- --help" "$bin/learner" --help
 step "cargo run -p learner -- --config" \
-  cargo run -q --locked -p learner -- --config "$work/tiny.toml" --out "$work/run" \
+  "$bin/learner" --config "$work/tiny.toml" --out "$work/run" \
   --service "swarmrl-readme-$$"
 expect_updates "$work/run" 2
 step "cargo run -p learner -- --resume" \
-  cargo run -q --locked -p learner -- --resume "$work/run" --episodes 32 --service "swarmrl-readme-$$"
+  "$bin/learner" --resume "$work/run" --episodes 32 --service "swarmrl-readme-$$"
 expect_updates "$work/run" 4
 step "cargo run -p learner -- --transport inproc --spawn-actors 2" \
-  cargo run -q --locked -p learner -- --transport inproc --spawn-actors 2 \
+  "$bin/learner" --transport inproc --spawn-actors 2 \
   --config "$work/tiny.toml" --out "$work/inproc"
 expect_updates "$work/inproc" 2
 
 # --set overrides, the default run name and the newest run (ls -td runs/*/ | head -n 1).
 step "cargo run -p learner -- --set" \
-  cargo run -q --locked -p learner -- --transport inproc --spawn-actors 1 \
+  "$bin/learner" --transport inproc --spawn-actors 1 \
   --config "$work/tiny.toml" --set mahppo.learning_rate=3e-4 --set env.num_users=12 \
   --out "$work/set"
 grep -qx "num_users = 12" "$work/set/config.toml" && grep -qx "learning_rate = 0.0003" "$work/set/config.toml" \
   || { echo "readme-commands: --set did not reach $work/set/config.toml" >&2; exit 1; }
-learner_bin="$PWD/target/debug/learner"
+learner_bin="$bin/learner"
 mkdir -p "$work/names"
 step "learner without --out (runs/<algo>-s<seed>-<time>)" \
   bash -c 'cd "$1" && "$2" --transport inproc --spawn-actors 1 --config "$3" --algo hppo --seed 3' \
@@ -83,30 +96,31 @@ newest="$(cd "$work/names" && ls -td runs/*/ | head -n 1)"
 
 # The Results section: eval (a run, a baseline with --slots) and report.
 step "cargo run -p experiments --bin eval -- --policy RUN" \
-  cargo run -q --locked -p experiments --bin eval -- --policy "$work/run" --episodes 2 --seed 0 \
+  "$bin/eval" --policy "$work/run" --episodes 2 --seed 0 \
   --out "$work/evals/mine"
 step "cargo run -p experiments --bin eval -- --policy heuristic --slots" \
-  cargo run -q --locked -p experiments --bin eval -- --policy heuristic --episodes 2 \
+  "$bin/eval" --policy heuristic --episodes 2 \
   --out "$work/evals/heuristic" --slots 40
 step "cargo run -p experiments --bin eval -- --policy heuristic-loiter" \
-  cargo run -q --locked -p experiments --bin eval -- --policy heuristic-loiter --episodes 2 \
+  "$bin/eval" --policy heuristic-loiter --episodes 2 \
   --out "$work/evals/loiter"
 # The learning study's table and script (the study itself is hours: only its help here).
 step "cargo run -p experiments --bin study-table" \
-  cargo run -q --locked -p experiments --bin study-table -- \
+  "$bin/study-table" \
   --row "heuristic=$work/evals/heuristic" --row "loiter, pooled=$work/evals/loiter+$work/evals/heuristic" \
   --out "$work/study.md"
 grep -q "loiter, pooled" "$work/study.md" || { echo "readme-commands: no study table" >&2; exit 1; }
 step "deploy/study.sh --help" ./deploy/study.sh --help
 step "deploy/remote-e2e.sh --help" ./deploy/remote-e2e.sh --help
+step "deploy/remote-actors.sh --help" ./deploy/remote-actors.sh --help
 step "cargo run -p experiments --bin report" \
-  cargo run -q --locked -p experiments --bin report -- --runs "$work/run" "$work/hppo-1" \
+  "$bin/report" --runs "$work/run" "$work/hppo-1" \
   --evals "$work/evals/mine" "$work/evals/heuristic" --out "$work/report"
 [ -s "$work/report/report.md" ] || { echo "readme-commands: no report.md" >&2; exit 1; }
 # Export, and the Python side: TensorBoard's reader and the README's PyTorch snippet.
 step "cargo run -p experiments --bin export" \
-  cargo run -q --locked -p experiments --bin export -- --policy "$work/run" --out "$work/policy"
+  "$bin/export" --policy "$work/run" --out "$work/policy"
 python_bin="$(./deploy/python-env.sh)"
 step "tests/python/check_run.py (tensorboard, the PyTorch snippet)" \
-  "$python_bin" tests/python/check_run.py "$work/run" "$work/policy" README.md
+  "$python_bin" tests/python/check_run.py "$work/run" "$work/policy" python/README.md
 echo "readme-commands: every README command ran" >&2

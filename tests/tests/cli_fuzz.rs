@@ -4,7 +4,9 @@
 //! test stops it; never a panic (exit 101, "panicked at") or a death by signal.
 //!
 //! The cases come from a fixed seed (the same on every machine). Every process runs in a
-//! scratch directory, and every path it may write to lies inside it.
+//! scratch directory, and every path it may write to lies inside it. Each case is a process
+//! that loads libtorch (0.3–0.5 s before `main`), so the case counts are what this costs:
+//! 160 command lines, about a minute of the test run on 2 cores.
 
 use std::path::PathBuf;
 use std::process::{Command, Stdio};
@@ -427,28 +429,28 @@ fn fuzz(
 
 #[test]
 fn learner_command_lines_start_or_are_refused_never_panic() {
-    fuzz("learner", NONE, LEARNER, 80);
+    fuzz("learner", NONE, LEARNER, 48);
 }
 
 #[test]
 fn actor_command_lines_start_or_are_refused_never_panic() {
-    fuzz("actor", ACTOR_REQUIRED, ACTOR, 40);
+    fuzz("actor", ACTOR_REQUIRED, ACTOR, 24);
 }
 
 #[test]
 fn eval_command_lines_start_or_are_refused_never_panic() {
-    fuzz("eval", EVAL_REQUIRED, EVAL, 60);
+    fuzz("eval", EVAL_REQUIRED, EVAL, 32);
 }
 
 #[test]
 fn report_and_study_table_command_lines_are_refused_or_run_never_panic() {
-    fuzz("report", NONE, REPORT, 40);
-    fuzz("study-table", STUDY_TABLE_REQUIRED, STUDY_TABLE, 40);
+    fuzz("report", NONE, REPORT, 20);
+    fuzz("study-table", STUDY_TABLE_REQUIRED, STUDY_TABLE, 20);
 }
 
 const EXPORT: &[(&str, Kind)] = &[("--policy", Kind::Path), ("--out", Kind::Path)];
 
 #[test]
 fn export_command_lines_export_or_are_refused_never_panic() {
-    fuzz("export", NONE, EXPORT, 30);
+    fuzz("export", NONE, EXPORT, 16);
 }
