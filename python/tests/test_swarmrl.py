@@ -420,11 +420,11 @@ def test_other_errors():
 
 
 def test_the_readme_snippet_runs_as_printed(monkeypatch, capsys):
-    text = (REPO / "README.md").read_text()
-    section = text.split("### From Python", 1)[1]
+    text = (REPO / "python" / "README.md").read_text()
+    section = text.split("## Use\n", 1)[1]
     snippet = section.split("```python\n", 1)[1].split("```", 1)[0]
-    monkeypatch.chdir(REPO)
-    exec(compile(snippet, "README.md", "exec"), {})
+    monkeypatch.chdir(REPO)  # the snippet names deploy/default.toml, as from the repository root
+    exec(compile(snippet, "python/README.md", "exec"), {})
     assert "'mean'" in capsys.readouterr().out
 
 

@@ -2,11 +2,12 @@
 
 * TensorBoard's own reader (EventAccumulator) reads RUN/tb and finds every metrics.csv column
   as a scalar, at the env steps of metrics.csv, with its values, each step once;
-* the README's PyTorch snippet, run as printed, loads the newest checkpoint's model.safetensors
+* python/README.md's PyTorch snippet (its Python block that loads a safetensors file), run as
+  printed, loads the newest checkpoint's model.safetensors
   and the exported policy.safetensors and reproduces the actor's assignment logits of the
   export's check vector to 1e-5.
 
-Usage: check_run.py RUN_DIR EXPORT_DIR README.md
+Usage: check_run.py RUN_DIR EXPORT_DIR python/README.md
 """
 
 import csv
@@ -58,7 +59,10 @@ check("config" in acc.Tags().get("tensors", []), "the resolved config as text (t
 
 # --- PyTorch ------------------------------------------------------------------------------
 text = open(readme).read()
-snippet = re.search(r"```python\n(.*?)```", text, re.S).group(1)
+snippets = [b for b in re.findall(r"```python\n(.*?)```", text, re.S) if "load_file(" in b]
+if len(snippets) != 1:
+    sys.exit(f"check_run: {readme} has {len(snippets)} Python blocks that load a safetensors file, not 1")
+snippet = snippets[0]
 with open(os.path.join(export_dir, "policy.json")) as f:
     policy = json.load(f)
 expected = torch.tensor(policy["check"]["logits"])
