@@ -117,7 +117,7 @@ step "cargo run -p experiments --bin report" \
   "$bin/report" --runs "$work/run" "$work/hppo-1" \
   --evals "$work/evals/mine" "$work/evals/heuristic" --out "$work/report"
 [ -s "$work/report/report.md" ] || { echo "readme-commands: no report.md" >&2; exit 1; }
-# Export, and the Python side: TensorBoard's reader and the README's PyTorch snippet.
+# Export, and the Python side: TensorBoard's reader and python/README.md's PyTorch snippet.
 step "cargo run -p experiments --bin export" \
   "$bin/export" --policy "$work/run" --out "$work/policy"
 python_bin="$(./deploy/python-env.sh)"
