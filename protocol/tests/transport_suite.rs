@@ -539,3 +539,66 @@ fn iceoryx2_full_learner_buffer_times_out_instead_of_blocking() {
     assert!(learner.recv(WAIT).unwrap().is_some());
     assert!(actor.send(&message).unwrap().delivered());
 }
+
+/// A signal that interrupts a receiver's wait (SIGCHLD of an exiting actor, SIGCONT after a
+/// pause, SIGWINCH) is no transport failure: the wait goes on, and the message sent after the
+/// signals is received. (A learner died of `receive failed (wait): InterruptSignal` when its
+/// actors exited during a wait.)
+#[test]
+fn iceoryx2_a_wait_interrupted_by_signals_goes_on_and_receives() {
+    extern "C" fn ignore(_: libc::c_int) {}
+    // SAFETY: a handler that does nothing, for SIGUSR2, which nothing else in this process
+    // uses; without SA_RESTART, so the signal interrupts the blocking wait (EINTR).
+    unsafe {
+        let mut action: libc::sigaction = std::mem::zeroed();
+        action.sa_sigaction = ignore as extern "C" fn(libc::c_int) as libc::sighandler_t;
+        libc::sigemptyset(&mut action.sa_mask);
+        action.sa_flags = 0;
+        assert_eq!(
+            libc::sigaction(libc::SIGUSR2, &action, std::ptr::null_mut()),
+            0
+        );
+    }
+    let Ipc(mut settings) = ipc();
+    settings.receive_spin = Duration::ZERO;
+    let mut learner = IpcLearner::new(&settings).unwrap();
+    // SAFETY: pthread_self has no preconditions.
+    let receiving_thread = unsafe { libc::pthread_self() };
+    let (done_tx, done_rx) = mpsc::channel::<()>();
+    let (signalled_tx, signalled_rx) = mpsc::channel::<usize>();
+    let actor = thread::spawn(move || {
+        // Signals while the learner waits and nothing has been sent yet.
+        let mut delivered = 0;
+        for _ in 0..5 {
+            thread::sleep(Duration::from_millis(40));
+            // SAFETY: the receiving thread is alive: it waits for the message sent below.
+            if unsafe { libc::pthread_kill(receiving_thread, libc::SIGUSR2) } == 0 {
+                delivered += 1;
+            }
+        }
+        signalled_tx.send(delivered).unwrap();
+        let mut actor = IpcActor::new(&settings, 3).unwrap();
+        let message = Outgoing::control(&heartbeat(3, 7));
+        let deadline = Instant::now() + WAIT;
+        while !actor.send(&message).unwrap().delivered() {
+            assert!(Instant::now() < deadline, "never connected");
+            thread::sleep(Duration::from_millis(5));
+        }
+        // Stay until the learner has the message (see the receive-spin test).
+        let _ = done_rx.recv_timeout(WAIT * 2);
+    });
+    let received = learner
+        .recv(WAIT)
+        .expect("an interrupted wait is not an error");
+    let _ = done_tx.send(());
+    assert_eq!(signalled_rx.recv().unwrap(), 5, "every signal was sent");
+    match received
+        .expect("the heartbeat")
+        .decode(CONFIG_HASH)
+        .unwrap()
+    {
+        Message::Control(c) => assert_eq!(c, heartbeat(3, 7)),
+        _ => panic!("expected the heartbeat"),
+    }
+    actor.join().unwrap();
+}

@@ -30,7 +30,7 @@ use std::os::unix::fs::{MetadataExt, PermissionsExt};
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
-use iceoryx2::port::listener::Listener;
+use iceoryx2::port::listener::{Listener, ListenerWaitError};
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
@@ -391,7 +391,7 @@ fn receive(subscriber: &Sub) -> Result<Option<IpcReceived>, TransportError> {
 }
 
 /// Polls `try_receive` for up to `spin`, then waits on `listener` until `timeout`, checking
-/// `try_receive` before each wait. (A message taken while polling leaves its event pending:
+/// `try_receive` before each wait; a wait interrupted by a signal is waited again. (A message taken while polling leaves its event pending:
 /// the next wait returns at once and finds nothing, which only costs a loop.)
 fn receive_blocking(
     listener: &Listener<Service>,
@@ -414,9 +414,14 @@ fn receive_blocking(
             std::hint::spin_loop();
             continue;
         }
-        listener
-            .timed_wait(|_| {}, deadline - now)
-            .map_err(|e| TransportError::receive("wait", e))?;
+        match listener.timed_wait(|_| {}, deadline - now) {
+            Ok(_) => {}
+            // A signal reached this thread during the wait (SIGCHLD of an exiting actor,
+            // SIGCONT after a pause, SIGWINCH, ...): not a failure of the transport. Look
+            // again until the deadline; SIGINT and SIGTERM are the binaries' own flags.
+            Err(ListenerWaitError::InterruptSignal) => {}
+            Err(e) => return Err(TransportError::receive("wait", e)),
+        }
     }
 }
 
