@@ -6,7 +6,15 @@
 # extension, ~1.5 min the first time, seconds after). The requirements are installed once;
 # the package every time, so the venv always holds the current source.
 # Prints the venv's python on stdout. About 3 min and 5 GB the first time.
+# `--requirements-only` makes the venv and its requirements and stops (prints nothing):
+# deploy/test.sh runs it in the background while cargo builds.
 set -euo pipefail
+only_requirements=""
+case "${1:-}" in
+  "") ;;
+  --requirements-only) only_requirements=1 ;;
+  *) echo "python-env: error: unknown argument '$1' (only --requirements-only)" >&2; exit 2 ;;
+esac
 cd "$(dirname "$0")/.."
 
 venv=.venv
@@ -16,7 +24,7 @@ requirements=(torch==2.13.0 safetensors==0.8.0 tensorboard==2.22.0 numpy==2.4.6
 stamp="$venv/.swarmrl-requirements"
 if ! { [ -x "$python_bin" ] && [ -f "$stamp" ] && [ "$(cat "$stamp")" = "${requirements[*]}" ]; }; then
   command -v python3 >/dev/null || { echo "python-env: error: python3 is needed" >&2; exit 1; }
-  echo "python-env: creating $venv with ${requirements[*]} (about 1.5 min the first time)" >&2
+  echo "python-env: creating $venv with ${requirements[*]} (minutes, the first time)" >&2
   rm -rf "$venv"
   python3 -m venv "$venv" >&2
   "$python_bin" -m pip install --quiet --disable-pip-version-check \
@@ -24,6 +32,7 @@ if ! { [ -x "$python_bin" ] && [ -f "$stamp" ] && [ "$(cat "$stamp")" = "${requi
     || { echo "python-env: error: pip install failed (is PyPI reachable? see above)" >&2; exit 1; }
   echo "${requirements[*]}" >"$stamp"
 fi
+[ -z "$only_requirements" ] || exit 0
 echo "python-env: installing ./python (the swarmrl package) into $venv" >&2
 "$python_bin" -m pip install --quiet --disable-pip-version-check --no-deps --force-reinstall \
   ./python >&2 \

@@ -18,10 +18,23 @@ fi
 # libtorch for the mahppo crate (idempotent; ~10 s and ~500 MB the first time).
 ./deploy/setup-libtorch.sh
 
+# The Python test environment's requirements (mostly downloading and unpacking wheels, little
+# CPU) install in the background while cargo builds; its log is shown if it fails.
+venv_log="$(mktemp)"
+./deploy/python-env.sh --requirements-only >"$venv_log" 2>&1 &
+venv_pid=$!
+trap 'kill "$venv_pid" 2>/dev/null || true; rm -f "$venv_log"' EXIT
+
 # Unit, integration and doc tests; this also builds the examples, which tests run.
 cargo test --workspace --locked "$@"
 # Every benchmark once, as a smoke test (criterion's test mode; no timing).
 cargo test --workspace --benches --locked
+if ! wait "$venv_pid"; then
+  cat "$venv_log" >&2
+  echo "test.sh: error: making the Python test environment failed (its log is above)" >&2
+  exit 1
+fi
+cat "$venv_log" >&2
 # Every command the README shows, in a cheap form (test build, a tiny run).
 ./deploy/readme-commands.sh
 # The Python package (python/): its tests, the example and a short benchmark, in the
