@@ -39,7 +39,7 @@
 # fresh clone rebuilds the tables from the published evaluations and trains only what is missing.
 # The study runs on the binaries of the checkout it is started from, copied to WORK/bin, so
 # rebuilding the tree while it runs changes nothing. Cost on the 2-core Intel Xeon it was run on:
-# about 8 min per 10k episodes (2–3× that on a 2-core AMD EPYC); the default plan is
+# about 8 min per 10k episodes (1.5–3× that on the AMD EPYC machines of now); the default plan is
 # 3 × 20k + 6 × 10k + 3 × 20k + 2 × 20k ≈ 3 h 15 min of training there.
 set -euo pipefail
 cd "$(dirname "$0")/.."
