@@ -163,6 +163,15 @@ fn inproc() -> InProc {
     InProc(InProcessHub::new())
 }
 
+/// Sends `message` until a learner receives it (a new publisher connects within a few sends).
+fn send_until_delivered(actor: &mut impl ActorPort, message: &Outgoing<'_>) {
+    let deadline = Instant::now() + WAIT;
+    while !actor.send(message).unwrap().delivered() {
+        assert!(Instant::now() < deadline, "never connected");
+        thread::sleep(Duration::from_millis(5));
+    }
+}
+
 fn heartbeat(actor_id: u32, n: u64) -> Control {
     Control::Heartbeat {
         actor_id,
@@ -484,11 +493,7 @@ fn iceoryx2_receive_spin_is_bounded_by_the_timeout_and_takes_messages() {
     let actor = thread::spawn(move || {
         let mut actor = IpcActor::new(&actor_settings, 3).unwrap();
         let message = Outgoing::control(&heartbeat(3, 7));
-        let deadline = Instant::now() + WAIT;
-        while !actor.send(&message).unwrap().delivered() {
-            assert!(Instant::now() < deadline, "never connected");
-            thread::sleep(Duration::from_millis(5));
-        }
+        send_until_delivered(&mut actor, &message);
         // iceoryx2 drops the samples of a publisher that goes away before the subscriber
         // has mapped its segment: stay until the learner has the message.
         let _ = done_rx.recv_timeout(WAIT * 2);
@@ -513,11 +518,7 @@ fn iceoryx2_full_learner_buffer_times_out_instead_of_blocking() {
     let mut learner = IpcLearner::new(&settings).unwrap();
     let mut actor = IpcActor::new(&settings, 0).unwrap();
     let message = Outgoing::control(&heartbeat(0, 0));
-    let deadline = Instant::now() + WAIT;
-    while !actor.send(&message).unwrap().delivered() {
-        assert!(Instant::now() < deadline, "never connected");
-        thread::sleep(Duration::from_millis(5));
-    }
+    send_until_delivered(&mut actor, &message);
     // The learner reads once (so it is connected), then stops reading.
     assert!(learner.recv(WAIT).unwrap().is_some());
     for _ in 0..2 {
@@ -579,11 +580,7 @@ fn iceoryx2_a_wait_interrupted_by_signals_goes_on_and_receives() {
         signalled_tx.send(delivered).unwrap();
         let mut actor = IpcActor::new(&settings, 3).unwrap();
         let message = Outgoing::control(&heartbeat(3, 7));
-        let deadline = Instant::now() + WAIT;
-        while !actor.send(&message).unwrap().delivered() {
-            assert!(Instant::now() < deadline, "never connected");
-            thread::sleep(Duration::from_millis(5));
-        }
+        send_until_delivered(&mut actor, &message);
         // Stay until the learner has the message (see the receive-spin test).
         let _ = done_rx.recv_timeout(WAIT * 2);
     });
