@@ -348,3 +348,68 @@ fn a_rogue_config_and_a_duplicate_id_are_refused_and_rounds_go_on() {
     }
     let _ = fs::remove_dir_all(&dir);
 }
+
+/// The learner and both actors SIGSTOPped together for longer than the learner's timeouts (a
+/// laptop's suspend, a VM's pause, Ctrl-Z then `fg`), then SIGCONT: no process dies of the
+/// signal (issue 32: SIGCONT interrupted iceoryx2's wait, and actors and the learner exited on
+/// `receive failed (wait): InterruptSignal`), training goes on, and SIGINT still ends the run
+/// cleanly. The learner declares the actors lost (it does not yet tell its own pause from
+/// their silence) and takes them back when they speak again.
+#[test]
+fn a_paused_run_goes_on_after_sigcont() {
+    let dir = std::env::temp_dir().join(format!("swarmrl-mp-pause-{}", std::process::id()));
+    let _ = fs::remove_dir_all(&dir);
+    fs::create_dir_all(&dir).unwrap();
+    let config = dir.join("input.toml");
+    fs::write(&config, CONFIG).unwrap();
+    let run = Run {
+        dir: dir.join("run"),
+        service: format!("swarmrl-test-pause-{}", std::process::id()),
+    };
+    let long = Duration::from_secs(60);
+    let mut learner = run.learner(&["--config", config.to_str().unwrap()]);
+    wait_for("config.toml", long, || {
+        run.dir.join("config.toml").is_file()
+    });
+    let mut actors = [run.actor(0), run.actor(1)];
+    wait_for("2 updates", long, || run.updates().len() >= 2);
+
+    // Longer than actor_timeout_s (1.5 s) and stall_timeout_s (3 s).
+    for p in [&*learner, &*actors[0], &*actors[1]] {
+        signal(p, "-STOP");
+    }
+    std::thread::sleep(Duration::from_secs(5));
+    for p in [&*learner, &*actors[0], &*actors[1]] {
+        signal(p, "-CONT");
+    }
+    let before = run.updates().len();
+    wait_for("3 updates after the pause", long, || {
+        run.updates().len() >= before + 3
+    });
+    for (id, actor) in actors.iter_mut().enumerate() {
+        let log = fs::read_to_string(run.dir.join(format!("actor-{id}.log"))).unwrap();
+        assert!(
+            actor.try_wait().unwrap().is_none(),
+            "actor {id} exited after SIGCONT:\n{log}"
+        );
+        assert!(!log.contains("ERROR"), "actor {id} logged an error:\n{log}");
+    }
+    assert!(learner.try_wait().unwrap().is_none(), "{}", run.log());
+    assert!(
+        !run.log().contains("InterruptSignal"),
+        "the learner saw the signal as an error:\n{}",
+        run.log()
+    );
+
+    signal(&learner, "-INT");
+    let status = wait_exit(&mut learner, long);
+    assert!(
+        status.success(),
+        "learner exited {status:?}:\n{}",
+        run.log()
+    );
+    for actor in &mut actors {
+        let _ = wait_exit(actor, long);
+    }
+    let _ = fs::remove_dir_all(&dir);
+}
