@@ -29,6 +29,8 @@ fn row(update: u64) -> MetricsRow {
         update_s: 1.0,
         wall_s: update as f64 * 1.5,
         actors: 2,
+        train_s: update as f64 * 1.5,
+        eval: None,
     }
 }
 

@@ -84,6 +84,9 @@ pub enum LearnerError {
     /// The reference policy of `mahppo.imitation` could not be recorded.
     #[error(transparent)]
     Imitation(#[from] mahppo::imitation::ImitationError),
+    /// The evaluation during training failed (`run.eval_every_updates`).
+    #[error("evaluation during training: {0}")]
+    Evaluation(#[source] swarm_env::evaluate::EvaluateError),
     /// The transport failed.
     #[error(transparent)]
     Transport(#[from] protocol::transport::TransportError),

@@ -59,6 +59,53 @@ pub struct MetricsRow {
     pub wall_s: f64,
     /// Actors alive at the end of gathering.
     pub actors: usize,
+    /// Seconds of training since the run started (across resumes): `wall_s` without the
+    /// evaluations during training.
+    pub train_s: f64,
+    /// The evaluation during training after this update (`run.eval_every_updates`), or
+    /// `None` in the updates between.
+    pub eval: Option<EvalRow>,
+}
+
+/// The evaluation during training: the mean over its episodes (the policy's mode).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct EvalRow {
+    /// Mean return.
+    pub mean_return: f64,
+    /// Half-width of the 95% confidence interval of the mean return (1.96 · std / √n).
+    pub return_ci95: f64,
+    /// Mean final fairness f̂(T).
+    pub final_fairness: f64,
+    /// Mean energy (kJ).
+    pub energy_kj: f64,
+    /// Seconds the evaluation took.
+    pub seconds: f64,
+}
+
+impl EvalRow {
+    /// Of the episodes' metrics (at least one).
+    pub fn of(episodes: &[swarm_env::EpisodeMetrics], seconds: f64) -> Self {
+        let n = episodes.len() as f64;
+        let mean =
+            |f: fn(&swarm_env::EpisodeMetrics) -> f64| episodes.iter().map(f).sum::<f64>() / n;
+        let mean_return = mean(|e| e.episode_return);
+        let var = if episodes.len() > 1 {
+            episodes
+                .iter()
+                .map(|e| (e.episode_return - mean_return).powi(2))
+                .sum::<f64>()
+                / (n - 1.0)
+        } else {
+            0.0
+        };
+        Self {
+            mean_return,
+            return_ci95: 1.96 * var.sqrt() / n.sqrt(),
+            final_fairness: mean(|e| e.final_fairness),
+            energy_kj: mean(|e| e.energy_kj),
+            seconds,
+        }
+    }
 }
 
 /// One value of a CSV row.
@@ -84,9 +131,16 @@ impl std::fmt::Display for Cell {
 
 impl MetricsRow {
     /// Every column in file order: its name and its value.
-    fn columns(&self) -> [(&'static str, Cell); 27] {
+    fn columns(&self) -> [(&'static str, Cell); 33] {
         let s = &self.stats;
         let [lag_min, lag_mean, lag_max] = self.policy_lag;
+        let e = self.eval.unwrap_or(EvalRow {
+            mean_return: f64::NAN,
+            return_ci95: f64::NAN,
+            final_fairness: f64::NAN,
+            energy_kj: f64::NAN,
+            seconds: f64::NAN,
+        });
         [
             ("update", Cell::Count(self.update)),
             ("policy_version", Cell::Count(self.policy_version)),
@@ -115,6 +169,12 @@ impl MetricsRow {
             ("policy_lag_min", Cell::Exact(lag_min)),
             ("policy_lag_mean", Cell::Exact(lag_mean)),
             ("policy_lag_max", Cell::Exact(lag_max)),
+            ("train_s", Cell::Fixed(self.train_s, 1)),
+            ("eval_return", Cell::Exact(e.mean_return)),
+            ("eval_return_ci95", Cell::Exact(e.return_ci95)),
+            ("eval_final_fairness", Cell::Exact(e.final_fairness)),
+            ("eval_energy_kj", Cell::Exact(e.energy_kj)),
+            ("eval_s", Cell::Fixed(e.seconds, 3)),
         ]
     }
 
@@ -174,11 +234,13 @@ fn metric_scalars(names: &[&str], values: &[f64]) -> (i64, Vec<(String, f64)>) {
     let scalars = names
         .iter()
         .zip(values)
-        .map(|(name, &v)| {
+        .filter_map(|(name, &v)| {
             if *name == "env_steps" {
                 step = v as i64;
             }
-            (crate::tensorboard::metric_tag(name), v)
+            // An update without an evaluation has nothing to plot there.
+            (!(name.starts_with("eval_") && v.is_nan()))
+                .then(|| (crate::tensorboard::metric_tag(name), v))
         })
         .collect();
     (step, scalars)
@@ -442,7 +504,7 @@ fn kept_rows(text: &str, header: &str, keep: u64) -> Result<String, String> {
 
 #[cfg(test)]
 mod tests {
-    use super::{kept_rows, MetricsRow};
+    use super::{kept_rows, EvalRow, MetricsRow};
 
     #[test]
     fn resumed_csvs_drop_torn_and_later_rows_and_carry_old_columns_over() {
@@ -472,7 +534,8 @@ mod tests {
              mean_energy_kj,mean_fairness,mean_altitude_m,mean_speed_mps,idle_fraction,\
              unserved_users,pg_loss,v_loss,entropy,approx_kl,clip_fraction,explained_variance,\
              learning_rate,samples_per_s,gather_s,update_s,wall_s,actors,policy_lag_min,\
-             policy_lag_mean,policy_lag_max"
+             policy_lag_mean,policy_lag_max,train_s,eval_return,eval_return_ci95,\
+             eval_final_fairness,eval_energy_kj,eval_s"
         );
         let row = MetricsRow {
             update: 3,
@@ -503,11 +566,30 @@ mod tests {
             update_s: 1.0,
             wall_s: 61.04,
             actors: 2,
+            train_s: 58.96,
+            eval: None,
         };
         assert_eq!(
             row.csv(),
             "3,2,6144,96,3.25,0.5,NaN,0.75,44.5,9.5,0.125,1.5,-0.01,0.2,11.5,0.0125,0.25,0.5,\
-             0.0001,43210.3,0.123,1.000,61.0,2,0,0.5,1"
+             0.0001,43210.3,0.123,1.000,61.0,2,0,0.5,1,59.0,NaN,NaN,NaN,NaN,NaN"
+        );
+        let evaluated = MetricsRow {
+            eval: Some(EvalRow {
+                mean_return: 12.5,
+                return_ci95: 0.75,
+                final_fairness: 0.625,
+                energy_kj: 7.25,
+                seconds: 0.5,
+            }),
+            ..row
+        };
+        assert!(
+            evaluated
+                .csv()
+                .ends_with(",59.0,12.5,0.75,0.625,7.25,0.500"),
+            "{}",
+            evaluated.csv()
         );
         assert_eq!(
             row.csv().split(',').count(),

@@ -145,7 +145,10 @@ pub fn metric_tag(column: &str) -> String {
         "pg_loss" => ("losses", "policy"),
         "v_loss" => ("losses", "value"),
         "entropy" => ("losses", "entropy"),
-        "samples_per_s" | "gather_s" | "update_s" | "wall_s" | "actors" => ("perf", column),
+        "samples_per_s" | "gather_s" | "update_s" | "wall_s" | "train_s" | "eval_s" | "actors" => {
+            ("perf", column)
+        }
+        c if c.starts_with("eval_") => ("eval", &c["eval_".len()..]),
         c if c.starts_with("policy_lag") => ("perf", c),
         _ => ("charts", column),
     };
@@ -345,6 +348,9 @@ mod tests {
         assert_eq!(metric_tag("approx_kl"), "charts/approx_kl");
         assert_eq!(metric_tag("samples_per_s"), "perf/samples_per_s");
         assert_eq!(metric_tag("policy_lag_max"), "perf/policy_lag_max");
+        assert_eq!(metric_tag("eval_return"), "eval/return");
+        assert_eq!(metric_tag("eval_final_fairness"), "eval/final_fairness");
+        assert_eq!(metric_tag("eval_s"), "perf/eval_s");
     }
 
     #[test]

@@ -18,7 +18,7 @@ use run_config::RunConfig;
 use serde_json::{json, Map, Value};
 
 use crate::gather::{GatheredEpisode, Round};
-use crate::output::{resolve_checkpoint, MetricsRow, RunDir};
+use crate::output::{resolve_checkpoint, EvalRow, MetricsRow, RunDir};
 use crate::ownership::RunLock;
 use crate::port::{Command, Event, Member, PortThread};
 use crate::LearnerError;
@@ -111,6 +111,8 @@ struct Counters {
     /// The next policy version to publish.
     version: u64,
     wall_s: f64,
+    /// Seconds spent in evaluations during training (part of `wall_s`, not of `train_s`).
+    eval_s: f64,
 }
 
 impl Counters {
@@ -120,6 +122,7 @@ impl Counters {
         m.insert("env_steps".into(), json!(self.env_steps));
         m.insert("policy_version".into(), json!(self.version));
         m.insert("wall_s".into(), json!(self.wall_s));
+        m.insert("eval_s".into(), json!(self.eval_s));
         m
     }
 
@@ -143,6 +146,8 @@ impl Counters {
             env_steps: u("env_steps")?,
             version: u("policy_version")?,
             wall_s: get("wall_s")?.as_f64().unwrap_or(0.0),
+            // Checkpoints from before evaluation during training have none.
+            eval_s: extra.get("eval_s").and_then(Value::as_f64).unwrap_or(0.0),
         })
     }
 }
@@ -800,6 +805,7 @@ impl<'a> Learner<'a> {
         let t0 = Instant::now();
         let stats = self.agent.update(&outcome.rollout);
         let update_s = t0.elapsed().as_secs_f64();
+        let eval = self.evaluate_if_due()?;
         let first_episode = self.counters.episodes;
         self.counters.env_steps += outcome.slots as u64;
         self.counters.episodes += outcome.episodes.len() as u64;
@@ -826,6 +832,8 @@ impl<'a> Learner<'a> {
             update_s,
             wall_s: self.wall_s(),
             actors: self.members.len(),
+            train_s: self.wall_s() - self.counters.eval_s,
+            eval,
         };
         self.run.write_episodes(first_episode, row.update, eps)?;
         self.run.write_metrics(&row)?;
@@ -851,6 +859,38 @@ impl<'a> Learner<'a> {
             episodes: outcome.episodes,
             non_finite,
         })
+    }
+
+    /// The evaluation during training, when this update is one of every
+    /// `run.eval_every_updates`: the updated policy's mode on `run.eval_episodes` fixed
+    /// episodes (`mahppo::evaluation`). It reads the agent only and draws from no training
+    /// stream, so the training columns are the same with it and without it.
+    fn evaluate_if_due(&mut self) -> Result<Option<EvalRow>, LearnerError> {
+        let every = self.opts.config.run.eval_every_updates;
+        if every == 0 || !self.agent.updates().is_multiple_of(every) {
+            return Ok(None);
+        }
+        let t0 = Instant::now();
+        let episodes = mahppo::evaluation::evaluate(
+            &self.agent,
+            &self.opts.config.env,
+            self.opts.config.run.eval_episodes,
+            self.opts.config.mahppo.seed,
+            swarm_env::TRAINING_EVALUATION_STREAM,
+        )
+        .map_err(LearnerError::Evaluation)?;
+        let seconds = t0.elapsed().as_secs_f64();
+        self.counters.eval_s += seconds;
+        let row = EvalRow::of(&episodes, seconds);
+        tracing::info!(
+            update = self.agent.updates(),
+            eval_return = format!("{:.3} ± {:.3}", row.mean_return, row.return_ci95),
+            eval_final_fairness = format!("{:.3}", row.final_fairness),
+            eval_energy_kj = format!("{:.2}", row.energy_kj),
+            seconds = format!("{seconds:.2}"),
+            "evaluated"
+        );
+        Ok(Some(row))
     }
 
     /// Writes the final checkpoint, shuts the actors down and says how the run ended.

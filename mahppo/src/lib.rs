@@ -11,11 +11,14 @@
 //! * [`runtime`] — libtorch threads and allocator settings for a learner or actor process.
 //! * [`weights`] — parameters as one flat `f32` buffer with a named layout and its hash.
 //! * [`model`] — the networks as safetensors, for PyTorch and for deployment.
+//! * [`evaluation`] — the policy's mode on whole episodes, stepped together (the learner's
+//!   evaluation during training).
 //! * [`imitation`] — behaviour cloning of a reference policy before PPO (beyond the paper).
 #![deny(missing_docs)]
 
 pub mod adam;
 pub mod checkpoint;
+pub mod evaluation;
 pub mod imitation;
 /// The hyperparameters (the `mahppo-config` crate, torch-free).
 pub mod config {

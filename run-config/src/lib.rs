@@ -68,11 +68,21 @@ pub struct RunSection {
     /// closely skip a blocked thread's wake-up, at up to this much CPU per wait; 0 blocks at
     /// once. Default 200.
     pub receive_spin_us: u64,
+    /// Evaluate the policy every this many updates (0 = never, the default): the mode of the
+    /// policy on `eval_episodes` fixed episodes seeded apart from training and from the
+    /// `eval` binary's ([`swarm_env::TRAINING_EVALUATION_STREAM`]), written to
+    /// `metrics.csv` (`eval_*` columns) and TensorBoard. Between updates, so the training
+    /// columns are the same with it and without it; its time is left out of `train_s`.
+    pub eval_every_updates: u64,
+    /// Episodes of each evaluation during training; default 64.
+    pub eval_episodes: usize,
 }
 
 /// The largest [`RunSection::receive_spin_us`]: 100 ms, beyond which a spin only burns CPU
 /// the actors need.
 pub const MAX_RECEIVE_SPIN_US: u64 = 100_000;
+/// Most episodes of one evaluation during training (all are stepped together).
+pub const MAX_EVAL_EPISODES: usize = 10_000;
 /// Most libtorch threads for the update (libtorch takes an `int`; more threads than this are
 /// surely a typo on any machine).
 pub const MAX_LEARNER_THREADS: usize = 1024;
@@ -93,6 +103,8 @@ impl Default for RunSection {
             stall_timeout_s: 15.0,
             learner_threads: 2,
             receive_spin_us: protocol::transport::DEFAULT_RECEIVE_SPIN.as_micros() as u64,
+            eval_every_updates: 0,
+            eval_episodes: 64,
         }
     }
 }
@@ -211,6 +223,7 @@ impl RunConfig {
             ("fragment_steps", r.fragment_steps),
             ("keep_checkpoints", r.keep_checkpoints),
             ("learner_threads", r.learner_threads),
+            ("eval_episodes", r.eval_episodes),
         ] {
             if value == 0 {
                 return Err(run(field, "must be ≥ 1", value.to_string()));
@@ -237,6 +250,16 @@ impl RunConfig {
                 "learner_threads",
                 &format!("must be at most {MAX_LEARNER_THREADS}"),
                 r.learner_threads.to_string(),
+            ));
+        }
+        if r.eval_episodes > MAX_EVAL_EPISODES {
+            return Err(run(
+                "eval_episodes",
+                &format!(
+                    "must be at most {MAX_EVAL_EPISODES} (every episode is an environment in \
+                     memory; the eval binary evaluates more)"
+                ),
+                r.eval_episodes.to_string(),
             ));
         }
         if r.receive_spin_us > MAX_RECEIVE_SPIN_US {

@@ -12,6 +12,11 @@ use crate::vec_env::episode_seed;
 /// uses (shards number their envs from 0), so evaluation and training never share an episode.
 pub const EVALUATION_STREAM: u64 = u64::MAX;
 
+/// The stream of the learner's evaluation during training (`run.eval_every_updates`): apart
+/// from every training shard's and from [`EVALUATION_STREAM`], so the episodes a run is
+/// watched on during training are never the final evaluation's.
+pub const TRAINING_EVALUATION_STREAM: u64 = u64::MAX - 1;
+
 /// Mean, sample standard deviation, minimum and maximum of one metric.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct MetricSummary {

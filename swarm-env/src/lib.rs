@@ -59,7 +59,10 @@ pub use action::{ActionError, JointAction, UavAction};
 pub use config::{Config, ConfigError};
 pub use energy::{AccelerationEnergy, EnergyReading};
 pub use env::{EpisodeMetrics, SlotInfo, StepError, SwarmEnv, Transition};
-pub use evaluate::{evaluate, evaluate_observed, Evaluation, MetricSummary};
+pub use evaluate::{
+    evaluate, evaluate_observed, Evaluation, MetricSummary, EVALUATION_STREAM,
+    TRAINING_EVALUATION_STREAM,
+};
 pub use mask::AssignmentMask;
 pub use mobility::Interventions;
 pub use policy::{HeuristicPolicy, Policy, RandomPolicy};

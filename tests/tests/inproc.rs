@@ -122,15 +122,23 @@ fn assert_tensorboard_matches_csv(run: &Path) {
     let rows = csv_rows(&run.join("metrics.csv"));
     let steps: Vec<i64> = rows.iter().map(|r| r[2].parse().unwrap()).collect();
     assert_eq!(header[2], "env_steps");
+    let mut tags = 0;
     for (i, column) in header.iter().enumerate() {
         let tag = learner::tensorboard::metric_tag(column);
-        let series = &scalars[&tag];
+        // The evaluation columns of updates without an evaluation are NaN and not plotted.
         let want: Vec<(i64, f32)> = rows
             .iter()
             .zip(&steps)
-            .map(|(r, &s)| (s, r[i].parse::<f64>().unwrap() as f32))
+            .map(|(r, &s)| (s, r[i].parse::<f64>().unwrap()))
+            .filter(|(_, v)| !(column.starts_with("eval_") && v.is_nan()))
+            .map(|(s, v)| (s, v as f32))
             .collect();
-        assert_eq!(series, &want, "{tag} ({column})");
+        if want.is_empty() {
+            assert!(!scalars.contains_key(&tag), "{tag} has values");
+            continue;
+        }
+        tags += 1;
+        assert_eq!(scalars[&tag], want, "{tag} ({column})");
     }
     let episodes = csv_rows(&run.join("episodes.csv"));
     let returns: Vec<(i64, f32)> = episodes
@@ -138,8 +146,12 @@ fn assert_tensorboard_matches_csv(run: &Path) {
         .map(|e| (e[0].parse().unwrap(), e[6].parse::<f64>().unwrap() as f32))
         .collect();
     assert_eq!(scalars["episode/return"], returns);
-    assert_eq!(scalars.len(), header.len() + 3, "{:?}", scalars.keys());
+    assert_eq!(scalars.len(), tags + 3, "{:?}", scalars.keys());
 }
+
+/// metrics.csv's last columns: eval_return, eval_return_ci95, eval_final_fairness,
+/// eval_energy_kj, eval_s.
+const EVAL_COLUMNS: usize = 5;
 
 fn csv_rows(path: &Path) -> Vec<Vec<String>> {
     std::fs::read_to_string(path)
@@ -203,7 +215,14 @@ fn two_actors_and_a_learner_run_three_on_policy_updates() {
             (mean - logged).abs() < 1e-9 * mean.abs().max(1.0),
             "{mean} vs {logged}"
         );
-        assert!(row.iter().all(|f| f != "NaN" && f != "inf"), "{row:?}");
+        // Every column but the evaluation's (off here).
+        assert!(
+            row[..row.len() - EVAL_COLUMNS]
+                .iter()
+                .all(|f| f != "NaN" && f != "inf"),
+            "{row:?}"
+        );
+        assert!(row[row.len() - EVAL_COLUMNS..].iter().all(|f| f == "NaN"));
     }
     let ids: Vec<u64> = episodes.iter().map(|e| e[0].parse().unwrap()).collect();
     assert_eq!(ids, (0..24).collect::<Vec<_>>());
@@ -490,4 +509,116 @@ fn small_config_with(config: &RunConfig, episodes: usize) -> RunConfig {
     let mut c = config.clone();
     c.mahppo.episodes = episodes;
     c
+}
+
+/// A checkpoint's policy acting one observation at a time through `swarm_env::Policy`: the
+/// evaluation during training recomputed by `swarm_env::evaluate`'s loop instead of the
+/// learner's lockstep batch.
+struct OneAtATime(Agent);
+
+impl swarm_env::Policy for OneAtATime {
+    fn name(&self) -> &str {
+        "checkpoint"
+    }
+
+    fn reset(&mut self, _seed: u64) {}
+
+    fn act(&mut self, observation: &[f64], action: &mut swarm_env::JointAction) {
+        use rand::SeedableRng;
+        let mut rng = rand_xoshiro::Xoshiro256PlusPlus::seed_from_u64(0);
+        action.clone_from(&self.0.act(observation, true, &mut rng).actions[0]);
+    }
+}
+
+#[test]
+fn evaluation_during_training_changes_no_training_column_and_is_the_checkpoints_mode() {
+    let plain_out = scratch("no-eval");
+    let (_, plain) = run(&small_config(24), &plain_out, None);
+    let mut config = small_config(24);
+    config.run.eval_every_updates = 2;
+    config.run.eval_episodes = 5;
+    config.run.checkpoint_every = 2;
+    let eval_out = scratch("eval");
+    let (summary, evaluated) = run(&config, &eval_out, None);
+    assert_eq!(summary.updates, 3);
+
+    // The training columns are the same bits; only timings and the eval_* columns differ.
+    let header = learner::output::MetricsRow::header();
+    let names: Vec<&str> = header.split(',').collect();
+    let (a, b) = (
+        csv_rows(&plain_out.join("metrics.csv")),
+        csv_rows(&eval_out.join("metrics.csv")),
+    );
+    let timing = ["samples_per_s", "gather_s", "update_s", "wall_s", "train_s"];
+    let mut compared = 0;
+    for (i, name) in names.iter().enumerate() {
+        if timing.contains(name) || name.starts_with("eval_") {
+            continue;
+        }
+        compared += 1;
+        for (ra, rb) in a.iter().zip(&b) {
+            assert_eq!(ra[i], rb[i], "{name}");
+        }
+    }
+    assert_eq!(compared, 23);
+    for (x, y) in plain.iter().zip(&evaluated) {
+        assert_eq!(x.row.stats, y.row.stats);
+        assert_eq!(x.row.eval, None);
+    }
+    assert_eq!(
+        csv_rows(&plain_out.join("episodes.csv")),
+        csv_rows(&eval_out.join("episodes.csv"))
+    );
+
+    // Update 2 was evaluated, 1 and 3 were not.
+    let e: Vec<_> = evaluated.iter().map(|r| r.row.eval).collect();
+    assert!(e[0].is_none() && e[2].is_none(), "{e:?}");
+    let row = e[1].expect("update 2 is evaluated");
+    // The same numbers from update 2's checkpoint, one observation at a time.
+    let mut agent = Agent::new(&config.env, config.mahppo.clone()).unwrap();
+    mahppo::checkpoint::load(&mut agent, &eval_out.join("checkpoints/update-000002")).unwrap();
+    let mut policy = OneAtATime(agent);
+    let mut again = Vec::new();
+    for i in 0..5u64 {
+        // Episode i of the training-evaluation stream, alone.
+        let mut env = swarm_env::SwarmEnv::new(config.env.clone()).unwrap();
+        let seed = swarm_env::episode_seed(11, swarm_env::TRAINING_EVALUATION_STREAM, i);
+        let mut obs = env.reset(seed).to_vec();
+        let mut action = swarm_env::JointAction::idle(&config.env);
+        loop {
+            swarm_env::Policy::act(&mut policy, &obs, &mut action);
+            let t = env.step(&action).unwrap();
+            if t.done {
+                break;
+            }
+            obs.copy_from_slice(t.observation);
+        }
+        again.push(env.episode_metrics());
+    }
+    let n = again.len() as f64;
+    let mean_return = again.iter().map(|m| m.episode_return).sum::<f64>() / n;
+    let fairness = again.iter().map(|m| m.final_fairness).sum::<f64>() / n;
+    let energy = again.iter().map(|m| m.energy_kj).sum::<f64>() / n;
+    // f32 networks: a batch of 5 rows and a single row round differently in the last bits
+    // (different matmul blocking), which moves the continuous actions by ~1e-8.
+    let close = |x: f64, y: f64| (x - y).abs() <= 1e-6 * y.abs().max(1.0);
+    assert!(
+        close(row.mean_return, mean_return),
+        "{row:?} vs {mean_return}"
+    );
+    assert!(close(row.final_fairness, fairness), "{row:?} vs {fairness}");
+    assert!(close(row.energy_kj, energy), "{row:?} vs {energy}");
+    assert!(row.return_ci95 > 0.0 && row.seconds > 0.0, "{row:?}");
+    // The evaluation's time is in wall_s and not in train_s.
+    let last = &evaluated[2].row;
+    assert!(
+        (last.wall_s - last.train_s - row.seconds).abs() < 1e-6,
+        "{} − {} vs {}",
+        last.wall_s,
+        last.train_s,
+        row.seconds
+    );
+    assert_tensorboard_matches_csv(&eval_out);
+    let _ = std::fs::remove_dir_all(&plain_out);
+    let _ = std::fs::remove_dir_all(&eval_out);
 }
