@@ -21,7 +21,8 @@ use crate::ExperimentError;
 /// Which policy to evaluate.
 #[derive(Debug, Clone, PartialEq)]
 pub enum PolicyChoice {
-    /// A checkpoint directory, or a run directory (its newest checkpoint).
+    /// A checkpoint directory, a run directory (its newest checkpoint), or a policy written
+    /// by `export` (policy.json + policy.safetensors).
     Checkpoint(PathBuf),
     /// MAHPPO-AM networks initialised with the seed, never trained.
     Exploration,
@@ -267,6 +268,28 @@ fn policy_of(opts: &EvalOptions) -> Result<Subject, ExperimentError> {
         });
     }
     match &opts.policy {
+        PolicyChoice::Checkpoint(path) if crate::export::is_export(path) => {
+            let exported = crate::export::Exported::read(path)?;
+            let env = opts.env.clone().unwrap_or_else(|| exported.env.clone());
+            let mut mahppo = exported.mahppo.clone();
+            if opts.hold_back.is_some() {
+                mahppo.hold_back_margin = opts.hold_back;
+            }
+            let agent = exported.agent(&env, mahppo)?;
+            let method = agent.config().algo.name().to_string();
+            let policy = AgentPolicy {
+                agent,
+                name: method.clone(),
+                deterministic,
+                rng: Xoshiro256PlusPlus::seed_from_u64(0),
+            };
+            Ok(Subject {
+                policy: Box::new(policy),
+                scenario: env,
+                method,
+                label: with_hold_back(path.display().to_string(), opts.hold_back),
+            })
+        }
         PolicyChoice::Checkpoint(path) => {
             let dir = mahppo::checkpoint::resolve(path)?;
             let manifest = mahppo::checkpoint::read_manifest(&dir)?;

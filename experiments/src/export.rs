@@ -59,6 +59,9 @@ pub struct PolicyJson {
     pub model: model::ModelMeta,
     /// The scenario the policy was trained on (Table 1 names, SI units).
     pub env: swarm_env::Config,
+    /// The hyperparameters it was trained with (how the outputs become actions: azimuth,
+    /// squash, power shares, idle, hold-back), so `eval --policy DIR` rebuilds it.
+    pub mahppo: mahppo::MahppoConfig,
     /// The observation, block by block.
     pub observation: Vec<ObservationBlock>,
     /// What the five branches read.
@@ -246,6 +249,7 @@ pub fn export(checkpoint: &Path, out: &Path) -> Result<PolicyJson, ExperimentErr
         updates: agent.updates(),
         model: model::meta(&agent, Part::Actor),
         env: env.clone(),
+        mahppo: manifest.mahppo.clone(),
         observation: observation_blocks(&env),
         branches: match manifest.mahppo.branch_input {
             mahppo::config::BranchInput::Trunk => {
@@ -307,6 +311,79 @@ pub fn export(checkpoint: &Path, out: &Path) -> Result<PolicyJson, ExperimentErr
     let text = serde_json::to_string_pretty(&json).expect("PolicyJson serialises");
     write_atomic(&out.join(POLICY_JSON), text.as_bytes())?;
     Ok(json)
+}
+
+/// Whether `dir` holds an exported policy ([`POLICY_JSON`] and [`POLICY_FILE`]).
+pub fn is_export(dir: &Path) -> bool {
+    dir.join(POLICY_JSON).is_file() && dir.join(POLICY_FILE).is_file()
+}
+
+/// An exported policy read back: the scenario and hyperparameters it was trained with and
+/// its actor's tensors.
+#[derive(Debug)]
+pub struct Exported {
+    /// The scenario it was trained on.
+    pub env: swarm_env::Config,
+    /// Its hyperparameters.
+    pub mahppo: mahppo::MahppoConfig,
+    model: model::Model,
+    file: PathBuf,
+}
+
+impl Exported {
+    /// Reads `dir`'s policy.json and policy.safetensors.
+    pub fn read(dir: &Path) -> Result<Self, ExperimentError> {
+        let path = dir.join(POLICY_JSON);
+        let text = std::fs::read_to_string(&path).map_err(ExperimentError::io(&path))?;
+        let malformed = |message: String| ExperimentError::Malformed {
+            path: path.clone(),
+            message,
+        };
+        let json: serde_json::Value =
+            serde_json::from_str(&text).map_err(|e| malformed(e.to_string()))?;
+        if json["format"].as_u64() != Some(u64::from(POLICY_FORMAT)) {
+            return Err(malformed(format!(
+                "`format` is {}, this build reads {POLICY_FORMAT}",
+                json["format"]
+            )));
+        }
+        let env = serde_json::from_value(json["env"].clone())
+            .map_err(|e| malformed(format!("`env`: {e}")))?;
+        let mahppo = serde_json::from_value(json["mahppo"].clone()).map_err(|e| {
+            malformed(format!(
+                "`mahppo`: {e} (exported before policies carried their hyperparameters? \
+                 export the checkpoint again)"
+            ))
+        })?;
+        let file = dir.join(POLICY_FILE);
+        let model = model::read(&file).map_err(|e| ExperimentError::Malformed {
+            path: file.clone(),
+            message: e.to_string(),
+        })?;
+        Ok(Self {
+            env,
+            mahppo,
+            model,
+            file,
+        })
+    }
+
+    /// The policy as an agent on `env` with `mahppo` (its own, or with another hold-back
+    /// margin); the critic is untrained (only the actor is exported).
+    pub fn agent(
+        &self,
+        env: &swarm_env::Config,
+        mahppo: mahppo::MahppoConfig,
+    ) -> Result<Agent, ExperimentError> {
+        let mut agent = Agent::new(env, mahppo)?;
+        self.model
+            .load_actor(&mut agent, &self.file)
+            .map_err(|e| ExperimentError::Malformed {
+                path: self.file.clone(),
+                message: e.to_string(),
+            })?;
+        Ok(agent)
+    }
 }
 
 fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), ExperimentError> {

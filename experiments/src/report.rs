@@ -97,15 +97,54 @@ pub struct TrainingRun {
     pub returns: Vec<f64>,
     /// Wall time of the training (s), from the last metrics row.
     pub wall_s: f64,
+    /// The configuration's name in figures: the directory's name without a trailing
+    /// `-s<N>` or `-seed<N>` (so the seeds of one configuration share a colour).
+    pub label: String,
+    /// The evaluations during training (`run.eval_every_updates`): (training seconds, mean
+    /// evaluation return), in order; empty if the run had none.
+    pub eval_curve: Vec<(f64, f64)>,
+}
+
+/// `fast-s1` → `fast`, `toward-seed0` → `toward`, `paper` → `paper`.
+pub fn configuration_label(dir_name: &str) -> String {
+    for marker in ["-seed", "-s"] {
+        if let Some(i) = dir_name.rfind(marker) {
+            let digits = &dir_name[i + marker.len()..];
+            if !digits.is_empty() && digits.bytes().all(|b| b.is_ascii_digit()) {
+                return dir_name[..i].to_string();
+            }
+        }
+    }
+    dir_name.to_string()
 }
 
 impl TrainingRun {
-    /// Reads `dir` (config.toml, episodes.csv, metrics.csv).
+    /// Reads `dir` (config.toml, metrics.csv, and episodes.csv if it is there).
     pub fn read(dir: &Path) -> Result<Self, ExperimentError> {
         let config = run_config::RunConfig::from_file(&dir.join("config.toml"))?;
-        let episodes = Table::read(&dir.join("episodes.csv"))?;
+        // Published runs keep config.toml and metrics.csv only (episodes.csv is megabytes).
+        let episodes_csv = dir.join("episodes.csv");
+        let episodes = if episodes_csv.is_file() {
+            Table::read(&episodes_csv)?
+        } else {
+            Table::default()
+        };
         let metrics = Table::read(&dir.join("metrics.csv"))?;
+        let eval_curve = match (metrics.column("train_s"), metrics.column("eval_return")) {
+            (Some(t), Some(r)) => t
+                .into_iter()
+                .zip(r)
+                .filter(|(t, r)| t.is_finite() && r.is_finite())
+                .collect(),
+            _ => Vec::new(),
+        };
+        let name = dir
+            .file_name()
+            .map(|f| f.to_string_lossy().into_owned())
+            .unwrap_or_default();
         Ok(Self {
+            label: configuration_label(&name),
+            eval_curve,
             dir: dir.to_path_buf(),
             method: Method::of(config.mahppo.algo.into()),
             seed: config.mahppo.seed,
@@ -710,6 +749,135 @@ fn view_3d<DB: DrawingBackend>(
         .map_err(err)
 }
 
+/// A reference drawn as a horizontal band in the time-to-heuristic figure: an evaluation's
+/// mean return ± its 95% interval, named by the policy it evaluated.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Band {
+    /// summary.json's `policy` (e.g. `heuristic-fair:0.7`).
+    pub label: String,
+    /// Mean return.
+    pub mean: f64,
+    /// Half-width of its 95% confidence interval.
+    pub ci95: f64,
+}
+
+impl Band {
+    /// From an evaluation directory's summary.json (any policy, heuristic-fair included).
+    pub fn read(dir: &Path) -> Result<Self, ExperimentError> {
+        let path = dir.join("summary.json");
+        let text = std::fs::read_to_string(&path).map_err(ExperimentError::io(&path))?;
+        let malformed = |message: String| ExperimentError::Malformed {
+            path: path.clone(),
+            message,
+        };
+        let v: serde_json::Value =
+            serde_json::from_str(&text).map_err(|e| malformed(e.to_string()))?;
+        let stat = &v["metrics"]["return"];
+        match (
+            v["policy"].as_str(),
+            stat["mean"].as_f64(),
+            stat["ci95"].as_f64(),
+        ) {
+            (Some(label), Some(mean), Some(ci95)) => Ok(Self {
+                label: label.to_string(),
+                mean,
+                ci95,
+            }),
+            _ => Err(malformed(
+                "needs `policy` and `metrics.return.mean`/`ci95` (written by eval)".into(),
+            )),
+        }
+    }
+}
+
+/// Evaluation return against training minutes: a line per run (colour by configuration), and
+/// the reference evaluations as horizontal bands.
+fn time_to_heuristic<DB: DrawingBackend>(
+    root: &DrawingArea<DB, Shift>,
+    runs: &[&TrainingRun],
+    bands: &[Band],
+) -> DrawResult {
+    let minutes = runs
+        .iter()
+        .flat_map(|r| r.eval_curve.iter().map(|&(t, _)| t / 60.0))
+        .fold(0.0f64, f64::max)
+        .max(1.0);
+    let (lo, hi) = bounds(
+        runs.iter()
+            .flat_map(|r| r.eval_curve.iter().map(|&(_, v)| v))
+            .chain(
+                bands
+                    .iter()
+                    .flat_map(|b| [b.mean - b.ci95, b.mean + b.ci95]),
+            ),
+    );
+    let mut chart = chart_2d(
+        root,
+        "Evaluation return during training against training time",
+        0f64..minutes * 1.02,
+        lo..hi,
+    )?;
+    draw_mesh(
+        &mut chart,
+        "training wall-clock time (min, evaluations excluded)",
+        "evaluation return (mode, mean over its episodes)",
+    )?;
+    for (i, b) in bands.iter().enumerate() {
+        let color = BAND_COLORS[i % BAND_COLORS.len()];
+        chart
+            .draw_series(std::iter::once(Rectangle::new(
+                [(0.0, b.mean - b.ci95), (minutes * 1.02, b.mean + b.ci95)],
+                color.mix(0.2).filled(),
+            )))
+            .map_err(err)?;
+        chart
+            .draw_series(LineSeries::new(
+                [(0.0, b.mean), (minutes * 1.02, b.mean)],
+                color.stroke_width(2),
+            ))
+            .map_err(err)?
+            .label(format!("{} (mean ± 95% CI)", b.label))
+            .legend(move |(x, y)| {
+                PathElement::new(vec![(x, y), (x + 24, y)], color.stroke_width(2))
+            });
+    }
+    let mut labels: Vec<&str> = runs.iter().map(|r| r.label.as_str()).collect();
+    labels.sort_unstable();
+    labels.dedup();
+    for (i, label) in labels.iter().enumerate() {
+        let color = T_COLORS[i % T_COLORS.len()];
+        let of_label: Vec<&&TrainingRun> = runs.iter().filter(|r| r.label == *label).collect();
+        for (j, r) in of_label.iter().enumerate() {
+            let series = chart
+                .draw_series(LineSeries::new(
+                    r.eval_curve.iter().map(|&(t, v)| (t / 60.0, v)),
+                    color.stroke_width(2),
+                ))
+                .map_err(err)?;
+            if j == 0 {
+                let n = of_label.len();
+                let name = if n > 1 {
+                    format!("{label} ({n} seeds, a line each)")
+                } else {
+                    format!("{label} (seed {})", r.seed)
+                };
+                series.label(name).legend(move |(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 24, y)], color.stroke_width(2))
+                });
+            }
+        }
+    }
+    draw_legend(&mut chart, SeriesLabelPosition::LowerRight, 16)
+}
+
+/// The references' colours in the time-to-heuristic figure.
+const BAND_COLORS: [RGBColor; 4] = [
+    RGBColor(140, 86, 75),
+    RGBColor(214, 39, 40),
+    RGBColor(127, 127, 127),
+    RGBColor(255, 127, 14),
+];
+
 /// What the report is made of.
 #[derive(Debug, Clone)]
 pub struct ReportInput {
@@ -717,6 +885,9 @@ pub struct ReportInput {
     pub runs: Vec<TrainingRun>,
     /// Evaluations.
     pub evals: Vec<EvalRun>,
+    /// References for the time-to-heuristic figure (drawn only if a run evaluated during
+    /// training).
+    pub bands: Vec<Band>,
     /// Extra markdown to put under "Findings" (hand-written analysis).
     pub notes: Option<String>,
 }
@@ -747,12 +918,30 @@ pub fn write_report(input: &ReportInput, out: &Path) -> Result<Vec<String>, Expe
     std::fs::create_dir_all(out).map_err(ExperimentError::io(out))?;
     let _ = plotters::style::register_font(FONT_NAME, FontStyle::Normal, FONT);
     let mut figures = Vec::new();
-    if !input.runs.is_empty() {
+    let with_episodes: Vec<TrainingRun> = input
+        .runs
+        .iter()
+        .filter(|r| !r.returns.is_empty())
+        .cloned()
+        .collect();
+    if !with_episodes.is_empty() {
         render!(out.join("training_return"), FIGURE_SIZE, |root| {
-            training_curves(root, &input.runs)
+            training_curves(root, &with_episodes)
         })
         .map_err(|e| fail("training curves", e))?;
         figures.push("training_return".to_string());
+    }
+    let evaluated: Vec<&TrainingRun> = input
+        .runs
+        .iter()
+        .filter(|r| !r.eval_curve.is_empty())
+        .collect();
+    if !evaluated.is_empty() {
+        render!(out.join("time_to_heuristic"), FIGURE_SIZE, |root| {
+            time_to_heuristic(root, &evaluated, &input.bands)
+        })
+        .map_err(|e| fail("time to heuristic", e))?;
+        figures.push("time_to_heuristic".to_string());
     }
     let pooled = pool_by_method_and_t(&input.evals);
     let main_t = most_common_t(&input.evals);
@@ -1070,10 +1259,17 @@ fn runs_md(md: &mut String, runs: &[TrainingRun]) {
         runs.sort_by_key(|r| (r.method, r.seed));
         for r in runs {
             let n = r.returns.len();
-            let mean = |s: &[f64]| s.iter().sum::<f64>() / s.len().max(1) as f64;
+            // A published run without episodes.csv has no per-episode returns.
+            let mean = |s: &[f64]| {
+                if s.is_empty() {
+                    "—".to_string()
+                } else {
+                    format!("{:.3}", s.iter().sum::<f64>() / s.len() as f64)
+                }
+            };
             let _ = writeln!(
                 md,
-                "| {} | {} | {n} | {:.3} | {:.3} | {:.0} | `{}` |",
+                "| {} | {} | {n} | {} | {} | {:.0} | `{}` |",
                 r.method.display_name(),
                 r.seed,
                 mean(&r.returns[..n.min(100)]),
@@ -1093,6 +1289,10 @@ fn figures_md(md: &mut String, figures: &[String]) {
     md.push_str("\n## Figures\n\n");
     let captions: BTreeMap<&str, &str> = [
         ("training_return", "Training curves (Fig. 3)"),
+        (
+            "time_to_heuristic",
+            "Evaluation return during training against training minutes, with the references",
+        ),
         ("hist_return", "Histogram of the evaluation return (Fig. 4)"),
         ("hist_energy", "Histogram of the evaluation energy (Fig. 9)"),
         ("cdf_fairness", "CDF of the final fairness (Fig. 8)"),

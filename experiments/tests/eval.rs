@@ -156,6 +156,7 @@ fn evaluations_and_reports_never_write_into_a_run_directory() {
     let input = experiments::report::ReportInput {
         runs: Vec::new(),
         evals: Vec::new(),
+        bands: Vec::new(),
         notes: None,
     };
     let err = experiments::report::write_report(&input, &run).unwrap_err();

@@ -5,7 +5,7 @@ use std::path::Path;
 
 use experiments::eval::{self, EvalOptions, PolicyChoice};
 use experiments::method::{Kind, Method};
-use experiments::report::{write_report, EvalRun, ReportInput, TrainingRun};
+use experiments::report::{write_report, Band, EvalRun, ReportInput, TrainingRun};
 
 fn write_run(dir: &Path, algo: &str, seed: u64, base: f64) {
     std::fs::create_dir_all(dir).unwrap();
@@ -23,7 +23,26 @@ fn write_run(dir: &Path, algo: &str, seed: u64, base: f64) {
         episodes.push_str(&format!("{i},1,0,0,0,{i},{}\n", base + i as f64 / 100.0));
     }
     std::fs::write(dir.join("episodes.csv"), episodes).unwrap();
-    std::fs::write(dir.join("metrics.csv"), "update,wall_s\n1,12.5\n").unwrap();
+    // Evaluated during training after updates 2 and 3 (minutes 0.4 and 0.6 of training).
+    std::fs::write(
+        dir.join("metrics.csv"),
+        format!(
+            "update,wall_s,train_s,eval_return\n1,12.5,12.0,NaN\n2,25.0,24.0,{}\n3,37.0,36.0,{}\n",
+            base,
+            base + 1.0
+        ),
+    )
+    .unwrap();
+}
+
+#[test]
+fn a_runs_configuration_label_drops_its_seed_suffix() {
+    use experiments::report::configuration_label;
+    assert_eq!(configuration_label("fast-s1"), "fast");
+    assert_eq!(configuration_label("toward-seed12"), "toward");
+    assert_eq!(configuration_label("paper"), "paper");
+    assert_eq!(configuration_label("paper-s"), "paper-s");
+    assert_eq!(configuration_label("runs-small"), "runs-small");
 }
 
 #[test]
@@ -39,6 +58,7 @@ fn the_report_has_every_figure_and_table() {
     }
     assert_eq!(runs[0].returns.len(), 300);
     assert_eq!(runs[2].method, Method::of(Kind::Hppo));
+    assert_eq!(runs[1].eval_curve, vec![(24.0, 5.5), (36.0, 6.5)]);
 
     // A checkpoint of untrained MAHPPO-AM networks stands in for a trained one.
     let env = swarm_env::Config::default();
@@ -92,10 +112,13 @@ fn the_report_has_every_figure_and_table() {
         }
     );
     let out = dir.join("report");
+    let band = Band::read(&dir.join("eval/heuristic")).unwrap();
+    assert_eq!(band.label, "heuristic");
     let figures = write_report(
         &ReportInput {
             runs,
             evals,
+            bands: vec![band],
             notes: Some("We found things.".into()),
         },
         &out,
@@ -103,6 +126,7 @@ fn the_report_has_every_figure_and_table() {
     .unwrap();
     for f in [
         "training_return",
+        "time_to_heuristic",
         "hist_return",
         "hist_energy",
         "cdf_fairness",
@@ -126,6 +150,14 @@ fn the_report_has_every_figure_and_table() {
             svg.contains("<svg") && svg.contains("<text"),
             "{f}.svg has no labels"
         );
+    }
+    let svg = std::fs::read_to_string(out.join("time_to_heuristic.svg")).unwrap();
+    for label in [
+        "heuristic (mean ± 95% CI)",
+        "mahppo-0 (seed 0)",
+        "hppo-0 (seed 0)",
+    ] {
+        assert!(svg.contains(label), "time_to_heuristic.svg lacks {label:?}");
     }
     let md = std::fs::read_to_string(out.join("report.md")).unwrap();
     for needle in [
@@ -179,6 +211,7 @@ fn the_trajectory_figures_draw_the_evaluated_scenarios_area() {
         &ReportInput {
             runs: Vec::new(),
             evals,
+            bands: Vec::new(),
             notes: None,
         },
         &out,

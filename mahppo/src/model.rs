@@ -245,6 +245,40 @@ pub fn read(path: &Path) -> Result<Model, ModelError> {
 }
 
 impl Model {
+    /// Loads the file's actor into `agent` (an actor-only policy or a whole model), leaving
+    /// every tensor the file lacks as it is; only critic tensors may be missing. The agent
+    /// must have been built with the hyperparameters the file was written from.
+    pub fn load_actor(&self, agent: &mut Agent, path: &Path) -> Result<(), ModelError> {
+        let bad = |message: String| ModelError::Format {
+            path: path.to_path_buf(),
+            message,
+        };
+        let current = agent.export_weights();
+        let mut flat = Vec::with_capacity(current.len());
+        for (name, shape) in &agent.weights_layout().entries {
+            let n = shape.iter().product::<i64>() as usize;
+            match self.tensors.get(name) {
+                Some((s, values)) if s.iter().map(|&d| d as i64).eq(shape.iter().copied()) => {
+                    flat.extend_from_slice(values)
+                }
+                Some((s, _)) => {
+                    return Err(bad(format!(
+                        "tensor `{name}` is {s:?}, these networks have {shape:?} (trained with \
+                         other hyperparameters?)"
+                    )))
+                }
+                None if name.starts_with("critic.") => {
+                    flat.extend_from_slice(&current[flat.len()..flat.len() + n])
+                }
+                None => return Err(bad(format!("tensor `{name}` of the actor is missing"))),
+            }
+        }
+        let hash = agent.weights_layout().hash();
+        agent
+            .import_weights(hash, &flat)
+            .map_err(|e| bad(e.to_string()))
+    }
+
     /// The parameters as the flat buffer of `agent`'s weights layout (for
     /// [`Agent::import_weights`]); `None` if the file lacks a tensor the agent has (an
     /// actor-only file, or other networks).

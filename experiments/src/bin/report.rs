@@ -1,4 +1,4 @@
-//! `report --runs RUN... --evals DIR... --out DIR [--notes FILE]`: figures (PNG + SVG) and
+//! `report --runs RUN... --evals DIR... [--bands DIR...] --out DIR [--notes FILE]`: figures (PNG + SVG) and
 //! `report.md` from training runs and evaluations.
 
 use std::path::PathBuf;
@@ -6,7 +6,7 @@ use std::process::ExitCode;
 
 use anyhow::{Context, Result};
 use clap::Parser;
-use experiments::report::{write_report, EvalRun, ReportInput, TrainingRun};
+use experiments::report::{write_report, Band, EvalRun, ReportInput, TrainingRun};
 
 /// Draws the paper's Sec. IV figures and tables from training runs and evaluations.
 #[derive(Debug, Parser)]
@@ -18,6 +18,10 @@ struct Args {
     /// Evaluation directories (written by `eval`).
     #[arg(long, num_args = 0..)]
     evals: Vec<PathBuf>,
+    /// Reference evaluations (e.g. heuristic-loiter, heuristic-fair:0.7) drawn as bands of
+    /// mean return ± 95% CI in the time-to-heuristic figure.
+    #[arg(long, num_args = 0..)]
+    bands: Vec<PathBuf>,
     /// Output directory.
     #[arg(long)]
     out: PathBuf,
@@ -41,12 +45,25 @@ fn run(args: Args) -> Result<()> {
         .iter()
         .map(|d| EvalRun::read(d).with_context(|| format!("evaluation {}", d.display())))
         .collect::<Result<Vec<_>>>()?;
+    let bands = args
+        .bands
+        .iter()
+        .map(|d| Band::read(d).with_context(|| format!("reference {}", d.display())))
+        .collect::<Result<Vec<_>>>()?;
     let notes = args
         .notes
         .as_ref()
         .map(|p| std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display())))
         .transpose()?;
-    let figures = write_report(&ReportInput { runs, evals, notes }, &args.out)?;
+    let figures = write_report(
+        &ReportInput {
+            runs,
+            evals,
+            bands,
+            notes,
+        },
+        &args.out,
+    )?;
     eprintln!(
         "report: {} figures and report.md in {}",
         figures.len(),
