@@ -633,6 +633,35 @@ pub fn gaussian_log_prob(
     terms.sum_dim_intlist(-1, false, Kind::Float)
 }
 
+/// Multiply–adds of one forward pass of every network (the actors and the critic) for one
+/// observation, counted from the weight shapes of `layout`: a `[G, in, out]` weight costs
+/// G · in · out per row it is applied to. That is one row per observation, except for the
+/// per-GU layers of the pointer head and the attention summary (`*_gu`, `assignment_score`),
+/// which run on each (agent, GU) pair of their group: M / G · K rows. Biases, activations,
+/// the softmax and the mask are not counted. A training step (forward and backward) is about
+/// three forward passes.
+pub fn multiply_adds_per_observation(
+    layout: &crate::weights::WeightsLayout,
+    num_agents: i64,
+    num_users: i64,
+) -> f64 {
+    layout
+        .entries
+        .iter()
+        .filter(|(name, shape)| name.ends_with(".weight") && shape.len() == 3)
+        .map(|(name, shape)| {
+            let (groups, input, output) = (shape[0], shape[1], shape[2]);
+            let per_gu = name.contains("_gu.") || name.contains("assignment_score.");
+            let rows = if per_gu {
+                num_agents / groups * num_users
+            } else {
+                1
+            };
+            (groups * rows * input * output) as f64
+        })
+        .sum()
+}
+
 #[cfg(test)]
 mod tests {
     use super::{ActionLayout, GuAttention, GuFeatures};
@@ -642,6 +671,40 @@ mod tests {
     /// M = 2 UAVs, K = 3 GUs with the extras, as MAHPPO-AM's 2 groups of 1 and HPPO's 1 group
     /// of 2: renumbering the GUs (their positions, shares and distances together) leaves every
     /// agent's summary as it was; moving one GU changes it.
+    #[test]
+    fn the_multiply_adds_of_the_papers_networks_are_their_layer_shapes_by_hand() {
+        let env = swarm_env::Config::default();
+        let dims = trajectory::Dims::of(&env);
+        let d = dims.observation_len as f64;
+        let count = |config: crate::MahppoConfig| {
+            let agent = crate::ppo::Agent::new(&env, config).unwrap();
+            super::multiply_adds_per_observation(agent.weights_layout(), 3, 9)
+        };
+        // Each of the 3 actors: trunk d→256→128, five branches 128→5·64, heads 64→3·10
+        // (assignment, K + 1 = 10 options per subcarrier), 64→4 (power), 3 × 64→1. The critic:
+        // d→256→128→64→1.
+        let actor = 256.0 * d + 256.0 * 128.0 + 128.0 * 320.0 + 64.0 * 30.0 + 64.0 * 4.0 + 192.0;
+        let critic = 256.0 * d + 256.0 * 128.0 + 128.0 * 64.0 + 64.0;
+        assert_eq!(count(crate::MahppoConfig::default()), 3.0 * actor + critic);
+        // HPPO: one shared actor whose heads output all three UAVs' actions.
+        let hppo = crate::MahppoConfig {
+            algo: crate::Algo::Hppo,
+            ..Default::default()
+        };
+        let shared =
+            256.0 * d + 256.0 * 128.0 + 128.0 * 320.0 + 64.0 * 90.0 + 64.0 * 12.0 + 3.0 * 192.0;
+        assert_eq!(count(hppo), shared + critic);
+        // The pointer head: per (UAV, GU) pair a features→64 layer and 64→N scores.
+        let pointer = crate::MahppoConfig {
+            assignment_head: crate::config::AssignmentHead::Pointer,
+            ..Default::default()
+        };
+        let f = GuFeatures::new(ActionLayout::of(&dims)).len as f64;
+        let head = 9.0 * (f * 64.0 + 64.0 * 3.0) + 64.0 * 64.0 + 64.0 * 3.0;
+        let plain = 256.0 * d + 256.0 * 128.0 + 128.0 * 320.0 + 64.0 * 4.0 + 192.0;
+        assert_eq!(count(pointer), 3.0 * (plain + head) + critic);
+    }
+
     #[test]
     fn the_attention_summary_depends_on_where_the_gus_are_not_on_their_order() {
         let obs_layout = ObservationLayout {
