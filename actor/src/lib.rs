@@ -166,7 +166,20 @@ pub fn run<P: ActorPort>(
     stop: &AtomicBool,
 ) -> Result<ActorSummary, ActorError> {
     let mut actor = ActorLoop::new(port, config, settings)?;
+    let mut last_turn = Instant::now();
     loop {
+        // A turn that began more than the timeout after the last one means this process was
+        // not running (SIGSTOP, a suspended VM): the learner's silence counts from now.
+        let now = Instant::now();
+        if now.saturating_duration_since(last_turn) > settings.no_learner_timeout {
+            tracing::info!(
+                actor = actor.id(),
+                paused_s = now.saturating_duration_since(last_turn).as_secs_f64(),
+                "this actor was paused; the learner's silence counts from now"
+            );
+            actor.last_contact = now;
+        }
+        last_turn = now;
         if stop.load(Ordering::Relaxed) {
             actor.leave();
             return Ok(actor.summary);

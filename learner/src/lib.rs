@@ -90,6 +90,12 @@ pub enum LearnerError {
     /// The transport failed.
     #[error(transparent)]
     Transport(#[from] protocol::transport::TransportError),
+    /// A failure injected by a test (`TrainOptions::fail_after_update`).
+    #[error("injected failure after update {update}")]
+    Injected {
+        /// The update after which it failed.
+        update: u64,
+    },
     /// No actor was alive for too long; a checkpoint was written.
     #[error("no actor alive for {waited_s:.0} s; checkpoint written to {checkpoint}")]
     NoActors {

@@ -441,6 +441,7 @@ async fn run(args: Args) -> Result<ExitCode> {
         progress: Progress::Auto,
         run_lock: None,
         tensorboard: !args.no_tensorboard,
+        fail_after_update: None,
     };
     // Everything that can refuse the start is checked before anything is written to `out`:
     // the configuration, the checkpoint (read in full), a fresh start into an existing run,
@@ -541,7 +542,12 @@ async fn run(args: Args) -> Result<ExitCode> {
     report(result, &out)
 }
 
-/// SIGINT / SIGTERM set `stop` (the run checkpoints and ends); a second one exits at once.
+/// Signals this close together are one request to stop (see [`handle_signals`]).
+const SAME_SIGNAL: std::time::Duration = std::time::Duration::from_millis(500);
+
+/// SIGINT / SIGTERM set `stop` (the run checkpoints and ends); a second one exits at once,
+/// unless it comes within [`SAME_SIGNAL`] of the first: `timeout -s INT` and `kill -INT -PGID`
+/// deliver one interrupt to the process and again to its process group, which is one request.
 fn handle_signals(stop: Arc<AtomicBool>) {
     tokio::spawn(async move {
         use tokio::signal::unix::{signal, SignalKind};
@@ -552,8 +558,13 @@ fn handle_signals(stop: Arc<AtomicBool>) {
             tracing::error!("cannot install signal handlers");
             return;
         };
+        let mut first: Option<std::time::Instant> = None;
         loop {
             tokio::select! { _ = int.recv() => {}, _ = term.recv() => {} }
+            if first.is_some_and(|t| t.elapsed() < SAME_SIGNAL) {
+                continue;
+            }
+            first.get_or_insert_with(std::time::Instant::now);
             if stop.swap(true, Ordering::Relaxed) {
                 eprintln!("learner: second interrupt, exiting now");
                 std::process::exit(130);

@@ -181,6 +181,10 @@ pub struct Membership {
     config_hash: u64,
     actors: BTreeMap<u32, ActorState>,
     refused: BTreeMap<(u32, u64), Instant>,
+    /// When [`Membership::check_timeouts`] last ran: a gap longer than the timeout means the
+    /// learner itself was not running (SIGSTOP, a suspended VM), not that the actors fell
+    /// silent.
+    last_check: Option<Instant>,
 }
 
 impl Membership {
@@ -191,6 +195,7 @@ impl Membership {
             config_hash,
             actors: BTreeMap::new(),
             refused: BTreeMap::new(),
+            last_check: None,
         }
     }
 
@@ -320,8 +325,25 @@ impl Membership {
         )
     }
 
-    /// Declares lost every alive actor silent for longer than the timeout.
+    /// Declares lost every alive actor silent for longer than the timeout. Silence is counted
+    /// only while the learner runs: if this check comes more than the timeout after the last
+    /// one, the learner was paused (its clock ran, nobody listened), and every alive actor's
+    /// silence starts again from now.
     pub fn check_timeouts(&mut self, now: Instant) -> Vec<MembershipEvent> {
+        let paused = self
+            .last_check
+            .is_some_and(|last| now.saturating_duration_since(last) > self.timeout);
+        self.last_check = Some(now);
+        if paused {
+            tracing::info!(
+                timeout_s = self.timeout.as_secs_f64(),
+                "the learner was paused for longer than actor_timeout_s; actors' silence counts from now"
+            );
+            for state in self.actors.values_mut().filter(|s| s.alive) {
+                state.last_seen = now;
+            }
+            return Vec::new();
+        }
         let mut events = Vec::new();
         for (&actor_id, state) in &mut self.actors {
             let silent_for = now.saturating_duration_since(state.last_seen);

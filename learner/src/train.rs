@@ -54,6 +54,9 @@ pub struct TrainOptions {
     pub run_lock: Option<Arc<RunLock>>,
     /// Write TensorBoard event files into `RUN_DIR/tb/`.
     pub tensorboard: bool,
+    /// Fault injection for tests: fail with [`LearnerError::Injected`] right after this
+    /// update (after its checkpoint, if one is due); `None` in every real run.
+    pub fail_after_update: Option<u64>,
 }
 
 /// How the run ended.
@@ -341,6 +344,8 @@ struct Learner<'a> {
     counts: InboxCounts,
     stale: u64,
     alone_since: Option<Instant>,
+    /// When the loop last checked [`Learner::interrupted`].
+    last_turn: Instant,
 }
 
 /// A complete round, the versions that had its parameters, and the seconds it took.
@@ -505,10 +510,18 @@ impl Learner<'_> {
         }
     }
 
-    /// Checks the stop flag and the no-actor timeout.
+    /// Checks the stop flag and the no-actor timeout. Time alone counts only while the
+    /// learner runs: a check more than the timeout after the last one (the process was
+    /// stopped) starts the count again.
     fn interrupted(&mut self) -> Option<Interrupt> {
         if self.opts.stop.load(Ordering::Relaxed) {
             return Some(Interrupt::Stop);
+        }
+        let now = Instant::now();
+        let gap = now.saturating_duration_since(self.last_turn).as_secs_f64();
+        self.last_turn = now;
+        if gap > self.opts.config.run.no_actor_timeout_s && self.alone_since.is_some() {
+            self.alone_since = Some(now);
         }
         if self.members.is_empty() {
             let since = *self.alone_since.get_or_insert_with(Instant::now);
@@ -559,7 +572,13 @@ impl Learner<'_> {
             if let Some(i) = self.interrupted() {
                 return Ok(GatherOutcome::Interrupted(i));
             }
-            let Some(event) = self.port.next_event(Duration::from_millis(100)) else {
+            let before = Instant::now();
+            let event = self.port.next_event(Duration::from_millis(100));
+            // A wait far longer than asked: the learner was stopped; the round did not stall.
+            if before.elapsed() >= stall {
+                col.last_progress = Instant::now();
+            }
+            let Some(event) = event else {
                 if col.last_progress.elapsed() >= stall && !self.members.is_empty() {
                     tracing::warn!(
                         stalled_s = stall.as_secs_f64(),
@@ -673,27 +692,40 @@ where
     let total = opts.config.mahppo.episodes as u64;
     let reporter = Reporter::new(opts.progress, total, l.counters.episodes);
     let mut last: Option<MetricsRow> = None;
-    let mut interrupt = l.wait_for_actors()?;
-    while interrupt.is_none() && l.counters.episodes < total {
-        let gathered = match l.gather()? {
-            GatherOutcome::Complete(g) => g,
-            GatherOutcome::Interrupted(i) => {
-                interrupt = Some(i);
-                break;
+    let mut interrupt = None;
+    let looped = (|| -> Result<(), LearnerError> {
+        interrupt = l.wait_for_actors()?;
+        while interrupt.is_none() && l.counters.episodes < total {
+            let gathered = match l.gather()? {
+                GatherOutcome::Complete(g) => g,
+                GatherOutcome::Interrupted(i) => {
+                    interrupt = Some(i);
+                    break;
+                }
+            };
+            let record = l.learn(gathered)?;
+            observer(&record);
+            reporter.update(&record.row, total);
+            last = Some(record.row);
+            if l.agent.updates() % opts.config.run.checkpoint_every == 0 {
+                l.save_checkpoint()?;
             }
-        };
-        let record = l.learn(gathered)?;
-        observer(&record);
-        reporter.update(&record.row, total);
-        last = Some(record.row);
-        if l.agent.updates() % opts.config.run.checkpoint_every == 0 {
-            l.save_checkpoint()?;
+            if opts.fail_after_update == Some(l.agent.updates()) {
+                return Err(LearnerError::Injected {
+                    update: l.agent.updates(),
+                });
+            }
+            if opts.stop.load(Ordering::Relaxed) {
+                interrupt = Some(Interrupt::Stop);
+            }
         }
-        if opts.stop.load(Ordering::Relaxed) {
-            interrupt = Some(Interrupt::Stop);
-        }
-    }
+        Ok(())
+    })();
     reporter.finish();
+    if let Err(e) = looped {
+        l.checkpoint_after_error(&e);
+        return Err(e);
+    }
     l.stop(interrupt, last)
 }
 
@@ -792,6 +824,7 @@ impl<'a> Learner<'a> {
             counts: InboxCounts::default(),
             stale: 0,
             alone_since: None,
+            last_turn: Instant::now(),
         })
     }
 
@@ -891,6 +924,28 @@ impl<'a> Learner<'a> {
             "evaluated"
         );
         Ok(Some(row))
+    }
+
+    /// On an error exit: a checkpoint of the last completed update if the newest one is older
+    /// (so an error never loses finished work), and the actors told to stop. A failure here
+    /// is logged; the original error is what the run ends with.
+    fn checkpoint_after_error(&mut self, error: &LearnerError) {
+        let updates = self.agent.updates();
+        if updates > 0 && !self.run.checkpoint_dir(updates).is_dir() {
+            match self.save_checkpoint() {
+                Ok(dir) => tracing::error!(
+                    checkpoint = %dir.display(),
+                    "{}; the last completed update is checkpointed (resume with --resume)",
+                    run_config::error_chain(error)
+                ),
+                Err(e) => tracing::error!(
+                    "{}; writing a checkpoint of update {updates} failed too: {}",
+                    run_config::error_chain(error),
+                    run_config::error_chain(&e)
+                ),
+            }
+        }
+        self.shut_down("the learner stopped on an error");
     }
 
     /// Writes the final checkpoint, shuts the actors down and says how the run ended.

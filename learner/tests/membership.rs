@@ -37,6 +37,31 @@ fn joined(actor_id: u32, rejoined: bool) -> Option<MembershipEvent> {
 }
 
 #[test]
+fn silence_counts_only_while_the_learner_runs() {
+    let s = Duration::from_secs;
+    let t0 = Instant::now();
+    let mut m = Membership::new(s(10), HASH);
+    assert_eq!(m.on_control(&join(1, 11, 100), t0), joined(1, false));
+    assert!(m.check_timeouts(t0 + s(1)).is_empty());
+    // The learner stopped for 30 s: its next check sees a gap longer than the timeout. The
+    // actor was not heard from in 31 s, but the learner was not listening for 30 of them.
+    assert!(
+        m.check_timeouts(t0 + s(31)).is_empty(),
+        "a pause is no silence"
+    );
+    assert_eq!(m.alive_count(), 1);
+    // From then on silence counts again: checked every second, lost after 10 s more.
+    for t in 32..=41 {
+        assert!(m.check_timeouts(t0 + s(t)).is_empty(), "at {t} s");
+    }
+    let lost = m.check_timeouts(t0 + s(42));
+    assert!(
+        matches!(lost[..], [MembershipEvent::Lost { actor_id: 1, silent_for }] if silent_for == s(11)),
+        "{lost:?}"
+    );
+}
+
+#[test]
 fn membership_tracks_joins_silence_and_rejoins() {
     let t0 = Instant::now();
     let mut m = Membership::new(Duration::from_secs(10), HASH);

@@ -37,6 +37,20 @@ fn scratch(name: &str) -> PathBuf {
 
 /// Runs a learner and two actor threads to the end; returns the summary and every update.
 fn run(config: &RunConfig, out: &Path, resume: Option<&Path>) -> (TrainSummary, Vec<UpdateRecord>) {
+    let (summary, records) = run_with(config, out, resume, None);
+    (summary.expect("training runs"), records)
+}
+
+/// [`run`], failing on purpose after update `fail_after` if given.
+fn run_with(
+    config: &RunConfig,
+    out: &Path,
+    resume: Option<&Path>,
+    fail_after: Option<u64>,
+) -> (
+    Result<TrainSummary, learner::LearnerError>,
+    Vec<UpdateRecord>,
+) {
     tch::set_num_threads(1);
     let hub = InProcessHub::new();
     let stop = Arc::new(AtomicBool::new(false));
@@ -61,13 +75,13 @@ fn run(config: &RunConfig, out: &Path, resume: Option<&Path>) -> (TrainSummary, 
         progress: Progress::Log,
         run_lock: None,
         tensorboard: true,
+        fail_after_update: fail_after,
     };
     let learner_hub = hub.clone();
     let mut records = Vec::new();
     let summary = learner::train(opts, move || Ok(learner_hub.learner()), &mut |r| {
         records.push(r.clone())
-    })
-    .expect("training runs");
+    });
     for a in actors {
         let s = a.join().expect("actor thread");
         assert!(matches!(s.exit, actor::Exit::Shutdown(_)), "{s:?}");
@@ -247,6 +261,7 @@ fn two_actors_and_a_learner_run_three_on_policy_updates() {
             progress: Progress::Log,
             run_lock: None,
             tensorboard: true,
+            fail_after_update: None,
         },
         || Ok(InProcessHub::new().learner()),
         &mut |_| {},
@@ -331,6 +346,7 @@ fn three_updates_then_resume_then_three_more_equals_six_uninterrupted() {
             progress: Progress::Log,
             run_lock: None,
             tensorboard: true,
+            fail_after_update: None,
         },
         || Ok(InProcessHub::new().learner()),
         &mut |_| {},
@@ -382,6 +398,7 @@ fn with_no_actor_the_learner_checkpoints_and_fails_naming_the_service() {
             progress: Progress::Log,
             run_lock: None,
             tensorboard: true,
+            fail_after_update: None,
         },
         || Ok(InProcessHub::new().learner()),
         &mut |_| {},
@@ -420,6 +437,7 @@ fn a_run_from_before_the_full_acceleration_default_resumes_only_as_tangential() 
                 progress: Progress::Log,
                 run_lock: None,
                 tensorboard: true,
+                fail_after_update: None,
             },
             || Ok(InProcessHub::new().learner()),
             &mut |_| {},
@@ -621,4 +639,28 @@ fn evaluation_during_training_changes_no_training_column_and_is_the_checkpoints_
     assert_tensorboard_matches_csv(&eval_out);
     let _ = std::fs::remove_dir_all(&plain_out);
     let _ = std::fs::remove_dir_all(&eval_out);
+}
+
+#[test]
+fn an_error_after_an_update_leaves_a_checkpoint_of_it_and_the_run_resumes_from_there() {
+    // Checkpoints every 3 updates: update 2's would not be written but for the error.
+    let out = scratch("fail");
+    let (result, records) = run_with(&small_config(48), &out, None, Some(2));
+    let err = result.unwrap_err();
+    assert!(
+        matches!(err, learner::LearnerError::Injected { update: 2 }),
+        "{err}"
+    );
+    assert_eq!(records.len(), 2);
+    let checkpoint = out.join("checkpoints/update-000002");
+    assert!(
+        checkpoint.join("checkpoint.json").is_file(),
+        "no checkpoint of update 2"
+    );
+    assert_eq!(csv_rows(&out.join("metrics.csv")).len(), 2);
+    // It resumes at update 3 and finishes the run.
+    let (summary, more) = run(&small_config(48), &out, Some(&out));
+    assert_eq!(summary.updates, 6);
+    assert_eq!(more.first().map(|r| r.row.update), Some(3));
+    let _ = std::fs::remove_dir_all(&out);
 }

@@ -367,25 +367,56 @@ fn a_paused_run_goes_on_after_sigcont() {
         service: format!("swarmrl-test-pause-{}", std::process::id()),
     };
     let long = Duration::from_secs(60);
-    let mut learner = run.learner(&["--config", config.to_str().unwrap()]);
+    // Every timeout shorter than the pause: the learner's actor_timeout_s (1.5 s),
+    // stall_timeout_s (3 s) and no_actor_timeout_s, and the actors' no_learner_timeout_s.
+    let mut learner = run.learner(&[
+        "--config",
+        config.to_str().unwrap(),
+        "--set",
+        "run.no_actor_timeout_s=3",
+        "--set",
+        "run.no_learner_timeout_s=3",
+    ]);
     wait_for("config.toml", long, || {
         run.dir.join("config.toml").is_file()
     });
     let mut actors = [run.actor(0), run.actor(1)];
     wait_for("2 updates", long, || run.updates().len() >= 2);
 
-    // Longer than actor_timeout_s (1.5 s) and stall_timeout_s (3 s).
-    for p in [&*learner, &*actors[0], &*actors[1]] {
-        signal(p, "-STOP");
+    // Three pauses of 5 s: all three processes, continued learner first (it finds the
+    // actors silent for 5 s) and then actors first (they find the learner silent); then the
+    // learner alone, its actors running on.
+    let pause = Duration::from_secs(5);
+    let lag = Duration::from_millis(500);
+    for (stopped, first, then) in [
+        (
+            vec![&*learner, &*actors[0], &*actors[1]],
+            vec![&*learner],
+            vec![&*actors[0], &*actors[1]],
+        ),
+        (
+            vec![&*learner, &*actors[0], &*actors[1]],
+            vec![&*actors[0], &*actors[1]],
+            vec![&*learner],
+        ),
+        (vec![&*learner], vec![&*learner], vec![]),
+    ] {
+        for p in &stopped {
+            signal(p, "-STOP");
+        }
+        std::thread::sleep(pause);
+        for p in &first {
+            signal(p, "-CONT");
+        }
+        std::thread::sleep(lag);
+        for p in &then {
+            signal(p, "-CONT");
+        }
+        let before = run.updates().len();
+        wait_for("3 updates after the pause", long, || {
+            run.updates().len() >= before + 3
+        });
     }
-    std::thread::sleep(Duration::from_secs(5));
-    for p in [&*learner, &*actors[0], &*actors[1]] {
-        signal(p, "-CONT");
-    }
-    let before = run.updates().len();
-    wait_for("3 updates after the pause", long, || {
-        run.updates().len() >= before + 3
-    });
     for (id, actor) in actors.iter_mut().enumerate() {
         let log = fs::read_to_string(run.dir.join(format!("actor-{id}.log"))).unwrap();
         assert!(
@@ -395,17 +426,33 @@ fn a_paused_run_goes_on_after_sigcont() {
         assert!(!log.contains("ERROR"), "actor {id} logged an error:\n{log}");
     }
     assert!(learner.try_wait().unwrap().is_none(), "{}", run.log());
+    // Nobody's silence was counted while the observer itself was stopped.
+    for sign in ["actor lost", "publishing again", "no actor alive"] {
+        assert!(
+            !run.log().contains(sign),
+            "the learner counted its own pause ({sign}):\n{}",
+            run.log()
+        );
+    }
     assert!(
         !run.log().contains("InterruptSignal"),
         "the learner saw the signal as an error:\n{}",
         run.log()
     );
 
+    // One stop request sent twice at once, as `timeout -s INT` does (to the process, then to
+    // its group): the learner checkpoints and exits 0, not "second interrupt, exit at once".
+    signal(&learner, "-INT");
     signal(&learner, "-INT");
     let status = wait_exit(&mut learner, long);
     assert!(
         status.success(),
         "learner exited {status:?}:\n{}",
+        run.log()
+    );
+    assert!(
+        run.log().contains("interrupted; resume with --resume"),
+        "{}",
         run.log()
     );
     for actor in &mut actors {
