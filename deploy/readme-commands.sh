@@ -57,6 +57,16 @@ step "local.sh 2 --algo hppo --seed 1 --out" \
 expect_updates "$work/hppo-1" 2
 step "local.sh 2 --resume --episodes" ./deploy/local.sh 2 --resume "$work/hppo-1" --episodes 32
 expect_updates "$work/hppo-1" 4
+# ./deploy/local.sh 2 --config deploy/fast.toml, made tiny: its file, with the evaluation during
+# training after every update (the eval_* columns filled).
+step "local.sh 2 --config deploy/fast.toml" \
+  ./deploy/local.sh 2 --config deploy/fast.toml --out "$work/fast" --episodes 16 \
+  --set env.slots_per_episode=16 --set mahppo.buffer_size=128 --set mahppo.minibatch_size=64 \
+  --set run.envs_per_actor=2 --set run.fragment_steps=16 --set run.eval_every_updates=1 \
+  --set run.eval_episodes=2
+expect_updates "$work/fast" 2
+tail -n 1 "$work/fast/metrics.csv" | awk -F, '$(NF - 4) == "NaN" { exit 1 }' \
+  || { echo "readme-commands: deploy/fast.toml's run has no evaluation during training" >&2; exit 1; }
 # local.sh 2 --listen ENDPOINT: remote actors may join (none do here; loopback only).
 port="$(python3 -c 'import socket; s = socket.socket(); s.bind(("127.0.0.1", 0)); print(s.getsockname()[1])')"
 step "local.sh 2 --listen" \

@@ -29,7 +29,16 @@
 #               = 1.0: GUs served more than 2× the mean share wait), N seeds to 20k, the same
 #               milestones, beside heuristic-fair at margins 0.7 and 0.1 (not in the default list);
 #   readings    Exploration under the readings that could explain the paper's Exploration
-#               (clipped-linear actions, the printed signed climb term, tangential energy).
+#               (clipped-linear actions, the printed signed climb term, tangential energy);
+#   efficiency  issue 33's levers, each alone against deploy/fast.toml (seed 0): the paper's
+#               network widths, its K̄ = 20 and B = 256, its learning rate, a constant rate,
+#               one learner thread, 8 envs per actor. Each trains for a wall-clock budget
+#               (SWARMRL_EFFICIENCY_BUDGET_S, default 600 s) and is evaluated on 500 episodes
+#               of evaluation seed 7 beside heuristic-loiter and heuristic-fair:0.7; the table
+#               (efficiency.md) gives updates and episodes in the budget, the training minutes
+#               until the evaluation during training first clears heuristic-fair:0.7's upper
+#               95% bound for good, and the final return (not in the default list;
+#               SWARMRL_EFFICIENCY_VARIANTS=fast,paper-lr,... runs a subset).
 # --first-seed S trains seeds S..N-1 only (the tables still pool every seed evaluated).
 # Every evaluation: K episodes (default 100) on evaluation seeds no training sees, the mode of
 # each distribution and sampling. Tables (mean ± 95% CI, seeds pooled) go to DIR (default
@@ -67,8 +76,8 @@ done
   die "--first-seed must be a number below --seeds ($seeds), got '$first_seed'"
 IFS=, read -r -a stage_list <<<"$stages"
 for s in "${stage_list[@]}"; do
-  case "$s" in references|paper|ablation|tuned|hppo|readings|pointer|attention|imitation|toward|holdback) ;;
-    *) die "unknown stage '$s' (references, paper, ablation, tuned, hppo, readings, pointer, attention, imitation, toward, holdback)" ;; esac
+  case "$s" in references|paper|ablation|tuned|hppo|readings|pointer|attention|imitation|toward|holdback|efficiency) ;;
+    *) die "unknown stage '$s' (references, paper, ablation, tuned, hppo, readings, pointer, attention, imitation, toward, holdback, efficiency)" ;; esac
 done
 
 start=$(date +%s)
@@ -421,6 +430,74 @@ stage_readings() {
   for r in "${rows[@]}"; do args+=(--row "$r"); done
   "$bin/study-table" "${args[@]}" --versus-paper-exploration --out "$out/readings.md"
   log "wrote $out/readings.md"
+}
+
+# Issue 33's levers: name|--set overrides of deploy/fast.toml (space-separated).
+efficiency_variants=(
+  "fast|"
+  "paper-widths|mahppo.actor_trunk=[256,128] mahppo.branch_width=64 mahppo.critic_hidden=[256,128,64]"
+  "paper-reuse|mahppo.reuse=20 mahppo.minibatch_size=256"
+  "paper-lr|mahppo.learning_rate=1e-4"
+  "constant-lr|mahppo.lr_schedule=constant"
+  "one-thread|run.learner_threads=1"
+  "eight-envs|run.envs_per_actor=8"
+)
+stage_efficiency() {
+  local budget="${SWARMRL_EFFICIENCY_BUDGET_S:-600}" v name sets dir e args rows=() o
+  local refs=(heuristic-loiter heuristic-fair:0.7)
+  for e in "${refs[@]}"; do
+    [ -f "$work/eval/efficiency-$e/episodes.csv" ] || "$bin/eval" --policy "$e" --episodes 500 \
+      --seed 7 --out "$work/eval/efficiency-$e" 2>>"$work/eval.log"
+  done
+  for v in "${efficiency_variants[@]}"; do
+    IFS='|' read -r name sets <<<"$v"
+    case ",${SWARMRL_EFFICIENCY_VARIANTS:-$name}," in *",$name,"*) ;; *) continue ;; esac
+    dir="$work/efficiency-$name"
+    if [ ! -f "$dir.done" ]; then
+      log "efficiency-$name: training for $budget s"
+      rm -rf "$dir"
+      args=()
+      for o in $sets; do args+=(--set "$o"); done
+      # The budget is the run's: SIGINT ends it with a checkpoint of the last update.
+      timeout -s INT "$budget" "$bin/learner" --spawn-actors "$actors" \
+        --service "swarmrl-study-$$" --config deploy/fast.toml "${args[@]}" --seed 0 \
+        --out "$dir" >"$dir.out" 2>&1 || true
+      touch "$dir.done"
+      mkdir -p "$out/runs/efficiency-$name"
+      cp "$dir/metrics.csv" "$dir/config.toml" "$out/runs/efficiency-$name/"
+    fi
+    e="$work/eval/efficiency-$name"
+    [ -f "$e/episodes.csv" ] || "$bin/eval" --policy "$dir" --episodes 500 --seed 7 --out "$e" \
+      2>>"$work/eval.log"
+    mkdir -p "$out/evals/efficiency-$name"
+    cp "$e/episodes.csv" "$e/summary.json" "$out/evals/efficiency-$name/"
+    rows+=("$name|$sets|$dir/metrics.csv|$e")
+  done
+  python3 - "$work/eval/efficiency-heuristic-fair:0.7" "${rows[@]}" >"$out/efficiency.md" <<'PY'
+import csv, json, sys
+def stat(d):
+    m = json.load(open(d + "/summary.json"))["metrics"]["return"]
+    return m["mean"], m["ci95"]
+fair_mean, fair_ci = stat(sys.argv[1])
+bar = fair_mean + fair_ci
+print(f"Each lever alone against deploy/fast.toml, seed 0, a wall-clock budget per run; final "
+      f"return on 500 episodes of evaluation seed 7 (mode). Time to heuristic: training minutes "
+      f"until the 64-episode evaluation during training clears heuristic-fair:0.7's upper 95% "
+      f"bound ({bar:.2f}) and stays above it.\n")
+print("| variant | overrides | updates | episodes | training min | time to heuristic (min) | final return |")
+print("|---|---|---|---|---|---|---|")
+for row in sys.argv[2:]:
+    name, sets, metrics, ev = row.split("|")
+    rows = list(csv.DictReader(open(metrics)))
+    evals = [(float(r["train_s"]) / 60, float(r["eval_return"])) for r in rows
+             if r.get("eval_return", "NaN") != "NaN"]
+    t = next((m for i, (m, _) in enumerate(evals) if all(v > bar for _, v in evals[i:])), None)
+    mean, ci = stat(ev)
+    last = rows[-1] if rows else {}
+    print(f"| {name} | `{sets or 'deploy/fast.toml'}` | {last.get('update', 0)} | {last.get('episodes', 0)} | "
+          f"{float(last.get('train_s', 'nan')) / 60:.1f} | {'—' if t is None else f'{t:.1f}'} | {mean:.2f} ± {ci:.2f} |")
+PY
+  log "wrote $out/efficiency.md"
 }
 
 for s in "${stage_list[@]}"; do
