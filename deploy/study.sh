@@ -32,7 +32,7 @@
 #               (clipped-linear actions, the printed signed climb term, tangential energy);
 #   efficiency  issue 33's levers, each alone against deploy/fast.toml (seed 0): the paper's
 #               network widths, its K̄ = 20 and B = 256, its learning rate, a constant rate,
-#               one learner thread, 8 envs per actor. Each trains for a wall-clock budget
+#               one learner thread, 8 envs per actor, M̄ = 4096. Each trains for a wall-clock budget
 #               (SWARMRL_EFFICIENCY_BUDGET_S, default 600 s) and is evaluated on 500 episodes
 #               of evaluation seed 7 beside heuristic-loiter and heuristic-fair:0.7; the table
 #               (efficiency.md) gives updates and episodes in the budget, the training minutes
@@ -441,6 +441,7 @@ efficiency_variants=(
   "constant-lr|mahppo.lr_schedule=constant"
   "one-thread|run.learner_threads=1"
   "eight-envs|run.envs_per_actor=8"
+  "double-buffer|mahppo.buffer_size=4096"
 )
 stage_efficiency() {
   local budget="${SWARMRL_EFFICIENCY_BUDGET_S:-600}" v name sets dir e args rows=() o
@@ -471,6 +472,7 @@ stage_efficiency() {
       2>>"$work/eval.log"
     mkdir -p "$out/evals/efficiency-$name"
     cp "$e/episodes.csv" "$e/summary.json" "$out/evals/efficiency-$name/"
+    [ ! -f "$e/final_rates.csv" ] || cp "$e/final_rates.csv" "$out/evals/efficiency-$name/"
     rows+=("$name|$sets|$dir/metrics.csv|$e")
   done
   python3 - "$work/eval/efficiency-heuristic-fair:0.7" "${rows[@]}" >"$out/efficiency.md" <<'PY'
