@@ -32,8 +32,19 @@ rm -rf "$work" && mkdir -p "$work"
 work="$(cd "$work" && pwd)"
 
 ln="swe2e-l-$$" an="swe2e-a-$$" lip=10.214.0.1 aip=10.214.0.2
+# The processes this script started (learners and remote actors; a learner ends the actors it
+# spawned itself): only these are ended on exit, never whatever else matches a pattern.
+started=()
 cleanup() {
-  pkill -f "swarmrl-e2e-$$" 2>/dev/null || true
+  local p
+  for p in "${started[@]}"; do kill -TERM "$p" 2>/dev/null || true; done
+  for _ in $(seq 100); do
+    local alive=0
+    for p in "${started[@]}"; do kill -0 "$p" 2>/dev/null && alive=1; done
+    [ "$alive" = 0 ] && break
+    sleep 0.1
+  done
+  for p in "${started[@]}"; do kill -KILL "$p" 2>/dev/null || true; done
   ip netns del "$ln" 2>/dev/null || true
   ip netns del "$an" 2>/dev/null || true
 }
@@ -59,6 +70,7 @@ run() {
     --min-actors $((local_actors + remote_actors)) --service "$service" "${listen[@]}" \
     --config "$work/config.toml" --out "$dir" --no-tensorboard >"$dir.out" 2>&1 &
   local learner=$!
+  started+=("$learner")
   if [ "$remote_actors" -gt 0 ]; then
     for _ in $(seq 300); do [ -f "$dir/token" ] && [ -f "$dir/config.toml" ] && break; sleep 0.1; done
     for ((i = 0; i < remote_actors; i++)); do
@@ -66,6 +78,7 @@ run() {
         --connect "tcp/$lip:7447" --token "$dir/token" --config "$dir/config.toml" \
         >"$dir.actor-$i.log" 2>&1 &
       pids+=($!)
+      started+=($!)
     done
   fi
   wait "$learner" || { echo "remote-e2e: $name: the learner failed (see $dir.out)" >&2; exit 1; }

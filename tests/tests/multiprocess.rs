@@ -353,8 +353,8 @@ fn a_rogue_config_and_a_duplicate_id_are_refused_and_rounds_go_on() {
 /// laptop's suspend, a VM's pause, Ctrl-Z then `fg`), then SIGCONT: no process dies of the
 /// signal (issue 32: SIGCONT interrupted iceoryx2's wait, and actors and the learner exited on
 /// `receive failed (wait): InterruptSignal`), training goes on, and SIGINT still ends the run
-/// cleanly. The learner declares the actors lost (it does not yet tell its own pause from
-/// their silence) and takes them back when they speak again.
+/// cleanly. Nobody's silence is counted while the observer itself was stopped: no actor is
+/// declared lost, no actor finds the learner gone.
 #[test]
 fn a_paused_run_goes_on_after_sigcont() {
     let dir = std::env::temp_dir().join(format!("swarmrl-mp-pause-{}", std::process::id()));
@@ -459,4 +459,150 @@ fn a_paused_run_goes_on_after_sigcont() {
         let _ = wait_exit(actor, long);
     }
     let _ = fs::remove_dir_all(&dir);
+}
+
+/// Trains the CONFIG run for `episodes` with the learner and two actors, sending `storm`
+/// (when given) to all three processes until the learner exits; returns metrics.csv's rows
+/// and the number of signals sent.
+fn train_through(name: &str, episodes: usize, storm: Option<&Storm>) -> (Vec<Vec<String>>, u64) {
+    let dir = std::env::temp_dir().join(format!("swarmrl-mp-{name}-{}", std::process::id()));
+    let _ = fs::remove_dir_all(&dir);
+    fs::create_dir_all(&dir).unwrap();
+    let config = dir.join("input.toml");
+    fs::write(&config, CONFIG).unwrap();
+    let run = Run {
+        dir: dir.join("run"),
+        service: format!("swarmrl-test-{name}-{}", std::process::id()),
+    };
+    let long = Duration::from_secs(120);
+    let episodes = format!("mahppo.episodes={episodes}");
+    let mut learner = run.learner(&["--config", config.to_str().unwrap(), "--set", &episodes]);
+    wait_for("config.toml", long, || {
+        run.dir.join("config.toml").is_file()
+    });
+    let mut actors = [run.actor(0), run.actor(1)];
+    let pids: Vec<i32> = [&*learner, &*actors[0], &*actors[1]]
+        .iter()
+        .map(|c| c.id() as i32)
+        .collect();
+    let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let sender = storm.map(|storm| {
+        let (storm, stop) = (storm.clone(), std::sync::Arc::clone(&stop));
+        std::thread::spawn(move || storm.blow(&pids, &stop))
+    });
+    let status = wait_exit(&mut learner, long);
+    stop.store(true, std::sync::atomic::Ordering::Relaxed);
+    let sent = sender.map_or(0, |s| s.join().unwrap());
+    assert!(
+        status.success(),
+        "{name}: learner exited {status:?}:\n{}",
+        run.log()
+    );
+    for (id, actor) in actors.iter_mut().enumerate() {
+        let status = wait_exit(actor, long);
+        let log = fs::read_to_string(run.dir.join(format!("actor-{id}.log"))).unwrap();
+        assert!(
+            status.success(),
+            "{name}: actor {id} exited {status:?}:\n{log}"
+        );
+        assert!(
+            !log.contains("ERROR"),
+            "{name}: actor {id} logged an error:\n{log}"
+        );
+    }
+    let log = run.log();
+    for sign in ["ERROR", "actor lost", "InterruptSignal"] {
+        assert!(
+            !log.contains(sign),
+            "{name}: the learner logged {sign}:\n{log}"
+        );
+    }
+    let rows = fs::read_to_string(run.dir.join("metrics.csv"))
+        .unwrap()
+        .lines()
+        .map(|l| l.split(',').map(str::to_owned).collect())
+        .collect();
+    let _ = fs::remove_dir_all(&dir);
+    (rows, sent)
+}
+
+/// Signals sent again and again to running processes.
+#[derive(Clone)]
+struct Storm {
+    signals: Vec<i32>,
+    every: Duration,
+    /// Also stop and continue every process for this long on every 10th turn, so the storm
+    /// holds real stops and continues, not only signals ignored by default. (Stops this short
+    /// did not interrupt iceoryx2's wait here: this test passed with the transport's retry of
+    /// an interrupted wait removed, for stops of 20 and 300 ms. The 5 s pauses of
+    /// `a_paused_run_goes_on_after_sigcont` are what fail without it.)
+    stop_for: Duration,
+}
+
+impl Storm {
+    fn blow(&self, pids: &[i32], stop: &std::sync::atomic::AtomicBool) -> u64 {
+        let mut sent = 0;
+        let mut turn = 0u64;
+        while !stop.load(std::sync::atomic::Ordering::Relaxed) {
+            for &pid in pids {
+                for &sig in &self.signals {
+                    // SAFETY: kill(2) on a child of this test; ESRCH once it exited is fine.
+                    if unsafe { libc::kill(pid, sig) } == 0 {
+                        sent += 1;
+                    }
+                }
+            }
+            turn += 1;
+            if turn.is_multiple_of(10) && !self.stop_for.is_zero() {
+                for &pid in pids {
+                    // SAFETY: as above.
+                    unsafe { libc::kill(pid, libc::SIGSTOP) };
+                }
+                std::thread::sleep(self.stop_for);
+                for &pid in pids {
+                    // SAFETY: as above.
+                    if unsafe { libc::kill(pid, libc::SIGCONT) } == 0 {
+                        sent += 1;
+                    }
+                }
+            }
+            std::thread::sleep(self.every);
+        }
+        sent
+    }
+}
+
+/// Issue 32: signals that mean "nothing happened to you" (SIGCHLD, SIGWINCH, SIGCONT) sent to
+/// the learner and both actors every 5 ms for a whole run, with a 20 ms stop of all three every
+/// 50 ms, change nothing: every process exits 0 without an error, nobody is declared lost,
+/// and metrics.csv's learning columns are, bit for bit, those of the same run without them.
+#[test]
+fn a_signal_storm_changes_nothing() {
+    let episodes = 48; // 6 updates of 8 episodes
+    let (calm, _) = train_through("calm", episodes, None);
+    let storm = Storm {
+        signals: vec![libc::SIGCHLD, libc::SIGWINCH, libc::SIGCONT],
+        every: Duration::from_millis(5),
+        stop_for: Duration::from_millis(20),
+    };
+    let (stormy, sent) = train_through("storm", episodes, Some(&storm));
+    assert!(
+        sent >= 300,
+        "only {sent} signals were sent: the run was too short to test"
+    );
+    assert_eq!(calm.len(), 7, "a header and 6 updates: {calm:?}");
+    assert_eq!(calm[0], stormy[0]);
+    let timing = ["samples_per_s", "gather_s", "update_s", "wall_s", "train_s"];
+    let mut compared = 0;
+    for (i, name) in calm[0].iter().enumerate() {
+        if timing.contains(&name.as_str()) || name.starts_with("eval_") {
+            continue;
+        }
+        compared += 1;
+        for (a, b) in calm.iter().zip(&stormy).skip(1) {
+            assert_eq!(a[i], b[i], "{name}, update {}", a[0]);
+        }
+    }
+    assert!(compared >= 20, "{compared} columns compared");
+    assert_eq!(calm.len(), stormy.len());
 }
