@@ -136,6 +136,13 @@ pub struct Summary {
     /// Per metric (see `EpisodeMetrics::named_values`), and the service geometry of
     /// [`crate::service::NAMES`].
     pub metrics: std::collections::BTreeMap<String, Stat>,
+    /// `fairness_carried` (SPEC §8): Jain over every GU's cumulative rate summed over the
+    /// episodes, the figure the paper's 0.98–0.99 compares with; its 95% interval is a
+    /// ± 1.96 bootstrap standard errors (episodes resampled whole), at most 1.
+    pub fairness_carried: swarm_env::CarriedFairness,
+    /// The `fairness_exponent` β the policy was trained with (1 for the heuristics); the
+    /// evaluation itself always scores eq. 32 (β = 1).
+    pub trained_fairness_exponent: f64,
 }
 
 /// An evaluation's results.
@@ -147,6 +154,18 @@ pub struct Evaluation {
     pub episodes: Vec<EpisodeMetrics>,
     /// `trajectories.csv` text.
     pub trajectories: String,
+    /// R̄_k(T) of every GU at the end of each episode (`final_rates.csv`).
+    pub final_rates: Vec<Vec<f64>>,
+}
+
+/// Header of `final_rates.csv`: one row per episode, R̄_k(T) of GU k in column `rate_k`, so
+/// evaluations pooled later (several training seeds) can recompute `fairness_carried`.
+pub fn final_rates_header(num_users: usize) -> String {
+    let mut header = "episode".to_string();
+    for k in 0..num_users {
+        let _ = write!(header, ",rate_{k}");
+    }
+    header
 }
 
 /// A policy whose every action is kept for the service geometry ([`crate::service`]).
@@ -403,6 +422,16 @@ pub fn evaluate(opts: &EvalOptions) -> Result<Evaluation, ExperimentError> {
     if let Some(t) = opts.slots {
         env_config.slots_per_episode = t;
     }
+    // Returns are eq. 32's for every policy, so policies trained under other fairness
+    // exponents are compared on one scale; β only shaped the training.
+    let trained_fairness_exponent = env_config.fairness_exponent;
+    if trained_fairness_exponent != 1.0 {
+        tracing::info!(
+            trained_fairness_exponent,
+            "the policy was trained with fairness_exponent β ≠ 1; its return is evaluated under eq. 32 (β = 1)"
+        );
+        env_config.fairness_exponent = 1.0;
+    }
     env_config.validate()?;
     let mut trajectories = format!("{TRAJECTORIES_HEADER}\n");
     let total = opts.episodes;
@@ -429,6 +458,7 @@ pub fn evaluate(opts: &EvalOptions) -> Result<Evaluation, ExperimentError> {
         &mut on_slot,
     )?;
     let episodes = evaluation.episodes;
+    let (fairness_carried, final_rates) = (evaluation.fairness_carried, evaluation.final_rates);
     let names = EpisodeMetrics::default().named_values().map(|(n, _)| n);
     let mut metrics: std::collections::BTreeMap<String, Stat> = names
         .iter()
@@ -453,13 +483,16 @@ pub fn evaluate(opts: &EvalOptions) -> Result<Evaluation, ExperimentError> {
             stochastic: opts.stochastic,
             scenario: env_config.clone(),
             metrics,
+            fairness_carried,
+            trained_fairness_exponent,
         },
         episodes,
         trajectories,
+        final_rates,
     })
 }
 
-/// Writes `summary.json`, `episodes.csv` and `trajectories.csv` into `dir`.
+/// Writes `summary.json`, `episodes.csv`, `final_rates.csv` and `trajectories.csv` into `dir`.
 pub fn write(evaluation: &Evaluation, dir: &Path) -> Result<(), ExperimentError> {
     crate::check_output_dir(dir)?;
     let io = |path: PathBuf| move |source| ExperimentError::Io { path, source };
@@ -478,6 +511,13 @@ pub fn write(evaluation: &Evaluation, dir: &Path) -> Result<(), ExperimentError>
         let _ = writeln!(csv, "{i},{}", values.join(","));
     }
     let p = dir.join("episodes.csv");
+    std::fs::write(&p, csv).map_err(io(p.clone()))?;
+    let mut csv = final_rates_header(evaluation.summary.scenario.num_users) + "\n";
+    for (i, rates) in evaluation.final_rates.iter().enumerate() {
+        let values: Vec<String> = rates.iter().map(f64::to_string).collect();
+        let _ = writeln!(csv, "{i},{}", values.join(","));
+    }
+    let p = dir.join("final_rates.csv");
     std::fs::write(&p, csv).map_err(io(p.clone()))?;
     let p = dir.join("trajectories.csv");
     std::fs::write(&p, &evaluation.trajectories).map_err(io(p.clone()))

@@ -172,6 +172,8 @@ pub struct EvalRun {
     pub summary: serde_json::Value,
     /// episodes.csv.
     pub episodes: Table,
+    /// final_rates.csv (each episode's R̄_k(T)), absent in evaluations written before it.
+    pub final_rates: Option<Vec<Vec<f64>>>,
 }
 
 impl EvalRun {
@@ -196,6 +198,20 @@ impl EvalRun {
         let sampled = summary["stochastic"].as_bool().unwrap_or(false);
         let method = Method::parse(name, sampled)
             .ok_or_else(|| malformed(format!("`method`: unknown method {name:?}")))?;
+        let rates_path = dir.join("final_rates.csv");
+        let final_rates = if rates_path.is_file() {
+            let table = Table::read(&rates_path)?;
+            let rows: Vec<Vec<f64>> = table.rows.iter().map(|r| r[1..].to_vec()).collect();
+            if rows.iter().flatten().any(|r| !r.is_finite()) {
+                return Err(ExperimentError::Malformed {
+                    path: rates_path,
+                    message: "a rate that is not a finite number".into(),
+                });
+            }
+            Some(rows)
+        } else {
+            None
+        };
         Ok(Self {
             dir: dir.to_path_buf(),
             method,
@@ -203,7 +219,18 @@ impl EvalRun {
             episodes: Table::read(&dir.join("episodes.csv"))?,
             scenario,
             summary,
+            final_rates,
         })
+    }
+
+    /// `fairness_carried` and its 95% interval (value, low, high), if the evaluation has it.
+    pub fn carried_fairness(&self) -> Option<(f64, f64, f64)> {
+        let c = &self.summary["fairness_carried"];
+        Some((
+            c["value"].as_f64()?,
+            c["ci95_low"].as_f64()?,
+            c["ci95_high"].as_f64()?,
+        ))
     }
 
     /// Several evaluations of one method and T (e.g. one per training seed) as one: their
@@ -229,6 +256,21 @@ impl EvalRun {
         summary["metrics"] = serde_json::Value::Object(metrics);
         summary["episodes"] = serde_json::json!(episodes.rows.len());
         summary["pooled_evaluations"] = serde_json::json!(evals.len());
+        // The carried fairness of the pooled episodes, when every evaluation kept its rates.
+        let final_rates: Option<Vec<Vec<f64>>> = evals
+            .iter()
+            .map(|e| e.final_rates.clone())
+            .collect::<Option<Vec<_>>>()
+            .map(|all| all.concat());
+        summary["fairness_carried"] = match &final_rates {
+            Some(rates) => serde_json::to_value(swarm_env::carried_fairness_with_ci(
+                rates,
+                swarm_env::fairness::CARRIED_FAIRNESS_RESAMPLES,
+                0,
+            ))
+            .expect("serialises"),
+            None => serde_json::Value::Null,
+        };
         EvalRun {
             dir: first.dir.clone(),
             method: first.method,
@@ -236,6 +278,7 @@ impl EvalRun {
             scenario: first.scenario.clone(),
             summary,
             episodes,
+            final_rates,
         }
     }
 
@@ -1145,7 +1188,7 @@ fn header_md(md: &mut String, input: &ReportInput, main: &[&EvalRun]) {
 
 /// The paper's Section IV table beside ours.
 fn paper_md(md: &mut String, main: &[&EvalRun]) {
-    md.push_str("## Paper vs this project\n\n| method | return (paper) | return (ours) | fairness (paper) | fairness (ours) | energy kJ (paper) | energy kJ (ours) |\n|---|---|---|---|---|---|---|\n");
+    md.push_str("## Paper vs this project\n\n| method | return (paper) | return (ours) | fairness (paper) | fairness (ours) | fairness carried (ours) | energy kJ (paper) | energy kJ (ours) |\n|---|---|---|---|---|---|---|---|\n");
     for kind in Kind::ALL {
         let paper = PAPER.iter().find(|p| p.0 == kind);
         let ours = main.iter().find(|e| e.method == Method::of(kind));
@@ -1161,19 +1204,25 @@ fn paper_md(md: &mut String, main: &[&EvalRun]) {
                 format!("{mean:.digits$} ± {ci:.digits$}")
             })
         };
+        let carried = ours
+            .and_then(|e| e.carried_fairness())
+            .map_or("—".to_string(), |(v, lo, hi)| {
+                format!("{v:.4} [{lo:.4}, {hi:.4}]")
+            });
         let _ = writeln!(
             md,
-            "| {} | {} | {} | {} | {} | {} | {} |",
+            "| {} | {} | {} | {} | {} | {} | {} | {} |",
             kind.display_name(),
             p(|p| p.1, 2),
             o("return", 2),
             p(|p| p.2, 4),
             o("final_fairness", 4),
+            carried,
             p(|p| p.3, 2),
             o("energy_kj", 2)
         );
     }
-    md.push_str("\nFairness is Jain's index at the end of the episode (eq. 11), energy the swarm's propulsion energy per episode.\n\n");
+    md.push_str("\nFairness is Jain's index at the end of the episode (eq. 11), energy the swarm's propulsion energy per episode. Fairness carried is Jain's index over every GU's cumulative rate summed over all evaluation episodes, as if R̄_k were never reset between them (SPEC §8), ± 1.96 bootstrap standard errors (episodes resampled whole, at most 1): the figure the paper's 0.98–0.99 compare with, at equal numbers of episodes only (it rises towards 1 as episodes are added).\n\n");
 }
 
 /// Every metric of every pooled evaluation.

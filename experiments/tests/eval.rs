@@ -239,3 +239,99 @@ fn heuristic_fair_and_the_hold_back_are_evaluated_on_the_same_episodes() {
     .unwrap_err();
     assert!(e.to_string().contains("hold_back_margin"), "{e}");
 }
+
+/// `fairness_carried` (SPEC §8) is in summary.json, computed from final_rates.csv's R̄_k(T)
+/// rows; evaluations pooled by the report recompute it over all their episodes, and pooling
+/// one written before final_rates.csv existed gives none rather than a wrong one.
+#[test]
+fn the_carried_fairness_is_written_and_pooled_from_the_final_rates() {
+    let dir = std::env::temp_dir().join(format!("swarmrl-eval-carried-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let mut written = Vec::new();
+    for seed in [3, 4] {
+        let e = eval::evaluate(&EvalOptions {
+            seed,
+            ..opts(PolicyChoice::Random)
+        })
+        .unwrap();
+        let out = dir.join(format!("random-{seed}"));
+        eval::write(&e, &out).unwrap();
+        written.push(out);
+    }
+    // Each GU's column summed over the episodes of both files, then Jain, by hand.
+    let rows = |d: &std::path::Path| -> Vec<Vec<f64>> {
+        let text = std::fs::read_to_string(d.join("final_rates.csv")).unwrap();
+        let mut lines = text.lines();
+        let header = lines.next().unwrap();
+        assert_eq!(header.split(',').count(), 1 + 9, "{header}");
+        lines
+            .map(|l| l.split(',').skip(1).map(|c| c.parse().unwrap()).collect())
+            .collect()
+    };
+    let jain = |rows: &[Vec<f64>]| {
+        let totals: Vec<f64> = (0..9).map(|k| rows.iter().map(|r| r[k]).sum()).collect();
+        let sum: f64 = totals.iter().sum();
+        sum * sum / (9.0 * totals.iter().map(|t| t * t).sum::<f64>())
+    };
+    let (a, b) = (rows(&written[0]), rows(&written[1]));
+    assert_eq!(a.len(), 4);
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(written[0].join("summary.json")).unwrap())
+            .unwrap();
+    let c = &summary["fairness_carried"];
+    let value = c["value"].as_f64().unwrap();
+    assert!((value - jain(&a)).abs() < 1e-12, "{c}");
+    assert!(c["ci95_low"].as_f64().unwrap() <= value && value <= c["ci95_high"].as_f64().unwrap());
+    assert_eq!(c["resamples"], 1000);
+
+    let runs: Vec<_> = written
+        .iter()
+        .map(|d| experiments::report::EvalRun::read(d).unwrap())
+        .collect();
+    let pooled = experiments::report::EvalRun::pool(&[&runs[0], &runs[1]]);
+    let (v, lo, hi) = pooled.carried_fairness().unwrap();
+    assert!((v - jain(&[a, b].concat())).abs() < 1e-12);
+    assert!(lo <= v && v <= hi);
+
+    std::fs::remove_file(written[1].join("final_rates.csv")).unwrap();
+    let older = experiments::report::EvalRun::read(&written[1]).unwrap();
+    assert!(older.final_rates.is_none());
+    assert!(experiments::report::EvalRun::pool(&[&runs[0], &older])
+        .carried_fairness()
+        .is_none());
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// A policy trained under another fairness exponent β is scored under eq. 32 (β = 1), like
+/// every other: the same networks saved with β = 4 and with β = 1 earn the same episodes, and
+/// summary.json says which β trained it.
+#[test]
+fn a_policy_trained_under_another_fairness_exponent_is_scored_under_eq_32() {
+    tch::set_num_threads(1);
+    let dir = std::env::temp_dir().join(format!("swarmrl-eval-beta-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let mut evaluations = Vec::new();
+    for beta in [1.0, 4.0] {
+        let mut env = swarm_env::Config::default();
+        env.fairness_exponent = beta;
+        let config = mahppo::MahppoConfig {
+            seed: 5,
+            ..Default::default()
+        };
+        let agent = mahppo::ppo::Agent::new(&env, config).unwrap();
+        let ckpt = dir.join(format!("beta-{beta}/checkpoints/update-000000"));
+        mahppo::checkpoint::save(&agent, &ckpt, &env, Default::default()).unwrap();
+        evaluations.push(eval::evaluate(&opts(PolicyChoice::Checkpoint(ckpt))).unwrap());
+    }
+    let (plain, shaped) = (&evaluations[0], &evaluations[1]);
+    assert_eq!(plain.episodes, shaped.episodes);
+    assert_eq!(
+        (
+            plain.summary.trained_fairness_exponent,
+            shaped.summary.trained_fairness_exponent
+        ),
+        (1.0, 4.0)
+    );
+    assert_eq!(shaped.summary.scenario.fairness_exponent, 1.0);
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -904,9 +904,13 @@ impl<'a> Learner<'a> {
             return Ok(None);
         }
         let t0 = Instant::now();
+        // Scored under eq. 32 (β = 1) whatever fairness_exponent trains, as `eval` scores,
+        // so the curve is comparable with the heuristics' and with other runs'.
+        let mut scenario = self.opts.config.env.clone();
+        scenario.fairness_exponent = 1.0;
         let episodes = mahppo::evaluation::evaluate(
             &self.agent,
-            &self.opts.config.env,
+            &scenario,
             self.opts.config.run.eval_episodes,
             self.opts.config.mahppo.seed,
             swarm_env::TRAINING_EVALUATION_STREAM,

@@ -896,8 +896,9 @@ impl PyPolicy {
 
 /// Runs policy `policy` (random, heuristic, heuristic-loiter, heuristic-fair[:MARGIN]) for
 /// `episodes` episodes on the evaluation seeds of `seed`, as `eval` does (heuristic-fair turns
-/// the observation extras on, which changes nothing else); returns {metric: {mean, std, min, max}} and the
-/// per-episode metrics under "episodes".
+/// the observation extras on, which changes nothing else); returns {metric: {mean, std, min, max}},
+/// the per-episode metrics under "episodes", each episode's R̄_k(T) under "final_rates" and
+/// `fairness_carried` (SPEC §8) as {value, ci95_low, ci95_high, std_error, resamples}.
 #[pyfunction]
 #[pyo3(signature = (policy, episodes=100, seed=0, config=None, **overrides))]
 fn evaluate<'py>(
@@ -936,6 +937,14 @@ fn evaluate<'py>(
         per.append(metrics_dict(py, m)?)?;
     }
     out.set_item("episodes", per)?;
+    let carried = PyDict::new(py);
+    carried.set_item("value", e.fairness_carried.value)?;
+    carried.set_item("ci95_low", e.fairness_carried.ci95_low)?;
+    carried.set_item("ci95_high", e.fairness_carried.ci95_high)?;
+    carried.set_item("std_error", e.fairness_carried.std_error)?;
+    carried.set_item("resamples", e.fairness_carried.resamples)?;
+    out.set_item("fairness_carried", carried)?;
+    out.set_item("final_rates", e.final_rates.clone())?;
     Ok(out)
 }
 

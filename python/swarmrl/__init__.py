@@ -85,7 +85,12 @@ def evaluate(
     """Runs the Rust policy ``policy`` (random, heuristic, heuristic-loiter,
     heuristic-fair[:MARGIN]) for ``episodes`` episodes on the evaluation seeds of ``seed``, as
     the ``eval`` binary does (heuristic-fair turns the observation extras on). Returns
-    ``{metric: {mean, std, min, max}}`` and the per-episode metrics under ``"episodes"``."""
+    ``{metric: {mean, std, min, max}}``, the per-episode metrics under ``"episodes"``, each
+    episode's cumulative rate of every GU at its end under ``"final_rates"``, and
+    ``"fairness_carried"``: ``{value, ci95_low, ci95_high, std_error, resamples}``, Jain's index over each
+    GU's rate summed over all the episodes (the figure the paper's 0.98–0.99 compares with;
+    its interval is ± 1.96 bootstrap standard errors over episodes, at most 1; compare it only
+    at equal numbers of episodes, as it rises towards 1 as episodes are added)."""
     if isinstance(episodes, bool) or not isinstance(episodes, (int, np.integer)) or episodes < 1:
         raise ValueError(f"episodes must be an int ≥ 1, got {episodes!r}")
     return _core.evaluate(policy, int(episodes), _check_seed(seed), config, **overrides)

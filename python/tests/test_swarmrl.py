@@ -233,6 +233,21 @@ def test_policies_and_evaluate_are_deterministic():
     step_with(env, obs, swarmrl.Policy("heuristic-loiter"))  # valid in raise mode
 
 
+def test_evaluate_reports_the_fairness_carried_across_episodes():
+    e = swarmrl.evaluate("random", episodes=5, seed=2)
+    rates = np.array(e["final_rates"])
+    assert rates.shape == (5, 9)
+    # Each episode's own fairness is Jain over its own rates (reset per episode, SPEC §4).
+    jain = lambda x: x.sum() ** 2 / (len(x) * (x ** 2).sum())
+    for episode, r in zip(e["episodes"], rates):
+        assert abs(episode["final_fairness"] - jain(r)) < 1e-12
+    # Carried: every GU's rate summed over the episodes first (SPEC §8).
+    c = e["fairness_carried"]
+    assert abs(c["value"] - jain(rates.sum(axis=0))) < 1e-12
+    assert c["ci95_low"] <= c["value"] <= c["ci95_high"] and c["resamples"] == 1000
+    assert c["value"] > e["final_fairness"]["mean"]
+
+
 def test_heuristic_fair_trades_return_for_fairness_and_names_its_errors():
     # Independent of the Rust tests: a small margin holds back every GU served above the mean,
     # so on the same episodes fairness rises above heuristic-loiter's and the return falls.

@@ -634,5 +634,11 @@ mod tests {
         let mut c = a.clone();
         c.mahppo.algo = mahppo_config::Algo::Hppo;
         assert_ne!(a.hash(), c.hash());
+        // β is in the hash; at eq. 32's 1 it is not written, so older hashes stand.
+        let mut d = a.clone();
+        d.env.fairness_exponent = 2.0;
+        assert_ne!(a.hash(), d.hash());
+        d.env.fairness_exponent = 1.0;
+        assert_eq!(a.hash(), d.hash());
     }
 }

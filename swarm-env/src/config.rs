@@ -105,6 +105,12 @@ pub struct Config {
     pub descent_recovers_energy: bool,
     /// Factor on the reward η(t) (SPEC §6); default 1.
     pub reward_scale: f64,
+    /// β, the exponent of the fairness in the reward (beyond the paper): r(t) =
+    /// `reward_scale` · f̂(t)^β R_c(t) / E(t). β = 1, the default, is eq. 32; a larger β pulls
+    /// the policy harder towards fairness, 0 drops fairness from the reward. At 1 it is left
+    /// out of the serialised config, so every configuration without it keeps its hash.
+    #[serde(skip_serializing_if = "is_eq_32")]
+    pub fairness_exponent: f64,
     /// `true` appends K + M·K entries to the observation (beyond the paper; default `false`,
     /// SPEC §6's 2K + 6M + 1): each GU's served share R̄_k / max_j R̄_j and each UAV–GU
     /// distance over the area's diagonal, so a policy can see who is under-served and near.
@@ -143,9 +149,15 @@ impl Default for Config {
             acceleration_energy: AccelerationEnergy::Full,
             descent_recovers_energy: false,
             reward_scale: 1.0,
+            fairness_exponent: 1.0,
             observation_extras: false,
         }
     }
+}
+
+/// Whether β is eq. 32's (serde's `skip_serializing_if`).
+fn is_eq_32(fairness_exponent: &f64) -> bool {
+    *fairness_exponent == 1.0
 }
 
 /// Why a configuration could not be loaded or is not valid.
@@ -390,6 +402,7 @@ impl Config {
         )?;
         self.airframe.validate()?;
         check_above("reward_scale", self.reward_scale, 0.0, "")?;
+        check_at_least("fairness_exponent", self.fairness_exponent, 0.0, "")?;
         self.validate_initial_positions()
     }
 

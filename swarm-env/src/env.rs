@@ -37,7 +37,8 @@ pub struct SlotInfo {
     pub energy_j: f64,
     /// η(t) = f̂ R_c / E (bit/s/Hz per J).
     pub eta: f64,
-    /// The reward, `reward_scale` · η(t).
+    /// The reward, `reward_scale` · η(t) (with `fairness_exponent` β ≠ 1,
+    /// `reward_scale` · f̂^β R_c / E).
     pub reward: f64,
     /// What the motion constraints overruled, per UAV.
     pub interventions: Vec<Interventions>,
@@ -381,7 +382,13 @@ impl SwarmEnv {
             energy_j += e;
         }
         let eta = fairness * sum_rate / energy_j;
-        let reward = c.reward_scale * eta;
+        // β = 1 takes eq. 32's own product, so the default reward keeps its every bit.
+        let shaped = if c.fairness_exponent == 1.0 {
+            eta
+        } else {
+            fairness.powf(c.fairness_exponent) * sum_rate / energy_j
+        };
+        let reward = c.reward_scale * shaped;
 
         let info = &mut self.info;
         info.slot = self.slot;
@@ -416,6 +423,11 @@ impl SwarmEnv {
             cumulative_rates: &self.cumulative_rates,
         };
         write_observation(&self.config, &state, &mut self.observation);
+    }
+
+    /// R̄_k(t) of every GU: its rate summed since the episode started (SPEC §4).
+    pub fn cumulative_rates(&self) -> &[f64] {
+        &self.cumulative_rates
     }
 
     /// Whether all T slots are done.

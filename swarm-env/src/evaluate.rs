@@ -5,6 +5,7 @@ use serde::Serialize;
 use crate::action::JointAction;
 use crate::config::{Config, ConfigError};
 use crate::env::{EpisodeMetrics, StepError, SwarmEnv};
+use crate::fairness::{carried_fairness_with_ci, CarriedFairness, CARRIED_FAIRNESS_RESAMPLES};
 use crate::policy::Policy;
 use crate::vec_env::episode_seed;
 
@@ -63,6 +64,10 @@ pub struct Evaluation {
     pub episodes: Vec<EpisodeMetrics>,
     /// One entry per metric, in [`EpisodeMetrics::named_values`] order.
     pub summary: Vec<MetricSummary>,
+    /// R̄_k(T) of every GU at the end of each episode, in order.
+    pub final_rates: Vec<Vec<f64>>,
+    /// `fairness_carried` over the episodes in order (SPEC §8), with its bootstrap interval.
+    pub fairness_carried: CarriedFairness,
 }
 
 impl Evaluation {
@@ -122,6 +127,7 @@ pub fn evaluate_observed(
     let mut env = SwarmEnv::new(config.clone())?;
     let mut action = JointAction::idle(config);
     let mut results = Vec::with_capacity(episodes);
+    let mut final_rates = Vec::with_capacity(episodes);
     for episode in 0..episodes {
         let env_seed = episode_seed(seed, EVALUATION_STREAM, episode as u64);
         let mut observation = env.reset(env_seed).to_vec();
@@ -146,6 +152,7 @@ pub fn evaluate_observed(
             }
         }
         results.push(env.episode_metrics());
+        final_rates.push(env.cumulative_rates().to_vec());
         tracing::debug!(episode, "evaluation episode done");
     }
     let names = EpisodeMetrics::default()
@@ -159,10 +166,18 @@ pub fn evaluate_observed(
             MetricSummary::of(name, &values)
         })
         .collect();
+    // The bootstrap's own stream: apart from every episode's seed of this evaluation.
+    let fairness_carried = carried_fairness_with_ci(
+        &final_rates,
+        CARRIED_FAIRNESS_RESAMPLES,
+        episode_seed(seed, EVALUATION_STREAM, u64::MAX),
+    );
     Ok(Evaluation {
         policy: policy.name().to_string(),
         seed,
         episodes: results,
         summary,
+        final_rates,
+        fairness_carried,
     })
 }

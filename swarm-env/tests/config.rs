@@ -175,6 +175,7 @@ fn every_validation_error_names_its_field() {
         (|c| c.airframe.mass_kg = 0.0, "airframe.mass_kg"),
         (|c| c.airframe.gravity_mps2 = 0.0, "airframe.gravity_mps2"),
         (|c| c.reward_scale = 0.0, "reward_scale"),
+        (|c| c.fairness_exponent = -1.0, "fairness_exponent"),
         (
             |c| c.uav_initial_positions_m.pop().map(drop).unwrap(),
             "uav_initial_positions_m",
@@ -220,4 +221,24 @@ fn with_counts_makes_valid_larger_scenarios() {
         c.validate().unwrap();
         assert_eq!(c.observation_len(), 2 * k + 6 * m + 1);
     }
+}
+
+/// β = 1 (eq. 32) is not written, so the configuration text, and every hash of it, is the
+/// same as before the option existed; any other β is written and read back.
+#[test]
+fn the_fairness_exponent_is_written_only_when_it_is_not_eq_32s() {
+    let c = Config::default();
+    assert_eq!(c.fairness_exponent, 1.0);
+    assert!(!c.to_toml_string().contains("fairness_exponent"));
+    let mut shaped = c.clone();
+    shaped.fairness_exponent = 4.0;
+    let text = shaped.to_toml_string();
+    assert!(text.contains("fairness_exponent = 4.0"), "{text}");
+    assert_eq!(Config::from_toml_str(&text).unwrap(), shaped);
+    assert_eq!(
+        Config::from_toml_str("fairness_exponent = 2.5\n")
+            .unwrap()
+            .fairness_exponent,
+        2.5
+    );
 }

@@ -807,3 +807,117 @@ fn heuristic_fair_holds_back_the_gus_served_most() {
     );
     assert!(mean(&fair, "idle_fraction") > mean(&loiter_paper, "idle_fraction"));
 }
+
+/// β (`fairness_exponent`) changes the reward to f̂^β R_c / E and nothing else: two slots of
+/// one UAV serving first GU 0 then GU 1, by hand from the slots' own rates and energies.
+#[test]
+fn the_fairness_exponent_shapes_the_reward_by_hand() {
+    let mut config = Config::with_counts(1, 2, 1);
+    config.fading = FadingModel::None;
+    config.obstruction.count = 0;
+    config.uav_initial_positions_m = vec![[750.0, 750.0, 60.0]];
+    let mut shaped = config.clone();
+    shaped.fairness_exponent = 3.0;
+    let (mut plain_env, mut shaped_env) = (
+        SwarmEnv::new(config.clone()).unwrap(),
+        SwarmEnv::new(shaped).unwrap(),
+    );
+    plain_env.reset(4);
+    shaped_env.reset(4);
+    let mut action = JointAction::idle(&config);
+    action.uavs[0].power_w[0] = 1.0;
+    let mut cumulative = [0.0f64; 2];
+    for served in [0, 1] {
+        action.uavs[0].assignment[0] = Some(served);
+        let (a, reward_1) = {
+            let t = plain_env.step(&action).unwrap();
+            (t.info.clone(), t.reward)
+        };
+        let (b, reward_3) = {
+            let t = shaped_env.step(&action).unwrap();
+            (t.info.clone(), t.reward)
+        };
+        // The same slot: same rates, energy, fairness and η.
+        assert_eq!(a.user_rates, b.user_rates);
+        assert_eq!(
+            (a.energy_j, a.fairness, a.eta),
+            (b.energy_j, b.fairness, b.eta)
+        );
+        for (c, r) in cumulative.iter_mut().zip(&a.user_rates) {
+            *c += r;
+        }
+        // Jain over the cumulative rates, by hand: (R̄_0 + R̄_1)² / (2 (R̄_0² + R̄_1²)).
+        let f = (cumulative[0] + cumulative[1]).powi(2)
+            / (2.0 * (cumulative[0].powi(2) + cumulative[1].powi(2)));
+        let rate = a.user_rates[served];
+        assert!(rate > 0.0 && a.user_rates[1 - served] == 0.0);
+        assert!((a.fairness - f).abs() < 1e-12, "{} vs {f}", a.fairness);
+        assert!((reward_1 - f * rate / a.energy_j).abs() < 1e-12 * reward_1);
+        assert!((reward_3 - f.powi(3) * rate / a.energy_j).abs() < 1e-12 * reward_3);
+        if served == 0 {
+            assert_eq!(f, 0.5, "one of two GUs served");
+        }
+    }
+    let mut bad = config;
+    for beta in [-0.5, f64::NAN, f64::INFINITY] {
+        bad.fairness_exponent = beta;
+        let message = bad.validate().unwrap_err().to_string();
+        assert!(message.contains("fairness_exponent"), "{message}");
+    }
+}
+
+/// `fairness_carried` pools each GU's cumulative rate over the episodes (SPEC §8), by hand;
+/// the per-episode metrics are untouched by it (each episode's final fairness is still Jain's
+/// index of that episode's own R̄_k(T)).
+#[test]
+fn carried_fairness_pools_the_episodes_by_hand() {
+    use swarm_env::{carried_fairness, carried_fairness_with_ci};
+    // Three episodes that each served one GU alone: 1/3 each, perfectly fair pooled.
+    let one_each = vec![
+        vec![2.0, 0.0, 0.0],
+        vec![0.0, 2.0, 0.0],
+        vec![0.0, 0.0, 2.0],
+    ];
+    assert!((carried_fairness(&one_each) - 1.0).abs() < 1e-15);
+    // Totals (3, 1): 4² / (2 · (9 + 1)) = 0.8.
+    let two = vec![vec![2.0, 1.0], vec![1.0, 0.0]];
+    assert!((carried_fairness(&two) - 0.8).abs() < 1e-15);
+    assert_eq!(carried_fairness(&[]), 0.0);
+    // Identical episodes: every replicate is the value itself.
+    let same = vec![vec![1.0, 3.0]; 5];
+    let ci = carried_fairness_with_ci(&same, 200, 1);
+    assert!(ci.std_error < 1e-12 && ci.resamples == 200, "{ci:?}");
+    assert!((ci.ci95_high - ci.ci95_low).abs() < 1e-12 && (ci.value - 0.8).abs() < 1e-12);
+    // Replicates of the three one-GU episodes are fair only when they draw all three (6 of 27
+    // draws): a spread below the value, an interval up to Jain's bound of 1.
+    let ci = carried_fairness_with_ci(&one_each, 500, 9);
+    assert!(ci.std_error > 0.1, "{ci:?}");
+    assert_eq!(ci.ci95_high, 1.0);
+    assert!(
+        (ci.ci95_low - (1.0 - 1.96 * ci.std_error)).abs() < 1e-15,
+        "{ci:?}"
+    );
+    assert_eq!(ci, carried_fairness_with_ci(&one_each, 500, 9));
+
+    let config = Config::default();
+    let e = evaluate(&mut RandomPolicy::new(&config, 3), &config, 6, 2).unwrap();
+    assert_eq!(e.final_rates.len(), 6);
+    for (m, rates) in e.episodes.iter().zip(&e.final_rates) {
+        assert_eq!(
+            m.final_fairness.to_bits(),
+            swarm_env::fairness::jain_index(rates).to_bits()
+        );
+    }
+    assert_eq!(e.fairness_carried.value, carried_fairness(&e.final_rates));
+    let per_episode = e.metric("final_fairness").unwrap().mean;
+    assert!(
+        e.fairness_carried.value > per_episode,
+        "pooling evens the GUs out: {} vs {per_episode}",
+        e.fairness_carried.value
+    );
+    let ci = e.fairness_carried;
+    assert!(
+        ci.ci95_low <= ci.value && ci.value <= ci.ci95_high,
+        "{ci:?}"
+    );
+}
