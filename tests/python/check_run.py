@@ -35,7 +35,10 @@ with open(os.path.join(run_dir, "metrics.csv")) as f:
 acc = EventAccumulator(os.path.join(run_dir, "tb"), size_guidance={"scalars": 0})
 acc.Reload()
 tags = set(acc.Tags()["scalars"])
-columns = list(rows[0].keys())
+# The eval_* columns are NaN where an update was not evaluated and TensorBoard gets no point
+# there, so a run that never evaluated has no eval/ tags.
+columns = [c for c in rows[0].keys()
+           if not (c.startswith("eval_") and all(r[c] == "NaN" for r in rows))]
 check(len([t for t in tags if not t.startswith("episode/")]) == len(columns),
       f"{len(tags)} scalar tags for {len(columns)} columns: {sorted(tags)}")
 steps = [int(r["env_steps"]) for r in rows]
