@@ -295,19 +295,13 @@ fn policy_of(opts: &EvalOptions) -> Result<Subject, ExperimentError> {
                 mahppo.hold_back_margin = opts.hold_back;
             }
             let agent = exported.agent(&env, mahppo)?;
-            let method = agent.config().algo.name().to_string();
-            let policy = AgentPolicy {
+            Ok(learned_subject(
                 agent,
-                name: method.clone(),
+                env,
                 deterministic,
-                rng: Xoshiro256PlusPlus::seed_from_u64(0),
-            };
-            Ok(Subject {
-                policy: Box::new(policy),
-                scenario: env,
-                method,
-                label: with_hold_back(path.display().to_string(), opts.hold_back),
-            })
+                path,
+                opts.hold_back,
+            ))
         }
         PolicyChoice::Checkpoint(path) => {
             let dir = mahppo::checkpoint::resolve(path)?;
@@ -319,19 +313,13 @@ fn policy_of(opts: &EvalOptions) -> Result<Subject, ExperimentError> {
             }
             let mut agent = Agent::new(&env, mahppo)?;
             mahppo::checkpoint::load(&mut agent, &dir)?;
-            let method = manifest.mahppo.algo.name().to_string();
-            let policy = AgentPolicy {
+            Ok(learned_subject(
                 agent,
-                name: method.clone(),
+                env,
                 deterministic,
-                rng: Xoshiro256PlusPlus::seed_from_u64(0),
-            };
-            Ok(Subject {
-                policy: Box::new(policy),
-                scenario: env,
-                method,
-                label: with_hold_back(dir.display().to_string(), opts.hold_back),
-            })
+                &dir,
+                opts.hold_back,
+            ))
         }
         PolicyChoice::Exploration => {
             let env = opts.env.clone().unwrap_or_default();
@@ -401,6 +389,29 @@ fn policy_of(opts: &EvalOptions) -> Result<Subject, ExperimentError> {
 }
 
 /// `label`, and the hold-back margin when the evaluation sets one.
+/// A trained agent (a checkpoint's or an export's) as the policy evaluated, labelled with
+/// where it came from.
+fn learned_subject(
+    agent: Agent,
+    scenario: swarm_env::Config,
+    deterministic: bool,
+    from: &Path,
+    hold_back: Option<f64>,
+) -> Subject {
+    let method = agent.config().algo.name().to_string();
+    Subject {
+        policy: Box::new(AgentPolicy {
+            agent,
+            name: method.clone(),
+            deterministic,
+            rng: Xoshiro256PlusPlus::seed_from_u64(0),
+        }),
+        scenario,
+        method,
+        label: with_hold_back(from.display().to_string(), hold_back),
+    }
+}
+
 fn with_hold_back(label: String, hold_back: Option<f64>) -> String {
     match hold_back {
         None => label,

@@ -157,6 +157,17 @@ impl TrainingRun {
     }
 }
 
+/// `dir`/summary.json (written by `eval`), parsed, and its path for errors.
+fn read_summary(dir: &Path) -> Result<(PathBuf, serde_json::Value), ExperimentError> {
+    let path = dir.join("summary.json");
+    let text = std::fs::read_to_string(&path).map_err(ExperimentError::io(&path))?;
+    let summary = serde_json::from_str(&text).map_err(|e| ExperimentError::Malformed {
+        path: path.clone(),
+        message: e.to_string(),
+    })?;
+    Ok((path, summary))
+}
+
 /// An evaluation directory (written by `eval`).
 #[derive(Debug, Clone)]
 pub struct EvalRun {
@@ -179,14 +190,11 @@ pub struct EvalRun {
 impl EvalRun {
     /// Reads `dir`.
     pub fn read(dir: &Path) -> Result<Self, ExperimentError> {
-        let path = dir.join("summary.json");
-        let text = std::fs::read_to_string(&path).map_err(ExperimentError::io(&path))?;
+        let (path, summary) = read_summary(dir)?;
         let malformed = |message: String| ExperimentError::Malformed {
             path: path.clone(),
             message,
         };
-        let summary: serde_json::Value =
-            serde_json::from_str(&text).map_err(|e| malformed(e.to_string()))?;
         let scenario: swarm_env::Config = serde_json::from_value(summary["scenario"].clone())
             .map_err(|e| {
                 malformed(format!(
@@ -807,14 +815,11 @@ pub struct Band {
 impl Band {
     /// From an evaluation directory's summary.json (any policy, heuristic-fair included).
     pub fn read(dir: &Path) -> Result<Self, ExperimentError> {
-        let path = dir.join("summary.json");
-        let text = std::fs::read_to_string(&path).map_err(ExperimentError::io(&path))?;
+        let (path, v) = read_summary(dir)?;
         let malformed = |message: String| ExperimentError::Malformed {
             path: path.clone(),
             message,
         };
-        let v: serde_json::Value =
-            serde_json::from_str(&text).map_err(|e| malformed(e.to_string()))?;
         let stat = &v["metrics"]["return"];
         match (
             v["policy"].as_str(),

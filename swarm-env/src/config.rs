@@ -323,6 +323,18 @@ impl Config {
                 format!("must be at most {MAX_USERS}, got {}", self.num_users),
             ));
         }
+        self.validate_area_and_altitudes()?;
+        self.validate_motion()?;
+        self.validate_radio()?;
+        self.validate_obstruction()?;
+        self.airframe.validate()?;
+        check_above("reward_scale", self.reward_scale, 0.0, "")?;
+        check_at_least("fairness_exponent", self.fairness_exponent, 0.0, "")?;
+        self.validate_initial_positions()
+    }
+
+    /// T_s, the area, and the altitude range inside the UMi-AV model's.
+    fn validate_area_and_altitudes(&self) -> Result<(), ConfigError> {
         check_above("slot_s", self.slot_s, 0.0, "s")?;
         check_above("area_x_m", self.area_x_m, 0.0, "m")?;
         check_above("area_y_m", self.area_y_m, 0.0, "m")?;
@@ -352,6 +364,11 @@ impl Config {
                 ),
             ));
         }
+        Ok(())
+    }
+
+    /// UAV speed, acceleration and separation; the GUs' step.
+    fn validate_motion(&self) -> Result<(), ConfigError> {
         check_above("v_max_mps", self.v_max_mps, 0.0, "m/s")?;
         check_above("a_max_mps2", self.a_max_mps2, 0.0, "m/s²")?;
         check_at_least("d_min_m", self.d_min_m, 0.0, "m")?;
@@ -366,6 +383,11 @@ impl Config {
                 ),
             ));
         }
+        Ok(())
+    }
+
+    /// Power, carrier, noise and fading.
+    fn validate_radio(&self) -> Result<(), ConfigError> {
         check_above("p_max_w", self.p_max_w, 0.0, "W")?;
         check_above("carrier_ghz", self.carrier_ghz, 0.0, "GHz")?;
         if !self.noise_dbm.is_finite() {
@@ -375,6 +397,12 @@ impl Config {
             ));
         }
         check_at_least("rician_k_factor", self.rician_k_factor, 0.0, "")?;
+        Ok(())
+    }
+
+    /// The obstructed areas: how many, and that they fit.
+    fn validate_obstruction(&self) -> Result<(), ConfigError> {
+        let min_side = self.area_x_m.min(self.area_y_m);
         if self.obstruction.count > MAX_OBSTRUCTIONS {
             return Err(invalid(
                 "obstruction.count",
@@ -400,10 +428,7 @@ impl Config {
             0.0,
             "dB",
         )?;
-        self.airframe.validate()?;
-        check_above("reward_scale", self.reward_scale, 0.0, "")?;
-        check_at_least("fairness_exponent", self.fairness_exponent, 0.0, "")?;
-        self.validate_initial_positions()
+        Ok(())
     }
 
     fn validate_initial_positions(&self) -> Result<(), ConfigError> {

@@ -132,6 +132,21 @@ impl Run {
     }
 }
 
+/// A fresh scratch directory for test `name` with CONFIG in it as input.toml, and the run
+/// (its directory and iceoryx2 service) of this test process.
+fn scratch(name: &str) -> (PathBuf, PathBuf, Run) {
+    let dir = std::env::temp_dir().join(format!("swarmrl-mp-{name}-{}", std::process::id()));
+    let _ = fs::remove_dir_all(&dir);
+    fs::create_dir_all(&dir).unwrap();
+    let config = dir.join("input.toml");
+    fs::write(&config, CONFIG).unwrap();
+    let run = Run {
+        dir: dir.join("run"),
+        service: format!("swarmrl-test-{name}-{}", std::process::id()),
+    };
+    (dir, config, run)
+}
+
 fn wait_for(what: &str, timeout: Duration, mut ok: impl FnMut() -> bool) {
     let start = Instant::now();
     while !ok() {
@@ -167,15 +182,7 @@ fn wait_exit(child: &mut Child, timeout: Duration) -> std::process::ExitStatus {
 
 #[test]
 fn actors_and_the_learner_survive_sigkill_and_the_run_resumes() {
-    let dir = std::env::temp_dir().join(format!("swarmrl-mp-{}", std::process::id()));
-    let _ = fs::remove_dir_all(&dir);
-    fs::create_dir_all(&dir).unwrap();
-    let config = dir.join("input.toml");
-    fs::write(&config, CONFIG).unwrap();
-    let run = Run {
-        dir: dir.join("run"),
-        service: format!("swarmrl-test-mp-{}", std::process::id()),
-    };
+    let (dir, config, run) = scratch("mp");
     let long = Duration::from_secs(60);
 
     let mut learner = run.learner(&["--config", config.to_str().unwrap()]);
@@ -256,15 +263,7 @@ fn actors_and_the_learner_survive_sigkill_and_the_run_resumes() {
 /// data was merged with the member's.
 #[test]
 fn a_rogue_config_and_a_duplicate_id_are_refused_and_rounds_go_on() {
-    let dir = std::env::temp_dir().join(format!("swarmrl-mp-rogue-{}", std::process::id()));
-    let _ = fs::remove_dir_all(&dir);
-    fs::create_dir_all(&dir).unwrap();
-    let config = dir.join("input.toml");
-    fs::write(&config, CONFIG).unwrap();
-    let run = Run {
-        dir: dir.join("run"),
-        service: format!("swarmrl-test-rogue-{}", std::process::id()),
-    };
+    let (dir, config, run) = scratch("rogue");
     let long = Duration::from_secs(60);
     let mut learner = run.learner(&["--config", config.to_str().unwrap()]);
     wait_for("config.toml", long, || {
@@ -357,15 +356,7 @@ fn a_rogue_config_and_a_duplicate_id_are_refused_and_rounds_go_on() {
 /// declared lost, no actor finds the learner gone.
 #[test]
 fn a_paused_run_goes_on_after_sigcont() {
-    let dir = std::env::temp_dir().join(format!("swarmrl-mp-pause-{}", std::process::id()));
-    let _ = fs::remove_dir_all(&dir);
-    fs::create_dir_all(&dir).unwrap();
-    let config = dir.join("input.toml");
-    fs::write(&config, CONFIG).unwrap();
-    let run = Run {
-        dir: dir.join("run"),
-        service: format!("swarmrl-test-pause-{}", std::process::id()),
-    };
+    let (dir, config, run) = scratch("pause");
     let long = Duration::from_secs(60);
     // Every timeout shorter than the pause: the learner's actor_timeout_s (1.5 s),
     // stall_timeout_s (3 s) and no_actor_timeout_s, and the actors' no_learner_timeout_s.
@@ -465,15 +456,7 @@ fn a_paused_run_goes_on_after_sigcont() {
 /// (when given) to all three processes until the learner exits; returns metrics.csv's rows
 /// and the number of signals sent.
 fn train_through(name: &str, episodes: usize, storm: Option<&Storm>) -> (Vec<Vec<String>>, u64) {
-    let dir = std::env::temp_dir().join(format!("swarmrl-mp-{name}-{}", std::process::id()));
-    let _ = fs::remove_dir_all(&dir);
-    fs::create_dir_all(&dir).unwrap();
-    let config = dir.join("input.toml");
-    fs::write(&config, CONFIG).unwrap();
-    let run = Run {
-        dir: dir.join("run"),
-        service: format!("swarmrl-test-{name}-{}", std::process::id()),
-    };
+    let (dir, config, run) = scratch(name);
     let long = Duration::from_secs(120);
     let episodes = format!("mahppo.episodes={episodes}");
     let mut learner = run.learner(&["--config", config.to_str().unwrap(), "--set", &episodes]);
