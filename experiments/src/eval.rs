@@ -143,6 +143,10 @@ pub struct Summary {
     /// The `fairness_exponent` β the policy was trained with (1 for the heuristics); the
     /// evaluation itself always scores eq. 32 (β = 1).
     pub trained_fairness_exponent: f64,
+    /// The `fairness_reset` the policy was trained with (`episode` for the heuristics); the
+    /// evaluation itself always resets R̄_k every episode (SPEC §4) and reports the carried
+    /// figure as `fairness_carried`.
+    pub trained_fairness_reset: swarm_env::FairnessReset,
 }
 
 /// An evaluation's results.
@@ -443,6 +447,16 @@ pub fn evaluate(opts: &EvalOptions) -> Result<Evaluation, ExperimentError> {
         );
         env_config.fairness_exponent = 1.0;
     }
+    // Likewise every evaluation resets R̄_k each episode (the primary metric, SPEC §4); the
+    // carried figure is fairness_carried.
+    let trained_fairness_reset = env_config.fairness_reset;
+    if trained_fairness_reset != swarm_env::FairnessReset::Episode {
+        tracing::info!(
+            trained_fairness_reset = trained_fairness_reset.name(),
+            "the policy was trained with R̄_k carried across episodes; it is evaluated with the per-episode reset (SPEC §4), fairness_carried pools the episodes"
+        );
+        env_config.fairness_reset = swarm_env::FairnessReset::Episode;
+    }
     env_config.validate()?;
     let mut trajectories = format!("{TRAJECTORIES_HEADER}\n");
     let total = opts.episodes;
@@ -496,6 +510,7 @@ pub fn evaluate(opts: &EvalOptions) -> Result<Evaluation, ExperimentError> {
             metrics,
             fairness_carried,
             trained_fairness_exponent,
+            trained_fairness_reset,
         },
         episodes,
         trajectories,

@@ -904,10 +904,12 @@ impl<'a> Learner<'a> {
             return Ok(None);
         }
         let t0 = Instant::now();
-        // Scored under eq. 32 (β = 1) whatever fairness_exponent trains, as `eval` scores,
-        // so the curve is comparable with the heuristics' and with other runs'.
+        // Scored under eq. 32 (β = 1) with R̄_k reset every episode (SPEC §4) whatever
+        // fairness_exponent and fairness_reset train, as `eval` scores, so the curve is
+        // comparable with the heuristics' and with other runs'.
         let mut scenario = self.opts.config.env.clone();
         scenario.fairness_exponent = 1.0;
+        scenario.fairness_reset = swarm_env::FairnessReset::Episode;
         let episodes = mahppo::evaluation::evaluate(
             &self.agent,
             &scenario,

@@ -11,6 +11,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::channel::FadingModel;
 use crate::energy::{AccelerationEnergy, Airframe, EnergyReading};
+use crate::fairness::FairnessReset;
 
 /// The lowest UAV altitude for which the 3GPP TR 36.777 UMi-AV model is defined (m).
 pub const UMI_AV_MIN_ALTITUDE_M: f64 = 22.5;
@@ -111,6 +112,13 @@ pub struct Config {
     /// out of the serialised config, so every configuration without it keeps its hash.
     #[serde(skip_serializing_if = "is_eq_32")]
     pub fairness_exponent: f64,
+    /// When the R̄_k behind the reward's f̂ and the observation start again (SPEC §8):
+    /// `"episode"` (default, SPEC §4) or `"never"` (carried across each env's episodes, the
+    /// paper's effective reward). Episode metrics are per episode under both. At `"episode"`
+    /// it is left out of the serialised config, so every configuration without it keeps its
+    /// hash.
+    #[serde(skip_serializing_if = "is_per_episode")]
+    pub fairness_reset: FairnessReset,
     /// `true` appends K + M·K entries to the observation (beyond the paper; default `false`,
     /// SPEC §6's 2K + 6M + 1): each GU's served share R̄_k / max_j R̄_j and each UAV–GU
     /// distance over the area's diagonal, so a policy can see who is under-served and near.
@@ -150,6 +158,7 @@ impl Default for Config {
             descent_recovers_energy: false,
             reward_scale: 1.0,
             fairness_exponent: 1.0,
+            fairness_reset: FairnessReset::Episode,
             observation_extras: false,
         }
     }
@@ -158,6 +167,11 @@ impl Default for Config {
 /// Whether β is eq. 32's (serde's `skip_serializing_if`).
 fn is_eq_32(fairness_exponent: &f64) -> bool {
     *fairness_exponent == 1.0
+}
+
+/// Whether R̄_k resets every episode, SPEC §4's default (serde's `skip_serializing_if`).
+fn is_per_episode(reset: &FairnessReset) -> bool {
+    *reset == FairnessReset::Episode
 }
 
 /// Why a configuration could not be loaded or is not valid.

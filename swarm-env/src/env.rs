@@ -13,7 +13,7 @@ use crate::action::{self, ActionError, JointAction};
 use crate::channel::{loss_db_to_gain, AltitudeTerms, Fading};
 use crate::config::{Config, ConfigError};
 use crate::energy::propulsion_energy_j;
-use crate::fairness::jain_index;
+use crate::fairness::{jain_index, FairnessReset};
 use crate::mask::AssignmentMask;
 use crate::mobility::{self, Interventions, MotionCommand, MotionLimits};
 use crate::observation::{write_observation, ObservedState};
@@ -29,7 +29,8 @@ pub struct SlotInfo {
     pub user_rates: Vec<f64>,
     /// R_c(t) (bit/s/Hz).
     pub sum_rate: f64,
-    /// Jain's fairness f̂(t) on the cumulative rates.
+    /// Jain's fairness f̂(t) on the cumulative rates the reward uses: the episode's, or under
+    /// `fairness_reset = "never"` those carried across the env's episodes (SPEC §8).
     pub fairness: f64,
     /// E_m(t) of every UAV (J).
     pub uav_energy_j: Vec<f64>,
@@ -161,6 +162,9 @@ pub struct SwarmEnv {
     gains: Vec<f64>,
     /// R̄_k(t), cumulative rates since the episode start.
     cumulative_rates: Vec<f64>,
+    /// R̄_k summed since the env was made: the reward's and the observation's under
+    /// `fairness_reset = "never"` (SPEC §8); unused under `"episode"`.
+    carried_rates: Vec<f64>,
     assignment: Vec<Option<usize>>,
     power_w: Vec<f64>,
     mask: AssignmentMask,
@@ -187,6 +191,7 @@ impl SwarmEnv {
             areas: Vec::with_capacity(config.obstruction.count),
             gains: vec![0.0; m * k],
             cumulative_rates: vec![0.0; k],
+            carried_rates: vec![0.0; k],
             assignment: vec![None; m * n],
             power_w: vec![0.0; m * n],
             mask: AssignmentMask::new(k),
@@ -211,7 +216,8 @@ impl SwarmEnv {
     }
 
     /// Starts a new episode: GUs uniform on the area, new obstructed areas, UAVs at q(0) at
-    /// rest. The same seed always gives the same episode for the same actions.
+    /// rest. The same seed always gives the same episode for the same actions (under
+    /// `fairness_reset = "never"` the rewards also depend on the env's earlier episodes).
     pub fn reset(&mut self, seed: u64) -> &[f64] {
         self.rng = Xoshiro256PlusPlus::seed_from_u64(seed);
         let c = &self.config;
@@ -368,7 +374,16 @@ impl SwarmEnv {
         for (total, r) in self.cumulative_rates.iter_mut().zip(&self.info.user_rates) {
             *total += r;
         }
-        let fairness = jain_index(&self.cumulative_rates);
+        let episode_fairness = jain_index(&self.cumulative_rates);
+        let fairness = match c.fairness_reset {
+            FairnessReset::Episode => episode_fairness,
+            FairnessReset::Never => {
+                for (total, r) in self.carried_rates.iter_mut().zip(&self.info.user_rates) {
+                    *total += r;
+                }
+                jain_index(&self.carried_rates)
+            }
+        };
         let mut energy_j = 0.0;
         for m in 0..c.num_uavs {
             let e = propulsion_energy_j(
@@ -400,10 +415,11 @@ impl SwarmEnv {
 
         let sums = &mut self.sums;
         sums.episode_return += reward;
-        sums.fairness += fairness;
+        // The episode's metrics are per episode under either reset.
+        sums.fairness += episode_fairness;
         sums.energy_j += energy_j;
         sums.sum_rate += sum_rate;
-        sums.fair_rate += fairness * sum_rate;
+        sums.fair_rate += episode_fairness * sum_rate;
         for i in &info.interventions {
             sums.interventions.add(i);
         }
@@ -420,7 +436,10 @@ impl SwarmEnv {
             uav_positions_m: &self.uav_positions_m,
             uav_velocities_mps: &self.uav_velocities_mps,
             slot: self.slot,
-            cumulative_rates: &self.cumulative_rates,
+            cumulative_rates: match self.config.fairness_reset {
+                FairnessReset::Episode => &self.cumulative_rates,
+                FairnessReset::Never => &self.carried_rates,
+            },
         };
         write_observation(&self.config, &state, &mut self.observation);
     }
@@ -443,7 +462,7 @@ impl SwarmEnv {
         EpisodeMetrics {
             slots,
             episode_return: s.episode_return,
-            final_fairness: self.info.fairness,
+            final_fairness: jain_index(&self.cumulative_rates),
             mean_fairness: if slots > 0 {
                 s.fairness / slots as f64
             } else {

@@ -3,7 +3,30 @@
 
 use rand::{Rng, SeedableRng};
 use rand_xoshiro::Xoshiro256PlusPlus;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
+
+/// When the cumulative rates R̄_k behind the reward's fairness start again from zero (SPEC §8).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum FairnessReset {
+    /// At every reset, as eq. 9–12 say (SPEC §4): the default.
+    #[default]
+    Episode,
+    /// Never: R̄_k and R̄ carry across an env's episodes, as the paper's code probably did
+    /// (SPEC §8). Only the reward's f̂ and the observation see the carried sums; the episode's
+    /// metrics stay per episode.
+    Never,
+}
+
+impl FairnessReset {
+    /// The name used in config files.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Episode => "episode",
+            Self::Never => "never",
+        }
+    }
+}
 
 /// Jain's index (Σx)² / (K Σx²) of non-negative values; 0 when they are all zero.
 ///

@@ -63,7 +63,7 @@ pub use evaluate::{
     evaluate, evaluate_observed, Evaluation, MetricSummary, EVALUATION_STREAM,
     TRAINING_EVALUATION_STREAM,
 };
-pub use fairness::{carried_fairness, carried_fairness_with_ci, CarriedFairness};
+pub use fairness::{carried_fairness, carried_fairness_with_ci, CarriedFairness, FairnessReset};
 pub use mask::AssignmentMask;
 pub use mobility::Interventions;
 pub use policy::{HeuristicPolicy, Policy, RandomPolicy};

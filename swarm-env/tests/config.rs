@@ -242,3 +242,27 @@ fn the_fairness_exponent_is_written_only_when_it_is_not_eq_32s() {
         2.5
     );
 }
+
+/// `fairness_reset`: `"episode"` (SPEC §4) is the default and is not written, so every
+/// configuration's hash stands; `"never"` is written and read back; anything else is refused
+/// naming the field.
+#[test]
+fn the_fairness_reset_round_trips_and_is_written_only_when_never() {
+    use swarm_env::FairnessReset;
+    let c = Config::default();
+    assert_eq!(c.fairness_reset, FairnessReset::Episode);
+    assert!(!c.to_toml_string().contains("fairness_reset"));
+    let mut never = c.clone();
+    never.fairness_reset = FairnessReset::Never;
+    let text = never.to_toml_string();
+    assert!(text.contains("fairness_reset = \"never\""), "{text}");
+    assert_eq!(Config::from_toml_str(&text).unwrap(), never);
+    assert_eq!(
+        Config::from_toml_str("fairness_reset = \"episode\"\n").unwrap(),
+        c
+    );
+    let message = Config::from_toml_str("fairness_reset = \"sometimes\"\n")
+        .unwrap_err()
+        .to_string();
+    assert!(message.contains("fairness_reset"), "{message}");
+}

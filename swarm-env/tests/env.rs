@@ -866,6 +866,107 @@ fn the_fairness_exponent_shapes_the_reward_by_hand() {
     }
 }
 
+/// `fairness_reset = "never"` (SPEC §8) carries R̄_k into the next episode for the reward's f̂
+/// and the observation, and for nothing else: two episodes of two slots, one UAV serving GU 0
+/// through the first and GU 1 through the second, against the same env under `"episode"`, the
+/// rewards by hand from the slots' own rates and energies.
+#[test]
+fn never_resetting_the_fairness_carries_the_rates_into_the_next_episode_by_hand() {
+    use swarm_env::FairnessReset;
+    let mut config = Config::with_counts(1, 2, 1);
+    config.fading = FadingModel::None;
+    config.obstruction.count = 0;
+    config.slots_per_episode = 2;
+    config.observation_extras = true;
+    config.uav_initial_positions_m = vec![[750.0, 750.0, 60.0]];
+    let mut carried = config.clone();
+    carried.fairness_reset = FairnessReset::Never;
+    let mut per_episode_env = SwarmEnv::new(config.clone()).unwrap();
+    let mut carried_env = SwarmEnv::new(carried).unwrap();
+    // Each GU's served share R̄_k / max R̄ in the observation (after 2K + 6M + 1 entries).
+    let shares = |obs: &[f64]| obs[2 * 2 + 6 + 1..2 * 2 + 6 + 1 + 2].to_vec();
+    let mut action = JointAction::idle(&config);
+    action.uavs[0].power_w[0] = 1.0;
+    let mut totals = [0.0f64; 2];
+    for (episode, served) in [(0u64, 0usize), (1, 1)] {
+        let a_obs = per_episode_env.reset(10 + episode).to_vec();
+        let b_obs = carried_env.reset(10 + episode).to_vec();
+        if episode == 0 {
+            assert_eq!(a_obs, b_obs, "nothing carried yet");
+        } else {
+            assert_eq!(
+                shares(&a_obs),
+                vec![0.0, 0.0],
+                "a new episode under \"episode\""
+            );
+            assert_eq!(shares(&b_obs), vec![1.0, 0.0], "GU 0's episode carried");
+        }
+        let mut episode_totals = [0.0f64; 2];
+        action.uavs[0].assignment[0] = Some(served);
+        for _ in 0..2 {
+            let (a, reward_a) = {
+                let t = per_episode_env.step(&action).unwrap();
+                (t.info.clone(), t.reward)
+            };
+            let (b, reward_b) = {
+                let t = carried_env.step(&action).unwrap();
+                (t.info.clone(), t.reward)
+            };
+            assert_eq!((&a.user_rates, a.energy_j), (&b.user_rates, b.energy_j));
+            let rate = a.user_rates[served];
+            assert!(rate > 0.0 && a.user_rates[1 - served] == 0.0);
+            totals[served] += rate;
+            episode_totals[served] += rate;
+            let jain = |x: [f64; 2]| (x[0] + x[1]).powi(2) / (2.0 * (x[0].powi(2) + x[1].powi(2)));
+            // "episode": one GU served this episode, f̂ = 1/2 throughout.
+            assert_eq!(jain(episode_totals), 0.5);
+            assert!(
+                (a.fairness - 0.5).abs() < 1e-12
+                    && (reward_a - 0.5 * rate / a.energy_j).abs() < 1e-12 * reward_a
+            );
+            // "never": Jain over the rates of both episodes so far.
+            let f = jain(totals);
+            assert!((b.fairness - f).abs() < 1e-12, "{} vs {f}", b.fairness);
+            assert!((reward_b - f * rate / b.energy_j).abs() < 1e-12 * reward_b);
+            assert!((b.eta - f * rate / b.energy_j).abs() < 1e-12 * reward_b);
+            if episode == 1 {
+                assert!(f > 0.5, "GU 1's service evens the carried rates out: {f}");
+            }
+        }
+        // The episode's metrics are per episode under both; only the return differs.
+        let (ma, mb) = (
+            per_episode_env.episode_metrics(),
+            carried_env.episode_metrics(),
+        );
+        assert_eq!(ma.final_fairness, 0.5);
+        assert_eq!(
+            (
+                ma.final_fairness,
+                ma.mean_fairness,
+                ma.energy_efficiency,
+                ma.energy_kj,
+                ma.sum_rate
+            ),
+            (
+                mb.final_fairness,
+                mb.mean_fairness,
+                mb.energy_efficiency,
+                mb.energy_kj,
+                mb.sum_rate
+            )
+        );
+        assert_eq!(
+            per_episode_env.cumulative_rates(),
+            carried_env.cumulative_rates()
+        );
+        if episode == 1 {
+            assert!(mb.episode_return > ma.episode_return);
+        } else {
+            assert_eq!(mb.episode_return, ma.episode_return);
+        }
+    }
+}
+
 /// `fairness_carried` pools each GU's cumulative rate over the episodes (SPEC §8), by hand;
 /// the per-episode metrics are untouched by it (each episode's final fairness is still Jain's
 /// index of that episode's own R̄_k(T)).

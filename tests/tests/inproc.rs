@@ -475,6 +475,60 @@ fn a_run_from_before_the_full_acceleration_default_resumes_only_as_tangential() 
     let _ = std::fs::remove_dir_all(&out);
 }
 
+/// A checkpoint trained with R̄_k reset every episode does not resume with them carried, nor the
+/// other way round (issue 31): the reward is another, and the refusal names the field.
+#[test]
+fn a_checkpoint_of_one_fairness_reset_refuses_to_resume_under_the_other() {
+    use swarm_env::FairnessReset;
+    for (trained, resumed) in [
+        (FairnessReset::Episode, FairnessReset::Never),
+        (FairnessReset::Never, FairnessReset::Episode),
+    ] {
+        let mut config = small_config(24);
+        config.run.no_actor_timeout_s = 0.5;
+        config.env.fairness_reset = trained;
+        let out = scratch(&format!("fairness-reset-{}", trained.name()));
+        let train_alone = |config: RunConfig, resume: Option<PathBuf>| {
+            learner::train(
+                TrainOptions {
+                    config,
+                    out_dir: out.clone(),
+                    resume,
+                    learner_epoch: 6,
+                    service: format!("svc-reset-{}", trained.name()),
+                    stop: Arc::new(AtomicBool::new(false)),
+                    progress: Progress::Log,
+                    run_lock: None,
+                    tensorboard: false,
+                    fail_after_update: None,
+                },
+                || Ok(InProcessHub::new().learner()),
+                &mut |_| {},
+            )
+            .unwrap_err()
+        };
+        // No actor: the learner writes its update-0 checkpoint and gives up after 0.5 s.
+        train_alone(config.clone(), None);
+        let ckpt = out.join("checkpoints/update-000000");
+        let mut other = config.clone();
+        other.env.fairness_reset = resumed;
+        let err = train_alone(other, Some(ckpt.clone()));
+        let text = err.to_string();
+        assert!(
+            matches!(err, learner::LearnerError::Resume { .. }),
+            "{text}"
+        );
+        assert!(text.contains("env.fairness_reset"), "{text}");
+        // Its own mode resumes (and then finds no actor).
+        let err = train_alone(config, Some(ckpt));
+        assert!(
+            matches!(err, learner::LearnerError::NoActors { .. }),
+            "{err}"
+        );
+        let _ = std::fs::remove_dir_all(&out);
+    }
+}
+
 #[test]
 fn a_fresh_run_starts_from_the_clone_of_the_reference_and_a_resume_does_not_clone_again() {
     // Exploration takes no gradient step, so the checkpoint's weights are the clone's.
