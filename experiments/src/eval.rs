@@ -147,6 +147,9 @@ pub struct Summary {
     /// evaluation itself always resets R̄_k every episode (SPEC §4) and reports the carried
     /// figure as `fairness_carried`.
     pub trained_fairness_reset: swarm_env::FairnessReset,
+    /// The fairness hold-back margin in effect: a learned policy's (its own `[mahppo]
+    /// hold_back_margin` or `--hold-back`'s), heuristic-fair's; `null` for the rest.
+    pub hold_back_margin: Option<f64>,
 }
 
 /// An evaluation's results.
@@ -273,6 +276,8 @@ struct Subject {
     method: String,
     /// The checkpoint's path, or the method.
     label: String,
+    /// The fairness hold-back in effect (see [`Summary::hold_back_margin`]).
+    hold_back_margin: Option<f64>,
 }
 
 /// Builds the policy and its scenario.
@@ -346,6 +351,7 @@ fn policy_of(opts: &EvalOptions) -> Result<Subject, ExperimentError> {
                 scenario: env,
                 method: "exploration".into(),
                 label: with_hold_back("exploration".into(), opts.hold_back),
+                hold_back_margin: opts.hold_back,
             })
         }
         PolicyChoice::Random => {
@@ -356,6 +362,7 @@ fn policy_of(opts: &EvalOptions) -> Result<Subject, ExperimentError> {
                 scenario: env,
                 method: "random".into(),
                 label: "random".into(),
+                hold_back_margin: None,
             })
         }
         PolicyChoice::Heuristic | PolicyChoice::HeuristicLoiter => {
@@ -370,6 +377,7 @@ fn policy_of(opts: &EvalOptions) -> Result<Subject, ExperimentError> {
                 scenario: env,
                 method: name.clone(),
                 label: name,
+                hold_back_margin: None,
             })
         }
         PolicyChoice::HeuristicFair { margin } => {
@@ -387,12 +395,12 @@ fn policy_of(opts: &EvalOptions) -> Result<Subject, ExperimentError> {
                 scenario: env,
                 method: "heuristic-fair".into(),
                 label: format!("heuristic-fair:{margin}"),
+                hold_back_margin: Some(*margin),
             })
         }
     }
 }
 
-/// `label`, and the hold-back margin when the evaluation sets one.
 /// A trained agent (a checkpoint's or an export's) as the policy evaluated, labelled with
 /// where it came from.
 fn learned_subject(
@@ -403,6 +411,7 @@ fn learned_subject(
     hold_back: Option<f64>,
 ) -> Subject {
     let method = agent.config().algo.name().to_string();
+    let hold_back_margin = agent.config().hold_back_margin;
     Subject {
         policy: Box::new(AgentPolicy {
             agent,
@@ -413,9 +422,11 @@ fn learned_subject(
         scenario,
         method,
         label: with_hold_back(from.display().to_string(), hold_back),
+        hold_back_margin,
     }
 }
 
+/// `label`, and the hold-back margin when the evaluation sets one.
 fn with_hold_back(label: String, hold_back: Option<f64>) -> String {
     match hold_back {
         None => label,
@@ -433,6 +444,7 @@ pub fn evaluate(opts: &EvalOptions) -> Result<Evaluation, ExperimentError> {
         scenario: mut env_config,
         method,
         label,
+        hold_back_margin,
     } = policy_of(opts)?;
     if let Some(t) = opts.slots {
         env_config.slots_per_episode = t;
@@ -511,6 +523,7 @@ pub fn evaluate(opts: &EvalOptions) -> Result<Evaluation, ExperimentError> {
             fairness_carried,
             trained_fairness_exponent,
             trained_fairness_reset,
+            hold_back_margin,
         },
         episodes,
         trajectories,

@@ -19,6 +19,9 @@ use plotters::prelude::*;
 use crate::method::{Kind, Method};
 use crate::ExperimentError;
 
+pub mod frontier;
+use frontier::FrontierPoint;
+
 /// DejaVu Sans (Bitstream Vera licence, `assets/DejaVuSans-LICENSE.txt`), embedded so figures
 /// render the same on every machine, with or without system fonts.
 static FONT: &[u8] = include_bytes!("../assets/DejaVuSans.ttf");
@@ -936,6 +939,9 @@ pub struct ReportInput {
     /// References for the time-to-heuristic figure (drawn only if a run evaluated during
     /// training).
     pub bands: Vec<Band>,
+    /// Evaluations drawn as the return–fairness frontier (heuristic-fair's margins and
+    /// learned policies at their hold-back margins), with its table.
+    pub frontier: Vec<FrontierPoint>,
     /// Extra markdown to put under "Findings" (hand-written analysis).
     pub notes: Option<String>,
 }
@@ -990,6 +996,13 @@ pub fn write_report(input: &ReportInput, out: &Path) -> Result<Vec<String>, Expe
         })
         .map_err(|e| fail("time to heuristic", e))?;
         figures.push("time_to_heuristic".to_string());
+    }
+    if !input.frontier.is_empty() {
+        render!(out.join("frontier"), FIGURE_SIZE, |root| {
+            frontier::figure(root, &input.frontier)
+        })
+        .map_err(|e| fail("frontier", e))?;
+        figures.push("frontier".to_string());
     }
     let pooled = pool_by_method_and_t(&input.evals);
     let main_t = most_common_t(&input.evals);
@@ -1159,6 +1172,9 @@ fn markdown(
     every_metric_md(&mut md, main);
     verdicts_md(&mut md, main);
     sweep_md(&mut md, sweep);
+    if !input.frontier.is_empty() {
+        frontier::markdown(&mut md, &input.frontier);
+    }
     runs_md(&mut md, &input.runs);
     figures_md(&mut md, figures);
     md
@@ -1346,6 +1362,10 @@ fn figures_md(md: &mut String, figures: &[String]) {
         (
             "time_to_heuristic",
             "Evaluation return during training against training minutes, with the references",
+        ),
+        (
+            "frontier",
+            "Return against final fairness: heuristic-fair's margins and learned policies at their hold-back margins",
         ),
         ("hist_return", "Histogram of the evaluation return (Fig. 4)"),
         ("hist_energy", "Histogram of the evaluation energy (Fig. 9)"),

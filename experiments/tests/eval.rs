@@ -157,6 +157,7 @@ fn evaluations_and_reports_never_write_into_a_run_directory() {
         runs: Vec::new(),
         evals: Vec::new(),
         bands: Vec::new(),
+        frontier: Vec::new(),
         notes: None,
     };
     let err = experiments::report::write_report(&input, &run).unwrap_err();
@@ -333,5 +334,56 @@ fn a_policy_trained_under_another_fairness_exponent_is_scored_under_eq_32() {
         (1.0, 4.0)
     );
     assert_eq!(shaped.summary.scenario.fairness_exponent, 1.0);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// A policy trained with R̄_k carried across episodes is evaluated with the per-episode reset
+/// (SPEC §4), like every other: the same networks saved under "never" and under "episode" earn
+/// the same episodes, and summary.json says how it was trained and which hold-back was in
+/// effect.
+#[test]
+fn a_policy_trained_without_the_fairness_reset_is_evaluated_with_it() {
+    tch::set_num_threads(1);
+    let dir = std::env::temp_dir().join(format!("swarmrl-eval-reset-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let mut evaluations = Vec::new();
+    for reset in [
+        swarm_env::FairnessReset::Episode,
+        swarm_env::FairnessReset::Never,
+    ] {
+        let mut env = swarm_env::Config::default();
+        env.fairness_reset = reset;
+        env.observation_extras = true;
+        let config = mahppo::MahppoConfig {
+            seed: 5,
+            hold_back_margin: Some(0.3),
+            ..Default::default()
+        };
+        let agent = mahppo::ppo::Agent::new(&env, config).unwrap();
+        let ckpt = dir.join(format!("{}/checkpoints/update-000000", reset.name()));
+        mahppo::checkpoint::save(&agent, &ckpt, &env, Default::default()).unwrap();
+        evaluations.push(eval::evaluate(&opts(PolicyChoice::Checkpoint(ckpt))).unwrap());
+    }
+    let (episode, never) = (&evaluations[0], &evaluations[1]);
+    assert_eq!(episode.episodes, never.episodes);
+    assert_eq!(
+        (
+            episode.summary.trained_fairness_reset,
+            never.summary.trained_fairness_reset
+        ),
+        (
+            swarm_env::FairnessReset::Episode,
+            swarm_env::FairnessReset::Never
+        )
+    );
+    assert_eq!(
+        never.summary.scenario.fairness_reset,
+        swarm_env::FairnessReset::Episode
+    );
+    assert_eq!(
+        never.summary.hold_back_margin,
+        Some(0.3),
+        "the policy's own margin"
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }

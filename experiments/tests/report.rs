@@ -119,6 +119,7 @@ fn the_report_has_every_figure_and_table() {
             runs,
             evals,
             bands: vec![band],
+            frontier: Vec::new(),
             notes: Some("We found things.".into()),
         },
         &out,
@@ -212,6 +213,7 @@ fn the_trajectory_figures_draw_the_evaluated_scenarios_area() {
             runs: Vec::new(),
             evals,
             bands: Vec::new(),
+            frontier: Vec::new(),
             notes: None,
         },
         &out,
@@ -221,5 +223,117 @@ fn the_trajectory_figures_draw_the_evaluated_scenarios_area() {
     let svg = std::fs::read_to_string(out.join("trajectory_top.svg")).unwrap();
     let label = |value: &str| svg.lines().any(|l| l.trim() == value);
     assert!(label("2500.0") && label("3000.0"), "no axis to 3000 m");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// The frontier from real (small) evaluations: heuristic-fair at two margins, heuristic-loiter,
+/// and one learned checkpoint (observation extras, as the hold-back needs) with and without a
+/// hold-back. Each point carries its evaluation's numbers; the learned ones make one line;
+/// the figure and the table are written.
+#[test]
+fn the_frontier_draws_every_evaluation_and_says_which_heuristic_points_are_dominated() {
+    use experiments::report::frontier::{dominance, FrontierPoint};
+    tch::set_num_threads(1);
+    let dir = std::env::temp_dir().join(format!("swarmrl-frontier-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let mut env = swarm_env::Config::default();
+    env.observation_extras = true;
+    env.fairness_exponent = 2.0;
+    let agent = mahppo::ppo::Agent::new(&env, mahppo::MahppoConfig::default()).unwrap();
+    let ckpt = dir.join("beta2");
+    mahppo::checkpoint::save(&agent, &ckpt, &env, Default::default()).unwrap();
+    let mut points = Vec::new();
+    let mut summaries = Vec::new();
+    for (name, policy, hold_back) in [
+        (
+            "fair-0.1",
+            PolicyChoice::HeuristicFair { margin: 0.1 },
+            None,
+        ),
+        (
+            "fair-0.7",
+            PolicyChoice::HeuristicFair { margin: 0.7 },
+            None,
+        ),
+        ("loiter", PolicyChoice::HeuristicLoiter, None),
+        ("learned", PolicyChoice::Checkpoint(ckpt.clone()), None),
+        (
+            "learned-hb0.1",
+            PolicyChoice::Checkpoint(ckpt.clone()),
+            Some(0.1),
+        ),
+    ] {
+        let e = eval::evaluate(&EvalOptions {
+            policy,
+            episodes: 3,
+            seed: 0,
+            env: None,
+            exploration: None,
+            slots: Some(20),
+            stochastic: false,
+            hold_back,
+        })
+        .unwrap();
+        let out = dir.join("eval").join(name);
+        eval::write(&e, &out).unwrap();
+        points.push(FrontierPoint::read(&out).unwrap());
+        summaries.push(e.summary);
+    }
+    // As summary.json has them (its decimal text is within an ulp of the f64).
+    let close = |a: f64, b: f64| (a - b).abs() <= 1e-12 * b.abs().max(1e-300);
+    for (p, s) in points.iter().zip(&summaries) {
+        assert!(close(p.ret.mean, s.metrics["return"].mean));
+        assert!(close(p.ret.ci95, s.metrics["return"].ci95));
+        assert!(close(p.fairness.mean, s.metrics["final_fairness"].mean));
+        assert!(close(p.energy_kj.mean, s.metrics["energy_kj"].mean));
+        assert_eq!(p.episodes, 3);
+    }
+    assert_eq!(
+        points.iter().map(|p| p.hold_back).collect::<Vec<_>>(),
+        vec![Some(0.1), Some(0.7), None, None, Some(0.1)]
+    );
+    assert!(points[..3]
+        .iter()
+        .all(|p| p.heuristic && p.series == "heuristics"));
+    assert!(!points[3].heuristic && points[3].series == points[4].series);
+    assert_eq!((points[0].trained_beta, points[3].trained_beta), (1.0, 2.0));
+    assert_eq!(points[3].name(), "beta2 (trained β = 2)");
+    assert_eq!(dominance(&points).len(), 3);
+
+    let out = dir.join("report");
+    let figures = write_report(
+        &ReportInput {
+            runs: Vec::new(),
+            evals: Vec::new(),
+            bands: Vec::new(),
+            frontier: points,
+            notes: None,
+        },
+        &out,
+    )
+    .unwrap();
+    assert_eq!(figures, vec!["frontier".to_string()]);
+    let png = std::fs::read(out.join("frontier.png")).unwrap();
+    assert_eq!(&png[1..4], b"PNG");
+    let svg = std::fs::read_to_string(out.join("frontier.svg")).unwrap();
+    for label in [
+        "beta2 (trained β = 2)",
+        "heuristic-fair at its margins",
+        "hb 0.1",
+        "loiter",
+    ] {
+        assert!(svg.contains(label), "frontier.svg lacks {label:?}");
+    }
+    let md = std::fs::read_to_string(out.join("report.md")).unwrap();
+    for needle in [
+        "## Return–fairness frontier",
+        "| heuristic-fair:0.1 | 1 | 0.1 | 3 |",
+        "| beta2 (trained β = 2) | 2 | 0.1 | 3 |",
+        "| beta2 (trained β = 2) | 2 | — | 3 |",
+        "heuristic points dominated.",
+        "![Return against final fairness",
+    ] {
+        assert!(md.contains(needle), "report.md lacks {needle:?}:\n{md}");
+    }
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -1,4 +1,4 @@
-//! `report --runs RUN... --evals DIR... [--bands DIR...] --out DIR [--notes FILE]`: figures (PNG + SVG) and
+//! `report --runs RUN... --evals DIR... [--bands DIR...] [--frontier DIR...] --out DIR [--notes FILE]`: figures (PNG + SVG) and
 //! `report.md` from training runs and evaluations.
 
 use std::path::PathBuf;
@@ -6,6 +6,7 @@ use std::process::ExitCode;
 
 use anyhow::{Context, Result};
 use clap::Parser;
+use experiments::report::frontier::FrontierPoint;
 use experiments::report::{write_report, Band, EvalRun, ReportInput, TrainingRun};
 
 /// Draws the paper's Sec. IV figures and tables from training runs and evaluations.
@@ -22,6 +23,11 @@ struct Args {
     /// mean return ± 95% CI in the time-to-heuristic figure.
     #[arg(long, num_args = 0..)]
     bands: Vec<PathBuf>,
+    /// Evaluations drawn as the return–fairness frontier: final fairness against return,
+    /// both with 95% intervals (heuristic-fair at several margins, learned policies at
+    /// several `--hold-back` margins), with a table of which heuristic points are dominated.
+    #[arg(long, num_args = 0..)]
+    frontier: Vec<PathBuf>,
     /// Output directory.
     #[arg(long)]
     out: PathBuf,
@@ -32,8 +38,8 @@ struct Args {
 
 fn run(args: Args) -> Result<()> {
     anyhow::ensure!(
-        !args.runs.is_empty() || !args.evals.is_empty(),
-        "nothing to report: give --runs and/or --evals"
+        !args.runs.is_empty() || !args.evals.is_empty() || !args.frontier.is_empty(),
+        "nothing to report: give --runs, --evals and/or --frontier"
     );
     let runs = args
         .runs
@@ -50,6 +56,13 @@ fn run(args: Args) -> Result<()> {
         .iter()
         .map(|d| Band::read(d).with_context(|| format!("reference {}", d.display())))
         .collect::<Result<Vec<_>>>()?;
+    let frontier = args
+        .frontier
+        .iter()
+        .map(|d| {
+            FrontierPoint::read(d).with_context(|| format!("frontier evaluation {}", d.display()))
+        })
+        .collect::<Result<Vec<_>>>()?;
     let notes = args
         .notes
         .as_ref()
@@ -60,6 +73,7 @@ fn run(args: Args) -> Result<()> {
             runs,
             evals,
             bands,
+            frontier,
             notes,
         },
         &args.out,
