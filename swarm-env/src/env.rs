@@ -129,7 +129,7 @@ pub enum StepError {
 }
 
 /// Running sums over the current episode.
-#[derive(Debug, Clone, Copy, Default)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
 struct EpisodeSums {
     episode_return: f64,
     fairness: f64,
@@ -173,7 +173,135 @@ pub struct SwarmEnv {
     sums: EpisodeSums,
 }
 
+/// Everything of a [`SwarmEnv`] that changes as it steps (its configuration and what is
+/// derived from it are not here): with the same configuration, [`SwarmEnv::restore`] of a
+/// [`SwarmEnv::state`] continues bit for bit as the env it was taken from would have.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct EnvState {
+    rng: Xoshiro256PlusPlus,
+    slot: usize,
+    user_positions_m: Vec<[f64; 2]>,
+    uav_positions_m: Vec<[f64; 3]>,
+    uav_velocities_mps: Vec<[f64; 3]>,
+    prev_velocities_mps: Vec<[f64; 3]>,
+    areas: Vec<ObstructedArea>,
+    gains: Vec<f64>,
+    cumulative_rates: Vec<f64>,
+    carried_rates: Vec<f64>,
+    assignment: Vec<Option<usize>>,
+    power_w: Vec<f64>,
+    observation: Vec<f64>,
+    info: SlotInfo,
+    sums: EpisodeSums,
+}
+
+/// A state that does not fit this env's configuration.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("env state: {field} has {actual} values, this scenario needs {expected}")]
+pub struct RestoreError {
+    /// Which part of the state.
+    pub field: &'static str,
+    /// What the scenario needs.
+    pub expected: usize,
+    /// What the state holds.
+    pub actual: usize,
+}
+
+fn to_arrays(v: &[Vector3<f64>]) -> Vec<[f64; 3]> {
+    v.iter().map(|q| [q.x, q.y, q.z]).collect()
+}
+
+fn to_vectors(v: &[[f64; 3]]) -> Vec<Vector3<f64>> {
+    v.iter().map(|q| Vector3::new(q[0], q[1], q[2])).collect()
+}
+
 impl SwarmEnv {
+    /// The env's dynamic state (SPEC §1–6's positions, velocities, obstruction, cumulative
+    /// rates, the episode's sums and the random stream), for an exact resume.
+    pub fn state(&self) -> EnvState {
+        EnvState {
+            rng: self.rng.clone(),
+            slot: self.slot,
+            user_positions_m: self.user_positions_m.clone(),
+            uav_positions_m: to_arrays(&self.uav_positions_m),
+            uav_velocities_mps: to_arrays(&self.uav_velocities_mps),
+            prev_velocities_mps: to_arrays(&self.prev_velocities_mps),
+            areas: self.areas.clone(),
+            gains: self.gains.clone(),
+            cumulative_rates: self.cumulative_rates.clone(),
+            carried_rates: self.carried_rates.clone(),
+            assignment: self.assignment.clone(),
+            power_w: self.power_w.clone(),
+            observation: self.observation.clone(),
+            info: self.info.clone(),
+            sums: self.sums,
+        }
+    }
+
+    /// Puts `state` (from [`SwarmEnv::state`] of an env of the same configuration) in place:
+    /// the env then continues exactly as that one would. A state of other dimensions is an
+    /// error and changes nothing.
+    pub fn restore(&mut self, state: EnvState) -> Result<(), RestoreError> {
+        let c = &self.config;
+        let (m, k, n) = (c.num_uavs, c.num_users, c.num_subcarriers);
+        let checks = [
+            ("user_positions_m", k, state.user_positions_m.len()),
+            ("uav_positions_m", m, state.uav_positions_m.len()),
+            ("uav_velocities_mps", m, state.uav_velocities_mps.len()),
+            ("prev_velocities_mps", m, state.prev_velocities_mps.len()),
+            ("areas", c.obstruction.count, state.areas.len()),
+            ("gains", m * k, state.gains.len()),
+            ("cumulative_rates", k, state.cumulative_rates.len()),
+            ("carried_rates", k, state.carried_rates.len()),
+            ("assignment", m * n, state.assignment.len()),
+            ("power_w", m * n, state.power_w.len()),
+            ("observation", c.observation_len(), state.observation.len()),
+            ("info.user_rates", k, state.info.user_rates.len()),
+            ("info.uav_energy_j", m, state.info.uav_energy_j.len()),
+            ("info.interventions", m, state.info.interventions.len()),
+            ("info.obstructed", k, state.info.obstructed.len()),
+        ];
+        for (field, expected, actual) in checks {
+            if expected != actual {
+                return Err(RestoreError {
+                    field,
+                    expected,
+                    actual,
+                });
+            }
+        }
+        if state.slot > c.slots_per_episode {
+            return Err(RestoreError {
+                field: "slot",
+                expected: c.slots_per_episode,
+                actual: state.slot,
+            });
+        }
+        if state.assignment.iter().flatten().any(|&u| u >= k) {
+            return Err(RestoreError {
+                field: "assignment (a GU index)",
+                expected: k,
+                actual: k + 1,
+            });
+        }
+        self.rng = state.rng;
+        self.slot = state.slot;
+        self.user_positions_m = state.user_positions_m;
+        self.uav_positions_m = to_vectors(&state.uav_positions_m);
+        self.uav_velocities_mps = to_vectors(&state.uav_velocities_mps);
+        self.prev_velocities_mps = to_vectors(&state.prev_velocities_mps);
+        self.areas = state.areas;
+        self.gains = state.gains;
+        self.cumulative_rates = state.cumulative_rates;
+        self.carried_rates = state.carried_rates;
+        self.assignment = state.assignment;
+        self.power_w = state.power_w;
+        self.observation = state.observation;
+        self.info = state.info;
+        self.sums = state.sums;
+        Ok(())
+    }
+
     /// An environment for `config` (validated here), reset with seed 0.
     pub fn new(config: Config) -> Result<Self, ConfigError> {
         config.validate()?;

@@ -58,7 +58,7 @@ pub mod vec_env;
 pub use action::{ActionError, JointAction, UavAction};
 pub use config::{Config, ConfigError};
 pub use energy::{AccelerationEnergy, EnergyReading};
-pub use env::{EpisodeMetrics, SlotInfo, StepError, SwarmEnv, Transition};
+pub use env::{EnvState, EpisodeMetrics, RestoreError, SlotInfo, StepError, SwarmEnv, Transition};
 pub use evaluate::{
     evaluate, evaluate_observed, Evaluation, MetricSummary, EVALUATION_STREAM,
     TRAINING_EVALUATION_STREAM,
@@ -67,4 +67,4 @@ pub use fairness::{carried_fairness, carried_fairness_with_ci, CarriedFairness, 
 pub use mask::AssignmentMask;
 pub use mobility::Interventions;
 pub use policy::{HeuristicPolicy, Policy, RandomPolicy};
-pub use vec_env::{episode_seed, FinishedEpisode, VecEnv, VecStep};
+pub use vec_env::{episode_seed, FinishedEpisode, VecEnv, VecEnvState, VecRestoreError, VecStep};

@@ -9,9 +9,11 @@
 //! version), so the seed of an episode can depend only on when it started, not on how many
 //! episodes the process has played: a restarted actor replays the same episodes.
 
+use serde::{Deserialize, Serialize};
+
 use crate::action::JointAction;
 use crate::config::{Config, ConfigError};
-use crate::env::{EpisodeMetrics, StepError, SwarmEnv};
+use crate::env::{EnvState, EpisodeMetrics, RestoreError, StepError, SwarmEnv};
 
 /// SplitMix64's finaliser: a bijective mix of 64 bits.
 fn mix64(mut z: u64) -> u64 {
@@ -73,6 +75,46 @@ pub struct VecStep<'a> {
     pub dones: &'a [bool],
     /// The episodes that ended in this step.
     pub finished: &'a [FinishedEpisode],
+}
+
+/// Everything of a [`VecEnv`] that changes as it steps: each env's [`EnvState`] and the
+/// shard's seed stream and episode counters. What an actor's checkpoint holds, so that a
+/// resumed run continues every unfinished episode exactly.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct VecEnvState {
+    base_seed: u64,
+    episodes: Vec<u64>,
+    resets: Vec<u64>,
+    seeds: Vec<u64>,
+    envs: Vec<EnvState>,
+}
+
+impl VecEnvState {
+    /// E, the envs it holds.
+    pub fn num_envs(&self) -> usize {
+        self.envs.len()
+    }
+}
+
+/// A state that does not fit this shard.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum VecRestoreError {
+    /// Another number of envs.
+    #[error("the state holds {actual} envs, this shard has {expected}")]
+    NumEnvs {
+        /// This shard's E.
+        expected: usize,
+        /// The state's.
+        actual: usize,
+    },
+    /// An env's state does not fit the scenario.
+    #[error("env {env_index}: {source}")]
+    Env {
+        /// Which env.
+        env_index: usize,
+        /// What does not fit.
+        source: RestoreError,
+    },
 }
 
 /// E environments of one scenario with derived seeds and auto-reset.
@@ -140,6 +182,52 @@ impl VecEnv {
                 self.reset_env(i);
             }
         }
+    }
+
+    /// The shard's dynamic state (see [`VecEnvState`]).
+    pub fn state(&self) -> VecEnvState {
+        VecEnvState {
+            base_seed: self.base_seed,
+            episodes: self.episodes.clone(),
+            resets: self.resets.clone(),
+            seeds: self.seeds.clone(),
+            envs: self.envs.iter().map(SwarmEnv::state).collect(),
+        }
+    }
+
+    /// Puts `state` (from [`VecEnv::state`] of a shard of the same configuration and size) in
+    /// place: every env continues its episode exactly as the shard it came from would have.
+    /// A state that does not fit is an error and changes nothing.
+    pub fn restore(&mut self, state: VecEnvState) -> Result<(), VecRestoreError> {
+        let e = self.envs.len();
+        let counts = [
+            state.envs.len(),
+            state.episodes.len(),
+            state.resets.len(),
+            state.seeds.len(),
+        ];
+        if let Some(&actual) = counts.iter().find(|&&n| n != e) {
+            return Err(VecRestoreError::NumEnvs {
+                expected: e,
+                actual,
+            });
+        }
+        // Restored into copies first, so a misfit leaves every env as it was.
+        let mut envs = self.envs.clone();
+        for (env_index, (env, s)) in envs.iter_mut().zip(state.envs).enumerate() {
+            env.restore(s)
+                .map_err(|source| VecRestoreError::Env { env_index, source })?;
+        }
+        self.envs = envs;
+        self.base_seed = state.base_seed;
+        self.episodes = state.episodes;
+        self.resets = state.resets;
+        self.seeds = state.seeds;
+        let d = self.observation_len;
+        for (i, env) in self.envs.iter().enumerate() {
+            self.observations[i * d..(i + 1) * d].copy_from_slice(env.observation());
+        }
+        Ok(())
     }
 
     /// Episodes finished so far by each env.

@@ -1022,3 +1022,92 @@ fn carried_fairness_pools_the_episodes_by_hand() {
         "{ci:?}"
     );
 }
+
+/// A shard's state, taken mid-episode (100 slots of 60-slot episodes, so every env is 40 slots
+/// into its second) and carried through bincode as a checkpoint carries it, restored into a
+/// shard of another seed: from there the two step bit for bit alike, through a reseed and
+/// episode ends, under "never" (carried rates) too. A state of another shard size or
+/// scenario is refused and changes nothing.
+#[test]
+fn a_restored_shard_continues_exactly_as_the_one_it_was_taken_from() {
+    use swarm_env::{FairnessReset, VecEnvState, VecRestoreError};
+    for reset in [FairnessReset::Episode, FairnessReset::Never] {
+        let mut config = Config::default();
+        config.fairness_reset = reset;
+        config.observation_extras = true;
+        let num_envs = 3;
+        let d = config.observation_len();
+        let mut original = VecEnv::new(&config, num_envs, 77).unwrap();
+        let mut policy = RandomPolicy::new(&config, 3);
+        let mut actions = vec![JointAction::idle(&config); num_envs];
+        let mut act = |env: &VecEnv, policy: &mut RandomPolicy, actions: &mut [JointAction]| {
+            for (i, a) in actions.iter_mut().enumerate() {
+                policy.act(&env.observations()[i * d..(i + 1) * d], a);
+            }
+        };
+        for _ in 0..100 {
+            act(&original, &mut policy, &mut actions);
+            original.step(&actions).unwrap();
+        }
+        let bytes =
+            bincode::serde::encode_to_vec(original.state(), bincode::config::standard()).unwrap();
+        let (state, _): (VecEnvState, usize) =
+            bincode::serde::decode_from_slice(&bytes, bincode::config::standard()).unwrap();
+        assert_eq!(state, original.state());
+        assert_eq!(state.num_envs(), num_envs);
+        let mut restored = VecEnv::new(&config, num_envs, 12345).unwrap();
+        assert_ne!(restored.observations(), original.observations());
+        restored.restore(state.clone()).unwrap();
+        assert_eq!(restored.observations(), original.observations());
+        assert_eq!(restored.episodes(), original.episodes());
+        // The policy's stream is the caller's: one copy drives both.
+        let mut twin = policy.clone();
+        let mut twin_actions = actions.clone();
+        original.reseed(900);
+        restored.reseed(900);
+        let mut finished = 0;
+        for step in 0..130 {
+            act(&original, &mut policy, &mut actions);
+            act(&restored, &mut twin, &mut twin_actions);
+            assert_eq!(actions, twin_actions);
+            let a = original.step(&actions).unwrap();
+            let (ao, ar, ad, af) = (
+                a.observations.to_vec(),
+                a.rewards.to_vec(),
+                a.dones.to_vec(),
+                a.finished.to_vec(),
+            );
+            let b = restored.step(&twin_actions).unwrap();
+            let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+            assert_eq!(bits(&ao), bits(b.observations), "step {step}");
+            assert_eq!(bits(&ar), bits(b.rewards), "step {step}");
+            assert_eq!(ad, b.dones);
+            assert_eq!(af, b.finished);
+            finished += af.len();
+        }
+        assert_eq!(finished, 2 * num_envs, "two episode ends per env crossed");
+        assert_eq!(restored.state(), original.state());
+
+        // Another shard size, another scenario: refused, the shard as it was.
+        let mut other = VecEnv::new(&config, 2, 1).unwrap();
+        let before = other.state();
+        assert_eq!(
+            other.restore(state.clone()).unwrap_err(),
+            VecRestoreError::NumEnvs {
+                expected: 2,
+                actual: 3
+            }
+        );
+        assert_eq!(other.state(), before);
+        let mut fewer_users = config.clone();
+        fewer_users.num_users = 6;
+        let mut other = VecEnv::new(&fewer_users, num_envs, 1).unwrap();
+        let before = other.state();
+        let message = other.restore(state).unwrap_err().to_string();
+        assert!(
+            message.contains("env 0") && message.contains("user_positions_m"),
+            "{message}"
+        );
+        assert_eq!(other.state(), before);
+    }
+}
