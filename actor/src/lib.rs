@@ -12,6 +12,10 @@
 //! * on new weights of version v it reseeds its episode stream and its sampling RNG from
 //!   (seed, actor id, v), so what it collects is a function of the weights it was sent, not of
 //!   how long the process has been running: a restarted actor or a resumed run replays it;
+//! * the last fragment of every collection order carries the shard's whole state after it
+//!   ([`swarm_env::VecEnvState`]); a resumed run's first weights carry it back, and the actor
+//!   restores it before reseeding, so the resumed run continues every unfinished episode
+//!   exactly (learner::shards);
 //! * a heartbeat every `heartbeat` keeps it a member while it waits;
 //! * it stops on the learner's shutdown or when `stop` is set (SIGINT/SIGTERM in the binary),
 //!   saying goodbye with a leave.
@@ -319,7 +323,8 @@ impl<'a, P: ActorPort> ActorLoop<'a, P> {
             match received.decode(config_hash) {
                 Ok(Message::Weights(w)) => {
                     w.copy_into(&mut self.params);
-                    self.on_weights(w.info)?;
+                    let restore = w.restore_for(id).map(|(e, state)| (e, state.to_vec()));
+                    self.on_weights(w.info, restore)?;
                 }
                 Ok(Message::Control(Control::Shutdown { reason, .. })) => {
                     tracing::info!(actor = id, %reason, "the learner shut the run down");
@@ -349,10 +354,15 @@ impl<'a, P: ActorPort> ActorLoop<'a, P> {
         Ok(None)
     }
 
-    /// Weights (already decoded into `params`): newer ones are imported, and reseed the
-    /// episode stream and the sampling RNG from (seed, actor id, version); a new learner
-    /// epoch is joined.
-    fn on_weights(&mut self, info: WeightsInfo) -> Result<(), ActorError> {
+    /// Weights (already decoded into `params`): newer ones are imported, restore the shard
+    /// state they carry for this actor (a resumed run's first weights), and reseed the episode
+    /// stream and the sampling RNG from (seed, actor id, version); a new learner epoch is
+    /// joined.
+    fn on_weights(
+        &mut self,
+        info: WeightsInfo,
+        restore: Option<(u32, Vec<u8>)>,
+    ) -> Result<(), ActorError> {
         let id = self.id();
         let (newer, new_epoch) = match &self.holding {
             None => (true, true),
@@ -388,6 +398,9 @@ impl<'a, P: ActorPort> ActorLoop<'a, P> {
             tracing::info!(actor = id, "the learner is back");
             self.learner_unreachable = false;
         }
+        if let Some((num_envs, bytes)) = restore {
+            self.restore_shard(num_envs, &bytes);
+        }
         let seed = version_seed(self.settings.seed, id, info.policy_version);
         self.envs.reseed(seed);
         self.rng = Xoshiro256PlusPlus::seed_from_u64(seed ^ 0x5eed_ac70);
@@ -403,6 +416,29 @@ impl<'a, P: ActorPort> ActorLoop<'a, P> {
             unbounded: info.steps_per_env == 0,
         });
         Ok(())
+    }
+
+    /// Puts the shard state the learner sent back in place; one that does not fit this shard
+    /// is logged and the shard goes on as it is (the run is then not exact, nothing else).
+    fn restore_shard(&mut self, num_envs: u32, bytes: &[u8]) {
+        let id = self.id();
+        let restored = if num_envs as usize != self.settings.num_envs {
+            Err(format!(
+                "it is of {num_envs} envs, this actor steps {}",
+                self.settings.num_envs
+            ))
+        } else {
+            swarm_env::VecEnvState::from_bytes(bytes)
+                .map_err(|e| e.to_string())
+                .and_then(|state| self.envs.restore(state).map_err(|e| e.to_string()))
+        };
+        match restored {
+            Ok(()) => tracing::info!(actor = id, "restored the env shard of the checkpoint"),
+            Err(why) => tracing::warn!(
+                actor = id,
+                "the checkpoint's env shard does not fit ({why}); starting fresh episodes"
+            ),
+        }
     }
 
     /// Sends the owed join (every heartbeat period until a learner takes it) and the
@@ -484,6 +520,7 @@ impl<'a, P: ActorPort> ActorLoop<'a, P> {
         if !h.unbounded {
             h.remaining -= steps;
         }
+        let last_of_order = !h.unbounded && h.remaining == 0;
         collect_fragment(
             &self.agent,
             &mut self.envs,
@@ -491,6 +528,10 @@ impl<'a, P: ActorPort> ActorLoop<'a, P> {
             &mut self.rng,
             &mut self.fragment,
         )?;
+        if last_of_order {
+            // The round may end here: the learner keeps this for its checkpoint.
+            self.fragment.shard_state = self.envs.state().to_bytes();
+        }
         self.summary.slots += steps * self.settings.num_envs as u64;
         self.summary.episodes += self.fragment.batch.episodes.len() as u64;
         if self

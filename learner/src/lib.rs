@@ -21,6 +21,7 @@ pub mod membership;
 pub mod output;
 pub mod ownership;
 pub mod port;
+pub mod shards;
 pub mod tensorboard;
 pub mod train;
 

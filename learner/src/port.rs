@@ -16,8 +16,9 @@ use protocol::{Control, Fragment, WeightsInfo};
 /// What the training loop asks of the transport thread.
 #[derive(Debug)]
 pub enum Command {
-    /// Publish these weights.
-    Publish(WeightsInfo, Arc<Vec<f32>>),
+    /// Publish these weights, with the actors' shard states to restore (empty but in a
+    /// resumed run's first weights).
+    Publish(WeightsInfo, Arc<Vec<f32>>, Vec<u8>),
     /// Send a control message to every actor.
     Broadcast(Control),
 }
@@ -165,8 +166,8 @@ fn serve<P: LearnerPort>(
     loop {
         loop {
             match commands.try_recv() {
-                Ok(Command::Publish(info, params)) => {
-                    port.publish_weights(info, &params)?;
+                Ok(Command::Publish(info, params, restore)) => {
+                    port.publish_weights(info, &params, &restore)?;
                 }
                 Ok(Command::Broadcast(control)) => {
                     port.broadcast(&control)?;

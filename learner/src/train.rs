@@ -21,6 +21,7 @@ use crate::gather::{GatheredEpisode, Round};
 use crate::output::{resolve_checkpoint, EvalRow, MetricsRow, RunDir};
 use crate::ownership::RunLock;
 use crate::port::{Command, Event, Member, PortThread};
+use crate::shards::{plan_restore, RoundShards, ShardBook, SHARDS_KEY};
 use crate::LearnerError;
 
 /// How to show progress.
@@ -346,6 +347,12 @@ struct Learner<'a> {
     alone_since: Option<Instant>,
     /// When the loop last checked [`Learner::interrupted`].
     last_turn: Instant,
+    /// The actors' shard states, for checkpoints (see [`crate::shards`]).
+    shards: ShardBook,
+    /// The resumed checkpoint's shards, until the first weights decide whether they restore.
+    resumed_shards: Option<Option<RoundShards>>,
+    /// The shard states the next publication carries (a resumed run's first weights).
+    restore: Vec<u8>,
 }
 
 /// A complete round, the versions that had its parameters, and the seconds it took.
@@ -442,7 +449,36 @@ impl Learner<'_> {
         self.port.send(Command::Publish(
             info,
             Arc::new(self.agent.export_weights()),
+            std::mem::take(&mut self.restore),
         ));
+    }
+
+    /// Members by id with their shard sizes.
+    fn member_envs(&self) -> BTreeMap<u32, usize> {
+        self.members
+            .iter()
+            .map(|(&a, &e)| (a, self.envs_of(e)))
+            .collect()
+    }
+
+    /// On a resume, before the first weights: restore the actors' shards with them if they
+    /// are the checkpoint's actors, else say why the continuation is not exact.
+    fn plan_resume(&mut self) {
+        let Some(saved) = self.resumed_shards.take() else {
+            return;
+        };
+        match plan_restore(saved.as_ref(), self.counters.version, &self.member_envs()) {
+            Ok(shards) => {
+                tracing::info!(
+                    actors = shards.len(),
+                    "resuming exactly: the first weights restore every actor's env shard as the checkpoint left it"
+                );
+                self.restore = protocol::restore::encode_restores(&shards);
+            }
+            Err(why) => tracing::warn!(
+                "this continuation is not exact: {why}; the actors start fresh episodes, so the updates from here differ from an uninterrupted run's"
+            ),
+        }
     }
 
     fn wall_s(&self) -> f64 {
@@ -453,12 +489,17 @@ impl Learner<'_> {
         let dir = self.run.checkpoint_dir(self.agent.updates());
         let mut counters = self.counters;
         counters.wall_s = self.wall_s();
-        checkpoint::save(
-            &self.agent,
-            &dir,
-            &self.opts.config.env,
-            counters.to_extra(),
-        )?;
+        let mut extra = counters.to_extra();
+        let shards = self.shards.for_checkpoint(self.counters.version).map(|r| {
+            let (bytes, entry) = r.to_file();
+            extra.insert(SHARDS_KEY.into(), entry);
+            bytes
+        });
+        let files: Vec<(&str, &[u8])> = shards
+            .as_deref()
+            .map(|b| vec![(crate::shards::SHARDS_FILE, b)])
+            .unwrap_or_default();
+        checkpoint::save_with_files(&self.agent, &dir, &self.opts.config.env, extra, &files)?;
         self.run
             .prune_checkpoints(self.opts.config.run.keep_checkpoints)?;
         tracing::info!(path = %dir.display(), updates = self.agent.updates(), "checkpoint written");
@@ -597,6 +638,10 @@ impl Learner<'_> {
                 Some(Event::Fragment(f)) => {
                     let complete = self.take_fragment(&mut col, *f);
                     if complete {
+                        if self.sync() {
+                            let members = self.member_envs();
+                            self.shards.close_round(self.counters.version, &members);
+                        }
                         return Ok(GatherOutcome::Complete(col.finish(self.counters.version)));
                     }
                 }
@@ -650,7 +695,7 @@ impl Learner<'_> {
     /// one lag check: synchronous, any version since the round began (all have its
     /// parameters); asynchronous, at most `max_policy_lag` behind. Returns whether the round
     /// is complete.
-    fn take_fragment(&mut self, col: &mut Collection, f: protocol::Fragment) -> bool {
+    fn take_fragment(&mut self, col: &mut Collection, mut f: protocol::Fragment) -> bool {
         let (version, v) = (self.counters.version, f.info.policy_version);
         let oldest = if self.sync() {
             col.first
@@ -663,8 +708,12 @@ impl Learner<'_> {
         }
         col.last_progress = Instant::now();
         let (actor, rows) = (f.info.actor_id, f.batch.transitions.len());
+        let (num_envs, shard) = (f.batch.num_envs as u32, std::mem::take(&mut f.shard_state));
         if col.round.accept(f) && v == version {
             *col.delivered.entry(actor).or_default() += rows;
+            if !shard.is_empty() {
+                self.shards.take(actor, v, num_envs, shard);
+            }
         }
         col.round.is_complete()
     }
@@ -695,6 +744,7 @@ where
     let mut interrupt = None;
     let looped = (|| -> Result<(), LearnerError> {
         interrupt = l.wait_for_actors()?;
+        l.plan_resume();
         while interrupt.is_none() && l.counters.episodes < total {
             let gathered = match l.gather()? {
                 GatherOutcome::Complete(g) => g,
@@ -739,17 +789,22 @@ pub fn preflight(opts: &TrainOptions) -> Result<(), LearnerError> {
 /// the checkpoint to resume (read in full, CRC checked, compatible with the configuration) or,
 /// for a fresh start, that `out_dir` holds no run yet. Returns the agent and counters to start
 /// from.
-fn checked_start(opts: &TrainOptions) -> Result<(Agent, Counters), LearnerError> {
+/// `Some(shards)` when resuming: the checkpoint's actor shards, if it has them.
+type ResumedShards = Option<Option<RoundShards>>;
+
+fn checked_start(opts: &TrainOptions) -> Result<(Agent, Counters, ResumedShards), LearnerError> {
     let cfg = &opts.config;
     cfg.validate("the run configuration")?;
     let mut agent = Agent::new(&cfg.env, cfg.mahppo.clone())?;
     let mut counters = Counters::default();
+    let mut resumed_shards = None;
     if let Some(path) = &opts.resume {
         let dir = resolve_checkpoint(path)?;
         let manifest = checkpoint::read_manifest(&dir)?;
         check_compatible(&manifest, cfg, &dir)?;
         checkpoint::load(&mut agent, &dir)?;
         counters = Counters::from_extra(&manifest.extra, &dir)?;
+        resumed_shards = Some(RoundShards::read(&dir, &manifest.extra)?);
         tracing::info!(
             checkpoint = %dir.display(),
             updates = agent.updates(),
@@ -761,7 +816,7 @@ fn checked_start(opts: &TrainOptions) -> Result<(Agent, Counters), LearnerError>
             dir: opts.out_dir.clone(),
         });
     }
-    Ok((agent, counters))
+    Ok((agent, counters, resumed_shards))
 }
 
 impl<'a> Learner<'a> {
@@ -773,7 +828,7 @@ impl<'a> Learner<'a> {
         F: FnOnce() -> Result<P, TransportError> + Send + 'static,
     {
         let cfg = &opts.config;
-        let (mut agent, counters) = checked_start(opts)?;
+        let (mut agent, counters, resumed_shards) = checked_start(opts)?;
         let run_lock = match &opts.run_lock {
             Some(lock) if lock.dir() == opts.out_dir => Arc::clone(lock),
             _ => Arc::new(RunLock::acquire(&opts.out_dir)?),
@@ -825,6 +880,9 @@ impl<'a> Learner<'a> {
             stale: 0,
             alone_since: None,
             last_turn: Instant::now(),
+            shards: ShardBook::default(),
+            resumed_shards,
+            restore: Vec::new(),
         })
     }
 

@@ -95,7 +95,7 @@ impl Learner {
             config_hash: CONFIG_HASH,
             steps_per_env: 0,
         };
-        port.publish_weights(info, &[0.5; 4096]).unwrap();
+        port.publish_weights(info, &[0.5; 4096], &[]).unwrap();
         Self {
             port,
             inbox: Inbox::new(

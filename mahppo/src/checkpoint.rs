@@ -133,6 +133,19 @@ pub fn save(
     env: &swarm_env::Config,
     extra: serde_json::Map<String, serde_json::Value>,
 ) -> Result<(), CheckpointError> {
+    save_with_files(agent, dir, env, extra, &[])
+}
+
+/// [`save`], with the caller's `files` (name, bytes) written into the checkpoint directory
+/// as part of the same atomic write (e.g. the learner's actor shards); `extra` is where the
+/// caller describes them.
+pub fn save_with_files(
+    agent: &Agent,
+    dir: &Path,
+    env: &swarm_env::Config,
+    extra: serde_json::Map<String, serde_json::Value>,
+    files: &[(&str, &[u8])],
+) -> Result<(), CheckpointError> {
     let parent = dir
         .parent()
         .filter(|p| !p.as_os_str().is_empty())
@@ -145,8 +158,11 @@ pub fn save(
     let tmp = parent.join(format!(".{name}.tmp-{}", std::process::id()));
     let _ = fs::remove_dir_all(&tmp);
     fs::create_dir_all(&tmp).map_err(io(&tmp))?;
-    let written =
-        write_into(agent, &tmp, env, extra).and_then(|()| replace(&tmp, dir, parent, &name));
+    let written = files
+        .iter()
+        .try_for_each(|(file, bytes)| write_synced(&tmp.join(file), bytes))
+        .and_then(|()| write_into(agent, &tmp, env, extra))
+        .and_then(|()| replace(&tmp, dir, parent, &name));
     if written.is_err() {
         // A full disk must not stay full because of this attempt; the previous checkpoint at
         // `dir` (if any) is untouched or already back in place.

@@ -282,7 +282,7 @@ where
     while !seen.iter().all(|&s| s) {
         version += 1;
         learner.maintain().unwrap();
-        learner.publish_weights(info(version), params).unwrap();
+        learner.publish_weights(info(version), params, &[]).unwrap();
         while let Ok((v, _)) = done_rx.recv_timeout(Duration::from_millis(20)) {
             if v == version {
                 seen[seen.iter().position(|s| !s).unwrap()] = true;
@@ -299,7 +299,7 @@ where
     for _ in 0..iters {
         version += 1;
         let start = Instant::now();
-        let delivery = learner.publish_weights(info(version), params).unwrap();
+        let delivery = learner.publish_weights(info(version), params, &[]).unwrap();
         assert_eq!(
             delivery,
             protocol::transport::Delivery::Delivered { receivers }
@@ -397,6 +397,7 @@ fn transport_weights(c: &mut Criterion) {
     let message = Outgoing::Weights {
         info,
         params: &params,
+        restore: &[],
     };
     let mut group = c.benchmark_group("transport_weights");
     group.throughput(Throughput::Bytes(message.payload_len() as u64));

@@ -7,7 +7,7 @@
 //! | field | type | count |
 //! |---|---|---|
 //! | actor id, E, S, D, M, N, K, C, W, episodes | u32 | 10 |
-//! | learner epoch, policy version, sequence, config hash, process nonce | u64 | 5 |
+//! | learner epoch, policy version, sequence, config hash, process nonce, shard-state bytes | u64 | 6 |
 //! | env ids | u32 | E |
 //! | observations (at decision time) | f32 | rows × D |
 //! | assignment choices, K = idle | u16 | rows × M × N |
@@ -18,6 +18,7 @@
 //! | dones | u8 | rows |
 //! | observations after the last step (bootstrap) | f32 | E × D |
 //! | finished episodes | [`EpisodeRecord`] | episodes |
+//! | the actor's shard state after these steps (opaque; see [`Fragment::shard_state`]) | u8 | shard-state bytes |
 //!
 //! D = observation length, M agents (UAVs), N subcarriers, K GUs, C continuous values per
 //! agent, W = ⌈K / 64⌉ mask words.
@@ -31,7 +32,9 @@ use crate::message::checksum_or;
 use crate::wire::{all_finite_f32, copy_f32s, PayloadWriter, Reader, Scan};
 
 /// Bytes of the fixed part of a fragment payload.
-pub const FRAGMENT_META_LEN: usize = 10 * 4 + 5 * 8;
+pub const FRAGMENT_META_LEN: usize = 10 * 4 + 6 * 8;
+/// The largest shard state a fragment may carry (a shard of E envs needs a few KiB per env).
+pub const MAX_SHARD_STATE_LEN: usize = 64 << 20;
 /// Bytes of one [`EpisodeRecord`] on the wire.
 pub const EPISODE_RECORD_LEN: usize = 4 + 4 + 8 + 9 * 8 + 6 * 8;
 
@@ -53,9 +56,9 @@ impl FragmentShape {
         self.num_steps * self.num_envs
     }
 
-    /// Payload bytes for a fragment of this shape with `episodes` finished episodes, or `None`
-    /// if that overflows (a hostile header).
-    pub fn payload_len(&self, episodes: usize) -> Option<usize> {
+    /// Payload bytes for a fragment of this shape with `episodes` finished episodes and
+    /// `shard_state` bytes of shard state, or `None` if that overflows (a hostile header).
+    pub fn payload_len(&self, episodes: usize, shard_state: usize) -> Option<usize> {
         let rows = self.num_steps.checked_mul(self.num_envs)?;
         let c = ColumnLens::of(&self.dims, rows)?;
         let bootstrap = self.num_envs.checked_mul(self.dims.observation_len)?;
@@ -71,6 +74,7 @@ impl FragmentShape {
             c.dones,
             bootstrap.checked_mul(4)?,
             episodes.checked_mul(EPISODE_RECORD_LEN)?,
+            shard_state,
         ];
         bytes.iter().try_fold(0usize, |acc, &b| acc.checked_add(b))
     }
@@ -105,6 +109,10 @@ pub struct Fragment {
     pub env_ids: Vec<u32>,
     /// S × E transitions (row s·E + e), the bootstrap observations and finished episodes.
     pub batch: Batch,
+    /// Empty, or the actor's whole shard state after these steps, encoded by the actor (the
+    /// learner keeps it opaque): the last fragment of every collection order carries it, so
+    /// a checkpoint can hold the state its round ended in (an exact resume).
+    pub shard_state: Vec<u8>,
 }
 
 impl Fragment {
@@ -120,6 +128,7 @@ impl Fragment {
             dims,
             env_ids: Vec::with_capacity(num_envs),
             batch: Batch::with_capacity(&dims, num_envs, num_steps),
+            shard_state: Vec::new(),
         }
     }
 
@@ -136,6 +145,7 @@ impl Fragment {
     pub fn clear(&mut self, num_envs: usize) {
         self.env_ids.clear();
         self.batch.clear(num_envs);
+        self.shard_state.clear();
     }
 
     /// Checks every column's length against the shape (whole steps of every env).
@@ -161,7 +171,7 @@ impl Fragment {
     /// Payload bytes of this fragment (after [`Fragment::check_lengths`]).
     pub fn payload_len(&self) -> usize {
         self.shape()
-            .payload_len(self.batch.episodes.len())
+            .payload_len(self.batch.episodes.len(), self.shard_state.len())
             .expect("a fragment that exists in memory has a representable size")
     }
 
@@ -192,6 +202,7 @@ impl Fragment {
             i.sequence,
             i.config_hash,
             i.nonce,
+            self.shard_state.len() as u64,
         ] {
             w.put_u64(v);
         }
@@ -210,6 +221,7 @@ impl Fragment {
         for e in &self.batch.episodes {
             encode_episode(e, w);
         }
+        w.put_bytes(&self.shard_state);
     }
 }
 
@@ -267,6 +279,7 @@ pub struct FragmentView<'a> {
     dones: &'a [u8],
     bootstrap: &'a [u8],
     episodes: &'a [u8],
+    shard_state: &'a [u8],
 }
 
 fn truncated(_: crate::wire::Truncated) -> DecodeError {
@@ -313,6 +326,7 @@ impl<'a> FragmentView<'a> {
             config_hash: r.u64().map_err(truncated)?,
             nonce: r.u64().map_err(truncated)?,
         };
+        let shard_state_len = r.u64().map_err(truncated)?;
         if info.config_hash != config_hash {
             return Err(DecodeError::ConfigMismatch {
                 expected: config_hash,
@@ -343,8 +357,14 @@ impl<'a> FragmentView<'a> {
             )));
         }
         let num_episodes = num_episodes as usize;
+        if shard_state_len > MAX_SHARD_STATE_LEN as u64 {
+            return Err(DecodeError::Layout(format!(
+                "fragment declares {shard_state_len} bytes of shard state, at most {MAX_SHARD_STATE_LEN}"
+            )));
+        }
+        let shard_state_len = shard_state_len as usize;
         let expected = shape
-            .payload_len(num_episodes)
+            .payload_len(num_episodes, shard_state_len)
             .ok_or_else(|| DecodeError::Layout("fragment dimensions overflow".into()))?;
         if expected != payload.len() {
             return Err(DecodeError::Layout(format!(
@@ -368,6 +388,7 @@ impl<'a> FragmentView<'a> {
             dones: take(c.dones)?,
             bootstrap: take(shape.num_envs * dims.observation_len * 4)?,
             episodes: take(num_episodes * EPISODE_RECORD_LEN)?,
+            shard_state: take(shard_state_len)?,
         })
     }
 
@@ -442,6 +463,7 @@ impl<'a> FragmentView<'a> {
             note(e);
         }
         scan.skip(self.episodes);
+        scan.skip(self.shard_state);
         for e in 0..self.num_episodes {
             let m = self.episode(e).metrics;
             if episode_reals(&m).iter().any(|v| !v.is_finite()) {
@@ -449,6 +471,11 @@ impl<'a> FragmentView<'a> {
             }
         }
         error
+    }
+
+    /// The shard state it carries (empty if none; see [`Fragment::shard_state`]).
+    pub fn shard_state(&self) -> &'a [u8] {
+        self.shard_state
     }
 
     /// The number of finished episodes.
@@ -505,6 +532,7 @@ impl<'a> FragmentView<'a> {
                 bootstrap_observations: f32_col(self.bootstrap),
                 episodes: (0..self.num_episodes).map(|i| self.episode(i)).collect(),
             },
+            shard_state: self.shard_state.to_vec(),
         }
     }
 }

@@ -20,6 +20,9 @@ pub enum Outgoing<'a> {
         info: WeightsInfo,
         /// The flat parameters.
         params: &'a [f32],
+        /// The actors' shard states to restore ([`crate::restore`]; empty but in a resumed
+        /// run's first weights).
+        restore: &'a [u8],
     },
     /// A control message, already encoded (control messages are small).
     Control(Vec<u8>),
@@ -44,7 +47,9 @@ impl<'a> Outgoing<'a> {
     pub fn payload_len(&self) -> usize {
         match self {
             Self::Fragment(f) => f.payload_len(),
-            Self::Weights { params, .. } => weights_payload_len(params.len()),
+            Self::Weights {
+                params, restore, ..
+            } => weights_payload_len(params.len(), restore.len()),
             Self::Control(bytes) => bytes.len(),
         }
     }
@@ -55,7 +60,11 @@ impl<'a> Outgoing<'a> {
         let mut w = PayloadWriter::new(buf);
         match self {
             Self::Fragment(f) => f.encode(&mut w),
-            Self::Weights { info, params } => encode_weights(info, params, &mut w),
+            Self::Weights {
+                info,
+                params,
+                restore,
+            } => encode_weights(info, params, restore, &mut w),
             Self::Control(bytes) => w.put_bytes(bytes),
         }
         let (payload, crc) = w.finish();

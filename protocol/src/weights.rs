@@ -1,14 +1,16 @@
 //! Policy weights, learner → actors: one flat `f32` buffer with the identity of the policy.
 //!
 //! Payload, little-endian: learner epoch, policy version, layout hash, config hash, steps per
-//! env, parameter count (u64 each), then the parameters (f32).
+//! env, parameter count, restore bytes (u64 each), then the parameters (f32), then the
+//! actors' shard states to restore ([`crate::restore`]; empty except in a resumed run's first
+//! weights).
 
 use crate::error::DecodeError;
 use crate::message::checksum_or;
 use crate::wire::{all_finite_f32, copy_f32s, PayloadWriter, Reader, Scan};
 
 /// Bytes before the parameters.
-pub const WEIGHTS_META_LEN: usize = 6 * 8;
+pub const WEIGHTS_META_LEN: usize = 7 * 8;
 
 /// Which policy a weights message holds.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
@@ -28,13 +30,19 @@ pub struct WeightsInfo {
     pub steps_per_env: u64,
 }
 
-/// Payload bytes of a weights message with `num_params` parameters.
-pub fn weights_payload_len(num_params: usize) -> usize {
-    WEIGHTS_META_LEN + 4 * num_params
+/// Payload bytes of a weights message with `num_params` parameters and `restore_len` bytes
+/// of shard restores.
+pub fn weights_payload_len(num_params: usize, restore_len: usize) -> usize {
+    WEIGHTS_META_LEN + 4 * num_params + restore_len
 }
 
 /// Writes a weights payload; `w` must be exactly [`weights_payload_len`] bytes.
-pub fn encode_weights(info: &WeightsInfo, params: &[f32], w: &mut PayloadWriter<'_>) {
+pub fn encode_weights(
+    info: &WeightsInfo,
+    params: &[f32],
+    restore: &[u8],
+    w: &mut PayloadWriter<'_>,
+) {
     for v in [
         info.learner_epoch,
         info.policy_version,
@@ -42,10 +50,12 @@ pub fn encode_weights(info: &WeightsInfo, params: &[f32], w: &mut PayloadWriter<
         info.config_hash,
         info.steps_per_env,
         params.len() as u64,
+        restore.len() as u64,
     ] {
         w.put_u64(v);
     }
     w.put_f32s(params);
+    w.put_bytes(restore);
 }
 
 /// A validated weights payload, borrowed from the transport's buffer.
@@ -54,6 +64,7 @@ pub struct WeightsView<'a> {
     /// Which policy.
     pub info: WeightsInfo,
     params: &'a [u8],
+    restore: &'a [u8],
 }
 
 impl<'a> WeightsView<'a> {
@@ -65,6 +76,7 @@ impl<'a> WeightsView<'a> {
         let mut scan = Scan::new();
         scan.skip(&payload[..WEIGHTS_META_LEN]);
         let finite = scan.check(view.params, 4, all_finite_f32);
+        scan.skip(view.restore);
         let actual = scan.checksum();
         if actual != checksum {
             return Err(DecodeError::ChecksumMismatch {
@@ -89,6 +101,7 @@ impl<'a> WeightsView<'a> {
             steps_per_env: r.u64().map_err(truncated)?,
         };
         let count = r.u64().map_err(truncated)?;
+        let restore_len = r.u64().map_err(truncated)?;
         if info.config_hash != config_hash {
             return Err(DecodeError::ConfigMismatch {
                 expected: config_hash,
@@ -97,15 +110,37 @@ impl<'a> WeightsView<'a> {
         }
         let expected = count
             .checked_mul(4)
-            .and_then(|b| b.checked_add(WEIGHTS_META_LEN as u64));
+            .and_then(|b| b.checked_add(WEIGHTS_META_LEN as u64))
+            .and_then(|b| b.checked_add(restore_len));
         if expected != Some(payload.len() as u64) {
             return Err(DecodeError::Layout(format!(
-                "weights declare {count} parameters, payload has {} bytes",
+                "weights declare {count} parameters and {restore_len} bytes of shard restores, payload has {} bytes",
                 payload.len()
             )));
         }
-        let params = r.take(r.remaining()).map_err(truncated)?;
-        Ok(Self { info, params })
+        let params = r.take(count as usize * 4).map_err(truncated)?;
+        let restore = r.take(r.remaining()).map_err(truncated)?;
+        crate::restore::parse_restores(restore)?;
+        Ok(Self {
+            info,
+            params,
+            restore,
+        })
+    }
+
+    /// The shard state these weights carry for actor `actor_id` and the shard size E it was
+    /// taken with, if any (a resumed run's first weights; see [`crate::restore`]).
+    pub fn restore_for(&self, actor_id: u32) -> Option<(u32, &'a [u8])> {
+        crate::restore::parse_restores(self.restore)
+            .expect("checked in parse")
+            .into_iter()
+            .find(|&(id, _, _)| id == actor_id)
+            .map(|(_, num_envs, state)| (num_envs, state))
+    }
+
+    /// The shard-restore section as received (empty if none).
+    pub fn restore_bytes(&self) -> &'a [u8] {
+        self.restore
     }
 
     /// Number of parameters.

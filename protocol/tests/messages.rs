@@ -64,8 +64,25 @@ fn fragment() -> Fragment {
             unserved_users: 2,
         },
     }];
+    f.shard_state = (0..300u32).map(|i| (i * 7) as u8).collect();
     f.check_lengths().unwrap();
     f
+}
+
+/// Two actors' shard states, as a resumed run's first weights carry them.
+fn restores() -> Vec<u8> {
+    protocol::restore::encode_restores(&[
+        protocol::ShardRestore {
+            actor_id: 0,
+            num_envs: 4,
+            state: vec![1, 2, 3],
+        },
+        protocol::ShardRestore {
+            actor_id: 5,
+            num_envs: 2,
+            state: (0..40).collect(),
+        },
+    ])
 }
 
 fn weights_msg() -> (MessageHeader, Vec<u8>) {
@@ -80,6 +97,7 @@ fn weights_msg() -> (MessageHeader, Vec<u8>) {
     Outgoing::Weights {
         info,
         params: &params,
+        restore: &restores(),
     }
     .to_vec()
 }
@@ -251,8 +269,9 @@ fn every_corruption_is_rejected_with_its_reason() {
     // Weights.
     let (wh, wp) = weights_msg();
     let mut p2 = wp.clone();
-    let last = p2.len() - 4;
-    p2[last..].copy_from_slice(&f32::NAN.to_le_bytes());
+    // The last of the 333 parameters (the shard restores follow them).
+    let last = protocol::weights::WEIGHTS_META_LEN + 4 * 332;
+    p2[last..last + 4].copy_from_slice(&f32::NAN.to_le_bytes());
     let mut h2 = wh;
     reseal(&mut h2, &p2);
     check(&h2, &p2, RejectReason::Value);
@@ -356,7 +375,7 @@ proptest! {
             }
             Ok(Message::Weights(w)) => {
                 let params = w.to_vec();
-                prop_assert_eq!(Outgoing::Weights { info: w.info, params: &params }.to_vec().1, payload);
+                prop_assert_eq!(Outgoing::Weights { info: w.info, params: &params, restore: w.restore_bytes() }.to_vec().1, payload);
             }
             Ok(Message::Control(c)) => {
                 // bincode accepts non-minimal varints, so compare values, not bytes.
@@ -366,4 +385,51 @@ proptest! {
             }
         }
     }
+}
+
+/// The shard state a fragment carries and the restores a weights message carries arrive as
+/// sent; each actor finds its own; a restore section that is not whole entries, and a shard
+/// state above the bound, are refused.
+#[test]
+fn shard_states_and_restores_travel_whole_and_malformed_ones_are_refused() {
+    let f = fragment();
+    let (h, p) = Outgoing::Fragment(&f).to_vec();
+    let Message::Fragment(view) = decode(&h, &p, HASH).unwrap() else {
+        panic!()
+    };
+    assert_eq!(view.shard_state(), &f.shard_state[..]);
+
+    let (h, p) = weights_msg();
+    let Message::Weights(w) = decode(&h, &p, HASH).unwrap() else {
+        panic!()
+    };
+    assert_eq!(w.restore_for(0), Some((4, &[1u8, 2, 3][..])));
+    assert_eq!(w.restore_for(5).map(|(e, s)| (e, s.len())), Some((2, 40)));
+    assert_eq!(w.restore_for(1), None);
+    assert_eq!(w.len(), 333);
+
+    // The last entry cut short: a truncated section, with the lengths resealed.
+    let mut cut = p.clone();
+    cut.truncate(cut.len() - 1);
+    let restore_len = protocol::weights::WEIGHTS_META_LEN - 8;
+    let declared = u64::from_le_bytes(cut[restore_len..restore_len + 8].try_into().unwrap());
+    cut[restore_len..restore_len + 8].copy_from_slice(&(declared - 1).to_le_bytes());
+    let mut header = h;
+    reseal(&mut header, &cut);
+    assert!(matches!(
+        rejected(&header, &cut),
+        DecodeError::Truncated {
+            what: "weights' shard restores"
+        }
+    ));
+
+    // A fragment declaring more shard state than the bound.
+    let (h, mut p) = Outgoing::Fragment(&f).to_vec();
+    let at = 10 * 4 + 5 * 8;
+    p[at..at + 8]
+        .copy_from_slice(&(protocol::fragment::MAX_SHARD_STATE_LEN as u64 + 1).to_le_bytes());
+    let mut header = h;
+    reseal(&mut header, &p);
+    let err = rejected(&header, &p);
+    assert!(err.to_string().contains("shard state"), "{err}");
 }

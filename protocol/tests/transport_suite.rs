@@ -280,7 +280,7 @@ fn late_joiner_gets_latest_weights_and_every_actor_gets_shutdown<H: Harness>(h: 
     let mut learner = h.learner();
     for v in 1..=3 {
         let (info, params) = weights(v);
-        learner.publish_weights(info, &params).unwrap();
+        learner.publish_weights(info, &params, &[]).unwrap();
     }
     let (to_main, from_actors) = mpsc::channel();
     let (go_tx, go_rx) = mpsc::channel::<()>();
@@ -340,7 +340,7 @@ fn late_joiner_gets_latest_weights_and_every_actor_gets_shutdown<H: Harness>(h: 
     );
     let (info, params) = weights(4);
     assert_eq!(
-        learner.publish_weights(info, &params).unwrap(),
+        learner.publish_weights(info, &params, &[]).unwrap(),
         Delivery::Delivered { receivers: 2 }
     );
     go_tx.send(()).unwrap();
@@ -372,7 +372,7 @@ fn nobody_listening_is_reported<H: Harness>(h: H) {
     let mut learner = h.learner();
     let (info, params) = weights(1);
     assert_eq!(
-        learner.publish_weights(info, &params).unwrap(),
+        learner.publish_weights(info, &params, &[]).unwrap(),
         Delivery::NoReceiver
     );
     assert!(learner.recv(Duration::from_millis(50)).unwrap().is_none());

@@ -276,12 +276,17 @@ impl RunConfig {
                 r.actor_timeout_s.to_string(),
             ));
         }
-        // One fragment must fit the transport's buffer.
+        // One fragment must fit the transport's buffer, the last of an order with the shard
+        // state it carries.
         let shape = self.fragment_shape(r.envs_per_actor, r.fragment_steps);
         let most_episodes = r
             .envs_per_actor
             .saturating_mul(r.fragment_steps / self.env.slots_per_episode.max(1) + 1);
-        let bytes = shape.payload_len(most_episodes).unwrap_or(usize::MAX);
+        let shard_state =
+            swarm_env::VecEnvState::max_bytes(&self.env, r.envs_per_actor).unwrap_or(usize::MAX);
+        let bytes = shape
+            .payload_len(most_episodes, shard_state)
+            .unwrap_or(usize::MAX);
         if bytes > protocol::transport::FRAGMENT_BYTES {
             return Err(run(
                 "fragment_steps",
@@ -300,7 +305,7 @@ impl RunConfig {
     pub fn memory_estimate(&self) -> mahppo_config::memory::MemoryEstimate {
         let one_row = self
             .fragment_shape(1, 1)
-            .payload_len(0)
+            .payload_len(0, 0)
             .unwrap_or(usize::MAX);
         let dims = trajectory::Dims::of(&self.env);
         let shape = mahppo_config::memory::NetworkShape {

@@ -67,4 +67,6 @@ pub use fairness::{carried_fairness, carried_fairness_with_ci, CarriedFairness, 
 pub use mask::AssignmentMask;
 pub use mobility::Interventions;
 pub use policy::{HeuristicPolicy, Policy, RandomPolicy};
-pub use vec_env::{episode_seed, FinishedEpisode, VecEnv, VecEnvState, VecRestoreError, VecStep};
+pub use vec_env::{
+    episode_seed, FinishedEpisode, StateBytesError, VecEnv, VecEnvState, VecRestoreError, VecStep,
+};

@@ -94,7 +94,44 @@ impl VecEnvState {
     pub fn num_envs(&self) -> usize {
         self.envs.len()
     }
+
+    /// The state as bytes (bincode, little-endian; every f64 bit for bit), what an actor
+    /// sends and a checkpoint keeps.
+    pub fn to_bytes(&self) -> Vec<u8> {
+        bincode::serde::encode_to_vec(self, bincode::config::standard())
+            .expect("a shard state always encodes")
+    }
+
+    /// Parses [`VecEnvState::to_bytes`]; whether it fits a shard is [`VecEnv::restore`]'s
+    /// check.
+    pub fn from_bytes(bytes: &[u8]) -> Result<Self, StateBytesError> {
+        let (state, used): (Self, usize) =
+            bincode::serde::decode_from_slice(bytes, bincode::config::standard())
+                .map_err(|e| StateBytesError(e.to_string()))?;
+        if used != bytes.len() {
+            return Err(StateBytesError(format!(
+                "{} trailing bytes",
+                bytes.len() - used
+            )));
+        }
+        Ok(state)
+    }
+
+    /// An upper bound of [`VecEnvState::to_bytes`]'s length for `num_envs` envs of `config`
+    /// (the integers it holds are variable-length; this allows each its widest).
+    pub fn max_bytes(config: &Config, num_envs: usize) -> Result<usize, ConfigError> {
+        let one = VecEnv::new(config, 1, 0)?.state().to_bytes().len();
+        // Each counter, slot and GU index can grow to 9 bytes from the 1 it takes here.
+        let c = config;
+        let integers = 4 + 1 + c.num_uavs * c.num_subcarriers + 12;
+        Ok(32 + num_envs * (one + 8 * integers))
+    }
 }
+
+/// Bytes that are not a [`VecEnvState`].
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("not a shard state: {0}")]
+pub struct StateBytesError(pub String);
 
 /// A state that does not fit this shard.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]

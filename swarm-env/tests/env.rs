@@ -1040,7 +1040,7 @@ fn a_restored_shard_continues_exactly_as_the_one_it_was_taken_from() {
         let mut original = VecEnv::new(&config, num_envs, 77).unwrap();
         let mut policy = RandomPolicy::new(&config, 3);
         let mut actions = vec![JointAction::idle(&config); num_envs];
-        let mut act = |env: &VecEnv, policy: &mut RandomPolicy, actions: &mut [JointAction]| {
+        let act = |env: &VecEnv, policy: &mut RandomPolicy, actions: &mut [JointAction]| {
             for (i, a) in actions.iter_mut().enumerate() {
                 policy.act(&env.observations()[i * d..(i + 1) * d], a);
             }

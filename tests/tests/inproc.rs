@@ -475,6 +475,124 @@ fn a_run_from_before_the_full_acceleration_default_resumes_only_as_tangential() 
     let _ = std::fs::remove_dir_all(&out);
 }
 
+/// Issue 32: a round that ends mid-episode (64 slots per env against 40-slot episodes, so
+/// every checkpoint falls inside episodes) resumes exactly: the checkpoint holds every actor's
+/// env shard, the resumed learner's first weights restore them, and 3 + 3 updates are the 6
+/// of an uninterrupted run in every metrics.csv column but the wall-clock ones, under the
+/// carried fairness too (whose rates span episodes). A checkpoint without the shards (an
+/// older learner's) still resumes, from fresh episodes: inexactly.
+#[test]
+fn a_resume_from_inside_episodes_is_exact() {
+    for reset in [
+        swarm_env::FairnessReset::Episode,
+        swarm_env::FairnessReset::Never,
+    ] {
+        let mut config = small_config(1000);
+        config.env.slots_per_episode = 40;
+        config.env.fairness_reset = reset;
+        config.run.checkpoint_every = 1;
+        let name = reset.name();
+        let straight_out = scratch(&format!("exact-straight-{name}"));
+        // 4 envs step 64 slots per update: after n updates each has finished ⌊64n / 40⌋
+        // episodes, 16 in all after 3 (24 after 4), 36 after 6 (32 after 5).
+        let (third, sixth) = (16, 36);
+        let (straight, _) = run(&small_config_with(&config, sixth), &straight_out, None);
+        assert_eq!((straight.updates, straight.episodes), (6, 36));
+        assert!(
+            (straight.env_steps / 4) % 40 != 0,
+            "the run must end inside episodes to test this"
+        );
+
+        let split_out = scratch(&format!("exact-split-{name}"));
+        let (first, _) = run(&small_config_with(&config, third), &split_out, None);
+        assert_eq!(first.updates, 3);
+        let ckpt = split_out.join("checkpoints/update-000003");
+        assert!(ckpt.join(learner::shards::SHARDS_FILE).is_file());
+        let inexact_out = scratch(&format!("exact-old-{name}"));
+        copy_dir(&split_out, &inexact_out);
+        let (second, _) = run(
+            &small_config_with(&config, sixth),
+            &split_out,
+            Some(&split_out),
+        );
+        assert_eq!(second.updates, 6);
+        let wall_clock = [
+            "samples_per_s",
+            "gather_s",
+            "update_s",
+            "wall_s",
+            "train_s",
+            "eval_s",
+        ];
+        let columns = |dir: &Path| {
+            let text = std::fs::read_to_string(dir.join("metrics.csv")).unwrap();
+            let header: Vec<&str> = text.lines().next().unwrap().split(',').collect();
+            let keep: Vec<usize> = (0..header.len())
+                .filter(|&i| !wall_clock.contains(&header[i]))
+                .collect();
+            text.lines()
+                .map(|l| {
+                    let cells: Vec<&str> = l.split(',').collect();
+                    keep.iter()
+                        .map(|&i| cells[i].to_string())
+                        .collect::<Vec<_>>()
+                })
+                .collect::<Vec<_>>()
+        };
+        let (a, b) = (columns(&straight_out), columns(&split_out));
+        assert_eq!(a.len(), 7);
+        assert!(a[0].len() >= 20, "{:?}", a[0]);
+        for (x, y) in a.iter().zip(&b) {
+            assert_eq!(x, y, "{name}: metrics.csv differs (header {:?})", a[0]);
+        }
+        assert_eq!(
+            std::fs::read_to_string(straight_out.join("episodes.csv")).unwrap(),
+            std::fs::read_to_string(split_out.join("episodes.csv")).unwrap()
+        );
+
+        // The same checkpoint without its shards, as an older learner wrote it: it resumes,
+        // and update 4 is another.
+        let old = inexact_out.join("checkpoints/update-000003");
+        std::fs::remove_file(old.join(learner::shards::SHARDS_FILE)).unwrap();
+        let manifest = old.join("checkpoint.json");
+        let mut value: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(&manifest).unwrap()).unwrap();
+        value["extra"]
+            .as_object_mut()
+            .unwrap()
+            .remove(learner::shards::SHARDS_KEY)
+            .expect("the checkpoint described its shards");
+        std::fs::write(&manifest, serde_json::to_string(&value).unwrap()).unwrap();
+        for dir in std::fs::read_dir(inexact_out.join("checkpoints")).unwrap() {
+            let dir = dir.unwrap().path();
+            if dir != old {
+                std::fs::remove_dir_all(dir).unwrap();
+            }
+        }
+        let (resumed, _) = run(&small_config_with(&config, sixth), &inexact_out, Some(&old));
+        assert!(resumed.updates >= 6);
+        let c = columns(&inexact_out);
+        assert_eq!(a[..4], c[..4], "updates 1–3 are the checkpoint's");
+        assert_ne!(a[4], c[4], "update 4 from fresh episodes is another");
+        for dir in [straight_out, split_out, inexact_out] {
+            let _ = std::fs::remove_dir_all(dir);
+        }
+    }
+}
+
+fn copy_dir(from: &Path, to: &Path) {
+    std::fs::create_dir_all(to).unwrap();
+    for entry in std::fs::read_dir(from).unwrap() {
+        let entry = entry.unwrap();
+        let target = to.join(entry.file_name());
+        if entry.file_type().unwrap().is_dir() {
+            copy_dir(&entry.path(), &target);
+        } else {
+            std::fs::copy(entry.path(), target).unwrap();
+        }
+    }
+}
+
 /// A checkpoint trained with R̄_k reset every episode does not resume with them carried, nor the
 /// other way round (issue 31): the reward is another, and the refusal names the field.
 #[test]

@@ -71,9 +71,10 @@ impl<A: LearnerPort, B: LearnerPort> LearnerPort for Both<A, B> {
         &mut self,
         info: WeightsInfo,
         params: &[f32],
+        restore: &[u8],
     ) -> Result<Delivery, TransportError> {
-        let a = self.first.publish_weights(info, params)?;
-        let b = self.second.publish_weights(info, params)?;
+        let a = self.first.publish_weights(info, params, restore)?;
+        let b = self.second.publish_weights(info, params, restore)?;
         Ok(combine(a, b))
     }
 

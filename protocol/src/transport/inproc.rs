@@ -7,7 +7,7 @@
 //!
 //! let hub = InProcessHub::new();
 //! let mut learner = hub.learner();
-//! learner.publish_weights(WeightsInfo::default(), &[1.0, 2.0]).unwrap();
+//! learner.publish_weights(WeightsInfo::default(), &[1.0, 2.0], &[]).unwrap();
 //! let mut actor = hub.actor(); // joins late, still gets the latest weights
 //! let got = actor.recv(Duration::from_secs(1)).unwrap().unwrap();
 //! let Message::Weights(w) = got.decode(0).unwrap() else { panic!() };
@@ -169,10 +169,12 @@ impl LearnerPort for InProcessLearner {
         &mut self,
         info: WeightsInfo,
         params: &[f32],
+        restore: &[u8],
     ) -> Result<Delivery, TransportError> {
         let message = Arc::new(RawMessage::from_outgoing(&Outgoing::Weights {
             info,
             params,
+            restore,
         }));
         let mut state = self.shared.lock();
         state.weights = Some(message);

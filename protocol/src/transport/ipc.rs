@@ -473,6 +473,7 @@ impl LearnerPort for IpcLearner {
         &mut self,
         info: WeightsInfo,
         params: &[f32],
+        restore: &[u8],
     ) -> Result<Delivery, TransportError> {
         // Connect subscribers that appeared since the last tick before sending.
         self.weights
@@ -481,7 +482,11 @@ impl LearnerPort for IpcLearner {
         send_message(
             &self.weights,
             &self.down_notifier,
-            &Outgoing::Weights { info, params },
+            &Outgoing::Weights {
+                info,
+                params,
+                restore,
+            },
         )
     }
 

@@ -194,11 +194,14 @@ pub trait LearnerPort {
     /// A received message.
     type Received: Received;
 
-    /// Publishes weights; only the latest are kept, and actors that join later get them.
+    /// Publishes weights (with `restore`, the actors' shard states a resumed run's first
+    /// weights carry, else empty); only the latest are kept, and actors that join later get
+    /// them.
     fn publish_weights(
         &mut self,
         info: WeightsInfo,
         params: &[f32],
+        restore: &[u8],
     ) -> Result<Delivery, TransportError>;
 
     /// Sends a control message (shutdown) to every actor connected now.

@@ -443,8 +443,13 @@ impl LearnerPort for ZenohLearner {
         &mut self,
         info: WeightsInfo,
         params: &[f32],
+        restore: &[u8],
     ) -> Result<Delivery, TransportError> {
-        let bytes = encode(&Outgoing::Weights { info, params });
+        let bytes = encode(&Outgoing::Weights {
+            info,
+            params,
+            restore,
+        });
         *self.latest.lock().expect("latest weights lock") = Some(ZBytes::from(bytes.clone()));
         publish(&self.weights, bytes, || self.actor_sessions())
     }
