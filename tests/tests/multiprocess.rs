@@ -1,7 +1,8 @@
 //! The real thing over iceoryx2: a learner process and two actor processes (debug builds of
 //! the `learner` and `actor` binaries), with the faults the system must survive: an actor
 //! SIGKILLed and restarted, the learner SIGKILLed and resumed from its checkpoint, and a
-//! final SIGINT that must checkpoint and stop everything cleanly.
+//! final SIGINT that must checkpoint and stop everything cleanly; and a resume from inside
+//! episodes that is exact, over iceoryx2 and over zenoh on loopback.
 
 use std::fs;
 use std::path::PathBuf;
@@ -9,7 +10,7 @@ use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
 mod common;
-use common::bin;
+use common::{bin, learning_columns};
 
 const CONFIG: &str = r#"
 [env]
@@ -357,7 +358,8 @@ fn a_rogue_config_and_a_duplicate_id_are_refused_and_rounds_go_on() {
 #[test]
 fn a_paused_run_goes_on_after_sigcont() {
     let (dir, config, run) = scratch("pause");
-    let long = Duration::from_secs(60);
+    // Generous: this test shares 2 cores with the exact-resume tests' default configuration.
+    let long = Duration::from_secs(150);
     // Every timeout shorter than the pause: the learner's actor_timeout_s (1.5 s),
     // stall_timeout_s (3 s) and no_actor_timeout_s, and the actors' no_learner_timeout_s.
     let mut learner = run.learner(&[
@@ -588,4 +590,205 @@ fn a_signal_storm_changes_nothing() {
     }
     assert!(compared >= 20, "{compared} columns compared");
     assert_eq!(calm.len(), stormy.len());
+}
+
+/// How the exact-resume runs reach their actors.
+#[derive(Clone, Copy, Debug)]
+enum Link {
+    /// `learner --spawn-actors 2`: two actors over iceoryx2.
+    Iceoryx2,
+    /// `learner --listen tcp/127.0.0.1:PORT` and two `actor --connect` processes.
+    Zenoh,
+}
+
+/// Trains the default configuration (Table 1, 2 actors × 4 envs) in `run` to `episodes`, or
+/// resumes it (`resume`), to the end; returns the learner's log.
+fn train_default(link: Link, run: &std::path::Path, episodes: usize, resume: bool) -> String {
+    let long = Duration::from_secs(300);
+    let service = format!(
+        "swarmrl-exact-{link:?}-{}-{}",
+        run.file_name().unwrap().to_string_lossy(),
+        std::process::id()
+    );
+    let mut args: Vec<String> = vec!["--episodes".into(), episodes.to_string()];
+    if resume {
+        args.extend(["--resume".into(), run.display().to_string()]);
+    } else {
+        args.extend([
+            "--out".into(),
+            run.display().to_string(),
+            "--seed".into(),
+            "3".into(),
+        ]);
+    }
+    args.extend([
+        "--service".into(),
+        service.clone(),
+        "--threads".into(),
+        "1".into(),
+    ]);
+    let mut actors = Vec::new();
+    let mut learner = match link {
+        Link::Iceoryx2 => {
+            args.extend(["--spawn-actors".into(), "2".into()]);
+            Proc(
+                Command::new(bin("learner"))
+                    .args(&args)
+                    .env("RUST_LOG", "info")
+                    .stdin(Stdio::null())
+                    .stdout(Stdio::null())
+                    .stderr(Stdio::null())
+                    .spawn()
+                    .unwrap(),
+            )
+        }
+        Link::Zenoh => {
+            let port = std::net::TcpListener::bind("127.0.0.1:0")
+                .unwrap()
+                .local_addr()
+                .unwrap()
+                .port();
+            let endpoint = format!("tcp/127.0.0.1:{port}");
+            args.extend([
+                "--spawn-actors".into(),
+                "0".into(),
+                "--min-actors".into(),
+                "2".into(),
+                "--listen".into(),
+                endpoint.clone(),
+            ]);
+            let err = fs::File::create(run.with_extension("err")).unwrap();
+            let learner = Proc(
+                Command::new(bin("learner"))
+                    .args(&args)
+                    .env("RUST_LOG", "info")
+                    .stdin(Stdio::null())
+                    .stdout(Stdio::null())
+                    .stderr(err)
+                    .spawn()
+                    .unwrap(),
+            );
+            wait_for("the token", Duration::from_secs(60), || {
+                let err = fs::read_to_string(run.with_extension("err")).unwrap_or_default();
+                assert!(!err.contains("error"), "the learner failed: {err}");
+                run.join("token").is_file() && run.join("config.toml").is_file()
+            });
+            for id in 0..2u32 {
+                let log = fs::File::options()
+                    .create(true)
+                    .append(true)
+                    .open(run.join(format!("remote-{id}.log")))
+                    .unwrap();
+                actors.push(Proc(
+                    Command::new(bin("actor"))
+                        .args([
+                            "--id",
+                            &id.to_string(),
+                            "--service",
+                            &service,
+                            "--connect",
+                            &endpoint,
+                        ])
+                        .arg("--token")
+                        .arg(run.join("token"))
+                        .arg("--config")
+                        .arg(run.join("config.toml"))
+                        .env("RUST_LOG", "info")
+                        .stdin(Stdio::null())
+                        .stdout(Stdio::null())
+                        .stderr(log)
+                        .spawn()
+                        .unwrap(),
+                ));
+            }
+            learner
+        }
+    };
+    let status = wait_exit(&mut learner, long);
+    let log = fs::read_to_string(run.join("learner.log")).unwrap_or_default();
+    assert!(
+        status.success(),
+        "{link:?}: learner exited {status:?}:\n{log}"
+    );
+    for actor in &mut actors {
+        let _ = wait_exit(actor, long);
+    }
+    log
+}
+
+/// Issue 32, part 2: the default configuration trained straight for 200 episodes (6 updates),
+/// and trained for 100 (4 updates: 1024 slots per env, inside the 18th episode) then resumed
+/// to 200, agree bit for bit in every metrics.csv column but the wall-clock ones, and in
+/// episodes.csv; over iceoryx2 and over zenoh. The same checkpoint without its actors' shards
+/// (as a learner before exact resume wrote it) resumes too, says it is not exact, and
+/// update 5 is another.
+fn resume_is_exact(link: Link) {
+    let (dir, _, _) = scratch(&format!("exact-{link:?}").to_lowercase());
+    let straight = dir.join("straight");
+    let split = dir.join("split");
+    let old = dir.join("old");
+    train_default(link, &straight, 200, false);
+    train_default(link, &split, 100, false);
+    let a = learning_columns(&straight);
+    assert_eq!(a.len(), 7, "a header and 6 updates");
+    assert_eq!(learning_columns(&split).len(), 5, "a header and 4 updates");
+    assert!(split
+        .join("checkpoints/update-000004/actor_shards.bin")
+        .is_file());
+    let status = Command::new("cp")
+        .arg("-a")
+        .arg(&split)
+        .arg(&old)
+        .status()
+        .unwrap();
+    assert!(status.success());
+    let log = train_default(link, &split, 200, true);
+    assert!(log.contains("resuming exactly"), "{link:?}:\n{log}");
+    let b = learning_columns(&split);
+    assert_eq!(a[0], b[0]);
+    assert!(a[0].len() >= 20, "{:?}", a[0]);
+    for (x, y) in a.iter().zip(&b).skip(1) {
+        assert_eq!(
+            x, y,
+            "{link:?}: update {} differs (columns {:?})",
+            x[0], a[0]
+        );
+    }
+    assert_eq!(a.len(), b.len());
+    assert_eq!(
+        fs::read_to_string(straight.join("episodes.csv")).unwrap(),
+        fs::read_to_string(split.join("episodes.csv")).unwrap()
+    );
+
+    // Without the shards: resumed from fresh episodes, inexactly, and it says so.
+    let ckpt = old.join("checkpoints/update-000004");
+    fs::remove_file(ckpt.join("actor_shards.bin")).unwrap();
+    let manifest = ckpt.join("checkpoint.json");
+    let mut value: serde_json::Value =
+        serde_json::from_str(&fs::read_to_string(&manifest).unwrap()).unwrap();
+    value["extra"]
+        .as_object_mut()
+        .unwrap()
+        .remove("actor_shards")
+        .unwrap();
+    fs::write(&manifest, serde_json::to_string(&value).unwrap()).unwrap();
+    let log = train_default(link, &old, 200, true);
+    assert!(
+        log.contains("this continuation is not exact"),
+        "{link:?}:\n{log}"
+    );
+    let c = learning_columns(&old);
+    assert_eq!(a[..5], c[..5], "updates 1–4 are the checkpoint's");
+    assert_ne!(a[5], c[5], "update 5 from fresh episodes is another");
+    let _ = fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn a_resume_from_inside_episodes_is_exact_over_iceoryx2() {
+    resume_is_exact(Link::Iceoryx2);
+}
+
+#[test]
+fn a_resume_from_inside_episodes_is_exact_over_zenoh() {
+    resume_is_exact(Link::Zenoh);
 }
