@@ -240,7 +240,7 @@ fn the_frontier_draws_every_evaluation_and_says_which_heuristic_points_are_domin
     env.observation_extras = true;
     env.fairness_exponent = 2.0;
     let agent = mahppo::ppo::Agent::new(&env, mahppo::MahppoConfig::default()).unwrap();
-    let ckpt = dir.join("beta2");
+    let ckpt = dir.join("beta2/checkpoints/update-000007");
     mahppo::checkpoint::save(&agent, &ckpt, &env, Default::default()).unwrap();
     let mut points = Vec::new();
     let mut summaries = Vec::new();

@@ -115,7 +115,15 @@ impl FrontierPoint {
         if self.heuristic {
             return self.label.clone();
         }
-        let dir = Path::new(&self.series)
+        // A checkpoint is named by its run: runs/x/checkpoints/update-000938 → x.
+        let path = Path::new(&self.series);
+        let run = match path.parent() {
+            Some(parent) if parent.file_name().is_some_and(|n| n == "checkpoints") => {
+                parent.parent().unwrap_or(path)
+            }
+            _ => path,
+        };
+        let dir = run
             .file_name()
             .map_or(self.series.clone(), |n| n.to_string_lossy().into_owned());
         format!("{dir} (trained β = {})", self.trained_beta)
