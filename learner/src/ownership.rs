@@ -71,10 +71,20 @@ impl RunLock {
     }
 }
 
-/// The claim of a learner on a transport service prefix: its actors are its own.
+/// The claim of a learner on a transport service prefix: its actors are its own. Its file is
+/// removed when the claim is dropped (a SIGKILLed learner's stays, unlocked, and is reused).
 #[derive(Debug)]
 pub struct ServiceLock {
+    path: PathBuf,
     _file: File,
+}
+
+impl Drop for ServiceLock {
+    fn drop(&mut self) {
+        // Still locked here, so no other learner holds it; one that opens the path after this
+        // creates and locks a new file.
+        let _ = fs::remove_file(&self.path);
+    }
 }
 
 impl ServiceLock {
@@ -101,7 +111,7 @@ impl ServiceLock {
             path: path.clone(),
             source,
         })? {
-            Ok(file) => Ok(Self { _file: file }),
+            Ok(file) => Ok(Self { path, _file: file }),
             Err(owner) => Err(LearnerError::ServiceInUse {
                 service: service.to_string(),
                 owner,
@@ -152,8 +162,12 @@ mod tests {
             other => panic!("expected ServiceInUse, got {other:?}"),
         }
         drop(first);
-        ServiceLock::acquire(&service).unwrap();
-        let _ = fs::remove_file(ServiceLock::path(&service));
+        assert!(
+            !ServiceLock::path(&service).exists(),
+            "removed with the claim"
+        );
+        drop(ServiceLock::acquire(&service).unwrap());
+        assert!(!ServiceLock::path(&service).exists());
         let (a, b) = (Path::new("runs/a"), Path::new("runs/b"));
         assert_ne!(default_service(a), default_service(b));
         assert_eq!(default_service(a), default_service(a));

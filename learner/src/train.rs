@@ -353,6 +353,8 @@ struct Learner<'a> {
     resumed_shards: Option<Option<RoundShards>>,
     /// The shard states the next publication carries (a resumed run's first weights).
     restore: Vec<u8>,
+    /// Fragments taken into rounds by this learner process (for its last log line).
+    accepted: u64,
 }
 
 /// A complete round, the versions that had its parameters, and the seconds it took.
@@ -709,7 +711,9 @@ impl Learner<'_> {
         col.last_progress = Instant::now();
         let (actor, rows) = (f.info.actor_id, f.batch.transitions.len());
         let (num_envs, shard) = (f.batch.num_envs as u32, std::mem::take(&mut f.shard_state));
-        if col.round.accept(f) && v == version {
+        let accepted = col.round.accept(f);
+        self.accepted += u64::from(accepted);
+        if accepted && v == version {
             *col.delivered.entry(actor).or_default() += rows;
             if !shard.is_empty() {
                 self.shards.take(actor, v, num_envs, shard);
@@ -883,6 +887,7 @@ impl<'a> Learner<'a> {
             shards: ShardBook::default(),
             resumed_shards,
             restore: Vec::new(),
+            accepted: 0,
         })
     }
 
@@ -1019,6 +1024,15 @@ impl<'a> Learner<'a> {
         last: Option<MetricsRow>,
     ) -> Result<TrainSummary, LearnerError> {
         let checkpoint = self.save_checkpoint()?;
+        let c = &self.counts;
+        tracing::info!(
+            accepted = self.accepted,
+            stale = self.stale,
+            rejected = c.rejected.total(),
+            other_epoch = c.other_epoch,
+            not_member = c.not_member,
+            "fragments of this learner process"
+        );
         let reason = match interrupt {
             None => "training finished",
             Some(Interrupt::Stop) => "the learner was interrupted",
