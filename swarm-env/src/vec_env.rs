@@ -118,13 +118,17 @@ impl VecEnvState {
     }
 
     /// An upper bound of [`VecEnvState::to_bytes`]'s length for `num_envs` envs of `config`
-    /// (the integers it holds are variable-length; this allows each its widest).
+    /// (the integers it holds are variable-length; this allows each its widest); `usize::MAX`
+    /// if that does not fit.
     pub fn max_bytes(config: &Config, num_envs: usize) -> Result<usize, ConfigError> {
         let one = VecEnv::new(config, 1, 0)?.state().to_bytes().len();
         // Each counter, slot and GU index can grow to 9 bytes from the 1 it takes here.
         let c = config;
         let integers = 4 + 1 + c.num_uavs * c.num_subcarriers + 12;
-        Ok(32 + num_envs * (one + 8 * integers))
+        // Saturating: a shard too large to exist is refused by the caller, not a panic here.
+        Ok(num_envs
+            .saturating_mul(one + 8 * integers)
+            .saturating_add(32))
     }
 }
 
