@@ -3,7 +3,7 @@
 #
 # The return–fairness frontier (issue 31), unattended and resumable:
 #   1. trains deploy/fast.toml, seed 0, with the fairness exponent β ∈ {2, 4, 8} and with the
-#      training hold-back margins 0.1, 0.3 and 0.5 (β = 1 is the published policy
+#      training hold-back margins 0.1 and 0.5 (β = 1 is the published policy
 #      docs/results/policies/fast-s0); ~8 min each on a 2-core machine; finished runs are skipped,
 #      interrupted ones resumed;
 #   2. evaluates heuristic-fair at the margins 0.05 … 1.0 and heuristic-loiter, and every
@@ -41,7 +41,6 @@ runs=(
   "beta4 env.fairness_exponent=4"
   "beta8 env.fairness_exponent=8"
   "trainhb0.1 mahppo.hold_back_margin=0.1"
-  "trainhb0.3 mahppo.hold_back_margin=0.3"
   "trainhb0.5 mahppo.hold_back_margin=0.5"
 )
 finished() { # run dir → whether its metrics reached fast.toml's 32000 episodes
@@ -84,7 +83,7 @@ for entry in "${learned[@]}"; do
   log "evaluating $name"
   evaluate "$name-own" --policy "$policy"
   points+=("$work/evals/$name-own")
-  for margin in 0.05 0.1 0.2 0.3 0.4 0.5 0.7 1.0; do
+  for margin in 0.05 0.1 0.2 0.3 0.4 0.5 0.6 0.7 1.0; do
     evaluate "$name-hb$margin" --policy "$policy" --hold-back "$margin"
     points+=("$work/evals/$name-hb$margin")
   done
