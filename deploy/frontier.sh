@@ -2,7 +2,7 @@
 # ./deploy/frontier.sh [--work DIR] [--out DIR] [--episodes N]
 #
 # The return–fairness frontier (issue 31), unattended and resumable:
-#   1. trains deploy/fast.toml, seed 0, with the fairness exponent β ∈ {2, 4, 8} and with the
+#   1. trains deploy/fast.toml, seed 0, with the fairness exponent β ∈ {2, 3, 4, 8} and with the
 #      training hold-back margins 0.1 and 0.5 (β = 1 is the published policy
 #      docs/results/policies/fast-s0); ~8 min each on a 2-core machine; finished runs are skipped,
 #      interrupted ones resumed;
@@ -38,6 +38,7 @@ mkdir -p "$work/evals" "$out"
 # name, then the learner's --set overrides.
 runs=(
   "beta2 env.fairness_exponent=2"
+  "beta3 env.fairness_exponent=3"
   "beta4 env.fairness_exponent=4"
   "beta8 env.fairness_exponent=8"
   "trainhb0.1 mahppo.hold_back_margin=0.1"
