@@ -11,9 +11,21 @@ use plotters::coord::Shift;
 use plotters::element::ErrorBar;
 use plotters::prelude::*;
 
-use super::{
-    bounds, chart_2d, draw_legend, draw_mesh, err, read_summary, DrawResult, FONT_NAME, T_COLORS,
-};
+use super::{bounds, chart_2d, draw_legend, draw_mesh, err, read_summary, DrawResult, FONT_NAME};
+
+/// The learned lines' colours (Tableau's ten without its grey, black being the heuristics'):
+/// a frontier has a line per trained policy, more than the T sweep's six colours.
+const LINE_COLORS: [RGBColor; 9] = [
+    RGBColor(31, 119, 180),
+    RGBColor(255, 127, 14),
+    RGBColor(44, 160, 44),
+    RGBColor(214, 39, 40),
+    RGBColor(148, 103, 189),
+    RGBColor(140, 86, 75),
+    RGBColor(227, 119, 194),
+    RGBColor(188, 189, 34),
+    RGBColor(23, 190, 207),
+];
 use crate::ExperimentError;
 
 /// A mean and the half-width of its 95% interval.
@@ -229,11 +241,13 @@ pub(super) fn figure<DB: DrawingBackend>(
         "final fairness f̂(T) (mean ± 95% CI over the evaluation episodes)",
         "return under eq. 32 (mean ± 95% CI)",
     )?;
-    for (i, (name, of)) in series(points).into_iter().enumerate() {
+    let mut learned = 0;
+    for (name, of) in series(points) {
         let color = if of[0].heuristic {
             BLACK
         } else {
-            T_COLORS[i % T_COLORS.len()]
+            learned += 1;
+            LINE_COLORS[(learned - 1) % LINE_COLORS.len()]
         };
         let xy: Vec<(f64, f64)> = of.iter().map(|p| (p.fairness.mean, p.ret.mean)).collect();
         chart
