@@ -384,6 +384,14 @@ impl MahppoConfig {
 
     /// Checks every field; the error names the first offending one.
     pub fn validate(&self) -> Result<(), MahppoConfigError> {
+        self.validate_networks()?;
+        self.validate_coefficients()?;
+        self.validate_batches()?;
+        self.validate_imitation()
+    }
+
+    /// The widths and depths of the networks.
+    fn validate_networks(&self) -> Result<(), MahppoConfigError> {
         let bad = |field, message: String| Err(MahppoConfigError { field, message });
         if self.actor_trunk.is_empty() || self.actor_trunk.iter().any(|&w| w < 1) {
             return bad(
@@ -416,6 +424,12 @@ impl MahppoConfig {
                 format!("must be in 1..={MAX_WIDTH}, got {}", self.branch_width),
             );
         }
+        Ok(())
+    }
+
+    /// The largest sizes, then every coefficient and rate.
+    fn validate_coefficients(&self) -> Result<(), MahppoConfigError> {
+        let bad = |field, message: String| Err(MahppoConfigError { field, message });
         for (field, value, max) in [
             ("buffer_size", self.buffer_size, MAX_BUFFER),
             ("reuse", self.reuse, MAX_REUSE),
@@ -460,6 +474,12 @@ impl MahppoConfig {
                 format!("must be finite, got {}", self.initial_log_std),
             );
         }
+        Ok(())
+    }
+
+    /// The minibatch against the buffer, and the counts that must be ≥ 1.
+    fn validate_batches(&self) -> Result<(), MahppoConfigError> {
+        let bad = |field, message: String| Err(MahppoConfigError { field, message });
         if self.minibatch_size == 0 || self.minibatch_size > self.buffer_size {
             return bad(
                 "minibatch_size",
@@ -475,6 +495,12 @@ impl MahppoConfig {
         if self.episodes == 0 {
             return bad("episodes", "must be ≥ 1, got 0".into());
         }
+        Ok(())
+    }
+
+    /// The hold-back and imitation, which exclude each other.
+    fn validate_imitation(&self) -> Result<(), MahppoConfigError> {
+        let bad = |field, message: String| Err(MahppoConfigError { field, message });
         if let Some(margin) = self.hold_back_margin {
             if !(margin.is_finite() && margin >= 0.0) {
                 return bad(
@@ -525,6 +551,7 @@ impl MahppoConfig {
                 );
             }
         }
+
         Ok(())
     }
 }

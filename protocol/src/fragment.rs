@@ -282,6 +282,36 @@ pub struct FragmentView<'a> {
     shard_state: &'a [u8],
 }
 
+/// The header's counts that follow from the dimensions (C, W) must be theirs, and the shard
+/// state within [`MAX_SHARD_STATE_LEN`].
+fn check_derived_counts(
+    dims: &Dims,
+    continuous_len: u32,
+    mask_words: u32,
+    shard_state_len: u64,
+) -> Result<(), DecodeError> {
+    if continuous_len as usize != dims.continuous_len() {
+        return Err(DecodeError::Layout(format!(
+            "fragment declares {continuous_len} continuous values per agent for N = {}, expected {}",
+            dims.num_subcarriers,
+            dims.continuous_len()
+        )));
+    }
+    if mask_words as usize != dims.mask_words() {
+        return Err(DecodeError::Layout(format!(
+            "fragment declares {mask_words} mask words for K = {}, expected {}",
+            dims.num_users,
+            dims.mask_words()
+        )));
+    }
+    if shard_state_len > MAX_SHARD_STATE_LEN as u64 {
+        return Err(DecodeError::Layout(format!(
+            "fragment declares {shard_state_len} bytes of shard state, at most {MAX_SHARD_STATE_LEN}"
+        )));
+    }
+    Ok(())
+}
+
 fn truncated(_: crate::wire::Truncated) -> DecodeError {
     DecodeError::Truncated { what: "fragment" }
 }
@@ -344,24 +374,8 @@ impl<'a> FragmentView<'a> {
             num_steps: num_steps as usize,
             dims,
         };
-        if continuous_len as usize != dims.continuous_len() {
-            return Err(DecodeError::Layout(format!(
-                "fragment declares {continuous_len} continuous values per agent for N = {num_subcarriers}, expected {}",
-                dims.continuous_len()
-            )));
-        }
-        if mask_words as usize != dims.mask_words() {
-            return Err(DecodeError::Layout(format!(
-                "fragment declares {mask_words} mask words for K = {num_users}, expected {}",
-                dims.mask_words()
-            )));
-        }
+        check_derived_counts(&dims, continuous_len, mask_words, shard_state_len)?;
         let num_episodes = num_episodes as usize;
-        if shard_state_len > MAX_SHARD_STATE_LEN as u64 {
-            return Err(DecodeError::Layout(format!(
-                "fragment declares {shard_state_len} bytes of shard state, at most {MAX_SHARD_STATE_LEN}"
-            )));
-        }
         let shard_state_len = shard_state_len as usize;
         let expected = shape
             .payload_len(num_episodes, shard_state_len)

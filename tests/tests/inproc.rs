@@ -12,6 +12,8 @@ use mahppo::ppo::Agent;
 use protocol::transport::inproc::InProcessHub;
 use run_config::RunConfig;
 
+mod common;
+
 fn small_config(episodes: usize) -> RunConfig {
     let mut c = RunConfig::default();
     c.env.slots_per_episode = 32;
@@ -516,29 +518,7 @@ fn a_resume_from_inside_episodes_is_exact() {
             Some(&split_out),
         );
         assert_eq!(second.updates, 6);
-        let wall_clock = [
-            "samples_per_s",
-            "gather_s",
-            "update_s",
-            "wall_s",
-            "train_s",
-            "eval_s",
-        ];
-        let columns = |dir: &Path| {
-            let text = std::fs::read_to_string(dir.join("metrics.csv")).unwrap();
-            let header: Vec<&str> = text.lines().next().unwrap().split(',').collect();
-            let keep: Vec<usize> = (0..header.len())
-                .filter(|&i| !wall_clock.contains(&header[i]))
-                .collect();
-            text.lines()
-                .map(|l| {
-                    let cells: Vec<&str> = l.split(',').collect();
-                    keep.iter()
-                        .map(|&i| cells[i].to_string())
-                        .collect::<Vec<_>>()
-                })
-                .collect::<Vec<_>>()
-        };
+        let columns = |dir: &Path| common::learning_columns(dir);
         let (a, b) = (columns(&straight_out), columns(&split_out));
         assert_eq!(a.len(), 7);
         assert!(a[0].len() >= 20, "{:?}", a[0]);

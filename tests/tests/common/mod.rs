@@ -5,6 +5,7 @@ use std::path::{Path, PathBuf};
 
 /// The path of binary `name` of this build (`target/<profile>/<name>`, beside the test's own
 /// `target/<profile>/deps/<test>-…`).
+#[allow(dead_code)] // not every test binary that includes this module runs binaries
 pub fn bin(name: &str) -> PathBuf {
     let exe = std::env::current_exe().unwrap();
     let path = exe.parent().unwrap().parent().unwrap().join(name);
