@@ -30,7 +30,7 @@ service="" has_config="" resume="" features=()
 for arg in "$@"; do
   case "$arg" in
     # Remote actors over zenoh beside the local ones: a build with the feature `remote`.
-    --listen|--listen=*) features=(--features learner/remote,actor/remote) ;;
+    --listen|--listen=*) features=(--features remote) ;;
     --service|--service=*) service=1 ;;
     --config|--config=*) has_config=1 ;;
     --resume|--resume=*) resume=1 ;;

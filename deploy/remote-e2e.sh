@@ -26,7 +26,7 @@ done
 command -v ip >/dev/null || { echo "remote-e2e: needs iproute2 (ip)" >&2; exit 1; }
 
 ./deploy/setup-libtorch.sh
-cargo build --release --locked -p learner -p actor --features learner/remote,actor/remote
+cargo build --release --locked -p learner -p actor --features remote
 bin="$PWD/target/release"
 rm -rf "$work" && mkdir -p "$work"
 work="$(cd "$work" && pwd)"

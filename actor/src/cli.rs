@@ -1,5 +1,5 @@
 //! The command line of an actor process (`actor --id I --service NAME [--config FILE]
-//! [--envs E] [--seed S] [--connect ENDPOINT --token FILE]`), talking to the learner over
+//! [--envs E] [--seed S] [--connect ENDPOINT --token FILE [--tls FILE]]`), talking to the learner over
 //! iceoryx2 shared memory, or over zenoh to a learner on another host. Used by the
 //! `actor` binary and by `learner actor ...` (how the learner starts actors when no `actor`
 //! binary sits next to it).
@@ -44,6 +44,10 @@ struct Args {
     /// The learner's shared secret (its RUN_DIR/token, copied here with mode 0600).
     #[arg(long, value_name = "FILE")]
     token: Option<PathBuf>,
+    /// Over TLS (`--connect tls/HOST:PORT`, a learner started with `--tls`): the learner's
+    /// certificate, which this actor pins (a copy of its RUN_DIR/learner-cert.pem).
+    #[arg(long, value_name = "FILE", requires = "connect")]
+    tls: Option<PathBuf>,
 }
 
 fn run_cli(args: Args) -> Result<()> {
@@ -121,6 +125,7 @@ fn run_remote(
     let token = zenoh::read_token(token_path)?;
     let remote = ZenohSettings {
         connect: args.connect.clone(),
+        tls: args.tls.as_deref().map(zenoh::ZenohTls::actor),
         ..ZenohSettings::new(args.service.clone(), token)
     };
     let mut port = ZenohActor::new(&remote, args.id)
@@ -137,8 +142,9 @@ fn run_remote(
         // Without the handshake log (or for an old learner) a wrong token looks like this.
         Err(e @ crate::ActorError::NoLearner { .. }) => {
             Err(anyhow::Error::new(e).context(format!(
-                "over zenoh to {} (a learner that is not listening there, or a --token \
-                     that is not its RUN_DIR/token, looks the same from here)",
+                "over zenoh to {} (a learner that is not listening there, a --token that is \
+                     not its RUN_DIR/token, or clear TCP to a learner that serves TLS only, \
+                     looks the same from here)",
                 args.connect.join(", ")
             )))
         }

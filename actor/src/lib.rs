@@ -238,6 +238,9 @@ struct ActorLoop<'a, P> {
     warned: BTreeSet<RejectReason>,
     /// The next fragment's sequence number.
     sequence: u64,
+    /// (learner epoch, fragments of it delivered): what heartbeats report, so that the
+    /// learner can reconcile what it received from this process against what was sent.
+    sent_of_epoch: (u64, u64),
     fragment: Fragment,
 }
 
@@ -283,6 +286,7 @@ impl<'a, P: ActorPort> ActorLoop<'a, P> {
             last_contact: Instant::now(),
             warned: BTreeSet::new(),
             sequence: 0,
+            sent_of_epoch: (0, 0),
             fragment,
         })
     }
@@ -478,7 +482,10 @@ impl<'a, P: ActorPort> ActorLoop<'a, P> {
                 num_envs: self.settings.num_envs as u32,
                 learner_epoch,
                 policy_version,
-                fragments_sent: self.summary.fragments_sent,
+                fragments_sent: match self.sent_of_epoch {
+                    (epoch, sent) if epoch == learner_epoch => sent,
+                    _ => 0,
+                },
             };
             let delivered = self.port.send(&Outgoing::control(&heartbeat))?.delivered();
             if delivered {
@@ -541,6 +548,11 @@ impl<'a, P: ActorPort> ActorLoop<'a, P> {
         {
             self.last_contact = Instant::now();
             self.summary.fragments_sent += 1;
+            let epoch = self.fragment.info.learner_epoch;
+            if self.sent_of_epoch.0 != epoch {
+                self.sent_of_epoch = (epoch, 0);
+            }
+            self.sent_of_epoch.1 += 1;
             self.sequence += 1;
         } else {
             self.summary.fragments_dropped += 1;

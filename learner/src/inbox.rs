@@ -5,7 +5,7 @@
 //! Every rejection is logged once per reason and peer kind at `warn` (a misconfigured actor
 //! would otherwise flood the log) and counted; nothing received can make the learner panic.
 
-use std::collections::BTreeSet;
+use std::collections::{BTreeSet, HashMap};
 use std::time::Instant;
 
 use protocol::transport::Received;
@@ -37,6 +37,34 @@ pub struct InboxCounts {
     pub misdirected: u64,
     /// Valid fragments from a process that is not a member (refused, or its id taken over).
     pub not_member: u64,
+    /// The fragments taken from each actor process against its own count of those it sent.
+    pub reconciled: Reconciliation,
+}
+
+/// What the learner took from the actor processes of its epoch against what they say they
+/// sent (each heartbeat reports the fragments of the learner's epoch the process has sent so
+/// far; messages of one actor arrive in order, so when its heartbeat arrives every fragment it
+/// counted has arrived or been lost). Summed over processes, each at its last heartbeat.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct Reconciliation {
+    /// Actor processes that reported a count to this learner epoch.
+    pub processes: u64,
+    /// Fragments they reported sent.
+    pub sent: u64,
+    /// Fragments the learner had taken from them when they reported.
+    pub received: u64,
+    /// Fragments taken beyond those reported: counted twice or not sent (must be 0).
+    pub surplus: u64,
+    /// Fragments reported beyond those taken: lost on the way or not taken (not a member).
+    pub missing: u64,
+}
+
+/// One actor process's fragments: taken by the learner, and (at its last heartbeat) reported
+/// sent, with how many were taken then.
+#[derive(Debug, Clone, Copy, Default)]
+struct Tally {
+    taken: u64,
+    reported: Option<(u64, u64)>,
 }
 
 /// Decodes, validates and filters what the learner receives.
@@ -47,6 +75,8 @@ pub struct Inbox {
     membership: Membership,
     counts: InboxCounts,
     warned: BTreeSet<RejectReason>,
+    /// By (actor id, nonce): one actor process.
+    tallies: HashMap<(u32, u64), Tally>,
 }
 
 impl Inbox {
@@ -59,6 +89,7 @@ impl Inbox {
             membership,
             counts: InboxCounts::default(),
             warned: BTreeSet::new(),
+            tallies: HashMap::new(),
         }
     }
 
@@ -95,6 +126,8 @@ impl Inbox {
                     self.counts.not_member += 1;
                     return None;
                 }
+                let key = (view.info.actor_id, view.info.nonce);
+                self.tallies.entry(key).or_default().taken += 1;
                 Some(Accepted::Fragment(view))
             }
             Message::Control(control) => {
@@ -103,6 +136,19 @@ impl Inbox {
                     return None;
                 }
                 events.extend(self.membership.on_control(&control, now));
+                if let Control::Heartbeat {
+                    actor_id,
+                    nonce,
+                    learner_epoch,
+                    fragments_sent,
+                    ..
+                } = control
+                {
+                    if learner_epoch == self.learner_epoch {
+                        let tally = self.tallies.entry((actor_id, nonce)).or_default();
+                        tally.reported = Some((fragments_sent, tally.taken));
+                    }
+                }
                 Some(Accepted::Control(control))
             }
             Message::Weights(_) => {
@@ -122,8 +168,19 @@ impl Inbox {
         &self.membership
     }
 
-    /// What was dropped so far.
+    /// What was dropped so far, and the reconciliation with the actors' counts.
     pub fn counts(&self) -> InboxCounts {
-        self.counts
+        let mut reconciled = Reconciliation::default();
+        for &(sent, taken) in self.tallies.values().filter_map(|t| t.reported.as_ref()) {
+            reconciled.processes += 1;
+            reconciled.sent += sent;
+            reconciled.received += taken;
+            reconciled.surplus += taken.saturating_sub(sent);
+            reconciled.missing += sent.saturating_sub(taken);
+        }
+        InboxCounts {
+            reconciled,
+            ..self.counts
+        }
     }
 }

@@ -105,6 +105,23 @@ struct Args {
     /// mode 0600 if absent]. Only with --listen.
     #[arg(long, value_name = "FILE")]
     token: Option<PathBuf>,
+    /// Serve remote actors over TLS only (`--listen tls/HOST:PORT`): the link is private and
+    /// actors pin this learner's certificate (give them a copy of it: `actor --tls FILE`).
+    /// Only with --listen.
+    #[arg(long)]
+    tls: bool,
+    /// The learner's TLS certificate (PEM) [default: RUN_DIR/learner-cert.pem, created with
+    /// its key, mode 0600, if neither exists]. Only with --tls.
+    #[arg(long, value_name = "FILE", requires = "tls")]
+    tls_cert: Option<PathBuf>,
+    /// The certificate's private key (PEM, mode 0600) [default: RUN_DIR/learner-key.pem].
+    /// Only with --tls.
+    #[arg(long, value_name = "FILE", requires = "tls")]
+    tls_key: Option<PathBuf>,
+    /// A further name or address actors may connect to, for a certificate created now
+    /// (repeatable) [always: this host's name, `localhost` and every interface address].
+    #[arg(long, value_name = "NAME", requires = "tls")]
+    tls_name: Vec<String>,
 }
 
 fn parse_override(arg: &str) -> Result<run_config::Override, String> {
@@ -270,16 +287,58 @@ fn remote_settings(args: &Args, out: &Path, service: &str) -> Result<Option<Remo
     let token_path = args.token.clone().unwrap_or_else(|| out.join("token"));
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
     let token = zenoh::read_or_create_token(&token_path)?;
+    let tls = if args.tls {
+        Some(learner_tls(args, out)?)
+    } else {
+        None
+    };
+    let (scheme, pin) = match &tls {
+        Some(files) => ("tls", format!(" --tls {}", files.certificate.display())),
+        None => ("tcp", String::new()),
+    };
     eprintln!(
-        "learner: remote actors join with `actor --id N --service {service} --connect tcp/<this host>:<port> --token {} --config {}` (ids distinct from the {} spawned here)",
+        "learner: remote actors join with `actor --id N --service {service} --connect {scheme}/<this host>:<port> --token {}{pin} --config {}` (ids distinct from the {} spawned here)",
         token_path.display(),
         out.join("config.toml").display(),
         args.spawn_actors
     );
     Ok(Some(ZenohSettings {
         listen: args.listen.clone(),
+        tls,
         ..ZenohSettings::new(service.to_string(), token)
     }))
+}
+
+/// The learner's TLS certificate and key (`--tls`): read and checked, or created for this
+/// host's names and `--tls-name`.
+#[cfg(feature = "remote")]
+fn learner_tls(args: &Args, out: &Path) -> Result<zenoh::ZenohTls> {
+    let certificate = args
+        .tls_cert
+        .clone()
+        .unwrap_or_else(|| out.join(zenoh::tls::CERTIFICATE_FILE));
+    let private_key = args
+        .tls_key
+        .clone()
+        .unwrap_or_else(|| out.join(zenoh::tls::PRIVATE_KEY_FILE));
+    let mut names = zenoh::tls::local_names();
+    for name in &args.tls_name {
+        if !names.contains(name) {
+            names.push(name.clone());
+        }
+    }
+    match zenoh::tls::read_or_create_learner_certificate(&certificate, &private_key, &names)? {
+        Some(names) => tracing::info!(
+            certificate = %certificate.display(),
+            names = %names.join(", "),
+            "TLS: created the learner's certificate; actors connect to one of these names"
+        ),
+        None => tracing::info!(
+            certificate = %certificate.display(),
+            "TLS: using the learner's certificate"
+        ),
+    }
+    Ok(zenoh::ZenohTls::learner(certificate, private_key))
 }
 
 #[cfg(not(feature = "remote"))]
@@ -421,6 +480,9 @@ async fn run(args: Args) -> Result<ExitCode> {
     }
     if args.listen.is_empty() && args.token.is_some() {
         bail!("--token is the secret of remote actors: it needs --listen");
+    }
+    if args.listen.is_empty() && args.tls {
+        bail!("--tls protects the links of remote actors: it needs --listen tls/HOST:PORT");
     }
     if !args.listen.is_empty() {
         protocol::transport::require_remote("--listen", "learner", cfg!(feature = "remote"))?;

@@ -1031,6 +1031,11 @@ impl<'a> Learner<'a> {
             rejected = c.rejected.total(),
             other_epoch = c.other_epoch,
             not_member = c.not_member,
+            actor_processes = c.reconciled.processes,
+            sent_by_actors = c.reconciled.sent,
+            received_of_them = c.reconciled.received,
+            surplus = c.reconciled.surplus,
+            missing = c.reconciled.missing,
             "fragments of this learner process"
         );
         let reason = match interrupt {

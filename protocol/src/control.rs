@@ -43,7 +43,8 @@ pub enum Control {
         learner_epoch: u64,
         /// Version of the weights the actor holds.
         policy_version: u64,
-        /// Fragments sent so far.
+        /// Fragments of `learner_epoch` this process has sent so far (delivered to the
+        /// transport): what the learner reconciles its own count against.
         fragments_sent: u64,
     },
     /// Actor → learner: the actor exits cleanly.

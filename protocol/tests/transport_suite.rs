@@ -9,7 +9,7 @@ use std::time::{Duration, Instant};
 use protocol::transport::both::Both;
 use protocol::transport::inproc::InProcessHub;
 use protocol::transport::ipc::{IpcActor, IpcLearner, IpcSettings};
-use protocol::transport::zenoh::{ZenohActor, ZenohLearner, ZenohSettings};
+use protocol::transport::zenoh::{tls, ZenohActor, ZenohLearner, ZenohSettings, ZenohTls};
 use protocol::transport::{ActorPort, Delivery, LearnerPort, Received, TransportError};
 use protocol::{Control, Fragment, FragmentInfo, Message, Outgoing, WeightsInfo};
 use trajectory::Dims;
@@ -101,6 +101,28 @@ fn zenoh() -> Zenoh {
             format!("swarmrl-test/suite-{}-{n}", std::process::id()),
             "a-test-token",
         )
+    })
+}
+
+/// zenoh over TLS on loopback: the learner presents a certificate made for 127.0.0.1, which
+/// the actors pin.
+fn zenoh_tls() -> Zenoh {
+    static FILES: std::sync::OnceLock<ZenohTls> = std::sync::OnceLock::new();
+    let files = FILES.get_or_init(|| {
+        let dir = std::env::temp_dir().join(format!("swarmrl-suite-tls-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        let (cert, key) = (dir.join("learner-cert.pem"), dir.join("learner-key.pem"));
+        tls::read_or_create_learner_certificate(&cert, &key, &["127.0.0.1".to_string()]).unwrap();
+        ZenohTls::learner(cert, key)
+    });
+    let Zenoh(settings) = zenoh();
+    let endpoint = settings.listen[0].replacen("tcp/", "tls/", 1);
+    Zenoh(ZenohSettings {
+        listen: vec![endpoint.clone()],
+        connect: vec![endpoint],
+        tls: Some(files.clone()),
+        ..settings
     })
 }
 
@@ -471,6 +493,7 @@ suite!(in_process, inproc());
 suite!(iceoryx2, ipc());
 suite!(iceoryx2_no_spin, ipc_no_spin());
 suite!(zenoh_loopback, zenoh());
+suite!(zenoh_tls_loopback, zenoh_tls());
 suite!(iceoryx2_and_zenoh, mixed());
 
 /// The receive spin never outlasts the timeout, and a message sent while a receiver spins is

@@ -60,17 +60,18 @@ fn ip(args: &[&str]) {
 }
 
 impl Net {
-    fn new() -> Self {
+    /// The pair of one test, `tag` telling the tests of this binary apart (they run at once).
+    fn new(tag: &str) -> Self {
         let id = std::process::id() % 100_000;
         // Interface names are at most 15 bytes.
         let net = Self {
-            learner_ns: format!("swrl-l-{id}"),
-            actor_ns: format!("swrl-a-{id}"),
-            actor_if: format!("swa{id}"),
+            learner_ns: format!("swrl-l{tag}-{id}"),
+            actor_ns: format!("swrl-a{tag}-{id}"),
+            actor_if: format!("swa{tag}{id}"),
             learner_ip: format!("10.213.{}.1", id % 250),
             actor_ip: format!("10.213.{}.2", id % 250),
         };
-        let learner_if = format!("swl{id}");
+        let learner_if = format!("swl{tag}{id}");
         let actor_ip = format!("{}/24", net.actor_ip);
         ip(&["netns", "add", &net.learner_ns]);
         ip(&["netns", "add", &net.actor_ns]);
@@ -213,18 +214,26 @@ fn column(rows: &[Vec<String>], name: &str) -> Vec<f64> {
         .collect()
 }
 
-#[test]
-fn remote_actors_over_zenoh_across_namespaces() {
+/// Whether namespaces can be made here (root and iproute2); says why not otherwise.
+fn can_make_namespaces() -> bool {
     // SAFETY: geteuid has no preconditions.
     if unsafe { libc::geteuid() } != 0 {
         eprintln!("skipped: network namespaces need root (CI runs as root)");
-        return;
+        return false;
     }
     if Command::new("ip").arg("-V").output().is_err() {
         eprintln!("skipped: no `ip` tool (iproute2)");
+        return false;
+    }
+    true
+}
+
+#[test]
+fn remote_actors_over_zenoh_across_namespaces() {
+    if !can_make_namespaces() {
         return;
     }
-    let net = Net::new();
+    let net = Net::new("");
     let dir = std::env::temp_dir().join(format!("swarmrl-netns-{}", std::process::id()));
     let _ = fs::remove_dir_all(&dir);
     fs::create_dir_all(&dir).unwrap();
@@ -443,6 +452,149 @@ fn remote_actors_over_zenoh_across_namespaces() {
         });
     }
     // SWARMRL_TEST_KEEP=1 keeps the logs for a look.
+    if std::env::var_os("SWARMRL_TEST_KEEP").is_none() {
+        let _ = fs::remove_dir_all(&dir);
+    }
+}
+
+/// Waits for a child to exit and returns whether it succeeded.
+fn exit_of(p: &mut Proc, what: &str, timeout: Duration) -> bool {
+    let start = Instant::now();
+    loop {
+        if let Some(s) = p.0.try_wait().unwrap() {
+            return s.success();
+        }
+        assert!(start.elapsed() < timeout, "{what} did not exit");
+        std::thread::sleep(Duration::from_millis(100));
+    }
+}
+
+/// Issue 32 part 4: a run whose remote actors are over TLS completes; an actor speaking clear
+/// TCP to it cannot join; an actor pinned to another certificate is refused and told why.
+#[test]
+fn a_tls_run_completes_and_refuses_clear_tcp_and_a_foreign_certificate() {
+    if !can_make_namespaces() {
+        return;
+    }
+    use std::os::unix::fs::PermissionsExt;
+    let net = Net::new("t");
+    let dir = std::env::temp_dir().join(format!("swarmrl-netns-tls-{}", std::process::id()));
+    let _ = fs::remove_dir_all(&dir);
+    fs::create_dir_all(&dir).unwrap();
+    let _logs = LogsOnFailure(dir.clone());
+    let input = dir.join("input.toml");
+    // Three updates of one remote actor; a clear-TCP actor gives up after 10 s.
+    let config = CONFIG
+        .replace("episodes = 100000", "episodes = 36")
+        .replace("no_learner_timeout_s = 30.0", "no_learner_timeout_s = 10.0");
+    fs::write(&input, config).unwrap();
+    let run = dir.join("run");
+    let service = format!("swarmrl-netns-tls-{}", std::process::id());
+    let tls_endpoint = format!("tls/{}:7447", net.learner_ip);
+    let long = Duration::from_secs(180);
+    let log = fs::File::create(dir.join("learner.err")).unwrap();
+    let mut learner = Proc(
+        net.exec(&net.learner_ns, &bin("learner"))
+            .args(["--spawn-actors", "0", "--min-actors", "1"])
+            .args(["--service", &service, "--listen", &tls_endpoint, "--tls"])
+            .arg("--config")
+            .arg(&input)
+            .arg("--out")
+            .arg(&run)
+            .env("RUST_LOG", "info")
+            .stdin(Stdio::null())
+            .stdout(Stdio::null())
+            .stderr(log)
+            .spawn()
+            .unwrap(),
+    );
+    let (token, cert) = (run.join("token"), run.join("learner-cert.pem"));
+    wait_for("the token, certificate and config.toml", long, || {
+        token.is_file() && cert.is_file() && run.join("config.toml").is_file()
+    });
+    for file in [&cert, &run.join("learner-key.pem")] {
+        let mode = fs::metadata(file).unwrap().permissions().mode() & 0o777;
+        assert_eq!(mode, 0o600, "{}", file.display());
+    }
+    let learner_log = || fs::read_to_string(run.join("learner.log")).unwrap_or_default();
+    wait_for("the certificate's names in the log", long, || {
+        learner_log().contains("TLS: created the learner's certificate")
+    });
+    assert!(learner_log().contains(&net.learner_ip), "{}", learner_log());
+    let actor = |id: u32, endpoint: &str, pinned: Option<&Path>| {
+        let log = fs::File::create(dir.join(format!("remote-{id}.log"))).unwrap();
+        let mut c = net.exec(&net.actor_ns, &bin("actor"));
+        c.args(["--id", &id.to_string(), "--service", &service])
+            .args(["--connect", endpoint])
+            .arg("--token")
+            .arg(&token)
+            .arg("--config")
+            .arg(run.join("config.toml"))
+            .env("RUST_LOG", "info")
+            .stdin(Stdio::null())
+            .stdout(Stdio::null())
+            .stderr(log);
+        if let Some(pinned) = pinned {
+            c.arg("--tls").arg(pinned);
+        }
+        Proc(c.spawn().unwrap())
+    };
+
+    // Pinned to another learner's certificate: refused at the TLS handshake, told why, and
+    // stopped long before its no-learner timeout.
+    let (foreign, foreign_key) = (dir.join("foreign.pem"), dir.join("foreign.key"));
+    protocol::transport::zenoh::tls::read_or_create_learner_certificate(
+        &foreign,
+        &foreign_key,
+        std::slice::from_ref(&net.learner_ip),
+    )
+    .unwrap();
+    let start = Instant::now();
+    let mut pinned_wrong = actor(20, &tls_endpoint, Some(&foreign));
+    assert!(!exit_of(
+        &mut pinned_wrong,
+        "the foreign-pinned actor",
+        long
+    ));
+    assert!(
+        start.elapsed() < Duration::from_secs(9),
+        "the foreign-pinned actor took {:?} (its no-learner timeout is 10 s)",
+        start.elapsed()
+    );
+    let text = fs::read_to_string(dir.join("remote-20.log")).unwrap();
+    assert!(
+        text.contains("the learner's TLS certificate was refused") && text.contains("foreign.pem"),
+        "{text}"
+    );
+
+    // Clear TCP to the TLS port: no session; it gives up at its no-learner timeout.
+    let clear_endpoint = tls_endpoint.replacen("tls/", "tcp/", 1);
+    let mut clear = actor(21, &clear_endpoint, None);
+    // The pinned actor: the run completes (36 episodes, 3 updates) with it alone.
+    let mut good = actor(10, &tls_endpoint, Some(&cert));
+    assert!(
+        exit_of(&mut learner, "the TLS learner", long),
+        "{}",
+        learner_log()
+    );
+    assert!(exit_of(&mut good, "the pinned actor", long));
+    let updates = column(&metrics(&run), "update");
+    assert_eq!(updates, vec![1.0, 2.0, 3.0]);
+    assert!(!exit_of(&mut clear, "the clear-TCP actor", long));
+    let text = fs::read_to_string(dir.join("remote-21.log")).unwrap();
+    assert!(
+        text.contains("no learner") && text.contains("serves TLS only"),
+        "{text}"
+    );
+    let learner_text = learner_log();
+    assert!(
+        !learner_text.contains("actor=21") && !learner_text.contains("actor=20"),
+        "a refused actor got in:\n{learner_text}"
+    );
+    assert!(
+        learner_text.contains("a TLS handshake with a peer failed"),
+        "{learner_text}"
+    );
     if std::env::var_os("SWARMRL_TEST_KEEP").is_none() {
         let _ = fs::remove_dir_all(&dir);
     }

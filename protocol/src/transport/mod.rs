@@ -48,7 +48,7 @@ pub const FRAGMENT_BYTES: usize = 1 << 20;
 #[error(
     "{flag} needs the zenoh transport for actors on other hosts, which this {binary} was built \
      without (the cargo feature `remote`): rebuild with `cargo build --release -p learner -p \
-     actor --features learner/remote,actor/remote` (deploy/local.sh does when given --listen, \
+     actor --features remote` (deploy/local.sh does when given --listen, \
      deploy/remote-actors.sh and deploy/remote-e2e.sh always do), or leave out {flag} to train \
      on this host over iceoryx2"
 )]
@@ -248,9 +248,6 @@ mod tests {
             text.contains("which this actor was built without"),
             "{text}"
         );
-        assert!(
-            text.contains("--features learner/remote,actor/remote"),
-            "{text}"
-        );
+        assert!(text.contains("--features remote"), "{text}");
     }
 }

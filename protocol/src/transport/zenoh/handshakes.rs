@@ -18,6 +18,13 @@
 //!   [`super::ZenohActor`] decides from its history: a refusal before it ever had a session
 //!   is a wrong token (an error, no retry); after one it is that race (retried).
 //!
+//! * actor over TLS: "Unable to connect to configured peer P! … invalid peer certificate: …",
+//!   rustls's verdict on the learner's certificate (not the pinned one, or not made for the
+//!   address connected to) ([`take_tls_refusal`]).
+//! * learner over TLS: a failed TLS handshake, which zenoh reports with a hint about the open
+//!   file limit that does not apply (a peer speaking clear TCP, or one that does not trust this
+//!   learner's certificate) ([`take_tls_failures`]).
+//!
 //! Without the layer both still hold (the peer cannot connect); only the messages are missing.
 
 use std::collections::{HashSet, VecDeque};
@@ -36,6 +43,10 @@ const MANAGER_TARGET: &str = "zenoh_transport::unicast::manager";
 const ACCEPT_TARGET: &str = "zenoh_transport::unicast::establishment::accept";
 /// zenoh's module of the opening (actor's) side of a handshake.
 const OPEN_TARGET: &str = "zenoh_transport::unicast::establishment::open";
+/// zenoh's module that connects to the configured endpoints (the actor's side).
+const CONNECT_TARGET: &str = "zenoh::net::runtime::orchestrator";
+/// zenoh's TLS link module (the learner's side of a TLS handshake).
+const TLS_TARGET: &str = "zenoh_link_tls::unicast";
 /// A link still in its handshake after this long has failed some other way (zenoh's accept
 /// timeout is 10 s); it is forgotten.
 const PENDING_FOR: Duration = Duration::from_secs(30);
@@ -52,6 +63,12 @@ struct Seen {
     /// The actor side: the learner's address on a link where it ended the handshake, until
     /// taken.
     refused_on: Option<String>,
+    /// The actor side over TLS: the endpoint and rustls's verdict on the learner's
+    /// certificate, until taken.
+    tls_refused: Option<(String, String)>,
+    /// The learner side over TLS: failed TLS handshakes not yet taken, and the first one's
+    /// message.
+    tls_failures: (u64, Option<String>),
 }
 
 static SEEN: Mutex<Option<Seen>> = Mutex::new(None);
@@ -68,8 +85,22 @@ pub fn layer<S: Subscriber + for<'a> tracing_subscriber::registry::LookupSpan<'a
         Targets::new()
             .with_target(MANAGER_TARGET, Level::TRACE)
             .with_target(ACCEPT_TARGET, Level::DEBUG)
-            .with_target(OPEN_TARGET, Level::ERROR),
+            .with_target(OPEN_TARGET, Level::ERROR)
+            .with_target(CONNECT_TARGET, Level::DEBUG)
+            .with_target(TLS_TARGET, Level::WARN),
     )
+}
+
+/// The endpoint and rustls's reason, when the learner's certificate was not accepted by this
+/// process's TLS session since the last call.
+pub fn take_tls_refusal() -> Option<(String, String)> {
+    with_seen(|s| s.tls_refused.take())
+}
+
+/// How many TLS handshakes with this (learner) process failed since the last call, and the
+/// first one's error.
+pub fn take_tls_failures() -> (u64, Option<String>) {
+    with_seen(|s| std::mem::take(&mut s.tls_failures))
 }
 
 /// Hosts refused since the last call, each at most once per process: (host, remote end of
@@ -147,6 +178,32 @@ fn observe(seen: &mut Seen, target: &str, message: &str, now: Instant) {
                 seen.unlogged.push((host, remote));
             }
         }
+    } else if target.starts_with(CONNECT_TARGET) {
+        // "Unable to connect to configured peer tls/H:P! Can not create a new TLS link bound
+        // to …: invalid peer certificate: UnknownIssuer. Retry in 1s."
+        let (Some(rest), Some(at)) = (
+            message.strip_prefix("Unable to connect to configured peer "),
+            message.find("invalid peer certificate"),
+        ) else {
+            return;
+        };
+        let peer = rest.split_once("! ").map_or(rest, |(p, _)| p);
+        let reason = &message[at..];
+        let reason = reason.rsplit_once(". Retry in").map_or(reason, |(r, _)| r);
+        // zenoh's errors end with the source position they were made at.
+        let reason = reason.split_once(" at /").map_or(reason, |(r, _)| r);
+        seen.tls_refused = Some((peer.to_string(), reason.to_string()));
+    } else if target.starts_with(TLS_TARGET)
+        && message.contains("Hint: increase the system open file limit")
+    {
+        let (count, first) = &mut seen.tls_failures;
+        *count += 1;
+        first.get_or_insert_with(|| {
+            message
+                .split_once(". Hint:")
+                .map_or(message, |(m, _)| m)
+                .to_string()
+        });
     } else if target.starts_with(OPEN_TARGET)
         && message.contains("(reason GENERIC) in response to an OpenSyn")
     {
@@ -228,6 +285,52 @@ mod tests {
         );
         observe(&mut s, ACCEPT_TARGET, "", t + PENDING_FOR);
         assert!(s.pending.is_empty());
+    }
+
+    #[test]
+    fn tls_verdicts_are_read_from_zenohs_messages() {
+        let mut s = Seen::default();
+        let t = Instant::now();
+        // A refused certificate, in the actor's connect loop; other connect failures are not.
+        observe(
+            &mut s,
+            CONNECT_TARGET,
+            "Unable to connect to configured peer tcp/10.0.0.1:7447! Connection refused. Retry in 1s.",
+            t,
+        );
+        assert_eq!(s.tls_refused, None);
+        observe(
+            &mut s,
+            CONNECT_TARGET,
+            "Unable to connect to configured peer tls/10.0.0.1:7447! Can not create a new TLS \
+             link bound to IpAddress(V4(Ipv4Addr([10, 0, 0, 1]))): invalid peer certificate: \
+             UnknownIssuer. Retry in 1s.",
+            t,
+        );
+        assert_eq!(
+            s.tls_refused.take(),
+            Some((
+                "tls/10.0.0.1:7447".to_string(),
+                "invalid peer certificate: UnknownIssuer".to_string()
+            ))
+        );
+        // The learner's failed handshakes: counted, the first one kept, zenoh's hint cut.
+        for _ in 0..3 {
+            observe(
+                &mut s,
+                TLS_TARGET,
+                "received corrupt message of type InvalidContentType. Hint: increase the \
+                 system open file limit.",
+                t,
+            );
+        }
+        assert_eq!(
+            std::mem::take(&mut s.tls_failures),
+            (
+                3,
+                Some("received corrupt message of type InvalidContentType".to_string())
+            )
+        );
     }
 
     #[test]

@@ -51,6 +51,9 @@ use ::zenoh::sample::Sample;
 use ::zenoh::{Session, Wait};
 
 pub mod handshakes;
+pub mod tls;
+
+pub use tls::ZenohTls;
 
 use super::{ActorPort, Delivery, LearnerPort, Received, TransportError};
 use crate::control::Control;
@@ -79,6 +82,8 @@ pub struct ZenohSettings {
     pub token: String,
     /// How long a send may wait for room on a congested link before zenoh closes it.
     pub send_timeout: Duration,
+    /// TLS on every link (`tls/` endpoints), or none (`tcp/` endpoints, in clear).
+    pub tls: Option<ZenohTls>,
 }
 
 impl ZenohSettings {
@@ -90,6 +95,7 @@ impl ZenohSettings {
             connect: Vec::new(),
             token: token.into(),
             send_timeout: Duration::from_secs(15),
+            tls: None,
         }
     }
 }
@@ -166,6 +172,41 @@ fn session_config(
     set("scouting/gossip/enabled", "false".into())?;
     let endpoints =
         |list: &[String]| format!("[{}]", list.iter().map(json).collect::<Vec<_>>().join(", "));
+    check_endpoints(
+        settings,
+        if learner {
+            &settings.listen
+        } else {
+            &settings.connect
+        },
+    )?;
+    if let Some(tls) = &settings.tls {
+        let file = |p: &Path| json(&p.display().to_string());
+        if learner {
+            let key = tls.private_key.as_deref().ok_or_else(|| {
+                setup(
+                    "zenoh learner over TLS",
+                    "no private key for its certificate",
+                )
+            })?;
+            tls::check_learner_files(&tls.certificate, key)?;
+            set(
+                "transport/link/tls/listen_certificate",
+                file(&tls.certificate),
+            )?;
+            set("transport/link/tls/listen_private_key", file(key))?;
+        } else {
+            tls::read_certificates(&tls.certificate)?;
+            set(
+                "transport/link/tls/root_ca_certificate",
+                file(&tls.certificate),
+            )?;
+        }
+        // The actor checks that the learner's certificate was made for the address it
+        // connects to (see `tls`: zenoh also trusts the web's public roots).
+        set("transport/link/tls/verify_name_on_connect", "true".into())?;
+        set("transport/link/tls/enable_mtls", "false".into())?;
+    }
     if learner {
         set("listen/endpoints", endpoints(&settings.listen))?;
         set("listen/exit_on_failure", "true".into())?;
@@ -196,6 +237,30 @@ fn session_config(
     set("transport/link/rx/buffer_size", (4usize << 20).to_string())?;
     set("transport/link/tx/queue/batching/enabled", "false".into())?;
     Ok(c)
+}
+
+/// Every endpoint of a session is `tls/` with TLS and not without it.
+fn check_endpoints(settings: &ZenohSettings, endpoints: &[String]) -> Result<(), TransportError> {
+    for endpoint in endpoints {
+        let is_tls = endpoint.starts_with("tls/");
+        match (&settings.tls, is_tls) {
+            (Some(_), false) => {
+                return Err(setup(
+                    format!("zenoh endpoint {endpoint}"),
+                    "is not a TLS endpoint, but this session uses TLS (--tls): use \
+                     tls/HOST:PORT, or leave TLS off to speak in clear",
+                ))
+            }
+            (None, true) => {
+                return Err(setup(
+                    format!("zenoh endpoint {endpoint}"),
+                    "is a TLS endpoint: it needs TLS on (--tls)",
+                ))
+            }
+            _ => {}
+        }
+    }
+    Ok(())
 }
 
 fn check_prefix(prefix: &str) -> Result<(), TransportError> {
@@ -334,10 +399,12 @@ pub struct ZenohLearner {
     _latest_queryable: Queryable<()>,
     latest: Arc<Mutex<Option<ZBytes>>>,
     session: Session,
-    _dictionary: Dictionary,
+    /// Failed TLS handshakes so far (the first is logged).
+    tls_failures: u64,
 }
 
-/// The user/password dictionary zenoh reads at open: a 0600 file removed on drop.
+/// The user/password dictionary zenoh reads at open (once: `UsrPwdAuthenticator::from_config`):
+/// a 0600 file removed as soon as the session is open, so a learner killed later leaves none.
 struct Dictionary(PathBuf);
 
 impl Dictionary {
@@ -380,6 +447,7 @@ impl ZenohLearner {
                 e,
             )
         })?;
+        drop(dictionary);
         let up = session
             .declare_subscriber(key(settings, "up"))
             .wait()
@@ -418,7 +486,7 @@ impl ZenohLearner {
             _latest_queryable: queryable,
             latest,
             session,
-            _dictionary: dictionary,
+            tls_failures: 0,
         })
     }
 }
@@ -432,6 +500,12 @@ impl ZenohLearner {
 
 impl Drop for ZenohLearner {
     fn drop(&mut self) {
+        if self.tls_failures > 1 {
+            tracing::info!(
+                failed = self.tls_failures,
+                "zenoh: TLS handshakes that failed during the run"
+            );
+        }
         let _ = self.session.close().wait();
     }
 }
@@ -475,6 +549,19 @@ impl LearnerPort for ZenohLearner {
                 "zenoh: refused a peer at {host}: it does not hold this run's token (its further attempts are not logged)"
             );
         }
+        let (failed, first) = handshakes::take_tls_failures();
+        if failed > 0 {
+            self.tls_failures += failed;
+            if self.tls_failures == failed {
+                tracing::warn!(
+                    error = first.as_deref().unwrap_or("unknown"),
+                    "zenoh: a TLS handshake with a peer failed: a peer speaking clear TCP (tcp/ \
+                     instead of tls/), or one that does not trust this learner's certificate \
+                     (zenoh's hint about the open file limit does not apply; further failures \
+                     are counted in the log of the learner's exit)"
+                );
+            }
+        }
         Ok(())
     }
 }
@@ -505,6 +592,8 @@ pub struct ZenohActor {
     had_session: bool,
     /// A retried refusal was logged since the last delivered send.
     warned_refusal: bool,
+    /// The learner's certificate this actor pins, with TLS.
+    pinned: Option<PathBuf>,
     session: Session,
 }
 
@@ -558,6 +647,7 @@ impl ZenohActor {
             connect: settings.connect.clone(),
             had_session: false,
             warned_refusal: false,
+            pinned: settings.tls.as_ref().map(|t| t.certificate.clone()),
             session,
         })
     }
@@ -603,6 +693,40 @@ impl ZenohActor {
         self.controls
             .pop_front()
             .or_else(|| self.latest_weights.take())
+    }
+}
+
+impl ZenohActor {
+    /// The learner at `endpoint` presented a certificate this actor does not accept: an error
+    /// before this actor ever had a session, a warning (once) after one.
+    fn tls_refused(&mut self, endpoint: &str, reason: &str) -> Result<(), TransportError> {
+        let pinned = self
+            .pinned
+            .as_deref()
+            .map_or_else(|| "(none)".to_string(), |p| p.display().to_string());
+        if !self.had_session && self.session.info().peers_zid().wait().next().is_none() {
+            return Err(setup(
+                format!("zenoh session towards {endpoint}"),
+                format!(
+                    "the learner's TLS certificate was refused ({reason}): --tls {pinned} must \
+                     be a copy of that learner's RUN_DIR/{}, and the actor must connect to a \
+                     name or address the certificate was made for (the learner logs them when \
+                     it creates it)",
+                    tls::CERTIFICATE_FILE
+                ),
+            ));
+        }
+        if !self.warned_refusal {
+            self.warned_refusal = true;
+            tracing::warn!(
+                learner = %endpoint,
+                pinned = %pinned,
+                reason,
+                "zenoh: the learner now presents a certificate this actor does not pin; \
+                 retrying until the no-learner timeout"
+            );
+        }
+        Ok(())
     }
 }
 
@@ -658,6 +782,9 @@ impl ActorPort for ZenohActor {
     }
 
     fn maintain(&mut self) -> Result<(), TransportError> {
+        if let Some((endpoint, reason)) = handshakes::take_tls_refusal() {
+            self.tls_refused(&endpoint, &reason)?;
+        }
         let Some(link) = handshakes::take_refusal() else {
             return Ok(());
         };
