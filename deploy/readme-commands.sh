@@ -73,6 +73,13 @@ step "local.sh 2 --listen" \
   ./deploy/local.sh 2 --config "$work/tiny.toml" --out "$work/listen" --listen "tcp/127.0.0.1:$port"
 expect_updates "$work/listen" 2
 [ -s "$work/listen/token" ] || { echo "readme-commands: local.sh --listen made no token" >&2; exit 1; }
+# local.sh 2 --listen tls/... --tls: the same over TLS, with the learner's certificate made.
+step "local.sh 2 --listen tls/... --tls" \
+  ./deploy/local.sh 2 --config "$work/tiny.toml" --out "$work/listen-tls" --listen "tls/127.0.0.1:$port" --tls
+expect_updates "$work/listen-tls" 2
+for f in token learner-cert.pem learner-key.pem; do
+  [ -s "$work/listen-tls/$f" ] || { echo "readme-commands: local.sh --tls made no $f" >&2; exit 1; }
+done
 
 # cargo run -p learner -- --help / --config / --resume / --transport inproc --spawn-actors 2.
 step "cargo run -p learner -- --help" "$bin/learner" --help
