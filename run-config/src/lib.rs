@@ -1,6 +1,8 @@
 //! The configuration of a run, shared by the learner and every actor: the scenario (`[env]`,
 //! SPEC §1–6), the algorithm (`[mahppo]`, SPEC §7) and how the distributed run is organised
-//! (`[run]`). One TOML file; every field optional (defaults are the paper's Table 1).
+//! (`[run]`). One TOML file; every field optional (defaults are the paper's Table 1). A file
+//! may build on another (`extends = "attention.toml"`, [`extends`]) and state only what it
+//! changes.
 //!
 //! The learner writes the resolved file into its run directory; actors read that file, and
 //! the [`RunConfig::hash`] in every message makes sure they all run the same thing.
@@ -9,6 +11,7 @@ use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
+pub mod extends;
 pub mod overrides;
 pub use overrides::Override;
 
@@ -148,6 +151,14 @@ pub enum RunConfigError {
         /// What is wrong (names the key).
         message: String,
     },
+    /// A chain of run files that `extends` each other cannot be resolved.
+    #[error("{chain}: {message}")]
+    Extends {
+        /// The files, the extending one first (`a.toml → b.toml`).
+        chain: String,
+        /// What is wrong.
+        message: String,
+    },
     /// A field holds a value that cannot be used.
     #[error("{origin}: [{section}] {message}")]
     Invalid {
@@ -183,13 +194,22 @@ impl RunConfig {
         Ok(config)
     }
 
-    /// Reads and parses a file without [`RunConfig::validate`].
+    /// Reads and parses a file without [`RunConfig::validate`], with the files it
+    /// `extends` (see [`extends`]).
     pub fn parse_file(path: &Path) -> Result<Self, RunConfigError> {
-        let text = std::fs::read_to_string(path).map_err(|source| RunConfigError::Io {
-            path: path.to_path_buf(),
-            source,
-        })?;
-        Self::parse_toml_str(&text, &path.display().to_string())
+        let (table, chain) = extends::resolve(path)?;
+        if chain.len() == 1 {
+            // Parsed from its text, so that an error names the line.
+            let text = std::fs::read_to_string(path).map_err(|source| RunConfigError::Io {
+                path: path.to_path_buf(),
+                source,
+            })?;
+            return Self::parse_toml_str(&text, &path.display().to_string());
+        }
+        RunConfig::deserialize(toml::Value::Table(table)).map_err(|e| RunConfigError::Parse {
+            origin: extends::describe(&chain),
+            message: e.to_string().trim_end().to_string(),
+        })
     }
 
     /// Checks every section; the error names the file, section and field.
