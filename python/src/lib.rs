@@ -108,6 +108,40 @@ fn merge(base: &mut toml::Table, overrides: toml::Table) {
     }
 }
 
+/// A TOML file with the files it `extends` merged under it, as the learner reads run files
+/// (`run_config::extends`: the path relative to the file, tables merged, values replaced).
+fn run_file(path: &std::path::Path, chain: &mut Vec<std::path::PathBuf>) -> PyResult<toml::Table> {
+    let canonical = path.canonicalize().ok();
+    if chain.iter().any(|p| p.canonicalize().ok() == canonical) {
+        chain.push(path.to_path_buf());
+        let names: Vec<String> = chain.iter().map(|p| p.display().to_string()).collect();
+        return Err(value_error(format!("{}: is a cycle", names.join(" → "))));
+    }
+    chain.push(path.to_path_buf());
+    let text = std::fs::read_to_string(path)
+        .map_err(|e| value_error(format!("config file {}: {e}", path.display())))?;
+    let mut table: toml::Table = toml::from_str(&text)
+        .map_err(|e| value_error(format!("config file {}: {e}", path.display())))?;
+    match table.remove("extends") {
+        None => Ok(table),
+        Some(toml::Value::String(base)) => {
+            let mut merged = run_file(
+                &path
+                    .parent()
+                    .unwrap_or(std::path::Path::new("."))
+                    .join(base),
+                chain,
+            )?;
+            merge(&mut merged, table);
+            Ok(merged)
+        }
+        Some(other) => Err(value_error(format!(
+            "config file {}: `extends` must be a file name in quotes, got {other}",
+            path.display()
+        ))),
+    }
+}
+
 /// The scenario of `config` (None, a dict, or a path to a TOML file) with `overrides`.
 fn config_of(
     config: Option<&Bound<'_, PyAny>>,
@@ -128,10 +162,7 @@ fn config_of(
                             .unwrap_or_default()
                     ))
                 })?;
-                let text = std::fs::read_to_string(&path)
-                    .map_err(|e| value_error(format!("config file {}: {e}", path.display())))?;
-                let mut table: toml::Table = toml::from_str(&text)
-                    .map_err(|e| value_error(format!("config file {}: {e}", path.display())))?;
+                let mut table = run_file(&path, &mut Vec::new())?;
                 // A run file (deploy/default.toml): its [env] table is the scenario.
                 if let Some(toml::Value::Table(env)) = table.remove("env") {
                     table = env;

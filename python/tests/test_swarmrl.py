@@ -343,6 +343,12 @@ def test_config_from_a_run_file_dict_and_overrides(tmp_path):
     resolved = swarmrl.resolve_config(REPO / "deploy/default.toml")
     assert resolved["num_users"] == 9 and resolved["acceleration_energy"] == "full"
     assert swarmrl.resolve_config(obstruction={"count": 0})["obstruction"]["side_m"] == 150.0
+    # A run file that extends another takes the other's [env] (fast.toml → … → tuned.toml).
+    assert swarmrl.resolve_config(REPO / "deploy/fast.toml")["observation_extras"] is True
+    (tmp_path / "a.toml").write_text('extends = "b.toml"\n')
+    (tmp_path / "b.toml").write_text('extends = "a.toml"\n')
+    with pytest.raises(ValueError, match="is a cycle"):
+        swarmrl.resolve_config(tmp_path / "a.toml")
 
 
 def valid_actions(env, rng=None):
