@@ -56,23 +56,19 @@ impl WeightsLayout {
         self.len() == 0
     }
 
-    /// FNV-1a hash of names and shapes: equal hashes mean interchangeable weights.
+    /// FNV-1a hash (the `fnv` crate's) of names and shapes: equal hashes mean interchangeable
+    /// weights.
     pub fn hash(&self) -> u64 {
-        let mut h: u64 = 0xcbf2_9ce4_8422_2325;
-        let mut eat = |bytes: &[u8]| {
-            for &b in bytes {
-                h ^= u64::from(b);
-                h = h.wrapping_mul(0x0000_0100_0000_01b3);
-            }
-        };
+        use std::hash::Hasher;
+        let mut h = fnv::FnvHasher::default();
         for (name, shape) in &self.entries {
-            eat(name.as_bytes());
-            eat(&[0]);
+            h.write(name.as_bytes());
+            h.write(&[0]);
             for d in shape {
-                eat(&d.to_le_bytes());
+                h.write(&d.to_le_bytes());
             }
         }
-        h
+        h.finish()
     }
 }
 

@@ -159,13 +159,10 @@ pub(crate) fn checksum_or(payload: &[u8], expected: u32, error: DecodeError) -> 
     verify_checksum(payload, expected).err().unwrap_or(error)
 }
 
-/// A 64-bit FNV-1a hash of `bytes`, stable across processes, builds and platforms: the config
-/// and layout hashes are made with it.
+/// A 64-bit FNV-1a hash of `bytes` (the `fnv` crate's), stable across processes, builds and
+/// platforms, as the config and layout hashes are.
 pub fn stable_hash(bytes: &[u8]) -> u64 {
-    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
-    for &b in bytes {
-        h ^= u64::from(b);
-        h = h.wrapping_mul(0x0000_0100_0000_01b3);
-    }
-    h
+    let mut h = fnv::FnvHasher::default();
+    std::hash::Hasher::write(&mut h, bytes);
+    std::hash::Hasher::finish(&h)
 }

@@ -57,12 +57,12 @@ fn load(path: &Path, chain: &mut Vec<PathBuf>) -> Result<toml::Table, RunConfigE
         path: path.to_path_buf(),
         source,
     })?;
-    let mut table: toml::Table = text.parse().map_err(|e: toml::de::Error| {
-        RunConfigError::Parse {
-            origin: path.display().to_string(),
-            message: e.to_string(),
-        }
-    })?;
+    let mut table: toml::Table =
+        text.parse()
+            .map_err(|e: toml::de::Error| RunConfigError::Parse {
+                origin: path.display().to_string(),
+                message: e.to_string(),
+            })?;
     let Some(base) = table.remove(EXTENDS_KEY) else {
         return Ok(table);
     };
@@ -170,7 +170,10 @@ mod tests {
         let e = RunConfig::parse_file(&d.join("uses-typo.toml"))
             .unwrap_err()
             .to_string();
-        assert!(e.contains("num_userz") && e.contains("uses-typo.toml"), "{e}");
+        assert!(
+            e.contains("num_userz") && e.contains("uses-typo.toml"),
+            "{e}"
+        );
         std::fs::remove_dir_all(&d).unwrap();
     }
 }

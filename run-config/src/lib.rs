@@ -384,7 +384,10 @@ impl RunConfig {
         hashed.mahppo.episodes = 1;
         hashed.run = RunSection::default();
         let text = toml::to_string(&hashed).expect("a RunConfig always serialises to TOML");
-        protocol::stable_hash(text.as_bytes())
+        // FNV-1a: stable across processes, builds and platforms (std's hasher is not).
+        let mut h = fnv::FnvHasher::default();
+        std::hash::Hasher::write(&mut h, text.as_bytes());
+        std::hash::Hasher::finish(&h)
     }
 
     /// The iceoryx2 settings of this run under the service prefix `service`: the transport's

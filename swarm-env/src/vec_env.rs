@@ -15,18 +15,20 @@ use crate::action::JointAction;
 use crate::config::{Config, ConfigError};
 use crate::env::{EnvState, EpisodeMetrics, RestoreError, StepError, SwarmEnv};
 
-/// SplitMix64's finaliser: a bijective mix of 64 bits.
-fn mix64(mut z: u64) -> u64 {
-    z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
-    z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
-    z ^ (z >> 31)
+/// SplitMix64's increment (2⁶⁴/φ).
+const GOLDEN: u64 = 0x9e37_79b9_7f4a_7c15;
+
+/// SplitMix64's finaliser, a bijective mix of 64 bits: rand_xoshiro's `SplitMix64` output
+/// from the state that its step takes to `z`.
+fn mix64(z: u64) -> u64 {
+    use rand::{RngCore, SeedableRng};
+    rand_xoshiro::SplitMix64::seed_from_u64(z.wrapping_sub(GOLDEN)).next_u64()
 }
 
 /// The seed of episode `episode` of env `env_index` in a shard seeded with `base_seed`.
 pub fn episode_seed(base_seed: u64, env_index: u64, episode: u64) -> u64 {
-    let golden = 0x9e37_79b9_7f4a_7c15_u64;
     mix64(
-        mix64(mix64(base_seed).wrapping_add(env_index.wrapping_mul(golden))).wrapping_add(episode),
+        mix64(mix64(base_seed).wrapping_add(env_index.wrapping_mul(GOLDEN))).wrapping_add(episode),
     )
 }
 
@@ -355,5 +357,24 @@ impl VecEnv {
             dones: &self.dones,
             finished: &self.finished,
         })
+    }
+}
+
+#[cfg(test)]
+mod seed_tests {
+    use super::*;
+
+    #[test]
+    fn the_mix_is_splitmix64s_finaliser() {
+        // Vigna's splitmix64.c seeded with 1234567: its first two outputs are the finaliser of
+        // the state after one and two steps.
+        assert_eq!(
+            mix64(1_234_567u64.wrapping_add(GOLDEN)),
+            6_457_827_717_110_365_317
+        );
+        assert_eq!(
+            mix64(1_234_567u64.wrapping_add(GOLDEN.wrapping_mul(2))),
+            3_203_168_211_198_807_973
+        );
     }
 }
