@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# ./deploy/chaos.sh [--minutes M] [--seed S] [--work DIR] [--local-only]
+# ./deploy/chaos.sh [--minutes M] [--seed S] [--work DIR] [--local-only] [--bin DIR]
 #
 # A chaos soak (issue 32; not in CI): a deploy/fast.toml training run with a learner and two
 # local actors over iceoryx2 and, as root, two remote actors over zenoh with TLS in another
@@ -18,19 +18,21 @@
 # counts); no process of the run is left; no temporary file in the run directory, no lock or
 # zenoh file of the run in /tmp. It prints one line with the faults by kind, updates,
 # fragments and lost transitions, and exits non-zero if a check failed. Without root (or with
-# --local-only) the remote actors and the link fault are left out.
+# --local-only) the remote actors and the link fault are left out. --bin DIR runs the learner
+# and actor binaries in DIR instead of building target/release (for a soak beside other builds).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
 die() { echo "chaos.sh: error: $*" >&2; exit 2; }
-minutes=10 seed=1 work=runs/chaos remote=1
+minutes=10 seed=1 work=runs/chaos remote=1 bin_dir=
 while [ $# -gt 0 ]; do
   case "$1" in
     --minutes) minutes="${2:?}"; shift 2 ;;
     --seed) seed="${2:?}"; shift 2 ;;
     --work) work="${2:?}"; shift 2 ;;
     --local-only) remote=0; shift ;;
-    -h|--help) sed -n 2,24p "$0"; exit 0 ;;
+    --bin) bin_dir="${2:?}"; shift 2 ;;
+    -h|--help) sed -n 2,22p "$0"; exit 0 ;;
     *) die "unknown argument '$1' (see --help)" ;;
   esac
 done
@@ -43,12 +45,16 @@ if [ "$remote" = 1 ] && { [ "$(id -u)" != 0 ] || ! command -v ip >/dev/null; }; 
   remote=0
 fi
 ./deploy/setup-libtorch.sh
-if [ "$remote" = 1 ]; then
+if [ -n "$bin_dir" ]; then
+  bin=$(cd "$bin_dir" && pwd)
+  for b in learner actor; do [ -x "$bin/$b" ] || die "--bin $bin_dir: no $b there"; done
+elif [ "$remote" = 1 ]; then
   cargo build --release --locked -p learner -p actor --features remote
+  bin=$PWD/target/release
 else
   cargo build --release --locked -p learner -p actor
+  bin=$PWD/target/release
 fi
-bin=$PWD/target/release
 mkdir -p "$work"
 work=$(cd "$work" && pwd)
 run="$work/run-s$seed"
