@@ -35,8 +35,16 @@ use crate::wire::{all_finite_f32, copy_f32s, PayloadWriter, Reader, Scan};
 pub const FRAGMENT_META_LEN: usize = 10 * 4 + 6 * 8;
 /// The largest shard state a fragment may carry (a shard of E envs needs a few KiB per env).
 pub const MAX_SHARD_STATE_LEN: usize = 64 << 20;
-/// Bytes of one [`EpisodeRecord`] on the wire.
-pub const EPISODE_RECORD_LEN: usize = 4 + 4 + 8 + 9 * 8 + 6 * 8;
+/// Bytes of one [`EpisodeRecord`] on the wire: env id and slots (u32), episode (u64), then
+/// [`episode_reals`] and [`episode_counts`], whose array types fix how many of each.
+pub const EPISODE_RECORD_LEN: usize = 2 * std::mem::size_of::<u32>()
+    + std::mem::size_of::<u64>()
+    + std::mem::size_of::<[f64; EPISODE_REALS]>()
+    + std::mem::size_of::<[u64; EPISODE_COUNTS]>();
+/// Real-valued metrics in an episode record.
+const EPISODE_REALS: usize = 9;
+/// Counts in an episode record.
+const EPISODE_COUNTS: usize = 6;
 
 /// The dimensions of a fragment: E envs × S steps of a scenario's [`Dims`]. On the wire every
 /// count is a u32.
@@ -233,21 +241,26 @@ fn encode_episode(e: &EpisodeRecord, w: &mut PayloadWriter<'_>) {
     for v in episode_reals(m) {
         w.put_f64(v);
     }
+    for v in episode_counts(m) {
+        w.put_u64(v);
+    }
+}
+
+/// The counts of an episode record, in wire order.
+fn episode_counts(m: &EpisodeMetrics) -> [u64; EPISODE_COUNTS] {
     let i = &m.interventions;
-    for v in [
+    [
         i.speed_clipped,
         i.accel_clipped,
         i.box_clipped,
         i.separation_halved,
         i.separation_stopped,
         m.unserved_users,
-    ] {
-        w.put_u64(v);
-    }
+    ]
 }
 
 /// The real-valued metrics of an episode record, in wire order.
-fn episode_reals(m: &EpisodeMetrics) -> [f64; 9] {
+fn episode_reals(m: &EpisodeMetrics) -> [f64; EPISODE_REALS] {
     [
         m.episode_return,
         m.final_fairness,
@@ -555,18 +568,24 @@ fn read_episode(r: &mut Reader<'_>) -> Result<EpisodeRecord, crate::wire::Trunca
     let env_id = r.u32()?;
     let slots = r.u32()? as usize;
     let episode = r.u64()?;
-    let mut f = [0.0; 9];
+    let mut f = [0.0; EPISODE_REALS];
     for v in &mut f {
         *v = f64::from_bits(r.u64()?);
     }
+    let mut n = [0u64; EPISODE_COUNTS];
+    for v in &mut n {
+        *v = r.u64()?;
+    }
+    // The order of `episode_counts`.
+    let [speed_clipped, accel_clipped, box_clipped, separation_halved, separation_stopped, unserved_users] =
+        n;
     let interventions = Interventions {
-        speed_clipped: r.u64()?,
-        accel_clipped: r.u64()?,
-        box_clipped: r.u64()?,
-        separation_halved: r.u64()?,
-        separation_stopped: r.u64()?,
+        speed_clipped,
+        accel_clipped,
+        box_clipped,
+        separation_halved,
+        separation_stopped,
     };
-    let unserved_users = r.u64()?;
     Ok(EpisodeRecord {
         env_id,
         episode,
