@@ -230,6 +230,15 @@ pub const TRAJECTORIES_HEADER: &str =
 fn record_slot(out: &mut String, episode: usize, env: &SwarmEnv) {
     let slot = env.slot();
     let info = env.info();
+    let f = |x: f64, decimals: usize| format!("{x:.decimals$}");
+    let key = |kind: &str, i: usize| {
+        [
+            episode.to_string(),
+            slot.to_string(),
+            kind.to_string(),
+            i.to_string(),
+        ]
+    };
     for (m, (q, v)) in env
         .uav_positions_m()
         .iter()
@@ -237,34 +246,46 @@ fn record_slot(out: &mut String, episode: usize, env: &SwarmEnv) {
         .enumerate()
     {
         let e = if slot == 0 { 0.0 } else { info.uav_energy_j[m] };
-        let _ = writeln!(
-            out,
-            "{episode},{slot},uav,{m},{:.3},{:.3},{:.3},{:.4},{:.4},{:.4},{e:.3},,",
-            q.x, q.y, q.z, v.x, v.y, v.z
-        );
+        let cells = [
+            f(q.x, 3),
+            f(q.y, 3),
+            f(q.z, 3),
+            f(v.x, 4),
+            f(v.y, 4),
+            f(v.z, 4),
+            f(e, 3),
+            String::new(),
+            String::new(),
+        ];
+        out.push_str(&csv_record(key("uav", m).into_iter().chain(cells)));
     }
     for (k, p) in env.user_positions_m().iter().enumerate() {
         let obstructed = env
             .obstructed_areas()
             .iter()
             .any(|a| a.contains(p[0], p[1]));
-        let _ = writeln!(
-            out,
-            "{episode},{slot},gu,{k},{:.3},{:.3},,,,,,{},",
-            p[0],
-            p[1],
-            u8::from(obstructed)
-        );
+        let mut cells = vec![f(p[0], 3), f(p[1], 3)];
+        cells.extend(std::iter::repeat_n(String::new(), 5));
+        cells.extend([u8::from(obstructed).to_string(), String::new()]);
+        out.push_str(&csv_record(key("gu", k).into_iter().chain(cells)));
     }
     if slot == 0 {
         for (i, a) in env.obstructed_areas().iter().enumerate() {
-            let _ = writeln!(
-                out,
-                "{episode},0,area,{i},{:.3},{:.3},,,,,,,{:.3}",
-                a.x_min_m, a.y_min_m, a.side_m
-            );
+            let mut cells = vec![f(a.x_min_m, 3), f(a.y_min_m, 3)];
+            cells.extend(std::iter::repeat_n(String::new(), 6));
+            cells.push(f(a.side_m, 3));
+            out.push_str(&csv_record(key("area", i).into_iter().chain(cells)));
         }
     }
+}
+
+/// One CSV record, newline-terminated, as the `csv` crate writes it.
+fn csv_record<S: AsRef<[u8]>>(cells: impl IntoIterator<Item = S>) -> String {
+    let mut w = csv::Writer::from_writer(Vec::new());
+    w.write_record(cells)
+        .expect("a CSV record writes to memory");
+    String::from_utf8(w.into_inner().expect("a CSV writer flushes to memory"))
+        .expect("cells of UTF-8 make a UTF-8 record")
 }
 
 /// What is evaluated: the policy, its scenario and its names.
@@ -470,7 +491,7 @@ pub fn evaluate(opts: &EvalOptions) -> Result<Evaluation, ExperimentError> {
         env_config.fairness_reset = swarm_env::FairnessReset::Episode;
     }
     env_config.validate()?;
-    let mut trajectories = format!("{TRAJECTORIES_HEADER}\n");
+    let mut trajectories = csv_record(TRAJECTORIES_HEADER.split(','));
     let total = opts.episodes;
     let last = std::rc::Rc::new(std::cell::RefCell::new(JointAction::idle(&env_config)));
     let mut geometry = vec![crate::service::ServiceGeometry::default(); total];
@@ -540,21 +561,18 @@ pub fn write(evaluation: &Evaluation, dir: &Path) -> Result<(), ExperimentError>
     let p = dir.join("summary.json");
     std::fs::write(&p, summary + "\n").map_err(io(p.clone()))?;
     let names = EpisodeMetrics::default().named_values().map(|(n, _)| n);
-    let mut csv = format!("episode,{}\n", names.join(","));
+    let mut csv = csv_record(std::iter::once("episode").chain(names));
     for (i, e) in evaluation.episodes.iter().enumerate() {
-        let values: Vec<String> = e
-            .named_values()
-            .iter()
-            .map(|(_, v)| v.to_string())
-            .collect();
-        let _ = writeln!(csv, "{i},{}", values.join(","));
+        let values = e.named_values().map(|(_, v)| v.to_string());
+        csv.push_str(&csv_record(std::iter::once(i.to_string()).chain(values)));
     }
     let p = dir.join("episodes.csv");
     std::fs::write(&p, csv).map_err(io(p.clone()))?;
-    let mut csv = final_rates_header(evaluation.summary.scenario.num_users) + "\n";
+    let header = final_rates_header(evaluation.summary.scenario.num_users);
+    let mut csv = csv_record(header.split(','));
     for (i, rates) in evaluation.final_rates.iter().enumerate() {
-        let values: Vec<String> = rates.iter().map(f64::to_string).collect();
-        let _ = writeln!(csv, "{i},{}", values.join(","));
+        let values = rates.iter().map(f64::to_string);
+        csv.push_str(&csv_record(std::iter::once(i.to_string()).chain(values)));
     }
     let p = dir.join("final_rates.csv");
     std::fs::write(&p, csv).map_err(io(p.clone()))?;

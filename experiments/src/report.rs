@@ -39,24 +39,30 @@ pub struct Table {
 }
 
 impl Table {
-    /// Reads `path`.
+    /// Reads `path` (the `csv` crate's reader; rows may be shorter or longer than the header).
     pub fn read(path: &Path) -> Result<Self, ExperimentError> {
         let text = std::fs::read_to_string(path).map_err(ExperimentError::io(path))?;
-        let mut lines = text.lines();
-        let names: Vec<String> = lines
-            .next()
-            .unwrap_or_default()
-            .split(',')
+        let not_csv = |e: csv::Error| ExperimentError::Malformed {
+            path: path.to_path_buf(),
+            message: format!("is not CSV: {e}"),
+        };
+        let mut reader = csv::ReaderBuilder::new()
+            .flexible(true)
+            .from_reader(text.as_bytes());
+        let names: Vec<String> = reader
+            .headers()
+            .map_err(not_csv)?
+            .iter()
             .map(str::to_string)
             .collect();
         let mut table = Table {
             names,
             ..Table::default()
         };
-        for line in lines {
-            let cells: Vec<&str> = line.split(',').collect();
-            let mut row = Vec::with_capacity(cells.len());
-            for (i, c) in cells.iter().enumerate() {
+        for record in reader.records() {
+            let record = record.map_err(not_csv)?;
+            let mut row = Vec::with_capacity(record.len());
+            for (i, c) in record.iter().enumerate() {
                 match c.parse::<f64>() {
                     Ok(v) => row.push(v),
                     Err(_) => {

@@ -186,8 +186,30 @@ impl MetricsRow {
 
     fn csv(&self) -> String {
         let values: Vec<String> = self.columns().iter().map(|(_, v)| v.to_string()).collect();
-        values.join(",")
+        let line = csv_line(&values);
+        line.strip_suffix('\n').unwrap_or(&line).to_string()
     }
+}
+
+/// One CSV record, newline-terminated, as the `csv` crate writes it (a cell is quoted only if
+/// it needs to be; numbers never do).
+fn csv_line<S: AsRef<[u8]>>(cells: &[S]) -> String {
+    let mut w = csv::Writer::from_writer(Vec::new());
+    w.write_record(cells)
+        .expect("a CSV record writes to memory");
+    let bytes = w.into_inner().expect("a CSV writer flushes to memory");
+    String::from_utf8(bytes).expect("cells of UTF-8 make a UTF-8 record")
+}
+
+/// The records of CSV `text` (the header is the first), each a list of cells; rows of any
+/// length are read (the callers decide what a short row means).
+fn csv_records(text: &str) -> Result<Vec<csv::StringRecord>, csv::Error> {
+    csv::ReaderBuilder::new()
+        .has_headers(false)
+        .flexible(true)
+        .from_reader(text.as_bytes())
+        .records()
+        .collect()
 }
 
 /// Columns of `episodes.csv` before the metrics.
@@ -253,11 +275,17 @@ fn replay_csv(
     mut row: impl FnMut(&[&str], &[f64]) -> Result<(), LearnerError>,
 ) -> Result<(), LearnerError> {
     let text = fs::read_to_string(path).map_err(io(path))?;
-    let mut lines = text.lines();
-    let names: Vec<&str> = lines.next().unwrap_or_default().split(',').collect();
-    for line in lines {
-        let values: Vec<f64> = line
-            .split(',')
+    let records = csv_records(&text).map_err(|e| LearnerError::Resume {
+        path: path.to_path_buf(),
+        message: format!("is not CSV: {e}"),
+    })?;
+    let Some((header, rows)) = records.split_first() else {
+        return Ok(());
+    };
+    let names: Vec<&str> = header.iter().collect();
+    for record in rows {
+        let values: Vec<f64> = record
+            .iter()
             .map(|c| c.parse().unwrap_or(f64::NAN))
             .collect();
         row(&names, &values)?;
@@ -358,19 +386,25 @@ impl RunDir {
         let path = self.path.join("episodes.csv");
         let mut text = String::new();
         for (i, e) in episodes.iter().enumerate() {
-            text.push_str(&format!(
-                "{},{},{},{},{},{}",
+            let mut cells: Vec<String> = [
                 first + i as u64,
                 update,
                 e.policy_version,
-                e.actor_id,
-                e.record.env_id,
-                e.record.episode
-            ));
-            for (_, v) in e.record.metrics.named_values() {
-                text.push_str(&format!(",{v}"));
-            }
-            text.push('\n');
+                u64::from(e.actor_id),
+                u64::from(e.record.env_id),
+                e.record.episode,
+            ]
+            .iter()
+            .map(u64::to_string)
+            .collect();
+            cells.extend(
+                e.record
+                    .metrics
+                    .named_values()
+                    .iter()
+                    .map(|(_, v)| v.to_string()),
+            );
+            text.push_str(&csv_line(&cells));
         }
         self.episodes
             .write_all(text.as_bytes())
@@ -462,42 +496,50 @@ fn open_csv(path: &Path, header: &str, keep: u64) -> Result<File, LearnerError> 
             message,
         })?;
         let tmp = path.with_extension("csv.tmp");
-        fs::write(&tmp, format!("{header}\n{kept}")).map_err(io(&tmp))?;
+        fs::write(&tmp, format!("{}{kept}", header_line(header))).map_err(io(&tmp))?;
         fs::rename(&tmp, path).map_err(io(path))?;
     } else {
-        fs::write(path, format!("{header}\n")).map_err(io(path))?;
+        fs::write(path, header_line(header)).map_err(io(path))?;
     }
     OpenOptions::new().append(true).open(path).map_err(io(path))
 }
 
+/// The header line of a CSV file whose columns are `header` (names joined by commas).
+fn header_line(header: &str) -> String {
+    csv_line(&header.split(',').collect::<Vec<_>>())
+}
+
 /// The rows of CSV `text` to keep under `header` (see [`open_csv`]), newline-terminated.
 fn kept_rows(text: &str, header: &str, keep: u64) -> Result<String, String> {
-    let mut lines: Vec<&str> = text.split('\n').collect();
-    // The piece after the last newline is empty, or a torn row: never complete.
-    lines.pop();
-    let Some((&old_header, rows)) = lines.split_first() else {
+    // What follows the last newline is empty, or a torn row: never complete.
+    let complete = text.rfind('\n').map_or("", |end| &text[..=end]);
+    let records = csv_records(complete).map_err(|e| format!("is not CSV: {e}"))?;
+    let Some((old_header, rows)) = records.split_first() else {
         return Ok(String::new());
     };
     let new: Vec<&str> = header.split(',').collect();
-    let old: Vec<&str> = old_header.split(',').collect();
-    let position: Vec<usize> = old
+    let position: Vec<usize> = old_header
         .iter()
-        .map(|name| new.iter().position(|n| n == name))
+        .map(|name| new.iter().position(|n| *n == name))
         .collect::<Option<_>>()
-        .ok_or_else(|| format!("has other columns than this build writes: {old_header:?}"))?;
+        .ok_or_else(|| {
+            let old: Vec<&str> = old_header.iter().collect();
+            format!(
+                "has other columns than this build writes: {:?}",
+                old.join(",")
+            )
+        })?;
     let mut kept = String::new();
-    for line in rows {
-        let cells: Vec<&str> = line.split(',').collect();
-        let first: Option<u64> = cells[0].parse().ok();
-        if cells.len() != old.len() || first.is_none_or(|n| n >= keep) {
+    for cells in rows {
+        let first: Option<u64> = cells.get(0).and_then(|c| c.parse().ok());
+        if cells.len() != old_header.len() || first.is_none_or(|n| n >= keep) {
             continue;
         }
         let mut out = vec!["NaN"; new.len()];
         for (cell, &p) in cells.iter().zip(&position) {
             out[p] = cell;
         }
-        kept.push_str(&out.join(","));
-        kept.push('\n');
+        kept.push_str(&csv_line(&out));
     }
     Ok(kept)
 }
