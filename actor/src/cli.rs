@@ -86,7 +86,7 @@ fn run_cli(args: Args) -> Result<()> {
             args.token.is_none(),
             "--token is the secret of a remote learner: it needs --connect"
         );
-        let mut port = IpcActor::new(&config.ipc_settings(&args.service), args.id)
+        let mut port = IpcActor::new(&crate::ipc_settings(&config, &args.service), args.id)
             .with_context(|| format!("opening the iceoryx2 services {:?}", args.service))?;
         tracing::info!(
             actor = args.id,

@@ -162,6 +162,15 @@ struct Holding {
     unbounded: bool,
 }
 
+/// The iceoryx2 settings of a run under the service prefix `service`: the transport's sizing
+/// with the run's receive spin. The learner and every actor build theirs here.
+pub fn ipc_settings(config: &RunConfig, service: &str) -> protocol::transport::ipc::IpcSettings {
+    protocol::transport::ipc::IpcSettings {
+        receive_spin: Duration::from_micros(config.run.receive_spin_us),
+        ..protocol::transport::ipc::IpcSettings::new(service)
+    }
+}
+
 /// Runs the actor on `port` until the learner shuts it down or `stop` is set.
 pub fn run<P: ActorPort>(
     port: &mut P,
@@ -591,4 +600,23 @@ pub fn collect_fragment(
         .map_err(ActorError::Step)?;
     debug_assert!(fragment.check_lengths().is_ok());
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_receive_spin_reaches_the_transport_settings_and_defaults_to_the_transports() {
+        let c = RunConfig::from_toml_str("[run]\nreceive_spin_us = 0\n", "x.toml").unwrap();
+        let s = ipc_settings(&c, "swarmrl/x");
+        assert_eq!(s.receive_spin, Duration::ZERO);
+        assert_eq!(s.prefix, "swarmrl/x");
+        let d = ipc_settings(&RunConfig::default(), "swarmrl/y");
+        assert_eq!(d.receive_spin, protocol::transport::DEFAULT_RECEIVE_SPIN);
+        assert_eq!(
+            d.fragment_bytes,
+            protocol::transport::ipc::IpcSettings::new("").fragment_bytes
+        );
+    }
 }

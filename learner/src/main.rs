@@ -520,7 +520,7 @@ async fn run(args: Args) -> Result<ExitCode> {
         .and_then(|()| {
             // A foreign or tamperable iceoryx2 directory is refused before actors are spawned.
             if iceoryx2 {
-                let root = config.ipc_settings(&service).root;
+                let root = actor::ipc_settings(&config, &service).root;
                 ipc::check_root(&root, ipc::effective_uid())?;
             }
             Ok(())
@@ -569,7 +569,7 @@ async fn run(args: Args) -> Result<ExitCode> {
                     )));
                 }
             }
-            let settings = config.ipc_settings(&service);
+            let settings = actor::ipc_settings(&config, &service);
             tokio::task::spawn_blocking(move || match remote {
                 None => learner::train(opts, move || IpcLearner::new(&settings), &mut |_| {}),
                 Some(remote) => train_with_remote(opts, settings, remote),

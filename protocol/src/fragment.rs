@@ -31,62 +31,11 @@ use crate::error::DecodeError;
 use crate::message::checksum_or;
 use crate::wire::{all_finite_f32, copy_f32s, PayloadWriter, Reader, Scan};
 
-/// Bytes of the fixed part of a fragment payload.
-pub const FRAGMENT_META_LEN: usize = 10 * 4 + 6 * 8;
 /// The largest shard state a fragment may carry (a shard of E envs needs a few KiB per env).
 pub const MAX_SHARD_STATE_LEN: usize = 64 << 20;
-/// Bytes of one [`EpisodeRecord`] on the wire: env id and slots (u32), episode (u64), then
-/// [`episode_reals`] and [`episode_counts`], whose array types fix how many of each.
-pub const EPISODE_RECORD_LEN: usize = 2 * std::mem::size_of::<u32>()
-    + std::mem::size_of::<u64>()
-    + std::mem::size_of::<[f64; EPISODE_REALS]>()
-    + std::mem::size_of::<[u64; EPISODE_COUNTS]>();
-/// Real-valued metrics in an episode record.
-const EPISODE_REALS: usize = 9;
-/// Counts in an episode record.
-const EPISODE_COUNTS: usize = 6;
-
-/// The dimensions of a fragment: E envs × S steps of a scenario's [`Dims`]. On the wire every
-/// count is a u32.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
-pub struct FragmentShape {
-    /// E, environments of the actor's shard.
-    pub num_envs: usize,
-    /// S, consecutive steps of every env.
-    pub num_steps: usize,
-    /// M, N, K, D (and C, W derived from them).
-    pub dims: Dims,
-}
-
-impl FragmentShape {
-    /// S × E, the transitions in the fragment.
-    pub fn rows(&self) -> usize {
-        self.num_steps * self.num_envs
-    }
-
-    /// Payload bytes for a fragment of this shape with `episodes` finished episodes and
-    /// `shard_state` bytes of shard state, or `None` if that overflows (a hostile header).
-    pub fn payload_len(&self, episodes: usize, shard_state: usize) -> Option<usize> {
-        let rows = self.num_steps.checked_mul(self.num_envs)?;
-        let c = ColumnLens::of(&self.dims, rows)?;
-        let bootstrap = self.num_envs.checked_mul(self.dims.observation_len)?;
-        let bytes = [
-            FRAGMENT_META_LEN,
-            self.num_envs.checked_mul(4)?,
-            c.observations.checked_mul(4)?,
-            c.assignments.checked_mul(2)?,
-            c.continuous.checked_mul(4)?,
-            c.log_probs.checked_mul(4)?,
-            c.masks.checked_mul(8)?,
-            c.rewards.checked_mul(4)?,
-            c.dones,
-            bootstrap.checked_mul(4)?,
-            episodes.checked_mul(EPISODE_RECORD_LEN)?,
-            shard_state,
-        ];
-        bytes.iter().try_fold(0usize, |acc, &b| acc.checked_add(b))
-    }
-}
+pub use trajectory::fragment_size::{
+    FragmentShape, EPISODE_COUNTS, EPISODE_REALS, EPISODE_RECORD_LEN, FRAGMENT_META_LEN,
+};
 
 /// Who collected a fragment, with which policy, in which order.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]

@@ -11,6 +11,10 @@ use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
+/// `run.receive_spin_us`'s default: the transports' `DEFAULT_RECEIVE_SPIN` (200 µs; the actor
+/// crate's test checks that the two agree).
+pub const DEFAULT_RECEIVE_SPIN_US: u64 = 200;
+
 pub mod extends;
 pub mod overrides;
 pub use overrides::Override;
@@ -105,7 +109,7 @@ impl Default for RunSection {
             no_learner_timeout_s: 60.0,
             stall_timeout_s: 15.0,
             learner_threads: 2,
-            receive_spin_us: protocol::transport::DEFAULT_RECEIVE_SPIN.as_micros() as u64,
+            receive_spin_us: DEFAULT_RECEIVE_SPIN_US,
             eval_every_updates: 0,
             eval_episodes: 64,
         }
@@ -307,7 +311,7 @@ impl RunConfig {
         let bytes = shape
             .payload_len(most_episodes, shard_state)
             .unwrap_or(usize::MAX);
-        if bytes > protocol::transport::FRAGMENT_BYTES {
+        if bytes > trajectory::fragment_size::FRAGMENT_BYTES {
             return Err(run(
                 "fragment_steps",
                 "makes fragments larger than the transport's 1 MiB buffer",
@@ -390,19 +394,9 @@ impl RunConfig {
         std::hash::Hasher::finish(&h)
     }
 
-    /// The iceoryx2 settings of this run under the service prefix `service`: the transport's
-    /// sizing with this run's receive spin. Learner and actors both build theirs here.
-    #[cfg(feature = "ipc")]
-    pub fn ipc_settings(&self, service: &str) -> protocol::transport::ipc::IpcSettings {
-        protocol::transport::ipc::IpcSettings {
-            receive_spin: std::time::Duration::from_micros(self.run.receive_spin_us),
-            ..protocol::transport::ipc::IpcSettings::new(service)
-        }
-    }
-
     /// The shape of a fragment of `steps` steps from `num_envs` envs of this scenario.
-    pub fn fragment_shape(&self, num_envs: usize, steps: usize) -> protocol::FragmentShape {
-        protocol::FragmentShape {
+    pub fn fragment_shape(&self, num_envs: usize, steps: usize) -> trajectory::FragmentShape {
+        trajectory::FragmentShape {
             num_envs,
             num_steps: steps,
             dims: trajectory::Dims::of(&self.env),
@@ -546,24 +540,6 @@ mod tests {
         assert_eq!(
             e.to_string(),
             "f.toml: [run] field `receive_spin_us` must be at most 100000 (100 ms), got 100001"
-        );
-    }
-
-    #[cfg(feature = "ipc")]
-    #[test]
-    fn the_receive_spin_reaches_the_transport_settings() {
-        let c = RunConfig::from_toml_str("[run]\nreceive_spin_us = 0\n", "x.toml").unwrap();
-        let s = c.ipc_settings("swarmrl/x");
-        assert_eq!(s.receive_spin, std::time::Duration::ZERO);
-        assert_eq!(s.prefix, "swarmrl/x");
-        let d = RunConfig::default().ipc_settings("swarmrl/y");
-        assert_eq!(
-            d.receive_spin,
-            protocol::transport::ipc::DEFAULT_RECEIVE_SPIN
-        );
-        assert_eq!(
-            d.fragment_bytes,
-            protocol::transport::ipc::IpcSettings::new("").fragment_bytes
         );
     }
 

@@ -108,7 +108,6 @@ proptest! {
                 }
                 let shape = config.fragment_shape(config.run.envs_per_actor, config.run.fragment_steps);
                 let _ = shape.payload_len(0, 0);
-                let _ = config.ipc_settings("fuzz");
                 prop_assert!(config.mahppo.minibatch_plan(config.mahppo.buffer_size).1 >= 1);
             }
         }

@@ -11,14 +11,18 @@
 //!   protocol fragment carries.
 //! * [`Segment`] — one env's consecutive steps joined across batches, and [`cut`], which takes
 //!   segments in order until exactly M̄ transitions (the learner's round).
+//! * [`FragmentShape`] — how many bytes a batch takes as a protocol fragment, so a run
+//!   configuration is sized below the protocol.
 #![deny(missing_docs)]
 
 mod batch;
 mod dims;
+pub mod fragment_size;
 mod segment;
 mod transitions;
 
 pub use batch::{Batch, EpisodeRecord};
 pub use dims::Dims;
+pub use fragment_size::FragmentShape;
 pub use segment::{cut, Segment};
 pub use transitions::{ColumnLengthError, ColumnLens, Transitions};

@@ -40,7 +40,7 @@ pub const DEFAULT_RECEIVE_SPIN: Duration = Duration::from_micros(200);
 
 /// The initial largest fragment of the iceoryx2 transport (`IpcSettings::fragment_bytes`,
 /// 1 MiB): a run file whose fragments would not fit is refused before it starts.
-pub const FRAGMENT_BYTES: usize = 1 << 20;
+pub use trajectory::fragment_size::FRAGMENT_BYTES;
 
 /// `--listen` or `--connect` given to a binary built without the cargo feature `remote` (the
 /// zenoh transport, off for the main job so that it builds in minutes and opens no port).
