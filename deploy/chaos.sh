@@ -88,8 +88,10 @@ if [ "$remote" = 1 ]; then
   done
   listen=(--listen "tls/$learner_ip:7447" --tls)
 fi
-in_ns() { # ns command... (`ip netns exec` execs the command: $! is its pid)
-  if [ -n "$1" ]; then ip netns exec "$@"; else shift; "$@"; fi
+# Called with `&`: the function runs in a subshell, which `exec` replaces by the command (and
+# `ip netns exec` execs it in turn), so $! is the process itself and a signal reaches it.
+in_ns() { # ns command...
+  if [ -n "$1" ]; then exec ip netns exec "$@"; else shift; exec "$@"; fi
 }
 local_ids=(0 1)
 remote_ids=()
