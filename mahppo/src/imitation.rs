@@ -140,11 +140,7 @@ pub fn record(
     mut driver: Driver<'_>,
 ) -> Result<Demonstrations, ImitationError> {
     let mut sim = SwarmEnv::new(env.clone())?;
-    let (n_sub, k) = (env.num_subcarriers, env.num_users);
-    let shares = match config.power_shares {
-        PowerShares::WithIdle => n_sub + 1,
-        PowerShares::Subcarriers => n_sub,
-    };
+    let k = env.num_users;
     let layout = swarm_env::observation::ObservationLayout::new(env);
     let mut demos = Demonstrations::default();
     let mut action = JointAction::idle(env);
@@ -167,39 +163,7 @@ pub fn record(
                     // The environment checks the action again in `step`.
                     let _ = mask.choose(option);
                 }
-                let spent: f64 = uav.power_w.iter().sum();
-                let mut targets: Vec<f64> = uav.power_w.iter().map(|p| p / env.p_max_w).collect();
-                if shares > n_sub {
-                    targets.push((1.0 - spent / env.p_max_w).max(0.0));
-                }
-                let floored: Vec<f64> = targets.iter().map(|t| t.max(MIN_SHARE)).collect();
-                let total: f64 = floored.iter().sum();
-                demos
-                    .power_shares
-                    .extend(floored.iter().map(|t| (t / total) as f32));
-                demos
-                    .speed
-                    .push((uav.speed_mps / env.v_max_mps).clamp(0.0, 1.0) as f32);
-                let v = layout.uav_velocity(m);
-                // A turn is from the angle the sampler reads off the f32 observation: the
-                // velocity's heading, or the bearing to the GUs the reference assigns.
-                let row = &demos.observations[demos.observations.len() - layout.len()..];
-                let azimuth = match config.azimuth {
-                    Azimuth::Turn => {
-                        uav.azimuth_rad
-                            - current_heading_rad(f64::from(row[v]), f64::from(row[v + 1]))
-                    }
-                    Azimuth::TowardServed => {
-                        let area_m = [env.area_x_m, env.area_y_m];
-                        uav.azimuth_rad
-                            - served_bearing_rad(row, &layout, area_m, m, &uav.assignment)
-                    }
-                    Azimuth::Sigmoid | Azimuth::Circular => uav.azimuth_rad,
-                };
-                demos.azimuth_rad.push(azimuth.rem_euclid(TAU) as f32);
-                demos
-                    .polar
-                    .push(((uav.polar_rad - FRAC_PI_3) / FRAC_PI_3).clamp(0.0, 1.0) as f32);
+                label_continuous(&mut demos, env, config, &layout, m, uav);
             }
             let t = match &mut driver {
                 Driver::Reference => sim.step(&action)?,
@@ -214,13 +178,9 @@ pub fn record(
             }
         }
         total_return += rewards.iter().sum::<f64>();
-        let mut ret = 0.0;
-        let mut returns = vec![0.0f32; rewards.len()];
-        for (r, out) in rewards.iter().zip(returns.iter_mut()).rev() {
-            ret = r + config.gamma * ret;
-            *out = ret as f32;
-        }
-        demos.returns.extend(returns);
+        demos
+            .returns
+            .extend(discounted_returns(&rewards, config.gamma));
     }
     let weight = match driver {
         Driver::Reference => 1.0,
@@ -229,6 +189,66 @@ pub fn record(
     demos.value_weights = vec![weight; demos.returns.len()];
     demos.mean_episode_return = total_return / episodes.max(1) as f64;
     Ok(demos)
+}
+
+/// Appends UAV `m`'s continuous targets to `demos`: the inverse of the policy's
+/// parametrisation (power shares, speed, azimuth, polar angle in the unit ranges the squash
+/// maps from), read against the last observation row recorded.
+fn label_continuous(
+    demos: &mut Demonstrations,
+    env: &swarm_env::Config,
+    config: &MahppoConfig,
+    layout: &swarm_env::observation::ObservationLayout,
+    m: usize,
+    uav: &swarm_env::UavAction,
+) {
+    let n_sub = env.num_subcarriers;
+    let shares = match config.power_shares {
+        PowerShares::WithIdle => n_sub + 1,
+        PowerShares::Subcarriers => n_sub,
+    };
+    let spent: f64 = uav.power_w.iter().sum();
+    let mut targets: Vec<f64> = uav.power_w.iter().map(|p| p / env.p_max_w).collect();
+    if shares > n_sub {
+        targets.push((1.0 - spent / env.p_max_w).max(0.0));
+    }
+    let floored: Vec<f64> = targets.iter().map(|t| t.max(MIN_SHARE)).collect();
+    let total: f64 = floored.iter().sum();
+    demos
+        .power_shares
+        .extend(floored.iter().map(|t| (t / total) as f32));
+    demos
+        .speed
+        .push((uav.speed_mps / env.v_max_mps).clamp(0.0, 1.0) as f32);
+    let v = layout.uav_velocity(m);
+    // A turn is from the angle the sampler reads off the f32 observation: the velocity's
+    // heading, or the bearing to the GUs the reference assigns.
+    let row = &demos.observations[demos.observations.len() - layout.len()..];
+    let azimuth = match config.azimuth {
+        Azimuth::Turn => {
+            uav.azimuth_rad - current_heading_rad(f64::from(row[v]), f64::from(row[v + 1]))
+        }
+        Azimuth::TowardServed => {
+            let area_m = [env.area_x_m, env.area_y_m];
+            uav.azimuth_rad - served_bearing_rad(row, layout, area_m, m, &uav.assignment)
+        }
+        Azimuth::Sigmoid | Azimuth::Circular => uav.azimuth_rad,
+    };
+    demos.azimuth_rad.push(azimuth.rem_euclid(TAU) as f32);
+    demos
+        .polar
+        .push(((uav.polar_rad - FRAC_PI_3) / FRAC_PI_3).clamp(0.0, 1.0) as f32);
+}
+
+/// Σ γ^j r_{t+j} for every slot of one episode's rewards.
+fn discounted_returns(rewards: &[f64], gamma: f64) -> Vec<f32> {
+    let mut ret = 0.0;
+    let mut returns = vec![0.0f32; rewards.len()];
+    for (r, out) in rewards.iter().zip(returns.iter_mut()).rev() {
+        ret = r + gamma * ret;
+        *out = ret as f32;
+    }
+    returns
 }
 
 /// The losses of one pass over the demonstrations, averaged over its minibatches.
@@ -311,33 +331,10 @@ pub fn clone_reference(
 /// untouched.
 pub fn imitate(agent: &mut Agent, demos: &Demonstrations, round: usize) -> Vec<ImitationStats> {
     let c = agent.config().clone();
-    let layout = agent.nets().layout;
-    let (m, n, d) = (
-        layout.num_agents,
-        layout.num_subcarriers,
-        layout.observation_len,
-    );
-    let t_len = demos.len() as i64;
-    if t_len == 0 {
+    if demos.is_empty() {
         return Vec::new();
     }
-    let shares = (demos.power_shares.len() as i64) / (t_len * m);
-    let obs = Tensor::from_slice(&demos.observations).view([t_len, d]);
-    let assignments = Tensor::from_slice(&demos.assignments).view([t_len, m, n]);
-    let allowed = allowed_mask(&demos.masks, &layout, c.idle);
-    // A choice the mask forbids (idle under `idle = "last_resort"` while a GU is free) is not
-    // fitted.
-    let fitted = allowed
-        .gather(-1, &assignments.unsqueeze(-1), false)
-        .squeeze_dim(-1)
-        .to_kind(Kind::Float);
-    let power = Tensor::from_slice(&demos.power_shares).view([t_len, m, shares]);
-    let speed = Tensor::from_slice(&demos.speed).view([t_len, m]);
-    let azimuth = Tensor::from_slice(&demos.azimuth_rad).view([t_len, m]);
-    let polar = Tensor::from_slice(&demos.polar).view([t_len, m]);
-    let returns = Tensor::from_slice(&demos.returns);
-    let value_weights = Tensor::from_slice(&demos.value_weights);
-
+    let targets = Targets::of(demos, agent);
     let mut adam = Adam::new(
         agent.parameters(),
         c.imitation_learning_rate,
@@ -348,7 +345,7 @@ pub fn imitate(agent: &mut Agent, demos: &Demonstrations, round: usize) -> Vec<I
     let mut rng = Xoshiro256PlusPlus::seed_from_u64(c.seed ^ EPISODE_SEED_SALT);
     let batch = c.minibatch_size.min(demos.len());
     let steps_per_epoch = demos.len() / batch;
-    let mut order: Vec<i64> = (0..t_len).collect();
+    let mut order: Vec<i64> = (0..demos.len() as i64).collect();
     let mut all_stats = Vec::with_capacity(c.imitation_epochs);
     adam.zero_grad();
     for epoch in 1..=c.imitation_epochs {
@@ -360,71 +357,17 @@ pub fn imitate(agent: &mut Agent, demos: &Demonstrations, round: usize) -> Vec<I
         };
         for step in 0..steps_per_epoch {
             let idx = Tensor::from_slice(&order[step * batch..(step + 1) * batch]);
-            let mb_obs = obs.index_select(0, &idx);
-            let (logits, mean, _) = agent.nets().policy(&mb_obs);
-            let mb_allowed = allowed.index_select(0, &idx);
-            let mb_choice = assignments.index_select(0, &idx);
-            let mb_fitted = fitted.index_select(0, &idx);
-            let log_p = logits
-                .masked_fill(&mb_allowed.logical_not(), MASKED_LOGIT)
-                .log_softmax(-1, Kind::Float);
-            let chosen = log_p
-                .gather(-1, &mb_choice.unsqueeze(-1), false)
-                .squeeze_dim(-1);
-            let assignment_ce = -(&chosen * &mb_fitted)
-                .sum_dim_intlist([-1, -2].as_slice(), false, Kind::Float)
-                .mean(Kind::Float);
-            let share_log_p = mean.narrow(-1, 0, shares).log_softmax(-1, Kind::Float);
-            let power_ce = -(power.index_select(0, &idx) * share_log_p)
-                .sum_dim_intlist([-1, -2].as_slice(), false, Kind::Float)
-                .mean(Kind::Float);
-            let sq = |x: Tensor, target: &Tensor| {
-                (x - target.index_select(0, &idx))
-                    .square()
-                    .sum_dim_intlist(-1, false, Kind::Float)
-                    .mean(Kind::Float)
-            };
-            let motion_se = sq(mean.select(-1, n + 1).sigmoid(), &speed)
-                + sq(mean.select(-1, n + 3).sigmoid(), &polar);
-            let azimuth_error =
-                azimuth_angle(&mean.select(-1, n + 2), c.azimuth) - azimuth.index_select(0, &idx);
-            let azimuth_loss = (azimuth_error.cos().neg() + 1.0)
-                .sum_dim_intlist(-1, false, Kind::Float)
-                .mean(Kind::Float);
-            let w = value_weights.index_select(0, &idx);
-            let value_mse =
-                ((agent.nets().value(&mb_obs) - returns.index_select(0, &idx)).square() * &w)
-                    .sum(Kind::Float)
-                    / w.sum(Kind::Float).clamp_min(1.0);
-            let loss =
-                &assignment_ce + &power_ce + &motion_se + &azimuth_loss + c.value_coef * &value_mse;
+            let losses = targets.losses(agent, &idx, &c);
+            let loss = &losses.assignment_ce
+                + &losses.power_ce
+                + &losses.motion_se
+                + &losses.azimuth_loss
+                + c.value_coef * &losses.value_mse;
             loss.backward();
             adam.step(c.max_grad_norm);
-            tch::no_grad(|| {
-                stats.assignment_ce += assignment_ce.double_value(&[]);
-                stats.power_ce += power_ce.double_value(&[]);
-                stats.motion_se += motion_se.double_value(&[]);
-                stats.azimuth_loss += azimuth_loss.double_value(&[]);
-                stats.value_mse += value_mse.double_value(&[]);
-                let mode = log_p.argmax(-1, false);
-                stats.assignment_accuracy += mode
-                    .eq_tensor(&mb_choice)
-                    .to_kind(Kind::Float)
-                    .mean(Kind::Float)
-                    .double_value(&[]);
-            });
+            tch::no_grad(|| stats.add(&losses));
         }
-        let k = steps_per_epoch.max(1) as f64;
-        for v in [
-            &mut stats.assignment_ce,
-            &mut stats.power_ce,
-            &mut stats.motion_se,
-            &mut stats.azimuth_loss,
-            &mut stats.value_mse,
-            &mut stats.assignment_accuracy,
-        ] {
-            *v /= k;
-        }
+        stats.average_over(steps_per_epoch.max(1));
         tracing::info!(
             round,
             epoch,
@@ -440,4 +383,150 @@ pub fn imitate(agent: &mut Agent, demos: &Demonstrations, round: usize) -> Vec<I
         all_stats.push(stats);
     }
     all_stats
+}
+
+/// The demonstrations as tensors: what the clone is fitted to.
+struct Targets {
+    obs: Tensor,
+    assignments: Tensor,
+    /// The options the mask allowed at each choice.
+    allowed: Tensor,
+    /// 1 where the reference's choice was allowed (a forbidden one, idle under
+    /// `idle = "last_resort"` while a GU is free, is not fitted).
+    fitted: Tensor,
+    power: Tensor,
+    shares: i64,
+    speed: Tensor,
+    azimuth: Tensor,
+    polar: Tensor,
+    returns: Tensor,
+    value_weights: Tensor,
+}
+
+/// One minibatch's losses (each a scalar tensor), and the log-probabilities and choices
+/// behind the assignment accuracy.
+struct Losses {
+    assignment_ce: Tensor,
+    power_ce: Tensor,
+    motion_se: Tensor,
+    azimuth_loss: Tensor,
+    value_mse: Tensor,
+    log_p: Tensor,
+    choice: Tensor,
+}
+
+impl Targets {
+    fn of(demos: &Demonstrations, agent: &Agent) -> Self {
+        let layout = agent.nets().layout;
+        let (m, n, d) = (
+            layout.num_agents,
+            layout.num_subcarriers,
+            layout.observation_len,
+        );
+        let t_len = demos.len() as i64;
+        let shares = (demos.power_shares.len() as i64) / (t_len * m);
+        let assignments = Tensor::from_slice(&demos.assignments).view([t_len, m, n]);
+        let allowed = allowed_mask(&demos.masks, &layout, agent.config().idle);
+        let fitted = allowed
+            .gather(-1, &assignments.unsqueeze(-1), false)
+            .squeeze_dim(-1)
+            .to_kind(Kind::Float);
+        Self {
+            obs: Tensor::from_slice(&demos.observations).view([t_len, d]),
+            assignments,
+            allowed,
+            fitted,
+            power: Tensor::from_slice(&demos.power_shares).view([t_len, m, shares]),
+            shares,
+            speed: Tensor::from_slice(&demos.speed).view([t_len, m]),
+            azimuth: Tensor::from_slice(&demos.azimuth_rad).view([t_len, m]),
+            polar: Tensor::from_slice(&demos.polar).view([t_len, m]),
+            returns: Tensor::from_slice(&demos.returns),
+            value_weights: Tensor::from_slice(&demos.value_weights),
+        }
+    }
+
+    /// The losses on the rows `idx`: cross-entropy of the assignments and power shares,
+    /// squared error of speed and polar angle, 1 − cos of the azimuth error, and the
+    /// critic's weighted squared error against the returns.
+    fn losses(&self, agent: &Agent, idx: &Tensor, c: &MahppoConfig) -> Losses {
+        let n = agent.nets().layout.num_subcarriers;
+        let mb_obs = self.obs.index_select(0, idx);
+        let (logits, mean, _) = agent.nets().policy(&mb_obs);
+        let mb_allowed = self.allowed.index_select(0, idx);
+        let choice = self.assignments.index_select(0, idx);
+        let mb_fitted = self.fitted.index_select(0, idx);
+        let log_p = logits
+            .masked_fill(&mb_allowed.logical_not(), MASKED_LOGIT)
+            .log_softmax(-1, Kind::Float);
+        let chosen = log_p
+            .gather(-1, &choice.unsqueeze(-1), false)
+            .squeeze_dim(-1);
+        let assignment_ce = -(&chosen * &mb_fitted)
+            .sum_dim_intlist([-1, -2].as_slice(), false, Kind::Float)
+            .mean(Kind::Float);
+        let share_log_p = mean.narrow(-1, 0, self.shares).log_softmax(-1, Kind::Float);
+        let power_ce = -(self.power.index_select(0, idx) * share_log_p)
+            .sum_dim_intlist([-1, -2].as_slice(), false, Kind::Float)
+            .mean(Kind::Float);
+        let sq = |x: Tensor, target: &Tensor| {
+            (x - target.index_select(0, idx))
+                .square()
+                .sum_dim_intlist(-1, false, Kind::Float)
+                .mean(Kind::Float)
+        };
+        let motion_se = sq(mean.select(-1, n + 1).sigmoid(), &self.speed)
+            + sq(mean.select(-1, n + 3).sigmoid(), &self.polar);
+        let azimuth_error =
+            azimuth_angle(&mean.select(-1, n + 2), c.azimuth) - self.azimuth.index_select(0, idx);
+        let azimuth_loss = (azimuth_error.cos().neg() + 1.0)
+            .sum_dim_intlist(-1, false, Kind::Float)
+            .mean(Kind::Float);
+        let w = self.value_weights.index_select(0, idx);
+        let value_mse =
+            ((agent.nets().value(&mb_obs) - self.returns.index_select(0, idx)).square() * &w)
+                .sum(Kind::Float)
+                / w.sum(Kind::Float).clamp_min(1.0);
+        Losses {
+            assignment_ce,
+            power_ce,
+            motion_se,
+            azimuth_loss,
+            value_mse,
+            log_p,
+            choice,
+        }
+    }
+}
+
+impl ImitationStats {
+    /// Adds a minibatch's losses and assignment accuracy (the mode's agreement).
+    fn add(&mut self, l: &Losses) {
+        self.assignment_ce += l.assignment_ce.double_value(&[]);
+        self.power_ce += l.power_ce.double_value(&[]);
+        self.motion_se += l.motion_se.double_value(&[]);
+        self.azimuth_loss += l.azimuth_loss.double_value(&[]);
+        self.value_mse += l.value_mse.double_value(&[]);
+        let mode = l.log_p.argmax(-1, false);
+        self.assignment_accuracy += mode
+            .eq_tensor(&l.choice)
+            .to_kind(Kind::Float)
+            .mean(Kind::Float)
+            .double_value(&[]);
+    }
+
+    /// Divides the sums of [`ImitationStats::add`] by the `steps` minibatches.
+    fn average_over(&mut self, steps: usize) {
+        let k = steps as f64;
+        for v in [
+            &mut self.assignment_ce,
+            &mut self.power_ce,
+            &mut self.motion_se,
+            &mut self.azimuth_loss,
+            &mut self.value_mse,
+            &mut self.assignment_accuracy,
+        ] {
+            *v /= k;
+        }
+    }
 }

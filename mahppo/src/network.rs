@@ -362,6 +362,81 @@ pub struct Actor {
     layout: ActionLayout,
 }
 
+/// The continuous heads' names, as their variables are named in checkpoints.
+const CONTINUOUS_HEADS: [&str; 4] = ["power", "speed", "azimuth", "polar"];
+
+/// Each continuous head's outputs for `agents` UAVs: N + 1 power shares, speed, azimuth,
+/// polar angle.
+fn continuous_outputs(layout: ActionLayout, agents: i64) -> [i64; 4] {
+    [
+        agents * (layout.num_subcarriers + 1),
+        agents,
+        agents,
+        agents,
+    ]
+}
+
+/// The continuous heads (means), and their σ: a head each (state-dependent) or one variable
+/// (state-independent).
+fn continuous_heads(
+    path: &nn::Path<'_>,
+    config: &MahppoConfig,
+    layout: ActionLayout,
+    (groups, agents, width): (i64, i64, i64),
+) -> (Vec<GroupLinear>, Option<Vec<GroupLinear>>, Option<Tensor>) {
+    let outputs = continuous_outputs(layout, agents);
+    let heads = CONTINUOUS_HEADS
+        .iter()
+        .zip(&outputs)
+        .map(|(name, &out)| GroupLinear::new(&(path / *name), groups, width, out))
+        .collect();
+    let log_std_heads = (config.log_std == LogStd::StateDependent).then(|| {
+        CONTINUOUS_HEADS
+            .iter()
+            .zip(&outputs)
+            .map(|(name, &out)| {
+                GroupLinear::new(&(path / format!("{name}_log_std")), groups, width, out)
+            })
+            .collect()
+    });
+    let log_std = (config.log_std == LogStd::StateIndependent).then(|| {
+        path.var(
+            "log_std",
+            &[groups, agents, layout.continuous_len()],
+            nn::Init::Const(config.initial_log_std),
+        )
+    });
+    (heads, log_std_heads, log_std)
+}
+
+impl AssignmentOutput {
+    /// The assignment head of `config.assignment_head` (named `assignment` when indexed).
+    fn new(
+        path: &nn::Path<'_>,
+        config: &MahppoConfig,
+        layout: ActionLayout,
+        (groups, agents, width): (i64, i64, i64),
+        features_len: i64,
+    ) -> Self {
+        match config.assignment_head {
+            AssignmentHead::Indexed => Self::Indexed(GroupLinear::new(
+                &(path / "assignment"),
+                groups,
+                width,
+                agents * layout.num_subcarriers * layout.options(),
+            )),
+            AssignmentHead::Pointer => Self::Pointer(PointerHead::new(
+                path,
+                layout,
+                groups,
+                agents,
+                width,
+                features_len,
+            )),
+        }
+    }
+}
+
 impl Actor {
     /// `groups` actors under `path`, each deciding for `agents` UAVs.
     pub fn new(
@@ -398,52 +473,12 @@ impl Actor {
             &[5 * width],
             config.activation,
         );
-        let n = layout.num_subcarriers;
-        let outputs = [
-            agents * n * layout.options(),
-            agents * (n + 1),
-            agents,
-            agents,
-            agents,
-        ];
-        let names = ["assignment", "power", "speed", "azimuth", "polar"];
-        let assignment = match config.assignment_head {
-            AssignmentHead::Indexed => AssignmentOutput::Indexed(GroupLinear::new(
-                &(path / names[0]),
-                groups,
-                width,
-                outputs[0],
-            )),
-            AssignmentHead::Pointer => AssignmentOutput::Pointer(PointerHead::new(
-                path,
-                layout,
-                groups,
-                agents,
-                width,
-                features_len,
-            )),
-        };
-        let heads = names[1..]
-            .iter()
-            .zip(&outputs[1..])
-            .map(|(name, &out)| GroupLinear::new(&(path / *name), groups, width, out))
-            .collect();
-        let log_std_heads = (config.log_std == LogStd::StateDependent).then(|| {
-            names[1..]
-                .iter()
-                .zip(&outputs[1..])
-                .map(|(name, &out)| {
-                    GroupLinear::new(&(path / format!("{name}_log_std")), groups, width, out)
-                })
-                .collect()
-        });
-        let log_std = (config.log_std == LogStd::StateIndependent).then(|| {
-            path.var(
-                "log_std",
-                &[groups, agents, layout.continuous_len()],
-                nn::Init::Const(config.initial_log_std),
-            )
-        });
+        // Variables are made in this order (assignment, the continuous heads, their σ), which
+        // fixes the initialisation a seed gives.
+        let assignment =
+            AssignmentOutput::new(path, config, layout, (groups, agents, width), features_len);
+        let (heads, log_std_heads, log_std) =
+            continuous_heads(path, config, layout, (groups, agents, width));
         Self {
             trunk,
             features,

@@ -157,20 +157,14 @@ pub fn sample<R: Rng + ?Sized>(
     deterministic: bool,
     rng: &mut R,
 ) -> Sampled {
+    let heads = Heads::of(nets, obs);
     let layout = nets.layout;
-    let (logits, mean, log_std) = tch::no_grad(|| nets.policy(obs));
-    let b = obs.size()[0] as usize;
-    let logits: Vec<f32> = Vec::try_from(logits.contiguous().view(-1)).expect("f32 logits");
-    let mean: Vec<f32> = Vec::try_from(mean.contiguous().view(-1)).expect("f32 means");
-    let log_std_rows = log_std.size()[0] as usize;
-    let log_std: Vec<f32> = Vec::try_from(log_std.contiguous().view(-1)).expect("f32 log-stds");
-
     let (m_agents, n_sub, k) = (
         layout.num_agents as usize,
         layout.num_subcarriers as usize,
         layout.num_users as usize,
     );
-    let (options, c_len) = (k + 1, layout.continuous_len() as usize);
+    let (b, c_len) = (heads.rows, layout.continuous_len() as usize);
     let words = AssignmentMask::words_for(k);
     let mut out = Sampled {
         actions: Vec::with_capacity(b),
@@ -179,77 +173,43 @@ pub fn sample<R: Rng + ?Sized>(
         log_probs: Vec::with_capacity(b * m_agents),
         masks: Vec::with_capacity(b * m_agents * n_sub * words),
     };
+    let rows = ObservationRows::of(obs, layout, bounds);
     let mut mask = AssignmentMask::new(k);
-    let mut probs = vec![0.0f64; options];
-    // `azimuth = "turn"` turns from each UAV's current heading, read from its velocity in
-    // the observation (SPEC §6: v_x, v_y over v_max; the scale does not change the angle);
-    // `"toward_served"` from the bearing to the GUs it was just assigned.
-    let relative = matches!(bounds.azimuth, Azimuth::Turn | Azimuth::TowardServed);
-    let obs_values: Option<Vec<f32>> = (relative || bounds.hold_back_margin.is_some())
-        .then(|| Vec::try_from(obs.contiguous().view(-1)).expect("f32 observations"));
-    let obs_layout = swarm_env::observation::ObservationLayout {
-        num_users: k,
-        num_uavs: m_agents,
-        extras: false,
-    };
-    let d = layout.observation_len as usize;
-    let reference = |row: usize, m: usize, assignment: &[Option<usize>]| match &obs_values {
-        None => 0.0,
-        Some(_) if !relative => 0.0,
-        Some(obs) => {
-            let o = &obs[row * d..(row + 1) * d];
-            match bounds.azimuth {
-                Azimuth::TowardServed => {
-                    served_bearing_rad(o, &obs_layout, bounds.area_m, m, assignment)
-                }
-                _ => {
-                    let v = obs_layout.uav_velocity(m);
-                    current_heading_rad(f64::from(o[v]), f64::from(o[v + 1]))
-                }
-            }
-        }
-    };
+    let mut probs = vec![0.0f64; k + 1];
     for row in 0..b {
         mask.clear();
-        if let (Some(margin), Some(obs)) = (bounds.hold_back_margin, &obs_values) {
-            hold_back(&obs[row * d..(row + 1) * d], &obs_layout, margin, &mut mask);
+        if let (Some(margin), Some(o)) = (bounds.hold_back_margin, rows.row(row)) {
+            hold_back(o, &rows.layout, margin, &mut mask);
         }
         let mut joint = JointAction {
             uavs: Vec::with_capacity(m_agents),
         };
         for m in 0..m_agents {
             let mut uav = UavAction::idle(n_sub);
-            let mut log_prob = 0.0f64;
-            for n in 0..n_sub {
-                out.masks.extend_from_slice(mask.taken_bits());
-                let base = ((row * m_agents + m) * n_sub + n) * options;
-                let (choice, lp) = choose_option(
-                    &logits[base..base + options],
-                    &mask,
-                    idle_allowed(bounds.idle, &mask),
-                    deterministic,
-                    &mut probs,
-                    rng,
-                );
-                log_prob += lp;
-                let option = (choice < k).then_some(choice);
-                mask.choose(option).expect("chosen among allowed options");
-                uav.assignment[n] = option;
-                out.assignments.push(choice as u16);
-            }
-            let c_base = (row * m_agents + m) * c_len;
-            let s_base = (if log_std_rows == 1 { 0 } else { row } * m_agents + m) * c_len;
+            let agent = row * m_agents + m;
+            let mut log_prob = choose_assignment(
+                &heads,
+                agent,
+                bounds,
+                deterministic,
+                (&mut mask, &mut probs),
+                rng,
+                &mut uav,
+                &mut out,
+            );
+            let c_base = agent * c_len;
+            let s_base = (if heads.log_std_rows == 1 { 0 } else { row } * m_agents + m) * c_len;
             let start = out.continuous.len();
             sample_gaussians(
-                &mean[c_base..c_base + c_len],
-                &log_std[s_base..s_base + c_len],
+                &heads.mean[c_base..c_base + c_len],
+                &heads.log_std[s_base..s_base + c_len],
                 deterministic,
                 nets.unused_continuous,
                 rng,
                 &mut out.continuous,
                 &mut log_prob,
             );
-            let reference_rad = reference(row, m, &uav.assignment);
+            let reference_rad = rows.reference_rad(row, m, &uav.assignment, bounds);
             squash(&out.continuous[start..], bounds, reference_rad, &mut uav);
             out.log_probs.push(log_prob as f32);
             joint.uavs.push(uav);
@@ -257,6 +217,128 @@ pub fn sample<R: Rng + ?Sized>(
         out.actions.push(joint);
     }
     out
+}
+
+/// The policy heads' outputs for a batch of observations, as flat vectors.
+struct Heads {
+    /// B, the rows of the batch.
+    rows: usize,
+    /// `[B, M, N, K + 1]` assignment logits.
+    logits: Vec<f32>,
+    /// `[B, M, C]` Gaussian means.
+    mean: Vec<f32>,
+    /// `[1 or B, M, C]` log standard deviations.
+    log_std: Vec<f32>,
+    /// 1 when σ is a parameter shared by every row, B when it is a head.
+    log_std_rows: usize,
+}
+
+impl Heads {
+    fn of(nets: &Networks, obs: &Tensor) -> Self {
+        let (logits, mean, log_std) = tch::no_grad(|| nets.policy(obs));
+        let flat = |t: Tensor, what: &str| -> Vec<f32> {
+            Vec::try_from(t.contiguous().view(-1)).unwrap_or_else(|_| panic!("f32 {what}"))
+        };
+        let log_std_rows = log_std.size()[0] as usize;
+        Self {
+            rows: obs.size()[0] as usize,
+            logits: flat(logits, "logits"),
+            mean: flat(mean, "means"),
+            log_std: flat(log_std, "log-stds"),
+            log_std_rows,
+        }
+    }
+}
+
+/// Chooses agent `agent`'s (a row's UAV's) subcarrier assignments in index order under the
+/// sequential mask, recording the masks and choices in `out`; returns their log-probability.
+#[allow(clippy::too_many_arguments)]
+fn choose_assignment<R: Rng + ?Sized>(
+    heads: &Heads,
+    agent: usize,
+    bounds: &ActionBounds,
+    deterministic: bool,
+    (mask, probs): (&mut AssignmentMask, &mut Vec<f64>),
+    rng: &mut R,
+    uav: &mut UavAction,
+    out: &mut Sampled,
+) -> f64 {
+    let (n_sub, options) = (uav.assignment.len(), probs.len());
+    let k = options - 1;
+    let mut log_prob = 0.0f64;
+    for n in 0..n_sub {
+        out.masks.extend_from_slice(mask.taken_bits());
+        let base = (agent * n_sub + n) * options;
+        let (choice, lp) = choose_option(
+            &heads.logits[base..base + options],
+            mask,
+            idle_allowed(bounds.idle, mask),
+            deterministic,
+            probs,
+            rng,
+        );
+        log_prob += lp;
+        let option = (choice < k).then_some(choice);
+        mask.choose(option).expect("chosen among allowed options");
+        uav.assignment[n] = option;
+        out.assignments.push(choice as u16);
+    }
+    log_prob
+}
+
+/// The observation rows, read back when an option needs them: `azimuth = "turn"` turns from
+/// each UAV's current heading (SPEC §6: v_x, v_y over v_max; the scale does not change the
+/// angle), `"toward_served"` from the bearing to the GUs it was just assigned, and the
+/// hold-back mask reads each GU's served share.
+struct ObservationRows {
+    values: Option<Vec<f32>>,
+    layout: swarm_env::observation::ObservationLayout,
+    observation_len: usize,
+    relative: bool,
+}
+
+impl ObservationRows {
+    fn of(obs: &Tensor, layout: ActionLayout, bounds: &ActionBounds) -> Self {
+        let relative = matches!(bounds.azimuth, Azimuth::Turn | Azimuth::TowardServed);
+        Self {
+            values: (relative || bounds.hold_back_margin.is_some())
+                .then(|| Vec::try_from(obs.contiguous().view(-1)).expect("f32 observations")),
+            layout: swarm_env::observation::ObservationLayout {
+                num_users: layout.num_users as usize,
+                num_uavs: layout.num_agents as usize,
+                extras: false,
+            },
+            observation_len: layout.observation_len as usize,
+            relative,
+        }
+    }
+
+    fn row(&self, row: usize) -> Option<&[f32]> {
+        let d = self.observation_len;
+        self.values.as_ref().map(|v| &v[row * d..(row + 1) * d])
+    }
+
+    /// The angle UAV `m`'s azimuth is measured from (0 for the paper's absolute azimuth).
+    fn reference_rad(
+        &self,
+        row: usize,
+        m: usize,
+        assignment: &[Option<usize>],
+        bounds: &ActionBounds,
+    ) -> f64 {
+        match self.row(row) {
+            Some(o) if self.relative => match bounds.azimuth {
+                Azimuth::TowardServed => {
+                    served_bearing_rad(o, &self.layout, bounds.area_m, m, assignment)
+                }
+                _ => {
+                    let v = self.layout.uav_velocity(m);
+                    current_heading_rad(f64::from(o[v]), f64::from(o[v + 1]))
+                }
+            },
+            _ => 0.0,
+        }
+    }
 }
 
 /// The horizontal bearing (rad, from the x axis) from UAV `m` to the centroid of the GUs
