@@ -181,31 +181,9 @@ fn session_config(
         },
     )?;
     if let Some(tls) = &settings.tls {
-        let file = |p: &Path| json(&p.display().to_string());
-        if learner {
-            let key = tls.private_key.as_deref().ok_or_else(|| {
-                setup(
-                    "zenoh learner over TLS",
-                    "no private key for its certificate",
-                )
-            })?;
-            tls::check_learner_files(&tls.certificate, key)?;
-            set(
-                "transport/link/tls/listen_certificate",
-                file(&tls.certificate),
-            )?;
-            set("transport/link/tls/listen_private_key", file(key))?;
-        } else {
-            tls::read_certificates(&tls.certificate)?;
-            set(
-                "transport/link/tls/root_ca_certificate",
-                file(&tls.certificate),
-            )?;
+        for (key, value) in tls_settings(tls, learner)? {
+            set(key, value)?;
         }
-        // The actor checks that the learner's certificate was made for the address it
-        // connects to (see `tls`: zenoh also trusts the web's public roots).
-        set("transport/link/tls/verify_name_on_connect", "true".into())?;
-        set("transport/link/tls/enable_mtls", "false".into())?;
     }
     if learner {
         set("listen/endpoints", endpoints(&settings.listen))?;
@@ -237,6 +215,42 @@ fn session_config(
     set("transport/link/rx/buffer_size", (4usize << 20).to_string())?;
     set("transport/link/tx/queue/batching/enabled", "false".into())?;
     Ok(c)
+}
+
+/// zenoh's TLS settings of a learner (its certificate and key, checked) or an actor (the
+/// learner's certificate, pinned as its own authority).
+fn tls_settings(
+    tls: &ZenohTls,
+    learner: bool,
+) -> Result<Vec<(&'static str, String)>, TransportError> {
+    let file = |p: &Path| json(&p.display().to_string());
+    let mut settings = if learner {
+        let key = tls.private_key.as_deref().ok_or_else(|| {
+            setup(
+                "zenoh learner over TLS",
+                "no private key for its certificate",
+            )
+        })?;
+        tls::check_learner_files(&tls.certificate, key)?;
+        vec![
+            (
+                "transport/link/tls/listen_certificate",
+                file(&tls.certificate),
+            ),
+            ("transport/link/tls/listen_private_key", file(key)),
+        ]
+    } else {
+        tls::read_certificates(&tls.certificate)?;
+        vec![(
+            "transport/link/tls/root_ca_certificate",
+            file(&tls.certificate),
+        )]
+    };
+    // The actor checks that the learner's certificate was made for the address it connects
+    // to (see `tls`: zenoh also trusts the web's public roots).
+    settings.push(("transport/link/tls/verify_name_on_connect", "true".into()));
+    settings.push(("transport/link/tls/enable_mtls", "false".into()));
+    Ok(settings)
 }
 
 /// Every endpoint of a session is `tls/` with TLS and not without it.
