@@ -23,7 +23,7 @@
 //! D = observation length, M agents (UAVs), N subcarriers, K GUs, C continuous values per
 //! agent, W = ⌈K / 64⌉ mask words.
 
-use swarm_env::{EpisodeMetrics, Interventions};
+use swarm_env::EpisodeMetrics;
 pub use trajectory::EpisodeRecord;
 use trajectory::{Batch, ColumnLengthError, ColumnLens, Dims, Transitions};
 
@@ -187,40 +187,12 @@ fn encode_episode(e: &EpisodeRecord, w: &mut PayloadWriter<'_>) {
     w.put_u32(e.env_id);
     w.put_u32(m.slots as u32);
     w.put_u64(e.episode);
-    for v in episode_reals(m) {
+    for v in m.reals() {
         w.put_f64(v);
     }
-    for v in episode_counts(m) {
+    for v in m.counts() {
         w.put_u64(v);
     }
-}
-
-/// The counts of an episode record, in wire order.
-fn episode_counts(m: &EpisodeMetrics) -> [u64; EPISODE_COUNTS] {
-    let i = &m.interventions;
-    [
-        i.speed_clipped,
-        i.accel_clipped,
-        i.box_clipped,
-        i.separation_halved,
-        i.separation_stopped,
-        m.unserved_users,
-    ]
-}
-
-/// The real-valued metrics of an episode record, in wire order.
-fn episode_reals(m: &EpisodeMetrics) -> [f64; EPISODE_REALS] {
-    [
-        m.episode_return,
-        m.final_fairness,
-        m.mean_fairness,
-        m.energy_kj,
-        m.sum_rate,
-        m.energy_efficiency,
-        m.mean_altitude_m,
-        m.mean_speed_mps,
-        m.idle_fraction,
-    ]
 }
 
 /// A validated fragment payload, borrowed from the transport's buffer.
@@ -442,7 +414,7 @@ impl<'a> FragmentView<'a> {
         scan.skip(self.shard_state);
         for e in 0..self.num_episodes {
             let m = self.episode(e).metrics;
-            if episode_reals(&m).iter().any(|v| !v.is_finite()) {
+            if m.reals().iter().any(|v| !v.is_finite()) {
                 note(finite("episodes"));
             }
         }
@@ -517,40 +489,17 @@ fn read_episode(r: &mut Reader<'_>) -> Result<EpisodeRecord, crate::wire::Trunca
     let env_id = r.u32()?;
     let slots = r.u32()? as usize;
     let episode = r.u64()?;
-    let mut f = [0.0; EPISODE_REALS];
-    for v in &mut f {
+    let mut reals = [0.0; EPISODE_REALS];
+    for v in &mut reals {
         *v = f64::from_bits(r.u64()?);
     }
-    let mut n = [0u64; EPISODE_COUNTS];
-    for v in &mut n {
+    let mut counts = [0u64; EPISODE_COUNTS];
+    for v in &mut counts {
         *v = r.u64()?;
     }
-    // The order of `episode_counts`.
-    let [speed_clipped, accel_clipped, box_clipped, separation_halved, separation_stopped, unserved_users] =
-        n;
-    let interventions = Interventions {
-        speed_clipped,
-        accel_clipped,
-        box_clipped,
-        separation_halved,
-        separation_stopped,
-    };
     Ok(EpisodeRecord {
         env_id,
         episode,
-        metrics: EpisodeMetrics {
-            slots,
-            episode_return: f[0],
-            final_fairness: f[1],
-            mean_fairness: f[2],
-            energy_kj: f[3],
-            sum_rate: f[4],
-            energy_efficiency: f[5],
-            interventions,
-            mean_altitude_m: f[6],
-            mean_speed_mps: f[7],
-            idle_fraction: f[8],
-            unserved_users,
-        },
+        metrics: EpisodeMetrics::from_parts(slots, reals, counts),
     })
 }

@@ -77,6 +77,74 @@ pub struct EpisodeMetrics {
 }
 
 impl EpisodeMetrics {
+    /// How many real-valued metrics [`EpisodeMetrics::reals`] lists.
+    pub const REALS: usize = 9;
+    /// How many counts [`EpisodeMetrics::counts`] lists.
+    pub const COUNTS: usize = 6;
+
+    /// The real-valued metrics in one fixed order (the wire's; see
+    /// [`EpisodeMetrics::from_parts`]).
+    pub fn reals(&self) -> [f64; Self::REALS] {
+        [
+            self.episode_return,
+            self.final_fairness,
+            self.mean_fairness,
+            self.energy_kj,
+            self.sum_rate,
+            self.energy_efficiency,
+            self.mean_altitude_m,
+            self.mean_speed_mps,
+            self.idle_fraction,
+        ]
+    }
+
+    /// The counts in one fixed order (the wire's): the interventions by kind, then the
+    /// unserved GUs.
+    pub fn counts(&self) -> [u64; Self::COUNTS] {
+        let i = &self.interventions;
+        [
+            i.speed_clipped,
+            i.accel_clipped,
+            i.box_clipped,
+            i.separation_halved,
+            i.separation_stopped,
+            self.unserved_users,
+        ]
+    }
+
+    /// The metrics of `slots` slots from their [`EpisodeMetrics::reals`] and
+    /// [`EpisodeMetrics::counts`].
+    pub fn from_parts(
+        slots: usize,
+        reals: [f64; Self::REALS],
+        counts: [u64; Self::COUNTS],
+    ) -> Self {
+        let [episode_return, final_fairness, mean_fairness, energy_kj, sum_rate, energy_efficiency, mean_altitude_m, mean_speed_mps, idle_fraction] =
+            reals;
+        let [speed_clipped, accel_clipped, box_clipped, separation_halved, separation_stopped, unserved_users] =
+            counts;
+        Self {
+            slots,
+            episode_return,
+            final_fairness,
+            mean_fairness,
+            energy_kj,
+            sum_rate,
+            energy_efficiency,
+            interventions: crate::Interventions {
+                speed_clipped,
+                accel_clipped,
+                box_clipped,
+                separation_halved,
+                separation_stopped,
+            },
+            mean_altitude_m,
+            mean_speed_mps,
+            idle_fraction,
+            unserved_users,
+        }
+    }
+
     /// The scalar metrics by name, for summaries and CSV.
     pub fn named_values(&self) -> [(&'static str, f64); 16] {
         let i = &self.interventions;

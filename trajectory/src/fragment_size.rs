@@ -6,13 +6,13 @@ use crate::{ColumnLens, Dims};
 
 /// Bytes of the fixed part of a fragment payload: ten u32 counts, six u64 identities.
 pub const FRAGMENT_META_LEN: usize = 10 * 4 + 6 * 8;
-/// Real-valued metrics in an episode record.
-pub const EPISODE_REALS: usize = 9;
-/// Counts in an episode record.
-pub const EPISODE_COUNTS: usize = 6;
+/// Real-valued metrics in an episode record ([`swarm_env::EpisodeMetrics::reals`]).
+pub const EPISODE_REALS: usize = swarm_env::EpisodeMetrics::REALS;
+/// Counts in an episode record ([`swarm_env::EpisodeMetrics::counts`]).
+pub const EPISODE_COUNTS: usize = swarm_env::EpisodeMetrics::COUNTS;
 /// Bytes of one [`crate::EpisodeRecord`] on the wire: env id and slots (u32), episode (u64),
-/// then [`EPISODE_REALS`] f64 and [`EPISODE_COUNTS`] u64 (the protocol's lists of them are
-/// arrays of these lengths).
+/// then [`EPISODE_REALS`] f64 and [`EPISODE_COUNTS`] u64 (the metrics' own lists, arrays of
+/// these lengths).
 pub const EPISODE_RECORD_LEN: usize = 2 * std::mem::size_of::<u32>()
     + std::mem::size_of::<u64>()
     + std::mem::size_of::<[f64; EPISODE_REALS]>()
