@@ -102,7 +102,7 @@ min_actors=${#ids[@]}
 RANDOM=$seed
 start=$(date +%s)
 log() { echo "chaos.sh [$(( $(date +%s) - start )) s]: $*" >&2; }
-learner_pid=""
+learner_pid="" learner_pids=()
 declare -A actor_pids=()
 start_learner() { # fresh or --resume
   if [ "$1" = fresh ]; then
@@ -115,6 +115,7 @@ start_learner() { # fresh or --resume
       >>"$work/run-s$seed.out" 2>&1 &
   fi
   learner_pid=$!
+  learner_pids+=("$learner_pid")
 }
 start_actor() { # id
   if [ "$1" -ge 10 ]; then
@@ -149,11 +150,18 @@ kinds=(kill-actor stop-actor stop-all)
 [ "$remote" = 1 ] && kinds+=(link-down)
 learner_kills=0
 alive() { kill -0 "$1" 2>/dev/null; }
+# Between faults, actors that exited (one that found the learner gone for too long) are
+# restarted within a second, as a supervisor (systemd, a cluster's) would.
+supervise() { # seconds
+  for _ in $(seq "$1"); do
+    sleep 1
+    alive "$learner_pid" || return 0
+    for id in "${ids[@]}"; do alive "${actor_pids[$id]}" || start_actor "$id"; done
+  done
+}
 while alive "$learner_pid"; do
-  sleep $(( 15 + RANDOM % 16 ))
+  supervise $(( 15 + RANDOM % 16 ))
   alive "$learner_pid" || break
-  # Restart actors that exited (one that found the learner gone for too long).
-  for id in "${ids[@]}"; do alive "${actor_pids[$id]}" || start_actor "$id"; done
   elapsed=$(( $(date +%s) - start ))
   # The two learner kills in the run's second and third quarter; the rest at random.
   if [ "$learner_kills" -lt 2 ] && [ "$elapsed" -gt $(( (learner_kills + 1) * minutes * 60 / 4 )) ]; then
@@ -219,9 +227,9 @@ temporaries=$(find "$run" -name '.*.tmp-*' -o -name '.*.old-*' -o -name '*.tmp' 
 [ -z "$temporaries" ] || failed+=("temporary files left: $temporaries")
 lockfile="${TMPDIR:-/tmp}/swarmrl-service-${service}.lock"
 [ ! -e "$lockfile" ] || failed+=("the service's lock file is left: $lockfile")
-# zenoh's user dictionaries are named by the learner's pid; none may outlive its learner.
-dictionaries=$(find "${TMPDIR:-/tmp}" -maxdepth 1 -name 'swarmrl-zenoh-users-*' 2>/dev/null | while read -r f; do
-  pid=${f#*users-}; pid=${pid%-*}; kill -0 "$pid" 2>/dev/null || echo "$f"; done)
+# zenoh's user dictionaries are named by the learner's pid: none of this run's may be left.
+dictionaries=$(for pid in "${learner_pids[@]}"; do
+  ls "${TMPDIR:-/tmp}"/swarmrl-zenoh-users-"$pid"-* 2>/dev/null || true; done)
 [ -z "$dictionaries" ] || failed+=("zenoh user dictionaries left: $dictionaries")
 # The last learner process's fragment counts (every learner process logs its own at its end),
 # reconciled against its actors' counts.
