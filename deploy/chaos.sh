@@ -12,8 +12,9 @@
 #   kill-learner  SIGKILL the learner and resume it from its newest checkpoint (twice a run);
 #   link-down     take the veth down for longer than the heartbeat timeout, then up (root).
 # At the end it checks: the run reached its episodes; metrics.csv has one row per update,
-# 1..N, with no gap or duplicate; every update used exactly M̄ accepted transitions (none lost
-# or counted twice: env_steps grows by the buffer size each row); the last learner took no
+# 1..N, with no gap or duplicate; no update had fewer than M̄ accepted transitions (env_steps
+# grows by at least the buffer size each row; more after a round topped up when an actor
+# died, the excess dropped by the cut, and reported); the last learner took no
 # fragment more from an actor process than that process says it sent (its heartbeats'
 # counts); no process of the run is left; no temporary file in the run directory, no lock or
 # zenoh file of the run in /tmp. It prints one line with the faults by kind, updates,
@@ -32,7 +33,7 @@ while [ $# -gt 0 ]; do
     --work) work="${2:?}"; shift 2 ;;
     --local-only) remote=0; shift ;;
     --bin) bin_dir="${2:?}"; shift 2 ;;
-    -h|--help) sed -n 2,22p "$0"; exit 0 ;;
+    -h|--help) sed -n 2,23p "$0"; exit 0 ;;
     *) die "unknown argument '$1' (see --help)" ;;
   esac
 done
@@ -206,20 +207,26 @@ for id in "${ids[@]}"; do wait "${actor_pids[$id]}" 2>/dev/null || true; actor_p
 # The checks.
 failed=()
 [ "$status" -eq 0 ] || failed+=("the last learner exited $status")
-read -r updates last_episodes bad_rows lost < <(python3 - "$run/metrics.csv" "$run/config.toml" <<'EOF'
+# env_steps counts every row a round collected: at least M̄, more after a top-up (a round
+# short of rows when an actor died is completed by the others, whose order may overshoot;
+# the cut drops the excess by design). Fewer than M̄ would be accepted rows lost.
+read -r updates last_episodes bad_rows lost beyond topped < <(python3 - "$run/metrics.csv" "$run/config.toml" <<'EOF'
 import csv, sys, tomllib
 rows = list(csv.DictReader(open(sys.argv[1])))
 buffer = tomllib.load(open(sys.argv[2], "rb"))["mahppo"]["buffer_size"]
 updates = [int(r["update"]) for r in rows]
 bad = sum(1 for i, u in enumerate(updates) if u != i + 1)
 steps = [0] + [int(r["env_steps"]) for r in rows]
-lost = sum(abs(b - a - buffer) for a, b in zip(steps, steps[1:]))
-print(len(rows), rows[-1]["episodes"] if rows else 0, bad, lost)
+grown = [b - a for a, b in zip(steps, steps[1:])]
+lost = sum(max(0, buffer - g) for g in grown)
+beyond = sum(max(0, g - buffer) for g in grown)
+topped = sum(1 for g in grown if g > buffer)
+print(len(rows), rows[-1]["episodes"] if rows else 0, bad, lost, beyond, topped)
 EOF
 )
 [ "$last_episodes" -ge "$episodes" ] || failed+=("$last_episodes of $episodes episodes")
 [ "$bad_rows" -eq 0 ] || failed+=("$bad_rows metrics.csv rows out of order, missing or repeated")
-[ "$lost" -eq 0 ] || failed+=("$lost transitions lost or counted twice")
+[ "$lost" -eq 0 ] || failed+=("$lost accepted transitions lost (updates with fewer than M̄)")
 sleep 1
 left=$(pgrep -f -- "--service $service" || true)
 [ -z "$left" ] || failed+=("processes left: $left")
@@ -242,7 +249,7 @@ trap - EXIT
 cleanup
 actors="${#local_ids[@]} local"
 [ "$remote" = 1 ] && actors+=" + ${#remote_ids[@]} remote over TLS"
-summary="actors: $actors; faults: kill-actor ${faults[kill-actor]}, stop-actor ${faults[stop-actor]}, stop-all ${faults[stop-all]}, kill-learner ${faults[kill-learner]}, link-down ${faults[link-down]}; updates $updates, episodes $last_episodes; fragments of the last learner process: $counts; lost accepted transitions $lost; $(( $(date +%s) - start )) s"
+summary="actors: $actors; faults: kill-actor ${faults[kill-actor]}, stop-actor ${faults[stop-actor]}, stop-all ${faults[stop-all]}, kill-learner ${faults[kill-learner]}, link-down ${faults[link-down]}; updates $updates, episodes $last_episodes; fragments of the last learner process: $counts; lost accepted transitions $lost ($beyond rows beyond M̄ in $topped topped-up rounds, dropped by the cut); $(( $(date +%s) - start )) s"
 if [ ${#failed[@]} -eq 0 ]; then
   echo "chaos.sh: passed: $summary"
 else
