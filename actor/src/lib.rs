@@ -206,6 +206,18 @@ pub fn run<P: ActorPort>(
         if actor.collecting() {
             actor.collect_and_send()?;
         }
+        // A pause can also fall inside this turn (the process stopped in a send or a step):
+        // a turn longer than the timeout is not the learner's silence either. (A remote actor
+        // stopped 13 s mid-send found its zenoh link gone and, without this, exited at once.)
+        let now = Instant::now();
+        if now.saturating_duration_since(last_turn) > settings.no_learner_timeout {
+            tracing::info!(
+                actor = actor.id(),
+                paused_s = now.saturating_duration_since(last_turn).as_secs_f64(),
+                "this actor was paused within a turn; the learner's silence counts from now"
+            );
+            actor.last_contact = now;
+        }
         let alone = actor.last_contact.elapsed();
         if alone > settings.no_learner_timeout {
             tracing::error!(
@@ -605,6 +617,57 @@ pub fn collect_fragment(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use protocol::transport::inproc::InProcessReceived;
+    use protocol::transport::Delivery;
+
+    /// A port with no learner behind it whose first send takes `stall` (the process stopped
+    /// in the middle of a turn).
+    struct StallingPort {
+        stall: Option<Duration>,
+    }
+
+    impl ActorPort for StallingPort {
+        type Received = InProcessReceived;
+        fn send(&mut self, _: &protocol::Outgoing<'_>) -> Result<Delivery, TransportError> {
+            if let Some(stall) = self.stall.take() {
+                std::thread::sleep(stall);
+            }
+            Ok(Delivery::NoReceiver)
+        }
+        fn recv(&mut self, timeout: Duration) -> Result<Option<InProcessReceived>, TransportError> {
+            std::thread::sleep(timeout.min(Duration::from_millis(20)));
+            Ok(None)
+        }
+        fn maintain(&mut self) -> Result<(), TransportError> {
+            Ok(())
+        }
+    }
+
+    #[test]
+    fn a_pause_inside_a_turn_is_not_the_learners_silence() {
+        let config = RunConfig::from_toml_str(
+            "[env]\nslots_per_episode = 8\n[mahppo]\nactor_trunk = [8]\nbranch_width = 4\n\
+             critic_hidden = [8]\nbuffer_size = 16\nminibatch_size = 8\n[run]\n\
+             envs_per_actor = 1\nfragment_steps = 8\nheartbeat_ms = 50\n\
+             no_learner_timeout_s = 1.0\n",
+            "test.toml",
+        )
+        .unwrap();
+        let settings = ActorSettings::from_config(&config, 3);
+        let mut port = StallingPort {
+            stall: Some(Duration::from_millis(1500)),
+        };
+        let stop = AtomicBool::new(false);
+        let err = run(&mut port, &config, &settings, &stop).unwrap_err();
+        // The 1.5 s stall is not counted: the actor gives up after 1 s of silence after it.
+        let ActorError::NoLearner { waited_s } = err else {
+            panic!("{err}")
+        };
+        assert!(
+            (1.0..1.4).contains(&waited_s),
+            "the silence counted was {waited_s} s"
+        );
+    }
 
     #[test]
     fn the_receive_spin_reaches_the_transport_settings_and_defaults_to_the_transports() {
