@@ -903,6 +903,7 @@ impl<'a> Learner<'a> {
         let update_s = t0.elapsed().as_secs_f64();
         let eval = self.evaluate_if_due()?;
         let first_episode = self.counters.episodes;
+        let wall_s = self.wall_s();
         self.counters.env_steps += outcome.slots as u64;
         self.counters.episodes += outcome.episodes.len() as u64;
         self.counters.version += 1;
@@ -926,9 +927,11 @@ impl<'a> Learner<'a> {
             samples_per_s: outcome.slots as f64 / g.gather_s.max(1e-9),
             gather_s: g.gather_s,
             update_s,
-            wall_s: self.wall_s(),
+            wall_s,
             actors: self.members.len(),
-            train_s: self.wall_s() - self.counters.eval_s,
+            // The same instant as wall_s: two reads of the clock differed by a few µs, and
+            // train_s + eval_s ≠ wall_s (the in-process test caught 1.05 µs in CI).
+            train_s: wall_s - self.counters.eval_s,
             eval,
         };
         self.run.write_episodes(first_episode, row.update, eps)?;
