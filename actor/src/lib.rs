@@ -184,14 +184,7 @@ pub fn run<P: ActorPort>(
         // A turn that began more than the timeout after the last one means this process was
         // not running (SIGSTOP, a suspended VM): the learner's silence counts from now.
         let now = Instant::now();
-        if now.saturating_duration_since(last_turn) > settings.no_learner_timeout {
-            tracing::info!(
-                actor = actor.id(),
-                paused_s = now.saturating_duration_since(last_turn).as_secs_f64(),
-                "this actor was paused; the learner's silence counts from now"
-            );
-            actor.last_contact = now;
-        }
+        actor.count_silence_after_pause(last_turn, now, settings.no_learner_timeout, "");
         last_turn = now;
         if stop.load(Ordering::Relaxed) {
             actor.leave();
@@ -210,14 +203,12 @@ pub fn run<P: ActorPort>(
         // a turn longer than the timeout is not the learner's silence either. (A remote actor
         // stopped 13 s mid-send found its zenoh link gone and, without this, exited at once.)
         let now = Instant::now();
-        if now.saturating_duration_since(last_turn) > settings.no_learner_timeout {
-            tracing::info!(
-                actor = actor.id(),
-                paused_s = now.saturating_duration_since(last_turn).as_secs_f64(),
-                "this actor was paused within a turn; the learner's silence counts from now"
-            );
-            actor.last_contact = now;
-        }
+        actor.count_silence_after_pause(
+            last_turn,
+            now,
+            settings.no_learner_timeout,
+            " within a turn",
+        );
         let alone = actor.last_contact.elapsed();
         if alone > settings.no_learner_timeout {
             tracing::error!(
@@ -310,6 +301,26 @@ impl<'a, P: ActorPort> ActorLoop<'a, P> {
             sent_of_epoch: (0, 0),
             fragment,
         })
+    }
+
+    /// If more than `timeout` passed since `since`, this process was stopped (or blocked)
+    /// meanwhile, which is not the learner's silence: it counts from `now`.
+    fn count_silence_after_pause(
+        &mut self,
+        since: Instant,
+        now: Instant,
+        timeout: Duration,
+        when: &str,
+    ) {
+        let paused = now.saturating_duration_since(since);
+        if paused > timeout {
+            tracing::info!(
+                actor = self.id(),
+                paused_s = paused.as_secs_f64(),
+                "this actor was paused{when}; the learner's silence counts from now"
+            );
+            self.last_contact = now;
+        }
     }
 
     fn id(&self) -> u32 {

@@ -317,64 +317,8 @@ fn policy_of(opts: &EvalOptions) -> Result<Subject, ExperimentError> {
         });
     }
     match &opts.policy {
-        PolicyChoice::Checkpoint(path) if crate::export::is_export(path) => {
-            let exported = crate::export::Exported::read(path)?;
-            let env = opts.env.clone().unwrap_or_else(|| exported.env.clone());
-            let mut mahppo = exported.mahppo.clone();
-            if opts.hold_back.is_some() {
-                mahppo.hold_back_margin = opts.hold_back;
-            }
-            let agent = exported.agent(&env, mahppo)?;
-            Ok(learned_subject(
-                agent,
-                env,
-                deterministic,
-                path,
-                opts.hold_back,
-            ))
-        }
-        PolicyChoice::Checkpoint(path) => {
-            let dir = mahppo::checkpoint::resolve(path)?;
-            let manifest = mahppo::checkpoint::read_manifest(&dir)?;
-            let env = opts.env.clone().unwrap_or_else(|| manifest.env.clone());
-            let mut mahppo = manifest.mahppo.clone();
-            if opts.hold_back.is_some() {
-                mahppo.hold_back_margin = opts.hold_back;
-            }
-            let mut agent = Agent::new(&env, mahppo)?;
-            mahppo::checkpoint::load(&mut agent, &dir)?;
-            Ok(learned_subject(
-                agent,
-                env,
-                deterministic,
-                &dir,
-                opts.hold_back,
-            ))
-        }
-        PolicyChoice::Exploration => {
-            let env = opts.env.clone().unwrap_or_default();
-            let mut config = mahppo::MahppoConfig {
-                seed: opts.seed,
-                ..opts.exploration.clone().unwrap_or_default()
-            };
-            if opts.hold_back.is_some() {
-                config.hold_back_margin = opts.hold_back;
-            }
-            let agent = Agent::new(&env, config)?;
-            let policy = AgentPolicy {
-                agent,
-                name: "exploration".into(),
-                deterministic,
-                rng: Xoshiro256PlusPlus::seed_from_u64(0),
-            };
-            Ok(Subject {
-                policy: Box::new(policy),
-                scenario: env,
-                method: "exploration".into(),
-                label: with_hold_back("exploration".into(), opts.hold_back),
-                hold_back_margin: opts.hold_back,
-            })
-        }
+        PolicyChoice::Checkpoint(path) => checkpoint_subject(opts, path, deterministic),
+        PolicyChoice::Exploration => exploration_subject(opts, deterministic),
         PolicyChoice::Random => {
             let env = opts.env.clone().unwrap_or_default();
             let p = RandomPolicy::new(&env, opts.seed);
@@ -422,6 +366,76 @@ fn policy_of(opts: &EvalOptions) -> Result<Subject, ExperimentError> {
     }
 }
 
+/// A checkpoint's (or an export's) policy, with the hold-back if one is asked for.
+fn checkpoint_subject(
+    opts: &EvalOptions,
+    path: &Path,
+    deterministic: bool,
+) -> Result<Subject, ExperimentError> {
+    if crate::export::is_export(path) {
+        let exported = crate::export::Exported::read(path)?;
+        let env = opts.env.clone().unwrap_or_else(|| exported.env.clone());
+        let mut mahppo = exported.mahppo.clone();
+        if opts.hold_back.is_some() {
+            mahppo.hold_back_margin = opts.hold_back;
+        }
+        let agent = exported.agent(&env, mahppo)?;
+        Ok(learned_subject(
+            agent,
+            env,
+            deterministic,
+            path,
+            opts.hold_back,
+        ))
+    } else {
+        let dir = mahppo::checkpoint::resolve(path)?;
+        let manifest = mahppo::checkpoint::read_manifest(&dir)?;
+        let env = opts.env.clone().unwrap_or_else(|| manifest.env.clone());
+        let mut mahppo = manifest.mahppo.clone();
+        if opts.hold_back.is_some() {
+            mahppo.hold_back_margin = opts.hold_back;
+        }
+        let mut agent = Agent::new(&env, mahppo)?;
+        mahppo::checkpoint::load(&mut agent, &dir)?;
+        Ok(learned_subject(
+            agent,
+            env,
+            deterministic,
+            &dir,
+            opts.hold_back,
+        ))
+    }
+}
+
+/// The untrained policy (Exploration's mode), with the hold-back if one is asked for.
+fn exploration_subject(
+    opts: &EvalOptions,
+    deterministic: bool,
+) -> Result<Subject, ExperimentError> {
+    let env = opts.env.clone().unwrap_or_default();
+    let mut config = mahppo::MahppoConfig {
+        seed: opts.seed,
+        ..opts.exploration.clone().unwrap_or_default()
+    };
+    if opts.hold_back.is_some() {
+        config.hold_back_margin = opts.hold_back;
+    }
+    let agent = Agent::new(&env, config)?;
+    let policy = AgentPolicy {
+        agent,
+        name: "exploration".into(),
+        deterministic,
+        rng: Xoshiro256PlusPlus::seed_from_u64(0),
+    };
+    Ok(Subject {
+        policy: Box::new(policy),
+        scenario: env,
+        method: "exploration".into(),
+        label: with_hold_back("exploration".into(), opts.hold_back),
+        hold_back_margin: opts.hold_back,
+    })
+}
+
 /// A trained agent (a checkpoint's or an export's) as the policy evaluated, labelled with
 /// where it came from.
 fn learned_subject(
@@ -455,6 +469,51 @@ fn with_hold_back(label: String, hold_back: Option<f64>) -> String {
     }
 }
 
+/// Sets the scenario to evaluate on the paper's scale, returning what the policy was trained
+/// with: returns are eq. 32's for every policy (β only shaped the training), and every
+/// evaluation resets R̄_k each episode (the primary metric, SPEC §4; the carried figure is
+/// fairness_carried).
+fn on_the_paper_scale(env_config: &mut swarm_env::Config) -> (f64, swarm_env::FairnessReset) {
+    let trained_fairness_exponent = env_config.fairness_exponent;
+    if trained_fairness_exponent != 1.0 {
+        tracing::info!(
+            trained_fairness_exponent,
+            "the policy was trained with fairness_exponent β ≠ 1; its return is evaluated under eq. 32 (β = 1)"
+        );
+        env_config.fairness_exponent = 1.0;
+    }
+    let trained_fairness_reset = env_config.fairness_reset;
+    if trained_fairness_reset != swarm_env::FairnessReset::Episode {
+        tracing::info!(
+            trained_fairness_reset = trained_fairness_reset.name(),
+            "the policy was trained with R̄_k carried across episodes; it is evaluated with the per-episode reset (SPEC §4), fairness_carried pools the episodes"
+        );
+        env_config.fairness_reset = swarm_env::FairnessReset::Episode;
+    }
+    (trained_fairness_exponent, trained_fairness_reset)
+}
+
+/// Statistics of every episode metric and, for summary.json only, the service geometry.
+fn metric_stats(
+    episodes: &[EpisodeMetrics],
+    geometry: &[crate::service::ServiceGeometry],
+) -> std::collections::BTreeMap<String, Stat> {
+    let names = EpisodeMetrics::default().named_values().map(|(n, _)| n);
+    let mut metrics: std::collections::BTreeMap<String, Stat> = names
+        .iter()
+        .enumerate()
+        .map(|(i, name)| {
+            let values: Vec<f64> = episodes.iter().map(|e| e.named_values()[i].1).collect();
+            (name.to_string(), Stat::of(&values))
+        })
+        .collect();
+    for (i, name) in crate::service::NAMES.iter().enumerate() {
+        let values: Vec<f64> = geometry.iter().map(|g| g.values()[i]).collect();
+        metrics.insert(name.to_string(), Stat::of(&values));
+    }
+    metrics
+}
+
 /// Runs the evaluation.
 pub fn evaluate(opts: &EvalOptions) -> Result<Evaluation, ExperimentError> {
     if opts.episodes == 0 {
@@ -470,26 +529,7 @@ pub fn evaluate(opts: &EvalOptions) -> Result<Evaluation, ExperimentError> {
     if let Some(t) = opts.slots {
         env_config.slots_per_episode = t;
     }
-    // Returns are eq. 32's for every policy, so policies trained under other fairness
-    // exponents are compared on one scale; β only shaped the training.
-    let trained_fairness_exponent = env_config.fairness_exponent;
-    if trained_fairness_exponent != 1.0 {
-        tracing::info!(
-            trained_fairness_exponent,
-            "the policy was trained with fairness_exponent β ≠ 1; its return is evaluated under eq. 32 (β = 1)"
-        );
-        env_config.fairness_exponent = 1.0;
-    }
-    // Likewise every evaluation resets R̄_k each episode (the primary metric, SPEC §4); the
-    // carried figure is fairness_carried.
-    let trained_fairness_reset = env_config.fairness_reset;
-    if trained_fairness_reset != swarm_env::FairnessReset::Episode {
-        tracing::info!(
-            trained_fairness_reset = trained_fairness_reset.name(),
-            "the policy was trained with R̄_k carried across episodes; it is evaluated with the per-episode reset (SPEC §4), fairness_carried pools the episodes"
-        );
-        env_config.fairness_reset = swarm_env::FairnessReset::Episode;
-    }
+    let (trained_fairness_exponent, trained_fairness_reset) = on_the_paper_scale(&mut env_config);
     env_config.validate()?;
     let mut trajectories = csv_record(TRAJECTORIES_HEADER.split(','));
     let total = opts.episodes;
@@ -517,20 +557,7 @@ pub fn evaluate(opts: &EvalOptions) -> Result<Evaluation, ExperimentError> {
     )?;
     let episodes = evaluation.episodes;
     let (fairness_carried, final_rates) = (evaluation.fairness_carried, evaluation.final_rates);
-    let names = EpisodeMetrics::default().named_values().map(|(n, _)| n);
-    let mut metrics: std::collections::BTreeMap<String, Stat> = names
-        .iter()
-        .enumerate()
-        .map(|(i, name)| {
-            let values: Vec<f64> = episodes.iter().map(|e| e.named_values()[i].1).collect();
-            (name.to_string(), Stat::of(&values))
-        })
-        .collect();
-    // The service geometry lives in summary.json only (episodes.csv keeps the env's metrics).
-    for (i, name) in crate::service::NAMES.iter().enumerate() {
-        let values: Vec<f64> = geometry.iter().map(|g| g.values()[i]).collect();
-        metrics.insert(name.to_string(), Stat::of(&values));
-    }
+    let metrics = metric_stats(&episodes, &geometry);
     Ok(Evaluation {
         summary: Summary {
             method,

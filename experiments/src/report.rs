@@ -433,6 +433,29 @@ fn bounds(values: impl Iterator<Item = f64>) -> (f64, f64) {
     (lo - pad, hi + pad)
 }
 
+/// The outline of the seeds' min–max band over the first `len` episodes: the upper edge
+/// forwards, the lower edge back.
+fn seed_band(curves: &[Vec<f64>], len: usize) -> Vec<(f64, f64)> {
+    let at = |i: usize| curves.iter().map(move |c| c[i]);
+    let upper = (0..len).map(|i| (i as f64, at(i).fold(f64::NEG_INFINITY, f64::max)));
+    let lower = (0..len)
+        .rev()
+        .map(|i| (i as f64, at(i).fold(f64::INFINITY, f64::min)));
+    upper.chain(lower).collect()
+}
+
+/// The running mean of `values` over `window` points (fewer if there are fewer), at each
+/// point from the first full window on.
+fn running_mean(values: &[f64], window: usize) -> Vec<(f64, f64)> {
+    let window = window.min(values.len().max(1));
+    (window - 1..values.len())
+        .map(|i| {
+            let s = &values[i + 1 - window..=i];
+            (i as f64, s.iter().sum::<f64>() / window as f64)
+        })
+        .collect()
+}
+
 fn training_curves<DB: DrawingBackend>(
     root: &DrawingArea<DB, Shift>,
     runs: &[TrainingRun],
@@ -464,24 +487,9 @@ fn training_curves<DB: DrawingBackend>(
             .map(|i| curves.iter().map(|c| c[i]).sum::<f64>() / curves.len() as f64)
             .collect();
         if curves.len() > 1 {
-            let upper = (0..len).map(|i| {
-                (
-                    i as f64,
-                    curves
-                        .iter()
-                        .map(|c| c[i])
-                        .fold(f64::NEG_INFINITY, f64::max),
-                )
-            });
-            let lower = (0..len).rev().map(|i| {
-                (
-                    i as f64,
-                    curves.iter().map(|c| c[i]).fold(f64::INFINITY, f64::min),
-                )
-            });
             chart
                 .draw_series(std::iter::once(Polygon::new(
-                    upper.chain(lower).collect::<Vec<_>>(),
+                    seed_band(curves, len),
                     color.mix(0.18).filled(),
                 )))
                 .map_err(err)?;
@@ -502,13 +510,7 @@ fn training_curves<DB: DrawingBackend>(
             ))
             .map_err(err)?;
         // A 100-episode running mean on top, so the trend reads through the noise.
-        let window = 100.min(mean.len().max(1));
-        let trend: Vec<(f64, f64)> = (window - 1..mean.len())
-            .map(|i| {
-                let s = &mean[i + 1 - window..=i];
-                (i as f64, s.iter().sum::<f64>() / window as f64)
-            })
-            .collect();
+        let trend = running_mean(&mean, 100);
         chart
             .draw_series(LineSeries::new(trend, color.stroke_width(3)))
             .map_err(err)?

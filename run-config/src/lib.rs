@@ -238,9 +238,16 @@ impl RunConfig {
             ));
         }
         self.check_memory(origin, mahppo_config::memory::memory_limit_bytes())?;
+        self.validate_run(origin)
+    }
+
+    /// Checks `[run]`: counts, timeouts and that a fragment fits the transport's buffer.
+    fn validate_run(&self, origin: &str) -> Result<(), RunConfigError> {
         let r = &self.run;
-        let run = |field: &str, why: &str, value: String| {
-            invalid("run", format!("field `{field}` {why}, got {value}"))
+        let run = |field: &str, why: &str, value: String| RunConfigError::Invalid {
+            origin: origin.to_string(),
+            section: "run",
+            message: format!("field `{field}` {why}, got {value}"),
         };
         for (field, value) in [
             ("envs_per_actor", r.envs_per_actor),
