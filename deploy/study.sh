@@ -276,13 +276,13 @@ stage_paper() {
   table paper.md "${rows[@]}"
 }
 
-# Each option alone: name, [env] lines, [mahppo] lines.
+# Each option alone: name, [env] lines, [mahppo] lines. (`azimuth = "circular"` and
+# `power_shares = "subcarriers"` were retired after commit 1b711e5, issue 30; their published
+# rows stay in docs/results/study/ablation.md and docs/results/README.md.)
 ablations=(
   "extras|observation_extras = true|"
   "gamma099||gamma = 0.99"
   "orthogonal||init = \"orthogonal\""
-  "circular||azimuth = \"circular\""
-  "subcarriers||power_shares = \"subcarriers\""
   "linear-lr||lr_schedule = \"linear\""
 )
 stage_ablation() {

@@ -60,7 +60,7 @@ pub struct PolicyJson {
     /// The scenario the policy was trained on (Table 1 names, SI units).
     pub env: swarm_env::Config,
     /// The hyperparameters it was trained with (how the outputs become actions: azimuth,
-    /// squash, power shares, idle, hold-back), so `eval --policy DIR` rebuilds it.
+    /// squash, hold-back), so `eval --policy DIR` rebuilds it.
     pub mahppo: mahppo::MahppoConfig,
     /// The observation, block by block.
     pub observation: Vec<ObservationBlock>,
@@ -149,72 +149,16 @@ fn continuous_outputs(
     env: &swarm_env::Config,
     config: &mahppo::MahppoConfig,
 ) -> Vec<ContinuousOutput> {
-    use mahppo::config::{Azimuth, PowerShares, Squash};
-    let n = env.num_subcarriers;
-    let unit = match config.action_squash {
-        Squash::Sigmoid => "σ(x)",
-        Squash::Clip => "clip((x + 1) / 2, 0, 1)",
-    };
-    let shares = match config.power_shares {
-        PowerShares::WithIdle => n + 1,
-        PowerShares::Subcarriers => n,
-    };
-    let power = match config.action_squash {
-        Squash::Sigmoid => format!(
-            "p_n = {} W · softmax(x_0 .. x_{})[n]",
-            env.p_max_w,
-            shares - 1
-        ),
-        Squash::Clip => format!(
-            "p_n = {} W · u_n / max(1, Σ u), u = {unit} over x_0 .. x_{}",
-            env.p_max_w,
-            shares - 1
-        ),
-    };
-    let mut out: Vec<ContinuousOutput> = (0..n)
-        .map(|i| ContinuousOutput {
-            index: i,
-            name: format!("power_w[{i}] (subcarrier {i})"),
-            squash: power.clone(),
+    mahppo::continuous::ContinuousMap::new(env, config)
+        .describe(env.num_subcarriers)
+        .into_iter()
+        .enumerate()
+        .map(|(index, (name, squash))| ContinuousOutput {
+            index,
+            name,
+            squash,
         })
-        .collect();
-    out.push(ContinuousOutput {
-        index: n,
-        name: match config.power_shares {
-            PowerShares::WithIdle => "unspent power share (enters the softmax only)".into(),
-            PowerShares::Subcarriers => "unused".into(),
-        },
-        squash: String::new(),
-    });
-    out.push(ContinuousOutput {
-        index: n + 1,
-        name: "speed_mps".into(),
-        squash: format!("{} m/s · {unit}", env.v_max_mps),
-    });
-    out.push(ContinuousOutput {
-        index: n + 2,
-        name: "azimuth_rad".into(),
-        squash: match config.azimuth {
-            Azimuth::Sigmoid => format!("2π · {unit}, wrapped into [0, 2π)"),
-            Azimuth::Circular => "π · x, wrapped into [0, 2π)".into(),
-            Azimuth::Turn => format!(
-                "θ₀ + π · (2 · {unit} − 1), wrapped into [0, 2π); θ₀ = atan2(v_y, v_x) of the \
-                 UAV's velocity in the observation, 0 when both are 0"
-            ),
-            Azimuth::TowardServed => format!(
-                "β + π · (2 · {unit} − 1), wrapped into [0, 2π); β = the horizontal bearing \
-                 from the UAV to the centroid of the GUs its subcarriers are assigned (its \
-                 nearest GU when none), positions from the observation in metres, 0 when it is \
-                 right above it"
-            ),
-        },
-    });
-    out.push(ContinuousOutput {
-        index: n + 3,
-        name: "polar_rad".into(),
-        squash: format!("π/3 + π/3 · {unit} ∈ [π/3, 2π/3]"),
-    });
-    out
+        .collect()
 }
 
 /// The actor's outputs for one observation, flat.
@@ -251,24 +195,11 @@ pub fn export(checkpoint: &Path, out: &Path) -> Result<PolicyJson, ExperimentErr
         env: env.clone(),
         mahppo: manifest.mahppo.clone(),
         observation: observation_blocks(&env),
-        branches: match manifest.mahppo.branch_input {
-            mahppo::config::BranchInput::Trunk => {
-                "actor.branches.l0 reads the trunk's output z_m".into()
-            }
-            mahppo::config::BranchInput::GuAttention => {
-                "actor.branches.l0 reads [z_m, s_m], the trunk's output and the GU summary \
-                 s_m = Σ_k α_mk e_mk, e_mk = tanh(attention_hidden_gu(f_mk)), α_m = \
-                 softmax_k(attention_query(z_m) · e_mk / √64), f_mk GU k's features (its x, y; \
-                 its offsets from UAV m, then from the other UAVs in index order; with the \
-                 observation extras its served share and its distances from UAV m, then from \
-                 the others)"
-                    .into()
-            }
-        },
+        branches: agent.nets().actor.branch_input_description().into(),
         assignment: format!(
             "For UAV m = 0..M-1, then subcarrier n = 0..{}: option k < K serves GU k on that \
              subcarrier, option K idles it. A GU chosen by an earlier (m, n) is not allowed \
-             (eq. 33: each GU on at most one subcarrier of one UAV){}; {}. \
+             (eq. 33: each GU on at most one subcarrier of one UAV){}; idle always is. \
              Deterministic: the allowed option with the largest logit. Logits: {}.",
             n - 1,
             match manifest.mahppo.hold_back_margin {
@@ -278,21 +209,7 @@ pub fn export(checkpoint: &Path, out: &Path) -> Result<PolicyJson, ExperimentErr
                      exceeds (1 + {margin}) times the mean of the K served shares"
                 ),
             },
-            match manifest.mahppo.idle {
-                mahppo::config::Idle::Always => "idle always is",
-                mahppo::config::Idle::LastResort => "idle only once every GU is taken in the slot",
-            },
-            match manifest.mahppo.assignment_head {
-                mahppo::config::AssignmentHead::Indexed =>
-                    "actor.assignment, one output per (subcarrier, option)",
-                mahppo::config::AssignmentHead::Pointer =>
-                    "the pointer head: GU k's logit on subcarrier n is \
-                     score_n(tanh(assignment_hidden_gu(f_mk) + assignment_hidden_query(z_m))), \
-                     f_mk the GU's features (its x, y; its offsets from UAV m, then from the \
-                     other UAVs in index order; with the observation extras its served share \
-                     and its distances from UAV m, then from the others); idle's logit is \
-                     assignment_idle(z_m)",
-            }
+            agent.nets().actor.assignment_logits_description(),
         ),
         continuous: continuous_outputs(&env, &manifest.mahppo),
         deterministic_action: "assignments as above; every continuous value from its mean \
@@ -349,7 +266,10 @@ impl Exported {
         }
         let env = serde_json::from_value(json["env"].clone())
             .map_err(|e| malformed(format!("`env`: {e}")))?;
-        let mahppo = serde_json::from_value(json["mahppo"].clone()).map_err(|e| {
+        let mut mahppo = json["mahppo"].clone();
+        mahppo::checkpoint::strip_retired(&mut mahppo)
+            .map_err(|e| malformed(format!("`mahppo`: {e}")))?;
+        let mahppo = serde_json::from_value(mahppo).map_err(|e| {
             malformed(format!(
                 "`mahppo`: {e} (exported before policies carried their hyperparameters? \
                  export the checkpoint again)"

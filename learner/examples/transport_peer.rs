@@ -86,7 +86,7 @@ fn fragment(info: FragmentInfo) -> Fragment {
     f.batch.transitions.masks = vec![0; rows * 9];
     f.batch.transitions.rewards = vec![0.1; rows];
     f.batch.transitions.dones = vec![0; rows];
-    f.batch.bootstrap_observations = vec![0.5; 2 * 37];
+    f.batch.next_observations = vec![0.5; 2 * 37];
     f
 }
 

@@ -9,9 +9,8 @@
 
 use std::collections::BTreeMap;
 
-use mahppo::ppo::Rollout;
 use protocol::{EpisodeRecord, Fragment};
-use trajectory::{cut, Dims, Segment};
+use trajectory::{Batch, Dims, Rollout};
 
 /// A finished episode with where it came from.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -93,41 +92,36 @@ impl Round {
         self.rows >= self.target
     }
 
-    /// Builds the rollout of the first M̄ rows (all of them if fewer).
+    /// Builds the rollout of the first M̄ rows (all of them if fewer), each row copied once
+    /// from its fragment.
     pub fn finish(self, dims: Dims) -> RoundOutcome {
-        let mut segments: Vec<Segment> = Vec::new();
+        // Runs of fragments that continue each other: one actor, consecutive sequences, the
+        // same envs.
+        let mut runs: Vec<Vec<&Batch>> = Vec::new();
+        let mut versions = Vec::with_capacity(self.fragments.len());
         let mut episodes = Vec::new();
-        // The env segments of the actor being read, extended while its sequence continues.
-        let mut open: Vec<Segment> = Vec::new();
         let mut last: Option<(u32, u64, usize)> = None;
         for ((actor, seq), f) in &self.fragments {
             let envs = f.batch.num_envs;
             let continues = last.is_some_and(|(a, s, e)| a == *actor && s + 1 == *seq && e == envs);
-            if !continues {
-                segments.append(&mut open);
-                open = vec![Segment::default(); envs];
+            match runs.last_mut() {
+                Some(run) if continues => run.push(&f.batch),
+                _ => runs.push(vec![&f.batch]),
             }
             last = Some((*actor, *seq, envs));
-            for (e, segment) in open.iter_mut().enumerate() {
-                segment.extend_from_batch(&f.batch, e, f.info.policy_version, &dims);
-            }
+            versions.push(f.info.policy_version);
             episodes.extend(f.batch.episodes.iter().map(|&record| GatheredEpisode {
                 actor_id: *actor,
                 policy_version: f.info.policy_version,
                 record,
             }));
         }
-        segments.append(&mut open);
-
-        let mut rollout = Rollout::new(dims);
+        let (rollout, taken) = Rollout::from_runs(dims, &runs, self.target);
         let mut used_by_version = BTreeMap::new();
-        for (segment, steps) in cut(&segments, self.target) {
-            for &v in &segment.versions[..steps] {
-                *used_by_version.entry(v).or_default() += 1;
+        for (version, rows) in versions.into_iter().zip(taken) {
+            if rows > 0 {
+                *used_by_version.entry(version).or_default() += rows;
             }
-            // Cut inside a segment, the next step's observation bootstraps it.
-            let bootstrap = segment.observation_after(steps, &dims);
-            rollout.push_segment(&segment.transitions, steps, bootstrap);
         }
         RoundOutcome {
             rollout,
@@ -173,7 +167,7 @@ mod tests {
         t.masks = vec![0; rows];
         t.rewards = (0..rows).map(|r| r as f32).collect();
         t.dones = vec![0; rows];
-        f.batch.bootstrap_observations = (0..envs)
+        f.batch.next_observations = (0..envs)
             .map(|e| tag + 10.0 * steps as f32 + e as f32)
             .collect();
         f.check_lengths().unwrap();
@@ -204,13 +198,11 @@ mod tests {
         assert_eq!(&r.transitions.observations[..4], &[0.0, 10.0, 20.0, 30.0]);
         assert_eq!(&r.transitions.observations[4..8], &[1.0, 11.0, 21.0, 31.0]);
         assert_eq!(&r.transitions.observations[8..10], &[100.0, 110.0]);
-        assert_eq!(r.segments.len(), 4);
-        assert_eq!(r.segments[0].0, 0);
-        assert_eq!(r.segments[0].1, 4);
+        assert_eq!(r.segments, [0..4, 4..8, 8..10, 10..12]);
         assert_eq!(
-            r.segments[0].2,
-            vec![40.0],
-            "bootstrap from the later fragment"
+            r.next_observation(0),
+            [40.0],
+            "the next observation of the later fragment"
         );
         assert_eq!(ra.slots, 12);
         assert_eq!(ra.used_by_version.get(&7), Some(&12));
@@ -227,12 +219,21 @@ mod tests {
         let r = out.rollout;
         assert_eq!(r.len(), 5);
         assert_eq!(out.slots, 6);
-        assert_eq!(r.segments[0].2, vec![20.0], "gap: own bootstrap");
+        assert_eq!(
+            r.next_observation(0),
+            [20.0],
+            "gap: its own next observation"
+        );
         assert_eq!(&r.transitions.observations[2..5], &[50.0, 60.0, 70.0]);
         assert_eq!(
-            r.segments[1].2,
-            vec![80.0],
+            r.next_observation(1),
+            [80.0],
             "cut after 3 steps: the 4th observation"
+        );
+        assert_eq!(
+            out.used_by_version.get(&7),
+            Some(&5),
+            "cut rows are not used"
         );
     }
 }

@@ -17,7 +17,7 @@ use protocol::{Control, WeightsInfo};
 use run_config::RunConfig;
 use serde_json::{json, Map, Value};
 
-use crate::gather::{GatheredEpisode, Round};
+use crate::gather::{GatheredEpisode, Round, RoundOutcome};
 use crate::output::{resolve_checkpoint, EvalRow, MetricsRow, RunDir};
 use crate::ownership::RunLock;
 use crate::port::{Command, Event, Member, PortThread};
@@ -210,8 +210,13 @@ fn imitate_reference(
     run_dir: &Path,
 ) -> Result<(), LearnerError> {
     let m = &cfg.mahppo;
-    let Some(mut reference) = mahppo::imitation::reference_policy(m.imitation, &cfg.env) else {
-        return Ok(());
+    // The reference is chosen here, where the scenario's heuristics are: mahppo's imitation
+    // takes any `swarm_env::Policy`.
+    let mut reference = match m.imitation {
+        mahppo::config::Imitation::None => return Ok(()),
+        mahppo::config::Imitation::HeuristicLoiter => {
+            swarm_env::policy::HeuristicPolicy::loiter(&cfg.env)
+        }
     };
     let t0 = Instant::now();
     tracing::info!(
@@ -357,9 +362,10 @@ struct Learner<'a> {
     accepted: u64,
 }
 
-/// A complete round, the versions that had its parameters, and the seconds it took.
+/// A complete round: its rollout and episodes, the versions that had its parameters, and the
+/// seconds it took.
 struct Gathered {
-    round: Round,
+    outcome: RoundOutcome,
     versions: std::ops::RangeInclusive<u64>,
     gather_s: f64,
 }
@@ -370,12 +376,6 @@ enum Interrupt {
     Stop,
     /// No actor for this many seconds.
     NoActors(f64),
-}
-
-/// How gathering a round ended.
-enum GatherOutcome {
-    Complete(Gathered),
-    Interrupted(Interrupt),
 }
 
 /// One round in the making: its window of versions and, in synchronous mode, the collection
@@ -414,11 +414,11 @@ impl Collection {
             })
     }
 
-    fn finish(self, last_version: u64) -> Gathered {
+    fn finish(self, last_version: u64, dims: trajectory::Dims) -> Gathered {
         Gathered {
             gather_s: self.started.elapsed().as_secs_f64(),
             versions: self.first..=last_version,
-            round: self.round,
+            outcome: self.round.finish(dims),
         }
     }
 }
@@ -605,15 +605,15 @@ impl Learner<'_> {
 
     /// Gathers one update's buffer: publishes the current weights, takes fragments until M̄
     /// rows are in, republishes (synchronous mode) when the actors have delivered their order
-    /// or the round stalls.
-    fn gather(&mut self) -> Result<GatherOutcome, LearnerError> {
+    /// or the round stalls; `Ok(Err(_))` when training must stop first.
+    fn gather(&mut self) -> Result<Result<Gathered, Interrupt>, LearnerError> {
         let c = &self.opts.config;
         let stall = Duration::from_secs_f64(c.run.stall_timeout_s);
         let mut col = Collection::new(self.counters.version, c.mahppo.buffer_size);
         self.publish_order(&mut col);
         loop {
             if let Some(i) = self.interrupted() {
-                return Ok(GatherOutcome::Interrupted(i));
+                return Ok(Err(i));
             }
             let before = Instant::now();
             let event = self.port.next_event(Duration::from_millis(100));
@@ -644,7 +644,8 @@ impl Learner<'_> {
                             let members = self.member_envs();
                             self.shards.close_round(self.counters.version, &members);
                         }
-                        return Ok(GatherOutcome::Complete(col.finish(self.counters.version)));
+                        let dims = *self.agent.dims();
+                        return Ok(Ok(col.finish(self.counters.version, dims)));
                     }
                 }
                 Some(Event::Membership {
@@ -751,8 +752,8 @@ where
         l.plan_resume();
         while interrupt.is_none() && l.counters.episodes < total {
             let gathered = match l.gather()? {
-                GatherOutcome::Complete(g) => g,
-                GatherOutcome::Interrupted(i) => {
+                Ok(g) => g,
+                Err(i) => {
                     interrupt = Some(i);
                     break;
                 }
@@ -893,7 +894,7 @@ impl<'a> Learner<'a> {
 
     /// Runs the update on a gathered round and writes its metrics and episodes.
     fn learn(&mut self, g: Gathered) -> Result<UpdateRecord, LearnerError> {
-        let outcome = g.round.finish(*self.agent.dims());
+        let outcome = g.outcome;
         let learning_rate = self
             .agent
             .schedule_learning_rate(self.counters.episodes as usize);

@@ -62,7 +62,7 @@ fn fragment(actor_id: u32, nonce: u64, learner_epoch: u64, sequence: u64) -> Fra
     f.batch.transitions.masks = vec![1];
     f.batch.transitions.rewards = vec![1.0];
     f.batch.transitions.dones = vec![0];
-    f.batch.bootstrap_observations = vec![0.5; 2];
+    f.batch.next_observations = vec![0.5; 2];
     f.check_lengths().unwrap();
     f
 }

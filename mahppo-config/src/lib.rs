@@ -4,6 +4,7 @@
 use serde::{Deserialize, Serialize};
 
 pub mod memory;
+pub mod retired;
 
 /// Which algorithm trains (SPEC §7, Sec. IV).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -111,15 +112,6 @@ pub enum Azimuth {
     /// θ = 2π σ(x) (default): the circle mapped onto an interval, so headings near 0 need a
     /// saturated mean and turning round is a jump.
     Sigmoid,
-    /// θ = π x mod 2π (beyond the paper): a Gaussian on the unbounded angle, wrapped; every
-    /// heading is reached by a small change of the mean.
-    Circular,
-    /// A turn from the current heading (beyond the paper): θ = θ₀ + π (2σ(x) − 1) mod 2π, θ₀ =
-    /// atan2(v_y, v_x) of the UAV's velocity in the observation (0 while it does not move
-    /// horizontally). Flying straight, and circling, are then one constant action each, and
-    /// the exploration noise is a small turn (cheap under `acceleration_energy = "full"`)
-    /// instead of a random heading. The raw sample and its log-probability are unchanged.
-    Turn,
     /// A turn from the bearing to the GUs the UAV serves (beyond the paper): θ = β + π (2σ(x)
     /// − 1) mod 2π, β the horizontal bearing from the UAV to the centroid of the GUs its
     /// subcarriers are assigned in the same action (to its nearest GU when it serves none;
@@ -127,31 +119,6 @@ pub enum Azimuth {
     /// of an untrained policy flies to its users; circling them is one constant action (a
     /// quarter turn). The raw sample and its log-probability are unchanged.
     TowardServed,
-}
-
-/// How the raw power samples become the N transmit powers.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum PowerShares {
-    /// p_max · softmax over N + 1 shares, the last unused (default), so Σ p ≤ p_max; an
-    /// untrained policy wastes about 1/(N + 1) of the budget.
-    WithIdle,
-    /// p_max · softmax over the N subcarriers only (beyond the paper): the whole budget is
-    /// always spent. The (N + 1)-th raw value stays in the layout but is not sampled (it
-    /// takes its mean) and counts in neither log-probability nor entropy.
-    Subcarriers,
-}
-
-/// When a subcarrier may be left idle in the sequential assignment (eq. 33–34).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum Idle {
-    /// Idle is always one of the options (default, the paper's mask).
-    Always,
-    /// Idle only when every GU is already taken in the slot (beyond the paper): a subcarrier
-    /// never stays silent while a GU is free. The same mask is applied at sampling and in
-    /// the update, so log-probabilities stay exact.
-    LastResort,
 }
 
 /// How raw Gaussian samples are squashed into their physical ranges.
@@ -173,8 +140,6 @@ pub enum Imitation {
     #[default]
     /// None: PPO starts from the initial weights (default, the paper's).
     None,
-    /// Behaviour cloning of `swarm-env`'s hovering heuristic.
-    Heuristic,
     /// Behaviour cloning of `heuristic-loiter` (the heuristic that circles its centroid): the
     /// learner records `imitation_episodes` episodes of it and fits the actors to its actions
     /// (cross-entropy on the assignments and power shares, squared error on speed and polar
@@ -251,12 +216,8 @@ pub struct MahppoConfig {
     pub init: Init,
     /// Azimuth parametrisation; default `sigmoid` (2π σ(x)).
     pub azimuth: Azimuth,
-    /// Power shares; default `with_idle` (N + 1 shares).
-    pub power_shares: PowerShares,
     /// Squashing of the continuous actions; default `sigmoid`.
     pub action_squash: Squash,
-    /// When idle is an assignment option; default `always`.
-    pub idle: Idle,
     /// Fairness hold-back (beyond the paper); default none. With a margin, every GU whose
     /// served share R̄_k / max R̄ exceeds (1 + margin) × the mean share is masked out of the
     /// slot's assignment before the first head (as heuristic-fair does), and the mask is
@@ -312,9 +273,7 @@ impl Default for MahppoConfig {
             seed: 0,
             init: Init::Uniform,
             azimuth: Azimuth::Sigmoid,
-            power_shares: PowerShares::WithIdle,
             action_squash: Squash::Sigmoid,
-            idle: Idle::Always,
             hold_back_margin: None,
             lr_schedule: LrSchedule::Constant,
             assignment_head: AssignmentHead::Indexed,

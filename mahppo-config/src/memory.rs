@@ -15,7 +15,7 @@ pub struct NetworkShape {
     /// D, observation length.
     pub observation_len: usize,
     /// M, UAVs (agents).
-    pub num_agents: usize,
+    pub num_uavs: usize,
     /// N, subcarriers per UAV.
     pub num_subcarriers: usize,
     /// K, ground users (the assignment has K + 1 options).
@@ -102,7 +102,7 @@ fn mlp(input: f64, widths: &[f64]) -> (f64, f64) {
 
 /// The estimate for `config` on `shape` (f64 throughout: absurd values do not overflow).
 pub fn estimate(config: &MahppoConfig, shape: &NetworkShape) -> MemoryEstimate {
-    let m = shape.num_agents as f64;
+    let m = shape.num_uavs as f64;
     let n = shape.num_subcarriers as f64;
     let options = shape.num_users as f64 + 1.0;
     let d = shape.observation_len as f64;
@@ -174,7 +174,7 @@ mod tests {
     /// The paper's scenario: M = 3, N = 2, K = 6, D = 2K + 6M + 1 = 31.
     const PAPER: NetworkShape = NetworkShape {
         observation_len: 31,
-        num_agents: 3,
+        num_uavs: 3,
         num_subcarriers: 2,
         num_users: 6,
         transition_bytes: 340,

@@ -256,6 +256,12 @@ pub fn read_manifest(dir: &Path) -> Result<Manifest, CheckpointError> {
         env.entry("acceleration_energy")
             .or_insert_with(|| serde_json::Value::from("tangential"));
     }
+    if let Some(mahppo) = value.get_mut("mahppo") {
+        strip_retired(mahppo).map_err(|e| CheckpointError::Manifest {
+            path: path.clone(),
+            message: e.to_string(),
+        })?;
+    }
     let manifest: Manifest = serde_json::from_value(value).map_err(bad)?;
     if manifest.format != CHECKPOINT_FORMAT {
         return Err(CheckpointError::Incompatible {
@@ -267,6 +273,26 @@ pub fn read_manifest(dir: &Path) -> Result<Manifest, CheckpointError> {
         });
     }
     Ok(manifest)
+}
+
+/// Drops from a `[mahppo]` object read back (a checkpoint's manifest, an exported policy) the
+/// retired fields that name the behaviour that remained; any other retired option is an error
+/// naming it ([`crate::config::retired`]).
+pub fn strip_retired(
+    mahppo: &mut serde_json::Value,
+) -> Result<(), crate::config::MahppoConfigError> {
+    if let Some(fields) = mahppo.as_object_mut() {
+        let mut dropped = Vec::new();
+        for (field, value) in fields.iter() {
+            if crate::config::retired::check(field, value.as_str())? {
+                dropped.push(field.clone());
+            }
+        }
+        for field in dropped {
+            fields.remove(&field);
+        }
+    }
+    Ok(())
 }
 
 /// Loads the checkpoint in `dir` into `agent`, which must have the same networks; returns the

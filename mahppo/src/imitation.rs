@@ -17,19 +17,18 @@
 //!
 //! [`clone_reference`] runs both: the reference's own episodes, then the DAgger rounds.
 
-use std::f64::consts::{FRAC_PI_3, PI, TAU};
-
 use rand::seq::SliceRandom;
 use rand::SeedableRng;
 use rand_xoshiro::Xoshiro256PlusPlus;
 use swarm_env::mask::AssignmentMask;
-use swarm_env::policy::{HeuristicPolicy, Policy};
+use swarm_env::policy::Policy;
 use swarm_env::{JointAction, SwarmEnv};
 use tch::{Kind, Tensor};
 
 use crate::adam::Adam;
-use crate::config::{Azimuth, Imitation, MahppoConfig, PowerShares};
-use crate::policy::{allowed_mask, current_heading_rad, served_bearing_rad, MASKED_LOGIT};
+use crate::config::MahppoConfig;
+use crate::continuous::{AzimuthFrom, ContinuousMap};
+use crate::policy::{allowed_mask, MASKED_LOGIT};
 use crate::ppo::Agent;
 
 /// Salt of the reference episodes' seeds, so they are none of the actors' training episodes.
@@ -56,15 +55,6 @@ pub fn episode_seed(config_seed: u64, episode: u64) -> u64 {
     swarm_env::vec_env::episode_seed(config_seed ^ EPISODE_SEED_SALT, 0, episode)
 }
 
-/// The reference policy of `imitation` for `env`'s scenario (`None` for `Imitation::None`).
-pub fn reference_policy(imitation: Imitation, env: &swarm_env::Config) -> Option<HeuristicPolicy> {
-    match imitation {
-        Imitation::None => None,
-        Imitation::Heuristic => Some(HeuristicPolicy::new(env)),
-        Imitation::HeuristicLoiter => Some(HeuristicPolicy::loiter(env)),
-    }
-}
-
 /// A reference policy's slots, in the layouts [`imitate`] fits.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct Demonstrations {
@@ -74,14 +64,13 @@ pub struct Demonstrations {
     pub assignments: Vec<i64>,
     /// `[T, M, N, W]` taken-GU bitsets before each choice.
     pub masks: Vec<u64>,
-    /// `[T, M, S]` power shares p_n / p_max (S = N + 1 with the unused share, else N), each at
-    /// least [`MIN_SHARE`] and renormalised to sum 1.
+    /// `[T, M, N + 1]` power shares p_n / p_max and the unspent share, each at least
+    /// [`MIN_SHARE`] and renormalised to sum 1.
     pub power_shares: Vec<f32>,
     /// `[T, M]` speed / v_max ∈ [0, 1].
     pub speed: Vec<f32>,
-    /// `[T, M]` the angle the azimuth output must produce: θ, or θ − θ₀ (the turn from the
-    /// current heading) under `azimuth = "turn"`, θ − β (from the served GUs' bearing) under
-    /// `"toward_served"`.
+    /// `[T, M]` the angle the azimuth output must produce: θ, or θ − β (the turn from the
+    /// served GUs' bearing) under `azimuth = "toward_served"`.
     pub azimuth_rad: Vec<f32>,
     /// `[T, M]` (φ − π/3) / (π/3) ∈ [0, 1].
     pub polar: Vec<f32>,
@@ -142,6 +131,7 @@ pub fn record(
     let mut sim = SwarmEnv::new(env.clone())?;
     let k = env.num_users;
     let layout = swarm_env::observation::ObservationLayout::new(env);
+    let map = ContinuousMap::new(env, config);
     let mut demos = Demonstrations::default();
     let mut action = JointAction::idle(env);
     let mut mask = AssignmentMask::new(k);
@@ -163,7 +153,7 @@ pub fn record(
                     // The environment checks the action again in `step`.
                     let _ = mask.choose(option);
                 }
-                label_continuous(&mut demos, env, config, &layout, m, uav);
+                label_continuous(&mut demos, &map, &layout, m, uav);
             }
             let t = match &mut driver {
                 Driver::Reference => sim.step(&action)?,
@@ -196,48 +186,19 @@ pub fn record(
 /// maps from), read against the last observation row recorded.
 fn label_continuous(
     demos: &mut Demonstrations,
-    env: &swarm_env::Config,
-    config: &MahppoConfig,
+    map: &ContinuousMap,
     layout: &swarm_env::observation::ObservationLayout,
     m: usize,
     uav: &swarm_env::UavAction,
 ) {
-    let n_sub = env.num_subcarriers;
-    let shares = match config.power_shares {
-        PowerShares::WithIdle => n_sub + 1,
-        PowerShares::Subcarriers => n_sub,
-    };
-    let spent: f64 = uav.power_w.iter().sum();
-    let mut targets: Vec<f64> = uav.power_w.iter().map(|p| p / env.p_max_w).collect();
-    if shares > n_sub {
-        targets.push((1.0 - spent / env.p_max_w).max(0.0));
-    }
-    let floored: Vec<f64> = targets.iter().map(|t| t.max(MIN_SHARE)).collect();
-    let total: f64 = floored.iter().sum();
-    demos
-        .power_shares
-        .extend(floored.iter().map(|t| (t / total) as f32));
-    demos
-        .speed
-        .push((uav.speed_mps / env.v_max_mps).clamp(0.0, 1.0) as f32);
-    let v = layout.uav_velocity(m);
-    // A turn is from the angle the sampler reads off the f32 observation: the velocity's
-    // heading, or the bearing to the GUs the reference assigns.
+    // A turn is from the angle the sampler reads off the f32 observation.
     let row = &demos.observations[demos.observations.len() - layout.len()..];
-    let azimuth = match config.azimuth {
-        Azimuth::Turn => {
-            uav.azimuth_rad - current_heading_rad(f64::from(row[v]), f64::from(row[v + 1]))
-        }
-        Azimuth::TowardServed => {
-            let area_m = [env.area_x_m, env.area_y_m];
-            uav.azimuth_rad - served_bearing_rad(row, layout, area_m, m, &uav.assignment)
-        }
-        Azimuth::Sigmoid | Azimuth::Circular => uav.azimuth_rad,
-    };
-    demos.azimuth_rad.push(azimuth.rem_euclid(TAU) as f32);
-    demos
-        .polar
-        .push(((uav.polar_rad - FRAC_PI_3) / FRAC_PI_3).clamp(0.0, 1.0) as f32);
+    let reference_rad = map.azimuth.reference_rad(row, layout, m, &uav.assignment);
+    let labels = map.labels(uav, reference_rad, MIN_SHARE);
+    demos.power_shares.extend_from_slice(&labels.power_shares);
+    demos.speed.push(labels.speed);
+    demos.azimuth_rad.push(labels.azimuth_rad);
+    demos.polar.push(labels.polar);
 }
 
 /// Σ γ^j r_{t+j} for every slot of one episode's rewards.
@@ -270,16 +231,6 @@ pub struct ImitationStats {
     pub value_mse: f64,
     /// Fraction of assignment heads whose mode is the reference's choice.
     pub assignment_accuracy: f64,
-}
-
-/// The angle the azimuth output `x` produces under `azimuth`, before any turn from the
-/// current heading or the served GUs' bearing (as [`crate::policy::squash`]).
-fn azimuth_angle(x: &Tensor, azimuth: Azimuth) -> Tensor {
-    match azimuth {
-        Azimuth::Sigmoid => x.sigmoid() * TAU,
-        Azimuth::Circular => x * PI,
-        Azimuth::Turn | Azimuth::TowardServed => (x.sigmoid() * 2.0 - 1.0) * PI,
-    }
 }
 
 /// The whole of `mahppo.imitation` on `agent`: the reference's own `imitation_episodes`
@@ -357,7 +308,7 @@ pub fn imitate(agent: &mut Agent, demos: &Demonstrations, round: usize) -> Vec<I
         };
         for step in 0..steps_per_epoch {
             let idx = Tensor::from_slice(&order[step * batch..(step + 1) * batch]);
-            let losses = targets.losses(agent, &idx, &c);
+            let losses = targets.losses(agent, &idx, agent.bounds().continuous.azimuth);
             let loss = &losses.assignment_ce
                 + &losses.power_ce
                 + &losses.motion_se
@@ -391,9 +342,6 @@ struct Targets {
     assignments: Tensor,
     /// The options the mask allowed at each choice.
     allowed: Tensor,
-    /// 1 where the reference's choice was allowed (a forbidden one, idle under
-    /// `idle = "last_resort"` while a GU is free, is not fitted).
-    fitted: Tensor,
     power: Tensor,
     shares: i64,
     speed: Tensor,
@@ -419,23 +367,18 @@ impl Targets {
     fn of(demos: &Demonstrations, agent: &Agent) -> Self {
         let layout = agent.nets().layout;
         let (m, n, d) = (
-            layout.num_agents,
+            layout.num_uavs,
             layout.num_subcarriers,
             layout.observation_len,
         );
         let t_len = demos.len() as i64;
         let shares = (demos.power_shares.len() as i64) / (t_len * m);
         let assignments = Tensor::from_slice(&demos.assignments).view([t_len, m, n]);
-        let allowed = allowed_mask(&demos.masks, &layout, agent.config().idle);
-        let fitted = allowed
-            .gather(-1, &assignments.unsqueeze(-1), false)
-            .squeeze_dim(-1)
-            .to_kind(Kind::Float);
+        let allowed = allowed_mask(&demos.masks, &layout);
         Self {
             obs: Tensor::from_slice(&demos.observations).view([t_len, d]),
             assignments,
             allowed,
-            fitted,
             power: Tensor::from_slice(&demos.power_shares).view([t_len, m, shares]),
             shares,
             speed: Tensor::from_slice(&demos.speed).view([t_len, m]),
@@ -449,20 +392,19 @@ impl Targets {
     /// The losses on the rows `idx`: cross-entropy of the assignments and power shares,
     /// squared error of speed and polar angle, 1 − cos of the azimuth error, and the
     /// critic's weighted squared error against the returns.
-    fn losses(&self, agent: &Agent, idx: &Tensor, c: &MahppoConfig) -> Losses {
+    fn losses(&self, agent: &Agent, idx: &Tensor, azimuth: AzimuthFrom) -> Losses {
         let n = agent.nets().layout.num_subcarriers;
         let mb_obs = self.obs.index_select(0, idx);
         let (logits, mean, _) = agent.nets().policy(&mb_obs);
         let mb_allowed = self.allowed.index_select(0, idx);
         let choice = self.assignments.index_select(0, idx);
-        let mb_fitted = self.fitted.index_select(0, idx);
         let log_p = logits
             .masked_fill(&mb_allowed.logical_not(), MASKED_LOGIT)
             .log_softmax(-1, Kind::Float);
         let chosen = log_p
             .gather(-1, &choice.unsqueeze(-1), false)
             .squeeze_dim(-1);
-        let assignment_ce = -(&chosen * &mb_fitted)
+        let assignment_ce = -chosen
             .sum_dim_intlist([-1, -2].as_slice(), false, Kind::Float)
             .mean(Kind::Float);
         let share_log_p = mean.narrow(-1, 0, self.shares).log_softmax(-1, Kind::Float);
@@ -478,7 +420,7 @@ impl Targets {
         let motion_se = sq(mean.select(-1, n + 1).sigmoid(), &self.speed)
             + sq(mean.select(-1, n + 3).sigmoid(), &self.polar);
         let azimuth_error =
-            azimuth_angle(&mean.select(-1, n + 2), c.azimuth) - self.azimuth.index_select(0, idx);
+            azimuth.offset_tensor(&mean.select(-1, n + 2)) - self.azimuth.index_select(0, idx);
         let azimuth_loss = (azimuth_error.cos().neg() + 1.0)
             .sum_dim_intlist(-1, false, Kind::Float)
             .mean(Kind::Float);

@@ -7,6 +7,8 @@
 //! * [`network`] — actors (trunk 256–128, five branches of 64) and the critic (256–128–64–1).
 //! * [`policy`] — [`policy::sample`] joint actions under the mask of eq. 33 and
 //!   [`policy::evaluate`] stored ones.
+//! * [`continuous`] — each parametrisation of the continuous actions once: forward, inverse
+//!   (imitation's targets) and description (export).
 //! * [`ppo`] — GAE and the clipped update; [`adam`] — Adam with checkpointable moments.
 //! * [`runtime`] — libtorch threads and allocator settings for a learner or actor process.
 //! * [`weights`] — parameters as one flat `f32` buffer with a named layout and its hash.
@@ -18,6 +20,7 @@
 
 pub mod adam;
 pub mod checkpoint;
+pub mod continuous;
 pub mod evaluation;
 pub mod imitation;
 /// The hyperparameters (the `mahppo-config` crate, torch-free).

@@ -104,8 +104,8 @@ pub fn meta(agent: &Agent, part: Part) -> ModelMeta {
     let config = agent.config();
     let layout = agent.nets().layout;
     let (groups, agents_per_group) = match config.algo {
-        Algo::Mahppo | Algo::Exploration => (layout.num_agents, 1),
-        Algo::Hppo => (1, layout.num_agents),
+        Algo::Mahppo | Algo::Exploration => (layout.num_uavs, 1),
+        Algo::Hppo => (1, layout.num_uavs),
     };
     ModelMeta {
         format: MODEL_FORMAT,

@@ -14,15 +14,13 @@ use tch::{Kind, Tensor};
 
 use trajectory::Dims;
 
-use crate::config::{
-    Activation, Algo, AssignmentHead, BranchInput, LogStd, MahppoConfig, PowerShares,
-};
+use crate::config::{Activation, Algo, AssignmentHead, BranchInput, LogStd, MahppoConfig};
 
 /// A scenario's [`Dims`] as the i64 sizes tensor shapes are built from.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct ActionLayout {
-    /// M, agents.
-    pub num_agents: i64,
+    /// M, UAVs (one agent each).
+    pub num_uavs: i64,
     /// N, subcarriers (assignment heads) per agent.
     pub num_subcarriers: i64,
     /// K, GUs; option K is idle.
@@ -35,7 +33,7 @@ impl ActionLayout {
     /// The tensor sizes of `dims`.
     pub fn of(dims: &Dims) -> Self {
         Self {
-            num_agents: dims.num_uavs as i64,
+            num_uavs: dims.num_uavs as i64,
             num_subcarriers: dims.num_subcarriers as i64,
             num_users: dims.num_users as i64,
             observation_len: dims.observation_len as i64,
@@ -139,7 +137,7 @@ struct GuFeatures {
 
 impl GuFeatures {
     fn new(layout: ActionLayout) -> Self {
-        let (m_uavs, k_users) = (layout.num_agents as usize, layout.num_users as usize);
+        let (m_uavs, k_users) = (layout.num_uavs as usize, layout.num_users as usize);
         let with = |extras| swarm_env::observation::ObservationLayout {
             num_users: k_users,
             num_uavs: m_uavs,
@@ -196,7 +194,7 @@ impl GuFeatures {
         let b = obs.size()[0];
         let x = obs.index_select(1, &self.minuend)
             - obs.index_select(1, &self.subtrahend) * &self.coefficient;
-        x.view([b, layout.num_agents, layout.num_users, self.len])
+        x.view([b, layout.num_uavs, layout.num_users, self.len])
     }
 
     /// The same features per group of `agents` agents, as a [`GroupLinear`] reads them:
@@ -343,19 +341,17 @@ enum AssignmentOutput {
 pub struct Actor {
     trunk: GroupMlp,
     /// The per-GU features, gathered once per forward for the pointer head and the attention
-    /// summary, if either is configured.
+    /// summary; built when either is configured (they are the only readers).
     features: Option<GuFeatures>,
-    /// The GU summary the branches read beside the trunk's output, if configured.
-    attention: Option<GuAttention>,
+    /// What the five branches read (`branch_input`).
+    input: BranchReads,
     branches: GroupMlp,
-    /// The assignment branch's output.
+    /// The assignment branch's output (`assignment_head`).
     assignment: AssignmentOutput,
     /// The continuous branches' output heads: power, speed, azimuth, polar.
     heads: Vec<GroupLinear>,
-    /// State-dependent log-std heads for the four Gaussian branches, if configured.
-    log_std_heads: Option<Vec<GroupLinear>>,
-    /// State-independent log-stds `[G, agents, C]`.
-    log_std: Option<Tensor>,
+    /// The Gaussians' σ (`log_std`).
+    log_std: LogStdOutput,
     groups: i64,
     agents: i64,
     width: i64,
@@ -376,37 +372,112 @@ fn continuous_outputs(layout: ActionLayout, agents: i64) -> [i64; 4] {
     ]
 }
 
-/// The continuous heads (means), and their σ: a head each (state-dependent) or one variable
-/// (state-independent).
+/// The continuous heads (means), and their σ.
 fn continuous_heads(
     path: &nn::Path<'_>,
     config: &MahppoConfig,
     layout: ActionLayout,
     (groups, agents, width): (i64, i64, i64),
-) -> (Vec<GroupLinear>, Option<Vec<GroupLinear>>, Option<Tensor>) {
+) -> (Vec<GroupLinear>, LogStdOutput) {
     let outputs = continuous_outputs(layout, agents);
     let heads = CONTINUOUS_HEADS
         .iter()
         .zip(&outputs)
         .map(|(name, &out)| GroupLinear::new(&(path / *name), groups, width, out))
         .collect();
-    let log_std_heads = (config.log_std == LogStd::StateDependent).then(|| {
-        CONTINUOUS_HEADS
-            .iter()
-            .zip(&outputs)
-            .map(|(name, &out)| {
-                GroupLinear::new(&(path / format!("{name}_log_std")), groups, width, out)
-            })
-            .collect()
-    });
-    let log_std = (config.log_std == LogStd::StateIndependent).then(|| {
-        path.var(
+    let log_std = match config.log_std {
+        LogStd::StateDependent => LogStdOutput::Heads(
+            CONTINUOUS_HEADS
+                .iter()
+                .zip(&outputs)
+                .map(|(name, &out)| {
+                    GroupLinear::new(&(path / format!("{name}_log_std")), groups, width, out)
+                })
+                .collect(),
+        ),
+        LogStd::StateIndependent => LogStdOutput::Shared(path.var(
             "log_std",
             &[groups, agents, layout.continuous_len()],
             nn::Init::Const(config.initial_log_std),
-        )
-    });
-    (heads, log_std_heads, log_std)
+        )),
+    };
+    (heads, log_std)
+}
+
+/// The Gaussians' log standard deviations (`log_std`).
+#[derive(Debug)]
+enum LogStdOutput {
+    /// One learned vector `[G, agents, C]`, the same in every state (`state_independent`).
+    Shared(Tensor),
+    /// A linear head on each of the four continuous branches (`state_dependent`).
+    Heads(Vec<GroupLinear>),
+}
+
+impl LogStdOutput {
+    /// Log-stds `[1, M, C]` (shared) or `[B, M, C]` (heads) from the five branches' outputs, with
+    /// `per_agent` turning a head's `[G, B, A·out]` into `[B, M, out]`.
+    fn forward(
+        &self,
+        branches: &[Tensor],
+        per_agent: impl Fn(Tensor, i64) -> Tensor,
+        (m, c, n): (i64, i64, i64),
+    ) -> Tensor {
+        match self {
+            Self::Shared(v) => v.view([1, m, c]),
+            Self::Heads(heads) => {
+                let widths = [n + 1, 1, 1, 1];
+                let parts: Vec<Tensor> = heads
+                    .iter()
+                    .zip(widths)
+                    .enumerate()
+                    .map(|(i, (h, w))| per_agent(h.forward(&branches[i + 1]), w))
+                    .collect();
+                Tensor::cat(&parts, 2)
+            }
+        }
+    }
+}
+
+/// What the five branches read (`branch_input`).
+#[derive(Debug)]
+enum BranchReads {
+    /// The trunk's output (the paper's).
+    Trunk,
+    /// The trunk's output and the attention summary of the GUs.
+    GuAttention(GuAttention),
+}
+
+impl BranchReads {
+    /// The summary's width beside the trunk's, for the branches' first layer.
+    fn extra_width(&self, agents: i64) -> i64 {
+        match self {
+            Self::Trunk => 0,
+            Self::GuAttention(_) => agents * ATTENTION_HIDDEN,
+        }
+    }
+
+    /// The branches' input `[G, B, trunk (+ summary)]`.
+    fn forward(
+        &self,
+        trunk: Tensor,
+        features: Option<&Tensor>,
+        layout: ActionLayout,
+        agents: i64,
+    ) -> Tensor {
+        match self {
+            Self::Trunk => trunk,
+            Self::GuAttention(attention) => {
+                let summary = attention.forward(gu_features(features), &trunk, layout, agents);
+                Tensor::cat(&[trunk, summary], 2)
+            }
+        }
+    }
+}
+
+/// The per-GU features of a forward pass: [`Actor::new`] builds [`GuFeatures`] whenever a
+/// head or the branch input that reads them is configured.
+fn gu_features(features: Option<&Tensor>) -> &Tensor {
+    features.expect("Actor::new builds GuFeatures for the pointer head and the attention summary")
 }
 
 impl AssignmentOutput {
@@ -459,17 +530,16 @@ impl Actor {
             || config.assignment_head == AssignmentHead::Pointer)
             .then(|| GuFeatures::new(layout));
         let features_len = features.as_ref().map_or(0, |f| f.len);
-        let attention = (config.branch_input == BranchInput::GuAttention)
-            .then(|| GuAttention::new(path, groups, agents, t, features_len));
-        let summary = if attention.is_some() {
-            agents * ATTENTION_HIDDEN
-        } else {
-            0
+        let input = match config.branch_input {
+            BranchInput::Trunk => BranchReads::Trunk,
+            BranchInput::GuAttention => {
+                BranchReads::GuAttention(GuAttention::new(path, groups, agents, t, features_len))
+            }
         };
         let branches = GroupMlp::new(
             &(path / "branches"),
             groups,
-            t + summary,
+            t + input.extra_width(agents),
             &[5 * width],
             config.activation,
         );
@@ -477,21 +547,49 @@ impl Actor {
         // fixes the initialisation a seed gives.
         let assignment =
             AssignmentOutput::new(path, config, layout, (groups, agents, width), features_len);
-        let (heads, log_std_heads, log_std) =
-            continuous_heads(path, config, layout, (groups, agents, width));
+        let (heads, log_std) = continuous_heads(path, config, layout, (groups, agents, width));
         Self {
             trunk,
             features,
-            attention,
+            input,
             branches,
             assignment,
             heads,
-            log_std_heads,
             log_std,
             groups,
             agents,
             width,
             layout,
+        }
+    }
+
+    /// What the branches read, in words (`policy.json`'s `branches`).
+    pub fn branch_input_description(&self) -> &'static str {
+        match self.input {
+            BranchReads::Trunk => "actor.branches.l0 reads the trunk's output z_m",
+            BranchReads::GuAttention(_) => {
+                "actor.branches.l0 reads [z_m, s_m], the trunk's output and the GU summary \
+                 s_m = Σ_k α_mk e_mk, e_mk = tanh(attention_hidden_gu(f_mk)), α_m = \
+                 softmax_k(attention_query(z_m) · e_mk / √64), f_mk GU k's features (its x, y; \
+                 its offsets from UAV m, then from the other UAVs in index order; with the \
+                 observation extras its served share and its distances from UAV m, then from \
+                 the others)"
+            }
+        }
+    }
+
+    /// Where the assignment logits come from, in words (`policy.json`'s `assignment`).
+    pub fn assignment_logits_description(&self) -> &'static str {
+        match self.assignment {
+            AssignmentOutput::Indexed(_) => "actor.assignment, one output per (subcarrier, option)",
+            AssignmentOutput::Pointer(_) => {
+                "the pointer head: GU k's logit on subcarrier n is \
+                 score_n(tanh(assignment_hidden_gu(f_mk) + assignment_hidden_query(z_m))), \
+                 f_mk the GU's features (its x, y; its offsets from UAV m, then from the \
+                 other UAVs in index order; with the observation extras its served share \
+                 and its distances from UAV m, then from the others); idle's logit is \
+                 assignment_idle(z_m)"
+            }
         }
     }
 
@@ -513,17 +611,9 @@ impl Actor {
             .features
             .as_ref()
             .map(|features| features.per_group(obs, self.layout, g, a));
-        let f = || {
-            f.as_ref()
-                .expect("built with the pointer head or the attention summary")
-        };
-        let z = match &self.attention {
-            None => self.branches.forward(&trunk),
-            Some(attention) => {
-                let summary = attention.forward(f(), &trunk, self.layout, a);
-                self.branches.forward(&Tensor::cat(&[trunk, summary], 2))
-            }
-        };
+        let z = self
+            .branches
+            .forward(&self.input.forward(trunk, f.as_ref(), self.layout, a));
         // One split (its backward is one cat) rather than five narrows (five zero-filled
         // full-width gradients summed).
         let parts = z.split(self.width, 2);
@@ -535,7 +625,9 @@ impl Actor {
                 .reshape([b, m, out])
         };
         let logits = match &self.assignment {
-            AssignmentOutput::Pointer(pointer) => pointer.forward(f(), branch(0), self.layout, a),
+            AssignmentOutput::Pointer(pointer) => {
+                pointer.forward(gu_features(f.as_ref()), branch(0), self.layout, a)
+            }
             AssignmentOutput::Indexed(head) => {
                 per_agent(head.forward(branch(0)), n * self.layout.options()).view([
                     b,
@@ -550,18 +642,7 @@ impl Actor {
             .map(|i| per_agent(self.heads[i - 1].forward(branch(i as i64)), widths[i - 1]))
             .collect();
         let mean = Tensor::cat(&means, 2);
-        let log_std = match (&self.log_std, &self.log_std_heads) {
-            (Some(v), _) => v.view([1, m, c]),
-            (None, Some(heads)) => {
-                let parts: Vec<Tensor> = heads
-                    .iter()
-                    .enumerate()
-                    .map(|(i, h)| per_agent(h.forward(branch(i as i64 + 1)), widths[i]))
-                    .collect();
-                Tensor::cat(&parts, 2)
-            }
-            (None, None) => unreachable!("one log-std parameterisation is always built"),
-        };
+        let log_std = self.log_std.forward(&parts, per_agent, (m, c, n));
         (logits, mean, log_std)
     }
 }
@@ -607,9 +688,6 @@ pub struct Networks {
     pub critic: Critic,
     /// The action dimensions.
     pub layout: ActionLayout,
-    /// The raw continuous value that is not part of the action (the idle power share N under
-    /// `power_shares = "subcarriers"`), if any.
-    pub unused_continuous: Option<usize>,
 }
 
 impl Networks {
@@ -617,26 +695,14 @@ impl Networks {
     pub fn new(vs: &nn::VarStore, layout: ActionLayout, config: &MahppoConfig) -> Self {
         let root = vs.root();
         let (groups, agents) = match config.algo {
-            Algo::Mahppo | Algo::Exploration => (layout.num_agents, 1),
-            Algo::Hppo => (1, layout.num_agents),
+            Algo::Mahppo | Algo::Exploration => (layout.num_uavs, 1),
+            Algo::Hppo => (1, layout.num_uavs),
         };
         Self {
             actor: Actor::new(&(&root / "actor"), layout, config, groups, agents),
             critic: Critic::new(&(&root / "critic"), layout, config),
             layout,
-            unused_continuous: (config.power_shares == PowerShares::Subcarriers)
-                .then_some(layout.num_subcarriers as usize),
         }
-    }
-
-    /// 1 for each of the C raw continuous values in the action, 0 for the unused one; `None`
-    /// when all are used.
-    pub fn used_continuous(&self) -> Option<Tensor> {
-        self.unused_continuous.map(|i| {
-            let mut used = vec![1.0f32; self.layout.continuous_len() as usize];
-            used[i] = 0.0;
-            Tensor::from_slice(&used)
-        })
     }
 
     /// Every UAV's policy outputs: logits `[B, M, N, K + 1]`, means `[B, M, C]`, log-stds
@@ -651,20 +717,11 @@ impl Networks {
     }
 }
 
-/// Log-density of raw Gaussian samples, summed over the last dim (over the values `used`
-/// marks with 1, if given): `[B, M]`.
-pub fn gaussian_log_prob(
-    x: &Tensor,
-    mean: &Tensor,
-    log_std: &Tensor,
-    used: Option<&Tensor>,
-) -> Tensor {
+/// Log-density of raw Gaussian samples, summed over the last dim: `[B, M]`.
+pub fn gaussian_log_prob(x: &Tensor, mean: &Tensor, log_std: &Tensor) -> Tensor {
     let z = (x - mean) * (-log_std).exp();
     let half_log_2pi = 0.5 * (2.0 * std::f64::consts::PI).ln();
-    let mut terms = (z.square() * -0.5) - log_std - half_log_2pi;
-    if let Some(used) = used {
-        terms *= used;
-    }
+    let terms = (z.square() * -0.5) - log_std - half_log_2pi;
     terms.sum_dim_intlist(-1, false, Kind::Float)
 }
 
@@ -677,7 +734,7 @@ pub fn gaussian_log_prob(
 /// three forward passes.
 pub fn multiply_adds_per_observation(
     layout: &crate::weights::WeightsLayout,
-    num_agents: i64,
+    num_uavs: i64,
     num_users: i64,
 ) -> f64 {
     layout
@@ -688,7 +745,7 @@ pub fn multiply_adds_per_observation(
             let (groups, input, output) = (shape[0], shape[1], shape[2]);
             let per_gu = name.contains("_gu.") || name.contains("assignment_score.");
             let rows = if per_gu {
-                num_agents / groups * num_users
+                num_uavs / groups * num_users
             } else {
                 1
             };
@@ -748,7 +805,7 @@ mod tests {
             extras: true,
         };
         let layout = ActionLayout {
-            num_agents: 2,
+            num_uavs: 2,
             num_subcarriers: 1,
             num_users: 3,
             observation_len: obs_layout.len() as i64,
@@ -805,7 +862,7 @@ mod tests {
     #[test]
     fn gu_features_are_the_gus_position_offsets_share_and_distances_own_uav_first() {
         let layout = |observation_len| ActionLayout {
-            num_agents: 2,
+            num_uavs: 2,
             num_subcarriers: 1,
             num_users: 2,
             observation_len,

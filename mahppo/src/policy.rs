@@ -8,10 +8,8 @@
 //! raw samples and masks; the two agree to 1e-5.
 //!
 //! The log-probability of a continuous action is that of its raw Gaussian sample; the squash
-//! into the physical range ([`squash`]) is part of how the environment reads the action, the
-//! same for the old and the new policy, so it cancels in the PPO ratio.
-
-use std::f64::consts::{FRAC_PI_3, PI, TAU};
+//! into the physical range ([`crate::continuous`]) is part of how the environment reads the
+//! action, the same for the old and the new policy, so it cancels in the PPO ratio.
 
 use rand::Rng;
 use rand_distr::{Distribution, StandardNormal};
@@ -19,7 +17,8 @@ use swarm_env::mask::AssignmentMask;
 use swarm_env::{JointAction, UavAction};
 use tch::{Kind, Tensor};
 
-use crate::config::{Azimuth, Idle, MahppoConfig, PowerShares, Squash};
+use crate::config::MahppoConfig;
+use crate::continuous::ContinuousMap;
 use crate::network::{gaussian_log_prob, ActionLayout, Networks};
 
 /// Logit given to masked-out options in evaluation: finite, so 0 · logit stays 0 in the entropy.
@@ -42,24 +41,12 @@ pub struct Sampled {
     pub masks: Vec<u64>,
 }
 
-/// How raw samples become physical actions: the ranges they are squashed into and the
-/// parametrisation options of [`MahppoConfig`].
+/// How raw samples become physical actions (the continuous parametrisation) and which GUs the
+/// fairness hold-back masks out.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ActionBounds {
-    /// p_max (W).
-    pub p_max_w: f64,
-    /// v_max (m/s).
-    pub v_max_mps: f64,
-    /// Azimuth parametrisation.
-    pub azimuth: Azimuth,
-    /// Which raw values share the power budget.
-    pub power_shares: PowerShares,
-    /// Sigmoid/softmax or clipped-linear squashing.
-    pub squash: Squash,
-    /// When idle is an assignment option.
-    pub idle: Idle,
-    /// The area X × Y (m), to read positions back from the observation (`toward_served`).
-    pub area_m: [f64; 2],
+    /// The continuous parametrisation.
+    pub continuous: ContinuousMap,
     /// The fairness hold-back margin, if any (`hold_back_margin`).
     pub hold_back_margin: Option<f64>,
 }
@@ -68,84 +55,10 @@ impl ActionBounds {
     /// The bounds of a `swarm-env` scenario under `config`'s parametrisation.
     pub fn new(env: &swarm_env::Config, config: &MahppoConfig) -> Self {
         Self {
-            p_max_w: env.p_max_w,
-            v_max_mps: env.v_max_mps,
-            azimuth: config.azimuth,
-            power_shares: config.power_shares,
-            squash: config.action_squash,
-            idle: config.idle,
-            area_m: [env.area_x_m, env.area_y_m],
+            continuous: ContinuousMap::new(env, config),
             hold_back_margin: config.hold_back_margin,
         }
     }
-
-    /// The raw power shares squashed: N + 1 (the last unused) or N.
-    fn shares(&self, n: usize) -> usize {
-        match self.power_shares {
-            PowerShares::WithIdle => n + 1,
-            PowerShares::Subcarriers => n,
-        }
-    }
-
-    /// A raw value onto [0, 1].
-    fn unit(&self, x: f32) -> f64 {
-        let x = f64::from(x);
-        match self.squash {
-            Squash::Sigmoid => sigmoid(x),
-            Squash::Clip => (0.5 * (x + 1.0)).clamp(0.0, 1.0),
-        }
-    }
-}
-
-fn sigmoid(x: f64) -> f64 {
-    1.0 / (1.0 + (-x).exp())
-}
-
-/// Squashes one agent's raw continuous values (N + 1 power shares, speed, azimuth, polar) into
-/// the physical ranges of SPEC §2/§4. By default: powers p_max · softmax over the N + 1 shares
-/// (the last unused, so Σ p ≤ p_max), speed v_max · σ(x) ∈ [0, v_max], azimuth 2π · σ(x)
-/// wrapped into [0, 2π), polar π/3 + (π/3) σ(x) ∈ [π/3, 2π/3]; `bounds` holds the
-/// alternatives (softmax over N shares, θ = π x mod 2π or a turn π (2σ(x) − 1) from
-/// `reference_rad`, clip((x + 1)/2, 0, 1) for σ). `reference_rad` is what a turn starts from:
-/// the UAV's current heading under `turn`, the bearing to its served GUs
-/// ([`served_bearing_rad`]) under `toward_served`; the other parametrisations ignore it.
-pub fn squash(raw: &[f32], bounds: &ActionBounds, reference_rad: f64, uav: &mut UavAction) {
-    let n = uav.power_w.len();
-    let shares = &raw[..bounds.shares(n)];
-    match bounds.squash {
-        Squash::Sigmoid => {
-            let max = shares
-                .iter()
-                .fold(f64::NEG_INFINITY, |m, &s| m.max(f64::from(s)));
-            let total: f64 = shares.iter().map(|&s| (f64::from(s) - max).exp()).sum();
-            for (p, &s) in uav.power_w.iter_mut().zip(shares) {
-                *p = bounds.p_max_w * (f64::from(s) - max).exp() / total;
-            }
-        }
-        Squash::Clip => {
-            let total: f64 = shares.iter().map(|&s| bounds.unit(s)).sum();
-            let scale = bounds.p_max_w / total.max(1.0);
-            for (p, &s) in uav.power_w.iter_mut().zip(shares) {
-                *p = scale * bounds.unit(s);
-            }
-        }
-    }
-    let [speed, azimuth, polar] = [raw[n + 1], raw[n + 2], raw[n + 3]];
-    uav.speed_mps = bounds.v_max_mps * bounds.unit(speed);
-    // σ rounds to exactly 1 for large inputs; 2π is the same direction as 0.
-    uav.azimuth_rad = match bounds.azimuth {
-        Azimuth::Sigmoid => TAU * bounds.unit(azimuth),
-        Azimuth::Circular => PI * f64::from(azimuth),
-        Azimuth::Turn | Azimuth::TowardServed => {
-            reference_rad + PI * (2.0 * bounds.unit(azimuth) - 1.0)
-        }
-    }
-    .rem_euclid(TAU);
-    // rem_euclid can round up to exactly 2π for tiny negative angles.
-    if uav.azimuth_rad >= TAU {
-        uav.azimuth_rad = 0.0;
-    }
-    uav.polar_rad = FRAC_PI_3 + FRAC_PI_3 * bounds.unit(polar);
 }
 
 /// Samples (or, with `deterministic`, takes the mode of) the joint action for each row of
@@ -159,8 +72,8 @@ pub fn sample<R: Rng + ?Sized>(
 ) -> Sampled {
     let heads = Heads::of(nets, obs);
     let layout = nets.layout;
-    let (m_agents, n_sub, k) = (
-        layout.num_agents as usize,
+    let (m_uavs, n_sub, k) = (
+        layout.num_uavs as usize,
         layout.num_subcarriers as usize,
         layout.num_users as usize,
     );
@@ -168,10 +81,10 @@ pub fn sample<R: Rng + ?Sized>(
     let words = AssignmentMask::words_for(k);
     let mut out = Sampled {
         actions: Vec::with_capacity(b),
-        assignments: Vec::with_capacity(b * m_agents * n_sub),
-        continuous: Vec::with_capacity(b * m_agents * c_len),
-        log_probs: Vec::with_capacity(b * m_agents),
-        masks: Vec::with_capacity(b * m_agents * n_sub * words),
+        assignments: Vec::with_capacity(b * m_uavs * n_sub),
+        continuous: Vec::with_capacity(b * m_uavs * c_len),
+        log_probs: Vec::with_capacity(b * m_uavs),
+        masks: Vec::with_capacity(b * m_uavs * n_sub * words),
     };
     let rows = ObservationRows::of(obs, layout, bounds);
     let mut mask = AssignmentMask::new(k);
@@ -182,15 +95,14 @@ pub fn sample<R: Rng + ?Sized>(
             hold_back(o, &rows.layout, margin, &mut mask);
         }
         let mut joint = JointAction {
-            uavs: Vec::with_capacity(m_agents),
+            uavs: Vec::with_capacity(m_uavs),
         };
-        for m in 0..m_agents {
+        for m in 0..m_uavs {
             let mut uav = UavAction::idle(n_sub);
-            let agent = row * m_agents + m;
+            let agent = row * m_uavs + m;
             let mut log_prob = choose_assignment(
                 &heads,
                 agent,
-                bounds,
                 deterministic,
                 (&mut mask, &mut probs),
                 rng,
@@ -198,19 +110,20 @@ pub fn sample<R: Rng + ?Sized>(
                 &mut out,
             );
             let c_base = agent * c_len;
-            let s_base = (if heads.log_std_rows == 1 { 0 } else { row } * m_agents + m) * c_len;
+            let s_base = (if heads.log_std_rows == 1 { 0 } else { row } * m_uavs + m) * c_len;
             let start = out.continuous.len();
             sample_gaussians(
                 &heads.mean[c_base..c_base + c_len],
                 &heads.log_std[s_base..s_base + c_len],
                 deterministic,
-                nets.unused_continuous,
                 rng,
                 &mut out.continuous,
                 &mut log_prob,
             );
             let reference_rad = rows.reference_rad(row, m, &uav.assignment, bounds);
-            squash(&out.continuous[start..], bounds, reference_rad, &mut uav);
+            bounds
+                .continuous
+                .squash(&out.continuous[start..], reference_rad, &mut uav);
             out.log_probs.push(log_prob as f32);
             joint.uavs.push(uav);
         }
@@ -256,7 +169,6 @@ impl Heads {
 fn choose_assignment<R: Rng + ?Sized>(
     heads: &Heads,
     agent: usize,
-    bounds: &ActionBounds,
     deterministic: bool,
     (mask, probs): (&mut AssignmentMask, &mut Vec<f64>),
     rng: &mut R,
@@ -272,7 +184,6 @@ fn choose_assignment<R: Rng + ?Sized>(
         let (choice, lp) = choose_option(
             &heads.logits[base..base + options],
             mask,
-            idle_allowed(bounds.idle, mask),
             deterministic,
             probs,
             rng,
@@ -286,30 +197,28 @@ fn choose_assignment<R: Rng + ?Sized>(
     log_prob
 }
 
-/// The observation rows, read back when an option needs them: `azimuth = "turn"` turns from
-/// each UAV's current heading (SPEC §6: v_x, v_y over v_max; the scale does not change the
-/// angle), `"toward_served"` from the bearing to the GUs it was just assigned, and the
-/// hold-back mask reads each GU's served share.
+/// The observation rows, read back when an option needs them: `azimuth = "toward_served"`
+/// turns from the bearing to the GUs just assigned, and the hold-back mask reads each GU's
+/// served share.
 struct ObservationRows {
     values: Option<Vec<f32>>,
     layout: swarm_env::observation::ObservationLayout,
     observation_len: usize,
-    relative: bool,
 }
 
 impl ObservationRows {
     fn of(obs: &Tensor, layout: ActionLayout, bounds: &ActionBounds) -> Self {
-        let relative = matches!(bounds.azimuth, Azimuth::Turn | Azimuth::TowardServed);
+        let read =
+            bounds.continuous.azimuth.reads_observation() || bounds.hold_back_margin.is_some();
         Self {
-            values: (relative || bounds.hold_back_margin.is_some())
+            values: read
                 .then(|| Vec::try_from(obs.contiguous().view(-1)).expect("f32 observations")),
             layout: swarm_env::observation::ObservationLayout {
                 num_users: layout.num_users as usize,
-                num_uavs: layout.num_agents as usize,
+                num_uavs: layout.num_uavs as usize,
                 extras: false,
             },
             observation_len: layout.observation_len as usize,
-            relative,
         }
     }
 
@@ -326,57 +235,13 @@ impl ObservationRows {
         assignment: &[Option<usize>],
         bounds: &ActionBounds,
     ) -> f64 {
-        match self.row(row) {
-            Some(o) if self.relative => match bounds.azimuth {
-                Azimuth::TowardServed => {
-                    served_bearing_rad(o, &self.layout, bounds.area_m, m, assignment)
-                }
-                _ => {
-                    let v = self.layout.uav_velocity(m);
-                    current_heading_rad(f64::from(o[v]), f64::from(o[v + 1]))
-                }
-            },
-            _ => 0.0,
-        }
+        self.row(row).map_or(0.0, |o| {
+            bounds
+                .continuous
+                .azimuth
+                .reference_rad(o, &self.layout, m, assignment)
+        })
     }
-}
-
-/// The horizontal bearing (rad, from the x axis) from UAV `m` to the centroid of the GUs
-/// `assignment` gives its subcarriers, or to its nearest GU when it serves none; 0 when the
-/// UAV is right above that point. Positions are read from one observation row `obs` (SPEC §6
-/// layout) and scaled back to metres by `area_m` = (X, Y), so the angle is the physical one
-/// when X ≠ Y.
-pub fn served_bearing_rad(
-    obs: &[f32],
-    layout: &swarm_env::observation::ObservationLayout,
-    area_m: [f64; 2],
-    m: usize,
-    assignment: &[Option<usize>],
-) -> f64 {
-    let position = |o: usize| {
-        [
-            f64::from(obs[o]) * area_m[0],
-            f64::from(obs[o + 1]) * area_m[1],
-        ]
-    };
-    let uav = position(layout.uav_position(m));
-    let (mut sum, mut count) = ([0.0f64; 2], 0usize);
-    // Eq. 33: a GU is on one subcarrier at most, so each counts once.
-    for k in assignment.iter().flatten() {
-        let g = position(layout.user(*k));
-        sum = [sum[0] + g[0], sum[1] + g[1]];
-        count += 1;
-    }
-    let target = if count > 0 {
-        [sum[0] / count as f64, sum[1] / count as f64]
-    } else {
-        let distance2 = |g: [f64; 2]| (g[0] - uav[0]).powi(2) + (g[1] - uav[1]).powi(2);
-        (0..layout.num_users)
-            .map(|k| position(layout.user(k)))
-            .min_by(|a, b| distance2(*a).total_cmp(&distance2(*b)))
-            .unwrap_or(uav)
-    };
-    current_heading_rad(target[0] - uav[0], target[1] - uav[1])
 }
 
 /// Marks as taken in `mask` every GU [`swarm_env::policy::held_back`] holds back, its served
@@ -394,37 +259,19 @@ pub fn hold_back(
     }
 }
 
-/// The heading atan2(v_y, v_x) of a horizontal velocity, 0 for none.
-pub fn current_heading_rad(vx: f64, vy: f64) -> f64 {
-    if vx == 0.0 && vy == 0.0 {
-        0.0
-    } else {
-        vy.atan2(vx)
-    }
-}
-
-/// Whether idle is an option for the next head, given the GUs `mask` says are taken.
-fn idle_allowed(idle: Idle, mask: &AssignmentMask) -> bool {
-    match idle {
-        Idle::Always => true,
-        Idle::LastResort => mask.available_count() == 0,
-    }
-}
-
-/// One assignment head: the option chosen among those `mask` allows (idle, the last, where
-/// `idle` says), by its masked softmax or, `deterministic`, its largest logit; and its
+/// One assignment head: the option chosen among those `mask` allows (and idle, the last, which
+/// is always allowed: eq. 34), by its masked softmax or, `deterministic`, its largest logit; and its
 /// log-probability. `probs` is scratch of K + 1 entries.
 fn choose_option<R: Rng + ?Sized>(
     l: &[f32],
     mask: &AssignmentMask,
-    idle: bool,
     deterministic: bool,
     probs: &mut [f64],
     rng: &mut R,
 ) -> (usize, f64) {
     let options = l.len();
     let k = options - 1;
-    let allowed = |o: usize| if o == k { idle } else { mask.is_available(o) };
+    let allowed = |o: usize| o == k || mask.is_available(o);
     let max = (0..options)
         .filter(|&o| allowed(o))
         .fold(f64::NEG_INFINITY, |a, o| a.max(f64::from(l[o])));
@@ -462,21 +309,15 @@ fn choose_option<R: Rng + ?Sized>(
 /// One agent's C raw continuous samples from N(mean, exp(log_std)²) (the means themselves when
 /// `deterministic`), appended to `out`; each one's log-density is added to `log_prob` in turn
 /// (the order of the sum is part of the recorded log-probability's exact value). The value
-/// `unused` (if any) is not part of the action: it takes its mean and adds nothing.
 fn sample_gaussians<R: Rng + ?Sized>(
     mean: &[f32],
     log_std: &[f32],
     deterministic: bool,
-    unused: Option<usize>,
     rng: &mut R,
     out: &mut Vec<f32>,
     log_prob: &mut f64,
 ) {
-    for (i, (&mu, &ls)) in mean.iter().zip(log_std).enumerate() {
-        if unused == Some(i) {
-            out.push(mu);
-            continue;
-        }
+    for (&mu, &ls) in mean.iter().zip(log_std) {
         let (mu, ls) = (f64::from(mu), f64::from(ls));
         let x = if deterministic {
             mu as f32
@@ -491,25 +332,20 @@ fn sample_gaussians<R: Rng + ?Sized>(
 }
 
 /// Expands taken-GU bitsets `[B, M, N, W]` into the allowed-options mask `[B, M, N, K + 1]`
-/// (idle where `idle` allows it, as at sampling).
-pub fn allowed_mask(masks: &[u64], layout: &ActionLayout, idle: Idle) -> Tensor {
+/// (idle always allowed, as at sampling).
+pub fn allowed_mask(masks: &[u64], layout: &ActionLayout) -> Tensor {
     let k = layout.num_users as usize;
     let words = AssignmentMask::words_for(k);
     let heads = masks.len() / words;
     let mut allowed = Vec::with_capacity(heads * (k + 1));
     for h in 0..heads {
         let bits = &masks[h * words..(h + 1) * words];
-        let start = allowed.len();
         allowed.extend((0..k).map(|u| bits[u / 64] & (1 << (u % 64)) == 0));
-        let any_free = allowed[start..].iter().any(|&a| a);
-        allowed.push(match idle {
-            Idle::Always => true,
-            Idle::LastResort => !any_free,
-        });
+        allowed.push(true);
     }
     Tensor::from_slice(&allowed).view([
         -1,
-        layout.num_agents,
+        layout.num_uavs,
         layout.num_subcarriers,
         layout.options(),
     ])
@@ -535,12 +371,8 @@ pub fn evaluate(
     let discrete_entropy =
         -(log_p.exp() * &log_p).sum_dim_intlist([-1, -2].as_slice(), false, Kind::Float);
     let log_std = log_std.expand_as(&mean);
-    let used = nets.used_continuous();
-    let continuous_log_prob = gaussian_log_prob(raw, &mean, &log_std, used.as_ref());
-    let mut entropy_terms = &log_std + (0.5 + HALF_LOG_2PI);
-    if let Some(used) = &used {
-        entropy_terms *= used;
-    }
+    let continuous_log_prob = gaussian_log_prob(raw, &mean, &log_std);
+    let entropy_terms = &log_std + (0.5 + HALF_LOG_2PI);
     let continuous_entropy = entropy_terms.sum_dim_intlist(-1, false, Kind::Float);
     let value = nets.value(obs);
     (

@@ -17,75 +17,23 @@ use crate::config::{Algo, CriticTarget, Init, MahppoConfig, MahppoConfigError};
 use crate::network::{ActionLayout, Networks};
 use crate::policy::{self, allowed_mask, ActionBounds, Sampled};
 use crate::weights::{self, LayoutError, WeightsLayout};
-use trajectory::{Batch, Dims, EpisodeRecord, Segment, Transitions};
-
-/// The transitions of one update, grouped in segments of consecutive steps of one env.
-#[derive(Debug, Clone, PartialEq)]
-pub struct Rollout {
-    dims: Dims,
-    /// The T transitions, segment after segment.
-    pub transitions: Transitions,
-    /// Segment bounds `[start, end)` in `transitions` and the observation after each
-    /// segment's last step.
-    pub segments: Vec<(usize, usize, Vec<f32>)>,
-}
-
-impl Rollout {
-    /// An empty rollout of `dims`.
-    pub fn new(dims: Dims) -> Self {
-        Self {
-            dims,
-            transitions: Transitions::default(),
-            segments: Vec::new(),
-        }
-    }
-
-    /// Transitions held.
-    pub fn len(&self) -> usize {
-        self.transitions.len()
-    }
-
-    /// Whether it holds none.
-    pub fn is_empty(&self) -> bool {
-        self.transitions.is_empty()
-    }
-
-    /// Appends the first `steps` steps of one env's consecutive `transitions` as a segment,
-    /// followed by `bootstrap_observation`. Panics if they do not fit the dimensions (the
-    /// caller built them from the same scenario).
-    pub fn push_segment(
-        &mut self,
-        transitions: &Transitions,
-        steps: usize,
-        bootstrap_observation: &[f32],
-    ) {
-        assert_eq!(
-            bootstrap_observation.len(),
-            self.dims.observation_len,
-            "segment bootstrap"
-        );
-        let start = self.len();
-        self.transitions
-            .extend_rows(transitions, 0..steps, &self.dims);
-        self.segments
-            .push((start, start + steps, bootstrap_observation.to_vec()));
-    }
-}
+pub use trajectory::Rollout;
+use trajectory::{Batch, Dims, EpisodeRecord};
 
 /// GAE(γ, λ) advantages and critic targets for `rollout` given V of every observation and of
-/// every segment's bootstrap observation (eq. 35 and GAE).
+/// every segment's next observation (eq. 35 and GAE).
 pub fn advantages(
     rollout: &Rollout,
     values: &[f64],
-    bootstrap_values: &[f64],
+    next_values: &[f64],
     config: &MahppoConfig,
 ) -> (Vec<f64>, Vec<f64>) {
     let (gamma, lambda) = (config.gamma, config.gae_lambda);
     let mut adv = vec![0.0; rollout.len()];
     let mut targets = vec![0.0; rollout.len()];
-    for (&(start, end, _), &bootstrap) in rollout.segments.iter().zip(bootstrap_values) {
+    for (segment, &bootstrap) in rollout.segments.iter().zip(next_values) {
         let (mut next_value, mut gae, mut ret) = (bootstrap, 0.0, bootstrap);
-        for t in (start..end).rev() {
+        for t in segment.clone().rev() {
             let nonterminal = 1.0 - f64::from(rollout.transitions.dones[t]);
             let r = f64::from(rollout.transitions.rewards[t]);
             let delta = r + gamma * next_value * nonterminal - values[t];
@@ -183,6 +131,11 @@ impl Agent {
         &self.config
     }
 
+    /// How sampled values become physical actions in this agent's scenario.
+    pub fn bounds(&self) -> &ActionBounds {
+        &self.bounds
+    }
+
     /// The scenario's dimensions.
     pub fn dims(&self) -> &Dims {
         &self.dims
@@ -245,20 +198,15 @@ impl Agent {
     }
 
     /// The whole rollout as tensors for the minibatches, with GAE advantages and critic
-    /// targets from V of every observation and of every segment's bootstrap observation.
+    /// targets from V of every observation and of every segment's next observation.
     fn update_batch(&self, rollout: &Rollout) -> UpdateBatch {
         let l = self.nets.layout;
         let t_len = rollout.len() as i64;
         let t = &rollout.transitions;
         let obs = Tensor::from_slice(&t.observations).view([t_len, l.observation_len]);
-        let boot: Vec<f32> = rollout
-            .segments
-            .iter()
-            .flat_map(|(_, _, o)| o.iter().copied())
-            .collect();
-        let boot = Tensor::from_slice(&boot).view([-1, l.observation_len]);
-        let (values, boot_values) =
-            tch::no_grad(|| (self.nets.value(&obs), self.nets.value(&boot)));
+        let next = Tensor::from_slice(&rollout.next_observations).view([-1, l.observation_len]);
+        let (values, next_values) =
+            tch::no_grad(|| (self.nets.value(&obs), self.nets.value(&next)));
         let to_f64 = |t: Tensor| -> Vec<f64> {
             Vec::<f32>::try_from(t)
                 .expect("f32")
@@ -267,7 +215,7 @@ impl Agent {
                 .collect()
         };
         let values = to_f64(values);
-        let (adv, targets) = advantages(rollout, &values, &to_f64(boot_values), &self.config);
+        let (adv, targets) = advantages(rollout, &values, &to_f64(next_values), &self.config);
         let f32s = |v: &[f64]| Tensor::from_slice(&v.iter().map(|&a| a as f32).collect::<Vec<_>>());
         UpdateBatch {
             assignments: Tensor::from_slice(
@@ -276,14 +224,14 @@ impl Agent {
                     .map(|&a| i64::from(a))
                     .collect::<Vec<_>>(),
             )
-            .view([t_len, l.num_agents, l.num_subcarriers]),
+            .view([t_len, l.num_uavs, l.num_subcarriers]),
             continuous: Tensor::from_slice(&t.continuous).view([
                 t_len,
-                l.num_agents,
+                l.num_uavs,
                 l.continuous_len(),
             ]),
-            allowed: allowed_mask(&t.masks, &l, self.bounds.idle),
-            log_probs_old: Tensor::from_slice(&t.log_probs).view([t_len, l.num_agents]),
+            allowed: allowed_mask(&t.masks, &l),
+            log_probs_old: Tensor::from_slice(&t.log_probs).view([t_len, l.num_uavs]),
             advantages: f32s(&adv),
             explained_variance: explained_variance(&values, &targets),
             targets: f32s(&targets),
@@ -561,7 +509,7 @@ pub fn collect_batch(
             }));
     }
     batch
-        .bootstrap_observations
+        .next_observations
         .extend(envs.observations().iter().map(|&x| x as f32));
     Ok(())
 }
@@ -577,15 +525,5 @@ pub fn collect(
     let dims = *agent.dims();
     let mut batch = Batch::with_capacity(&dims, envs.num_envs(), steps);
     collect_batch(agent, envs, steps, rng, &mut batch).expect("the policy's actions are valid");
-    let mut rollout = Rollout::new(dims);
-    for env in 0..batch.num_envs {
-        let mut segment = Segment::default();
-        segment.extend_from_batch(&batch, env, 0, &dims);
-        rollout.push_segment(
-            &segment.transitions,
-            segment.len(),
-            &segment.bootstrap_observation,
-        );
-    }
-    rollout
+    Rollout::from_runs(dims, &[vec![&batch]], usize::MAX).0
 }

@@ -8,7 +8,7 @@ use swarm_env::policy::{HeuristicPolicy, Policy};
 use swarm_env::{Config, JointAction, SwarmEnv};
 
 use mahppo::config::{Algo, AssignmentHead, BranchInput, Imitation, MahppoConfig};
-use mahppo::imitation::{clone_reference, episode_seed, imitate, record, reference_policy, Driver};
+use mahppo::imitation::{clone_reference, episode_seed, imitate, record, Driver};
 use mahppo::ppo::Agent;
 
 fn small() -> MahppoConfig {
@@ -28,7 +28,7 @@ fn small() -> MahppoConfig {
 fn demonstrations_are_the_reference_policys_slots() {
     let env = Config::default();
     let cfg = small();
-    let mut reference = reference_policy(cfg.imitation, &env).unwrap();
+    let mut reference = HeuristicPolicy::loiter(&env);
     let demos = record(&env, &cfg, &mut reference, 0, 2, Driver::Reference).unwrap();
     let (t, m, n, k) = (
         env.slots_per_episode,
@@ -106,42 +106,6 @@ fn demonstrations_are_the_reference_policys_slots() {
     assert!((demos.mean_episode_return - episode_returns / 2.0).abs() < 1e-9);
 }
 
-/// `imitation = "heuristic"` records the hovering heuristic (not loiter): its assignments
-/// and speeds, replayed independently.
-#[test]
-fn the_hovering_heuristic_is_the_reference_of_imitation_heuristic() {
-    let env = Config::default();
-    let cfg = MahppoConfig {
-        imitation: Imitation::Heuristic,
-        ..small()
-    };
-    let mut reference = reference_policy(cfg.imitation, &env).unwrap();
-    let demos = record(&env, &cfg, &mut reference, 0, 1, Driver::Reference).unwrap();
-    let mut sim = SwarmEnv::new(env.clone()).unwrap();
-    let mut hover = HeuristicPolicy::new(&env);
-    let mut action = JointAction::idle(&env);
-    hover.reset(episode_seed(cfg.seed, 0));
-    sim.reset(episode_seed(cfg.seed, 0));
-    let (m, n, k) = (env.num_uavs, env.num_subcarriers, env.num_users);
-    let mut slow = 0;
-    for slot in 0..env.slots_per_episode {
-        let obs = sim.observation().to_vec();
-        hover.act(&obs, &mut action);
-        for (u, uav) in action.uavs.iter().enumerate() {
-            for (s, &option) in uav.assignment.iter().enumerate() {
-                let head = (slot * m + u) * n + s;
-                assert_eq!(demos.assignments[head], option.unwrap_or(k) as i64);
-            }
-            let speed = f64::from(demos.speed[slot * m + u]);
-            assert!((speed - uav.speed_mps / env.v_max_mps).abs() < 1e-6);
-            slow += usize::from(speed < 0.5);
-        }
-        sim.step(&action).unwrap();
-    }
-    // Unlike loiter's constant 10 m/s, the hovering heuristic stops at its centroids.
-    assert!(slow > 0, "no slot below 10 m/s: not the hovering heuristic");
-}
-
 /// Under `azimuth = "toward_served"` the azimuth label is the reference's heading less the
 /// bearing from the UAV to the centroid of the GUs the reference assigns it (its nearest GU
 /// when none), recomputed here from the physical positions.
@@ -153,7 +117,7 @@ fn toward_served_labels_are_the_turn_from_the_served_gus_bearing() {
         azimuth: mahppo::config::Azimuth::TowardServed,
         ..small()
     };
-    let mut reference = reference_policy(cfg.imitation, &env).unwrap();
+    let mut reference = HeuristicPolicy::loiter(&env);
     let demos = record(&env, &cfg, &mut reference, 0, 1, Driver::Reference).unwrap();
     let mut sim = SwarmEnv::new(env.clone()).unwrap();
     let mut loiter = HeuristicPolicy::loiter(&env);
@@ -217,7 +181,7 @@ fn imitation_makes_the_mode_act_like_the_reference_and_leaves_ppo_untouched() {
             imitation_epochs: 30,
             ..small()
         };
-        let mut reference = reference_policy(cfg.imitation, &env).unwrap();
+        let mut reference = HeuristicPolicy::loiter(&env);
         let demos = record(&env, &cfg, &mut reference, 0, 4, Driver::Reference).unwrap();
         let mut agent = Agent::new(&env, cfg.clone()).unwrap();
         let obs: Vec<f64> = demos.observations.iter().map(|&x| f64::from(x)).collect();
@@ -286,7 +250,7 @@ fn dagger_rounds_label_the_learners_own_states_with_the_reference() {
     // order, takes exactly the recorded labels; the critic is not fitted there.
     let agent = Agent::new(&env, cfg.clone()).unwrap();
     let mut rng = Xoshiro256PlusPlus::seed_from_u64(9);
-    let mut reference = reference_policy(cfg.imitation, &env).unwrap();
+    let mut reference = HeuristicPolicy::loiter(&env);
     let demos = record(
         &env,
         &cfg,
@@ -325,14 +289,14 @@ fn dagger_rounds_label_the_learners_own_states_with_the_reference() {
         }
     }
     // The learner's states are not the reference's: the untrained swarm flies elsewhere.
-    let mut own = reference_policy(cfg.imitation, &env).unwrap();
+    let mut own = HeuristicPolicy::loiter(&env);
     let theirs = record(&env, &cfg, &mut own, 2, 2, Driver::Reference).unwrap();
     assert_ne!(theirs.observations, demos.observations);
     assert!(theirs.value_weights.iter().all(|&w| w == 1.0));
 
     // The whole procedure: 1 + 2 rounds of 3 passes; round 0 is the reference's own return.
     let mut agent = Agent::new(&env, cfg.clone()).unwrap();
-    let mut reference = reference_policy(cfg.imitation, &env).unwrap();
+    let mut reference = HeuristicPolicy::loiter(&env);
     let (stats, returns) = clone_reference(&mut agent, &env, &mut reference).unwrap();
     let rounds: Vec<(usize, usize)> = stats.iter().map(|s| (s.round, s.epoch)).collect();
     assert_eq!(
@@ -349,7 +313,7 @@ fn dagger_rounds_label_the_learners_own_states_with_the_reference() {
             (2, 3)
         ]
     );
-    let mut fresh = reference_policy(cfg.imitation, &env).unwrap();
+    let mut fresh = HeuristicPolicy::loiter(&env);
     let own = record(&env, &cfg, &mut fresh, 0, 2, Driver::Reference).unwrap();
     assert_eq!(returns.len(), 3);
     assert_eq!(returns[0], own.mean_episode_return);

@@ -7,7 +7,7 @@ use swarm_env::action::validate;
 use swarm_env::mask::{check_assignment, AssignmentMask};
 use swarm_env::{Config, VecEnv};
 
-use mahppo::config::{Algo, AssignmentHead, BranchInput, Idle, LogStd, MahppoConfig};
+use mahppo::config::{Algo, AssignmentHead, BranchInput, LogStd, MahppoConfig};
 use mahppo::policy::{allowed_mask, evaluate, Sampled};
 use mahppo::ppo::{collect, Agent};
 use tch::{Kind, Tensor};
@@ -93,9 +93,9 @@ fn sampling_and_evaluation_log_probs_agree() {
                 .map(|&a| i64::from(a))
                 .collect::<Vec<_>>(),
         )
-        .view([64, l.num_agents, l.num_subcarriers]);
-        let raw = Tensor::from_slice(&s.continuous).view([64, l.num_agents, l.continuous_len()]);
-        let allowed = allowed_mask(&s.masks, &l, Idle::Always);
+        .view([64, l.num_uavs, l.num_subcarriers]);
+        let raw = Tensor::from_slice(&s.continuous).view([64, l.num_uavs, l.continuous_len()]);
+        let allowed = allowed_mask(&s.masks, &l);
         let (logp, entropy, value) =
             tch::no_grad(|| evaluate(agent.nets(), &t_obs, &assign, &raw, &allowed));
         let logp: Vec<f32> = Vec::try_from(logp.view(-1)).unwrap();
@@ -126,12 +126,12 @@ fn masked_options_carry_no_probability_and_no_entropy() {
     let obs = Tensor::zeros([1, l.observation_len], (Kind::Float, tch::Device::Cpu));
     // Every GU taken: only idle is allowed on every head.
     let all_taken = vec![(1u64 << 9) - 1; 9];
-    let allowed = allowed_mask(&all_taken, &l, Idle::Always);
+    let allowed = allowed_mask(&all_taken, &l);
     let assign = Tensor::full([1, 3, 3], 9, (Kind::Int64, tch::Device::Cpu));
     let raw = Tensor::zeros([1, 3, l.continuous_len()], (Kind::Float, tch::Device::Cpu));
     let (with_mask, entropy_masked, _) =
         tch::no_grad(|| evaluate(agent.nets(), &obs, &assign, &raw, &allowed));
-    let free = allowed_mask(&[0u64; 9], &l, Idle::Always);
+    let free = allowed_mask(&[0u64; 9], &l);
     let (without, entropy_free, _) =
         tch::no_grad(|| evaluate(agent.nets(), &obs, &assign, &raw, &free));
     // Idle is certain under the full mask, so the discrete part adds 0 to the log-prob and the
@@ -307,34 +307,13 @@ fn both_log_std_parametrisations_start_at_the_initial_log_std() {
 
 /// Every parametrisation option beyond the paper, one at a time.
 fn option_configs() -> Vec<(&'static str, MahppoConfig)> {
-    use mahppo::config::{Azimuth, Init, PowerShares, Squash};
+    use mahppo::config::{Azimuth, Init, Squash};
     let base = MahppoConfig::default;
     vec![
-        (
-            "power_shares = subcarriers",
-            MahppoConfig {
-                power_shares: PowerShares::Subcarriers,
-                ..base()
-            },
-        ),
-        (
-            "azimuth = turn",
-            MahppoConfig {
-                azimuth: Azimuth::Turn,
-                ..base()
-            },
-        ),
         (
             "azimuth = toward_served",
             MahppoConfig {
                 azimuth: Azimuth::TowardServed,
-                ..base()
-            },
-        ),
-        (
-            "azimuth = circular",
-            MahppoConfig {
-                azimuth: Azimuth::Circular,
                 ..base()
             },
         ),
@@ -353,21 +332,6 @@ fn option_configs() -> Vec<(&'static str, MahppoConfig)> {
             },
         ),
         (
-            "idle = last_resort",
-            MahppoConfig {
-                idle: Idle::LastResort,
-                ..base()
-            },
-        ),
-        (
-            "idle = last_resort, HPPO",
-            MahppoConfig {
-                algo: Algo::Hppo,
-                idle: Idle::LastResort,
-                ..base()
-            },
-        ),
-        (
             "assignment_head = pointer",
             MahppoConfig {
                 assignment_head: AssignmentHead::Pointer,
@@ -375,11 +339,10 @@ fn option_configs() -> Vec<(&'static str, MahppoConfig)> {
             },
         ),
         (
-            "assignment_head = pointer, idle = last_resort, HPPO",
+            "assignment_head = pointer, HPPO",
             MahppoConfig {
                 algo: Algo::Hppo,
                 assignment_head: AssignmentHead::Pointer,
-                idle: Idle::LastResort,
                 ..base()
             },
         ),
@@ -404,8 +367,7 @@ fn option_configs() -> Vec<(&'static str, MahppoConfig)> {
             "all, HPPO",
             MahppoConfig {
                 algo: Algo::Hppo,
-                power_shares: PowerShares::Subcarriers,
-                azimuth: Azimuth::Circular,
+                azimuth: Azimuth::TowardServed,
                 action_squash: Squash::Clip,
                 init: Init::Orthogonal,
                 ..base()
@@ -421,64 +383,40 @@ fn every_option_samples_valid_actions_whose_log_probs_evaluate_exactly() {
     let obs = obs_batch(&config, 64, 4);
     let mut mask = AssignmentMask::new(config.num_users);
     for (name, mahppo) in option_configs() {
-        let subcarriers_only = mahppo.power_shares == mahppo::config::PowerShares::Subcarriers;
-        // Softmax over the N shares spends the whole budget (clipping may spend less).
-        let full_budget =
-            subcarriers_only && mahppo.action_squash == mahppo::config::Squash::Sigmoid;
+        // The softmax over N + 1 shares never spends more than the budget.
+        let softmax = mahppo.action_squash == mahppo::config::Squash::Sigmoid;
         let agent = Agent::new(&config, mahppo).unwrap();
         let mut rng = Xoshiro256PlusPlus::seed_from_u64(5);
         let s = agent.act(&obs, false, &mut rng);
         for a in &s.actions {
             validate(a, &config, &mut mask).unwrap_or_else(|e| panic!("{name}: {e}"));
-            if agent.config().idle == Idle::LastResort {
-                // K = 9 GUs for M·N = 9 subcarriers: a GU is always free, so none is idle.
-                assert!(
-                    a.assignment().all(|c| c.is_some()),
-                    "{name}: a subcarrier idled while a GU was free: {a:?}"
-                );
-            }
-            if full_budget {
+            if softmax {
                 for u in &a.uavs {
                     let total: f64 = u.power_w.iter().sum();
-                    assert!(
-                        (total - config.p_max_w).abs() < 1e-9,
-                        "{name}: Σp = {total}"
-                    );
+                    assert!(total < config.p_max_w, "{name}: Σp = {total}");
                 }
             }
         }
-        let logp = evaluated_log_probs(&agent, &obs, &s, agent.config().idle);
+        let logp = evaluated_log_probs(&agent, &obs, &s);
         for (a, b) in s.log_probs.iter().zip(&logp) {
             assert!(
                 (a - b).abs() <= 1e-5 * b.abs().max(1.0),
                 "{name}: sampled {a} vs evaluated {b}"
             );
         }
-        if subcarriers_only {
-            // The unused share is its mean, not a draw: the mode has the same value there.
-            let mode = agent.act(&obs, true, &mut rng);
-            let n = config.num_subcarriers;
-            let c = agent.nets().layout.continuous_len() as usize;
-            for (i, (x, y)) in s.continuous.iter().zip(&mode.continuous).enumerate() {
-                if i % c == n {
-                    assert_eq!(x, y, "{name}: unused share sampled");
-                }
-            }
-        }
     }
 }
 
 #[test]
 fn squashing_options_by_hand() {
-    use mahppo::config::{Azimuth, PowerShares, Squash};
-    use mahppo::policy::{squash, ActionBounds};
+    use mahppo::config::{Azimuth, Squash};
+    use mahppo::continuous::{heading_rad, ContinuousMap};
     use std::f64::consts::{FRAC_PI_2, PI};
     let env = Config::default();
-    let bounds = |power_shares, azimuth, action_squash| {
-        ActionBounds::new(
+    let map = |azimuth, action_squash| {
+        ContinuousMap::new(
             &env,
             &MahppoConfig {
-                power_shares,
                 azimuth,
                 action_squash,
                 ..MahppoConfig::default()
@@ -488,37 +426,18 @@ fn squashing_options_by_hand() {
     let mut uav = swarm_env::UavAction::idle(3);
     // Raw: shares (0, 0, 0, 0), speed, azimuth, polar.
     let raw = [0.0f32, 0.0, 0.0, 0.0, 0.0, -0.25, 0.0];
-    squash(
-        &raw,
-        &bounds(PowerShares::WithIdle, Azimuth::Sigmoid, Squash::Sigmoid),
-        0.0,
-        &mut uav,
-    );
+    map(Azimuth::Sigmoid, Squash::Sigmoid).squash(&raw, 0.0, &mut uav);
     assert!(
         uav.power_w.iter().all(|&p| (p - 0.25).abs() < 1e-15),
         "1/(N+1) each"
     );
     assert!((uav.speed_mps - 10.0).abs() < 1e-12);
-    squash(
-        &raw,
-        &bounds(PowerShares::Subcarriers, Azimuth::Circular, Squash::Sigmoid),
-        0.0,
-        &mut uav,
-    );
-    assert!(
-        uav.power_w.iter().all(|&p| (p - 1.0 / 3.0).abs() < 1e-15),
-        "1/N each"
-    );
-    // θ = π · (−0.25) mod 2π = 7π/4.
-    assert!((uav.azimuth_rad - 1.75 * PI).abs() < 1e-7);
+    // θ = 2π σ(−0.25).
+    let sigma = 1.0 / (1.0 + 0.25f64.exp());
+    assert!((uav.azimuth_rad - 2.0 * PI * sigma).abs() < 1e-12);
     // Clip: u = clip((x + 1)/2, 0, 1); shares 0.5 each sum to 2 > 1, scaled to p_max.
     let raw = [0.0f32, 0.0, -3.0, 0.0, 3.0, 0.0, -1.0];
-    squash(
-        &raw,
-        &bounds(PowerShares::WithIdle, Azimuth::Sigmoid, Squash::Clip),
-        0.0,
-        &mut uav,
-    );
+    map(Azimuth::Sigmoid, Squash::Clip).squash(&raw, 0.0, &mut uav);
     assert!((uav.power_w[0] - 1.0 / 3.0).abs() < 1e-12 && uav.power_w[2] == 0.0);
     assert_eq!(uav.speed_mps, 20.0, "x = 3 clips to v_max");
     assert!(
@@ -527,75 +446,66 @@ fn squashing_options_by_hand() {
     );
     assert!((uav.polar_rad - std::f64::consts::FRAC_PI_3).abs() < 1e-12);
     let raw = [-1.0f32, -0.8, -1.0, -1.0, -1.0, 0.5, 0.0];
-    squash(
-        &raw,
-        &bounds(PowerShares::Subcarriers, Azimuth::Sigmoid, Squash::Clip),
-        0.0,
-        &mut uav,
-    );
-    // Shares (0, 0.1, 0): under the budget, kept as they are.
+    map(Azimuth::Sigmoid, Squash::Clip).squash(&raw, 0.0, &mut uav);
+    // Shares (0, 0.1, 0, 0): under the budget, kept as they are.
     assert!((uav.power_w[1] - 0.1).abs() < 1e-7 && uav.power_w[0] == 0.0);
     assert_eq!(uav.speed_mps, 0.0);
     assert!((uav.polar_rad - FRAC_PI_2).abs() < 1e-12);
-    // Turn: θ = θ₀ + π (2σ(x) − 1). From heading 3π/4, x = 0 flies straight on, σ(x) = 3/4
-    // turns left by π/2 (to 5π/4), and from heading 0 a right turn wraps round to 3π/2.
-    let turn = bounds(PowerShares::WithIdle, Azimuth::Turn, Squash::Sigmoid);
+    // A turn from the reference β: θ = β + π (2σ(x) − 1). From 3π/4, x = 0 keeps β, σ(x) =
+    // 3/4 turns left by π/2 (to 5π/4), and from 0 a right turn wraps round to 3π/2.
+    let turn = map(Azimuth::TowardServed, Squash::Sigmoid);
     let raw = |x: f32| [0.0f32, 0.0, 0.0, 0.0, 0.0, x, 0.0];
-    squash(&raw(0.0), &turn, 0.75 * PI, &mut uav);
+    turn.squash(&raw(0.0), 0.75 * PI, &mut uav);
     assert!((uav.azimuth_rad - 0.75 * PI).abs() < 1e-12);
-    squash(&raw(3f32.ln()), &turn, 0.75 * PI, &mut uav);
+    turn.squash(&raw(3f32.ln()), 0.75 * PI, &mut uav);
     assert!((uav.azimuth_rad - 1.25 * PI).abs() < 1e-6);
-    squash(&raw(-(3f32.ln())), &turn, 0.0, &mut uav);
+    turn.squash(&raw(-(3f32.ln())), 0.0, &mut uav);
     assert!((uav.azimuth_rad - 1.5 * PI).abs() < 1e-6);
-    // The heading comes from the velocity; a UAV at rest turns from 0.
-    use mahppo::policy::current_heading_rad;
-    assert!((current_heading_rad(-1.0, 1.0) - 0.75 * PI).abs() < 1e-12);
-    assert!((current_heading_rad(0.0, -0.5) + FRAC_PI_2).abs() < 1e-12);
-    assert_eq!(current_heading_rad(0.0, 0.0), 0.0);
+    assert!((heading_rad(-1.0, 1.0) - 0.75 * PI).abs() < 1e-12);
+    assert!((heading_rad(0.0, -0.5) + FRAC_PI_2).abs() < 1e-12);
+    assert_eq!(heading_rad(0.0, 0.0), 0.0);
 }
 
-/// `azimuth = "turn"` in the sampler: every UAV's mode heading is its current heading (from
-/// its velocity in the observation) turned by π (2σ(mean) − 1), wrapped.
+/// The inverse imitation fits: the labels of a squashed action squash back to it.
 #[test]
-fn turn_azimuth_turns_from_each_uavs_heading_in_the_observation() {
-    use mahppo::config::Azimuth;
-    use mahppo::policy::current_heading_rad;
-    use std::f64::consts::{PI, TAU};
-    tch::set_num_threads(1);
-    let config = Config::default();
-    let obs = obs_batch(&config, 8, 6);
-    let agent = Agent::new(
-        &config,
-        MahppoConfig {
-            azimuth: Azimuth::Turn,
-            ..small(Algo::Mahppo)
-        },
-    )
-    .unwrap();
-    let layout = swarm_env::observation::ObservationLayout::new(&config);
-    let d = layout.len();
-    let s = agent.act(&obs, true, &mut Xoshiro256PlusPlus::seed_from_u64(0));
-    let c = config.num_subcarriers + 4;
-    let mut turned = 0;
-    for (row, action) in s.actions.iter().enumerate() {
-        for (m, uav) in action.uavs.iter().enumerate() {
-            let v = row * d + layout.uav_velocity(m);
-            let heading = current_heading_rad(obs[v] as f32 as f64, obs[v + 1] as f32 as f64);
-            // The mode's raw value is the mean, recorded as the raw sample.
-            let x = f64::from(
-                s.continuous[(row * config.num_uavs + m) * c + config.num_subcarriers + 2],
-            );
-            let expected = (heading + PI * (2.0 / (1.0 + (-x).exp()) - 1.0)).rem_euclid(TAU);
-            let gap = (uav.azimuth_rad - expected).abs();
+fn labels_are_the_inverse_of_the_squash() {
+    use mahppo::config::{Azimuth, Squash};
+    use mahppo::continuous::ContinuousMap;
+    let env = Config::default();
+    for azimuth in [Azimuth::Sigmoid, Azimuth::TowardServed] {
+        let map = ContinuousMap::new(
+            &env,
+            &MahppoConfig {
+                azimuth,
+                action_squash: Squash::Sigmoid,
+                ..MahppoConfig::default()
+            },
+        );
+        let raw = [0.3f32, -0.7, 1.1, 0.2, -0.4, 0.9, -1.3];
+        let reference_rad = 2.0;
+        let mut uav = swarm_env::UavAction::idle(3);
+        map.squash(&raw, reference_rad, &mut uav);
+        let labels = map.labels(&uav, reference_rad, 1e-6);
+        // The softmax of the raw shares, σ of the motion values; the azimuth turned by π·(2σ − 1)
+        // (toward_served) or 2πσ (absolute) from the reference.
+        let max = raw[..4].iter().fold(f32::MIN, |a, &b| a.max(b));
+        let total: f32 = raw[..4].iter().map(|&x| (x - max).exp()).sum();
+        for (label, &x) in labels.power_shares.iter().zip(&raw[..4]) {
             assert!(
-                gap.min(TAU - gap) < 1e-9,
-                "row {row}, UAV {m}: {} against {expected}",
-                uav.azimuth_rad
+                (label - (x - max).exp() / total).abs() < 1e-6,
+                "{azimuth:?}"
             );
-            turned += usize::from(heading != 0.0);
         }
+        let sigma = |x: f32| 1.0 / (1.0 + (-x).exp());
+        assert!((labels.speed - sigma(raw[4])).abs() < 1e-6);
+        assert!((labels.polar - sigma(raw[6])).abs() < 1e-6);
+        let offset = match azimuth {
+            Azimuth::Sigmoid => std::f32::consts::TAU * sigma(raw[5]),
+            Azimuth::TowardServed => std::f32::consts::PI * (2.0 * sigma(raw[5]) - 1.0),
+        }
+        .rem_euclid(std::f32::consts::TAU);
+        assert!((labels.azimuth_rad - offset).abs() < 1e-5, "{azimuth:?}");
     }
-    assert!(turned > 0, "some UAVs move after obs_batch's random steps");
 }
 
 /// The bearing `azimuth = "toward_served"` turns from, by hand: in metres (the area is not
@@ -603,7 +513,7 @@ fn turn_azimuth_turns_from_each_uavs_heading_in_the_observation() {
 /// centroid, else to the nearest GU, 0 right above it.
 #[test]
 fn served_bearing_by_hand() {
-    use mahppo::policy::served_bearing_rad;
+    use mahppo::continuous::served_bearing_rad;
     use std::f64::consts::FRAC_PI_2;
     let layout = swarm_env::observation::ObservationLayout {
         num_users: 3,
@@ -777,52 +687,15 @@ fn the_linear_schedule_reaches_adam() {
     assert_eq!(agent.export_weights(), before);
 }
 
-#[test]
-fn idle_as_last_resort_serves_every_free_gu_first_and_its_log_probs_evaluate_exactly() {
-    tch::set_num_threads(1);
-    // K = 4 GUs for M·N = 9 subcarriers: the first 4 heads serve, the other 5 must idle.
-    let mut config = Config::default();
-    config.num_users = 4;
-    let mahppo = MahppoConfig {
-        idle: Idle::LastResort,
-        ..MahppoConfig::default()
-    };
-    let agent = Agent::new(&config, mahppo).unwrap();
-    let obs = obs_batch(&config, 64, 7);
-    let mut rng = Xoshiro256PlusPlus::seed_from_u64(7);
-    for deterministic in [false, true] {
-        let s = agent.act(&obs, deterministic, &mut rng);
-        for a in &s.actions {
-            let choices: Vec<Option<usize>> = a.assignment().collect();
-            assert!(choices[..4].iter().all(Option::is_some), "{choices:?}");
-            assert!(choices[4..].iter().all(Option::is_none), "{choices:?}");
-        }
-        let logp = evaluated_log_probs(&agent, &obs, &s, Idle::LastResort);
-        for (a, b) in s.log_probs.iter().zip(&logp) {
-            assert!(
-                (a - b).abs() <= 1e-5 * b.abs().max(1.0),
-                "sampled {a} vs evaluated {b}"
-            );
-        }
-        // The paper's mask would give the same draws other log-probs: the option matters.
-        let logp_paper = evaluated_log_probs(&agent, &obs, &s, Idle::Always);
-        assert!(logp
-            .iter()
-            .zip(&logp_paper)
-            .any(|(a, b)| (a - b).abs() > 1e-3));
-    }
-}
-
-/// The log-probabilities the update's `evaluate` gives the 64 sampled actions `s` of `obs`,
-/// under the assignment mask rule `idle`.
-fn evaluated_log_probs(agent: &Agent, obs: &[f64], s: &Sampled, idle: Idle) -> Vec<f32> {
+/// The log-probabilities the update's `evaluate` gives the 64 sampled actions `s` of `obs`.
+fn evaluated_log_probs(agent: &Agent, obs: &[f64], s: &Sampled) -> Vec<f32> {
     let l = agent.nets().layout;
     let obs32: Vec<f32> = obs.iter().map(|&x| x as f32).collect();
     let t_obs = Tensor::from_slice(&obs32).view([64, l.observation_len]);
     let assign: Vec<i64> = s.assignments.iter().map(|&a| i64::from(a)).collect();
-    let assign = Tensor::from_slice(&assign).view([64, l.num_agents, l.num_subcarriers]);
-    let raw = Tensor::from_slice(&s.continuous).view([64, l.num_agents, l.continuous_len()]);
-    let allowed = allowed_mask(&s.masks, &l, idle);
+    let assign = Tensor::from_slice(&assign).view([64, l.num_uavs, l.num_subcarriers]);
+    let raw = Tensor::from_slice(&s.continuous).view([64, l.num_uavs, l.continuous_len()]);
+    let allowed = allowed_mask(&s.masks, &l);
     let (logp, _, _) = tch::no_grad(|| evaluate(agent.nets(), &t_obs, &assign, &raw, &allowed));
     Vec::try_from(logp.view(-1)).unwrap()
 }
@@ -902,21 +775,20 @@ fn hold_back_masks_the_gus_served_most_and_log_probs_stay_exact() {
         let mean = share.iter().sum::<f64>() / k as f64;
         share.iter().map(|&s| s > (1.0 + margin) * mean).collect()
     };
-    let hold = |margin, idle| MahppoConfig {
+    let hold = |margin| MahppoConfig {
         hold_back_margin: Some(margin),
-        idle,
         ..small(Algo::Mahppo)
     };
     let mut rows_holding = 0;
     for (name, mahppo) in [
-        ("margin 0.1", hold(0.1, Idle::Always)),
-        ("margin 0, idle last resort", hold(0.0, Idle::LastResort)),
+        ("margin 0.1", hold(0.1)),
+        ("margin 0", hold(0.0)),
         (
             "margin 0.1, pointer, HPPO",
             MahppoConfig {
                 algo: Algo::Hppo,
                 assignment_head: AssignmentHead::Pointer,
-                ..hold(0.1, Idle::Always)
+                ..hold(0.1)
             },
         ),
     ] {
@@ -943,16 +815,8 @@ fn hold_back_masks_the_gus_served_most_and_log_probs_stay_exact() {
             for (g, &h) in held.iter().enumerate() {
                 assert_eq!(first[g / 64] & (1 << (g % 64)) != 0, h, "{name}: row {r}");
             }
-            if agent.config().idle == Idle::LastResort {
-                // 9 subcarriers for 9 GUs: every GU not held back is served.
-                assert_eq!(
-                    served.len(),
-                    held.iter().filter(|&&h| !h).count(),
-                    "{name}: row {r}"
-                );
-            }
         }
-        let logp = evaluated_log_probs(&agent, &obs, &s, agent.config().idle);
+        let logp = evaluated_log_probs(&agent, &obs, &s);
         for (a, b) in s.log_probs.iter().zip(&logp) {
             assert!(
                 (a - b).abs() <= 1e-5 * b.abs().max(1.0),
@@ -963,7 +827,7 @@ fn hold_back_masks_the_gus_served_most_and_log_probs_stay_exact() {
     assert!(rows_holding > 64, "the observations must hold some GU back");
 
     // A margin no share can exceed (max share 1, mean ≥ 1/K) changes nothing.
-    let never = Agent::new(&config, hold(9.0, Idle::Always)).unwrap();
+    let never = Agent::new(&config, hold(9.0)).unwrap();
     let none = Agent::new(&config, small(Algo::Mahppo)).unwrap();
     let mut r1 = Xoshiro256PlusPlus::seed_from_u64(4);
     let mut r2 = Xoshiro256PlusPlus::seed_from_u64(4);
@@ -975,17 +839,14 @@ fn hold_back_masks_the_gus_served_most_and_log_probs_stay_exact() {
     assert_eq!(a.masks, b.masks);
 
     // It reads the served shares, so it needs them; the margin is a number ≥ 0.
-    let e = Agent::new(&Config::default(), hold(0.1, Idle::Always)).unwrap_err();
+    let e = Agent::new(&Config::default(), hold(0.1)).unwrap_err();
     assert_eq!(e.field, "hold_back_margin");
     for bad in [-0.5, f64::NAN] {
-        assert_eq!(
-            hold(bad, Idle::Always).validate().unwrap_err().field,
-            "hold_back_margin"
-        );
+        assert_eq!(hold(bad).validate().unwrap_err().field, "hold_back_margin");
     }
     let with_imitation = MahppoConfig {
         imitation: mahppo::config::Imitation::HeuristicLoiter,
-        ..hold(0.1, Idle::Always)
+        ..hold(0.1)
     };
     assert_eq!(
         with_imitation.validate().unwrap_err().field,

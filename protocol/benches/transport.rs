@@ -60,7 +60,7 @@ fn fragment() -> Fragment {
     f.batch.transitions.masks = vec![0b1_0110; rows * 9];
     f.batch.transitions.rewards = vec![0.05; rows];
     f.batch.transitions.dones = vec![0; rows];
-    f.batch.bootstrap_observations = vec![0.5; 4 * 37];
+    f.batch.next_observations = vec![0.5; 4 * 37];
     f.check_lengths().unwrap();
     f
 }

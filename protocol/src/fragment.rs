@@ -16,7 +16,7 @@
 //! | masks: taken-GU bitsets before each (m, n) choice | u64 | rows × M × N × W |
 //! | rewards | f32 | rows |
 //! | dones | u8 | rows |
-//! | observations after the last step (bootstrap) | f32 | E × D |
+//! | observations after the last step (next observations) | f32 | E × D |
 //! | finished episodes | [`EpisodeRecord`] | episodes |
 //! | the actor's shard state after these steps (opaque; see [`Fragment::shard_state`]) | u8 | shard-state bytes |
 //!
@@ -64,7 +64,7 @@ pub struct Fragment {
     pub dims: Dims,
     /// E env ids, the shard's env indices.
     pub env_ids: Vec<u32>,
-    /// S × E transitions (row s·E + e), the bootstrap observations and finished episodes.
+    /// S × E transitions (row s·E + e), the next observations and finished episodes.
     pub batch: Batch,
     /// Empty, or the actor's whole shard state after these steps, encoded by the actor (the
     /// learner keeps it opaque): the last fragment of every collection order carries it, so
@@ -174,7 +174,7 @@ impl Fragment {
         w.put_u64s(&t.masks);
         w.put_f32s(&t.rewards);
         w.put_bytes(&t.dones);
-        w.put_f32s(&self.batch.bootstrap_observations);
+        w.put_f32s(&self.batch.next_observations);
         for e in &self.batch.episodes {
             encode_episode(e, w);
         }
@@ -211,7 +211,7 @@ pub struct FragmentView<'a> {
     masks: &'a [u8],
     rewards: &'a [u8],
     dones: &'a [u8],
-    bootstrap: &'a [u8],
+    next_observations: &'a [u8],
     episodes: &'a [u8],
     shard_state: &'a [u8],
 }
@@ -280,7 +280,7 @@ impl<'a> FragmentView<'a> {
         for v in &mut u {
             *v = r.u32().map_err(truncated)?;
         }
-        let [actor_id, num_envs, num_steps, observation_len, num_agents, num_subcarriers, num_users, continuous_len, mask_words, num_episodes] =
+        let [actor_id, num_envs, num_steps, observation_len, num_uavs, num_subcarriers, num_users, continuous_len, mask_words, num_episodes] =
             u;
         let info = FragmentInfo {
             actor_id,
@@ -298,7 +298,7 @@ impl<'a> FragmentView<'a> {
             });
         }
         let dims = Dims {
-            num_uavs: num_agents as usize,
+            num_uavs: num_uavs as usize,
             num_subcarriers: num_subcarriers as usize,
             num_users: num_users as usize,
             observation_len: observation_len as usize,
@@ -334,7 +334,7 @@ impl<'a> FragmentView<'a> {
             masks: take(c.masks * 8)?,
             rewards: take(c.rewards * 4)?,
             dones: take(c.dones)?,
-            bootstrap: take(shape.num_envs * dims.observation_len * 4)?,
+            next_observations: take(shape.num_envs * dims.observation_len * 4)?,
             episodes: take(num_episodes * EPISODE_RECORD_LEN)?,
             shard_state: take(shard_state_len)?,
         })
@@ -407,7 +407,7 @@ impl<'a> FragmentView<'a> {
                 detail: "a flag other than 0 or 1".into(),
             });
         }
-        if let Some(e) = floats(scan, self.bootstrap, "bootstrap_observations") {
+        if let Some(e) = floats(scan, self.next_observations, "next_observations") {
             note(e);
         }
         scan.skip(self.episodes);
@@ -477,7 +477,7 @@ impl<'a> FragmentView<'a> {
             batch: Batch {
                 num_envs: self.shape.num_envs,
                 transitions,
-                bootstrap_observations: f32_col(self.bootstrap),
+                next_observations: f32_col(self.next_observations),
                 episodes: (0..self.num_episodes).map(|i| self.episode(i)).collect(),
             },
             shard_state: self.shard_state.to_vec(),

@@ -39,7 +39,7 @@ fn fragment() -> Fragment {
         .collect();
     f.batch.transitions.rewards = (0..rows).map(|i| i as f32 * 0.01).collect();
     f.batch.transitions.dones = (0..rows).map(|i| u8::from(i % 5 == 4)).collect();
-    f.batch.bootstrap_observations = vec![0.5; 3 * 6];
+    f.batch.next_observations = vec![0.5; 3 * 6];
     f.batch.episodes = vec![EpisodeRecord {
         env_id: 2,
         episode: 3,
@@ -232,7 +232,7 @@ fn every_corruption_is_rejected_with_its_reason() {
     check(&h2, &p2, RejectReason::Value);
     let (h2, p2) = edit(&|g| g.batch.transitions.log_probs[1] = f32::NAN);
     check(&h2, &p2, RejectReason::Value);
-    let (h2, p2) = edit(&|g| g.batch.bootstrap_observations[0] = f32::NAN);
+    let (h2, p2) = edit(&|g| g.batch.next_observations[0] = f32::NAN);
     check(&h2, &p2, RejectReason::Value);
     let (h2, p2) = edit(&|g| g.batch.transitions.assignments[2] = 71);
     check(&h2, &p2, RejectReason::Value);

@@ -426,7 +426,7 @@ fn sample_fragment(actor_id: u32, sequence: u64) -> Fragment {
     f.batch.transitions.masks = (0..rows * 4).map(|i| (i % 16) as u64).collect();
     f.batch.transitions.rewards = (0..rows).map(|i| i as f32).collect();
     f.batch.transitions.dones = (0..rows).map(|i| u8::from(i == rows - 1)).collect();
-    f.batch.bootstrap_observations = vec![0.25; 10];
+    f.batch.next_observations = vec![0.25; 10];
     f.check_lengths().unwrap();
     f
 }

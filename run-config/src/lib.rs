@@ -175,6 +175,35 @@ pub enum RunConfigError {
     },
 }
 
+/// Drops from `doc`'s `[mahppo]` table the retired fields that name the behaviour that
+/// remained (runs written before issue 30 have them); returns whether it dropped any. Any
+/// other retired option is an error naming it ([`mahppo_config::retired`]).
+pub(crate) fn strip_retired(
+    doc: &mut toml::Table,
+) -> Result<bool, mahppo_config::MahppoConfigError> {
+    let Some(mahppo) = doc.get_mut("mahppo").and_then(|m| m.as_table_mut()) else {
+        return Ok(false);
+    };
+    let mut dropped = Vec::new();
+    for (field, value) in mahppo.iter() {
+        if mahppo_config::retired::check(field, value.as_str())? {
+            dropped.push(field.clone());
+        }
+    }
+    for field in &dropped {
+        mahppo.remove(field);
+    }
+    Ok(!dropped.is_empty())
+}
+
+fn retired_error(origin: &str, e: mahppo_config::MahppoConfigError) -> RunConfigError {
+    RunConfigError::Invalid {
+        origin: origin.to_string(),
+        section: "mahppo",
+        message: e.to_string(),
+    }
+}
+
 impl RunConfig {
     /// Parses and validates TOML text; `origin` names it in errors.
     pub fn from_toml_str(text: &str, origin: &str) -> Result<Self, RunConfigError> {
@@ -185,9 +214,18 @@ impl RunConfig {
 
     /// Parses TOML text without [`RunConfig::validate`] (for overrides to apply before it).
     pub fn parse_toml_str(text: &str, origin: &str) -> Result<Self, RunConfigError> {
-        toml::from_str(text).map_err(|e| RunConfigError::Parse {
+        let parse = |e: toml::de::Error| RunConfigError::Parse {
             origin: origin.to_string(),
             message: e.to_string(),
+        };
+        let mut table: toml::Table = toml::from_str(text).map_err(parse)?;
+        if !strip_retired(&mut table).map_err(|e| retired_error(origin, e))? {
+            // Parsed from its text, so that an error names the line.
+            return toml::from_str(text).map_err(parse);
+        }
+        RunConfig::deserialize(toml::Value::Table(table)).map_err(|e| RunConfigError::Parse {
+            origin: origin.to_string(),
+            message: e.to_string().trim_end().to_string(),
         })
     }
 
@@ -201,7 +239,8 @@ impl RunConfig {
     /// Reads and parses a file without [`RunConfig::validate`], with the files it
     /// `extends` (see [`extends`]).
     pub fn parse_file(path: &Path) -> Result<Self, RunConfigError> {
-        let (table, chain) = extends::resolve(path)?;
+        let (mut table, chain) = extends::resolve(path)?;
+        strip_retired(&mut table).map_err(|e| retired_error(&extends::describe(&chain), e))?;
         if chain.len() == 1 {
             // Parsed from its text, so that an error names the line.
             let text = std::fs::read_to_string(path).map_err(|source| RunConfigError::Io {
@@ -341,7 +380,7 @@ impl RunConfig {
         let dims = trajectory::Dims::of(&self.env);
         let shape = mahppo_config::memory::NetworkShape {
             observation_len: dims.observation_len,
-            num_agents: dims.num_uavs,
+            num_uavs: dims.num_uavs,
             num_subcarriers: dims.num_subcarriers,
             num_users: dims.num_users,
             transition_bytes: one_row,
@@ -574,7 +613,6 @@ mod tests {
         let options = mahppo_config::MahppoConfig {
             init: tuned.mahppo.init,
             azimuth: tuned.mahppo.azimuth,
-            power_shares: tuned.mahppo.power_shares,
             action_squash: tuned.mahppo.action_squash,
             lr_schedule: tuned.mahppo.lr_schedule,
             gamma: tuned.mahppo.gamma,

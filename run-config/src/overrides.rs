@@ -80,6 +80,10 @@ impl RunConfig {
         let mut config = self.clone();
         for o in overrides {
             o.apply(&mut doc)?;
+            crate::strip_retired(&mut doc).map_err(|e| RunConfigError::Override {
+                arg: o.arg.clone(),
+                message: e.to_string(),
+            })?;
             config = RunConfig::deserialize(toml::Value::Table(doc.clone())).map_err(|e| {
                 RunConfigError::Override {
                     arg: o.arg.clone(),
@@ -101,6 +105,16 @@ mod tests {
             .map(|a| Override::parse(a))
             .collect::<Result<Vec<_>, _>>()?;
         RunConfig::default().with_overrides(&overrides)
+    }
+
+    #[test]
+    fn a_retired_option_is_named_and_its_kept_value_is_today_s_behaviour() {
+        let err = set(&["mahppo.azimuth=turn"]).unwrap_err().to_string();
+        assert!(err.contains("--set mahppo.azimuth=turn"), "{err}");
+        assert!(err.contains("\"turn\" was retired after commit"), "{err}");
+        let err = set(&["mahppo.idle=last_resort"]).unwrap_err().to_string();
+        assert!(err.contains("`idle`"), "{err}");
+        assert_eq!(set(&["mahppo.idle=always"]).unwrap(), RunConfig::default());
     }
 
     #[test]

@@ -641,8 +641,7 @@ fn a_fresh_run_starts_from_the_clone_of_the_reference_and_a_resume_does_not_clon
     // The same cloning outside the learner: the same weights, bit for bit.
     tch::set_num_threads(1);
     let mut clone = Agent::new(&config.env, config.mahppo.clone()).unwrap();
-    let mut reference =
-        mahppo::imitation::reference_policy(config.mahppo.imitation, &config.env).unwrap();
+    let mut reference = swarm_env::policy::HeuristicPolicy::loiter(&config.env);
     let (stats, returns) =
         mahppo::imitation::clone_reference(&mut clone, &config.env, &mut reference).unwrap();
     assert_eq!(

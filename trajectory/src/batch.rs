@@ -16,15 +16,15 @@ pub struct EpisodeRecord {
 }
 
 /// `num_envs` envs stepped the same number of slots S: `transitions` holds S × E rows, step
-/// major (row s·E + e); `bootstrap_observations` the E observations after the last step.
+/// major (row s·E + e); `next_observations` the E observations after the last step.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct Batch {
     /// E, the envs stepped together.
     pub num_envs: usize,
     /// S × E transitions, row s·E + e.
     pub transitions: Transitions,
-    /// E × D observations after the last step, to bootstrap each env's values.
-    pub bootstrap_observations: Vec<f32>,
+    /// E × D observations after the last step, whose values bootstrap GAE.
+    pub next_observations: Vec<f32>,
     /// Episodes that finished during the S steps.
     pub episodes: Vec<EpisodeRecord>,
 }
@@ -35,7 +35,7 @@ impl Batch {
         Self {
             num_envs,
             transitions: Transitions::with_capacity(dims, num_envs * steps),
-            bootstrap_observations: Vec::with_capacity(num_envs * dims.observation_len),
+            next_observations: Vec::with_capacity(num_envs * dims.observation_len),
             episodes: Vec::new(),
         }
     }
@@ -52,27 +52,27 @@ impl Batch {
     pub fn clear(&mut self, num_envs: usize) {
         self.num_envs = num_envs;
         self.transitions.clear();
-        self.bootstrap_observations.clear();
+        self.next_observations.clear();
         self.episodes.clear();
     }
 
-    /// Checks that it holds exactly `steps` steps of every env, and E bootstrap observations.
+    /// Checks that it holds exactly `steps` steps of every env, and E next observations.
     pub fn check(&self, dims: &Dims, steps: usize) -> Result<(), ColumnLengthError> {
         self.transitions.check(dims, steps * self.num_envs)?;
         let expected = self.num_envs * dims.observation_len;
-        if self.bootstrap_observations.len() != expected {
+        if self.next_observations.len() != expected {
             return Err(ColumnLengthError {
-                column: "bootstrap_observations",
+                column: "next_observations",
                 expected,
-                actual: self.bootstrap_observations.len(),
+                actual: self.next_observations.len(),
             });
         }
         Ok(())
     }
 
     /// The observation of env `env` after the last step.
-    pub fn bootstrap_observation(&self, env: usize, dims: &Dims) -> &[f32] {
+    pub fn next_observation(&self, env: usize, dims: &Dims) -> &[f32] {
         let d = dims.observation_len;
-        &self.bootstrap_observations[env * d..(env + 1) * d]
+        &self.next_observations[env * d..(env + 1) * d]
     }
 }

@@ -4,13 +4,14 @@
 //!
 //! * [`Dims`] — M, N, K, the observation length D and the continuous width C of a scenario.
 //! * [`Transitions`] — rows of transitions in eight columns: observations, assignments,
-//!   continuous (raw samples), log-probs, masks, rewards, dones (the bootstrap observations
-//!   live beside them in a [`Batch`] or a [`Segment`]). Every crate uses these names.
+//!   continuous (raw samples), log-probs, masks, rewards, dones (the next observations, after
+//!   a run of steps, live beside them in a [`Batch`] or a [`Rollout`]). Every crate uses
+//!   these names.
 //! * [`Batch`] — E envs stepped S times together (rows step-major, row s·E + e), the observation
 //!   after the last step of each env and the episodes that finished: what an actor fills and a
 //!   protocol fragment carries.
-//! * [`Segment`] — one env's consecutive steps joined across batches, and [`cut`], which takes
-//!   segments in order until exactly M̄ transitions (the learner's round).
+//! * [`Rollout`] — one update's M̄ transitions in segments (one env's consecutive steps,
+//!   joined across batches), built from a round's batches with each row copied once.
 //! * [`FragmentShape`] — how many bytes a batch takes as a protocol fragment, so a run
 //!   configuration is sized below the protocol.
 #![deny(missing_docs)]
@@ -18,11 +19,11 @@
 mod batch;
 mod dims;
 pub mod fragment_size;
-mod segment;
+mod rollout;
 mod transitions;
 
 pub use batch::{Batch, EpisodeRecord};
 pub use dims::Dims;
 pub use fragment_size::FragmentShape;
-pub use segment::{cut, Segment};
+pub use rollout::Rollout;
 pub use transitions::{ColumnLengthError, ColumnLens, Transitions};
