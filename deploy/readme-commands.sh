@@ -127,6 +127,8 @@ step "cargo run -p experiments --bin study-table" \
   --row "heuristic=$work/evals/heuristic" --row "loiter, pooled=$work/evals/loiter+$work/evals/heuristic" \
   --out "$work/study.md"
 grep -q "loiter, pooled" "$work/study.md" || { echo "readme-commands: no study table" >&2; exit 1; }
+# docs/results/README.md is what the committed evaluations give (its tables regenerated).
+step "deploy/results.sh --check" ./deploy/results.sh --check --bin "$bin"
 step "deploy/study.sh --help" ./deploy/study.sh --help
 step "deploy/remote-e2e.sh --help" ./deploy/remote-e2e.sh --help
 step "deploy/remote-actors.sh --help" ./deploy/remote-actors.sh --help

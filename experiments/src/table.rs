@@ -20,6 +20,11 @@ pub const COLUMNS: [(&str, &str); 9] = [
     ("unserved_users", "unserved GUs"),
 ];
 
+/// A column beside [`COLUMNS`] that is not a mean over episodes: Jain's index over the rates
+/// carried across the evaluation's episodes (SPEC §8), from its `summary.json`, with its
+/// interval; shown for rows of one evaluation only (it does not pool).
+pub const FAIRNESS_CARRIED: (&str, &str) = ("fairness_carried", "fairness carried");
+
 /// The paper's Exploration (Sec. IV): final fairness 0.98 and 19.88 kJ per episode.
 pub const PAPER_EXPLORATION: (f64, f64) = (0.98, 19.88);
 
@@ -31,6 +36,8 @@ pub struct Row {
     /// Evaluation directories pooled.
     pub dirs: Vec<PathBuf>,
     episodes: Vec<Table>,
+    /// `fairness_carried` of each evaluation's summary.json: value, interval low and high.
+    carried: Vec<Option<[f64; 3]>>,
 }
 
 impl Row {
@@ -40,10 +47,12 @@ impl Row {
             .iter()
             .map(|d| Table::read(&d.join("episodes.csv")))
             .collect::<Result<Vec<_>, _>>()?;
+        let carried = dirs.iter().map(|d| read_carried(d)).collect();
         Ok(Self {
             label: label.to_string(),
             dirs: dirs.to_vec(),
             episodes,
+            carried,
         })
     }
 
@@ -75,6 +84,15 @@ impl Row {
     }
 }
 
+/// `fairness_carried` of `dir`'s summary.json, if it has one.
+fn read_carried(dir: &Path) -> Option<[f64; 3]> {
+    let text = std::fs::read_to_string(dir.join("summary.json")).ok()?;
+    let json: serde_json::Value = serde_json::from_str(&text).ok()?;
+    let c = json.get("fairness_carried")?;
+    let get = |k: &str| c.get(k).and_then(serde_json::Value::as_f64);
+    Some([get("value")?, get("ci95_low")?, get("ci95_high")?])
+}
+
 /// `LABEL=DIR[+DIR...]` as given on the command line (split at the last `=`, so a label may
 /// hold one: `+ gamma = 0.99=runs/study/eval/ablation-gamma099-10k`).
 pub fn parse_row(arg: &str) -> Result<(String, Vec<PathBuf>), String> {
@@ -103,11 +121,49 @@ fn cell(stat: Option<(f64, f64)>) -> String {
     }
 }
 
-/// The markdown table of `rows`; with `versus_paper_exploration`, two more columns give each
-/// row's distance to the paper's Exploration (energy ratio − 1, fairness difference).
+/// The metrics of [`COLUMNS`] named in `names` (their `episodes.csv` names), in that order;
+/// an unknown name is an error listing the known ones.
+pub fn columns(names: &[String]) -> Result<Vec<(&'static str, &'static str)>, String> {
+    names
+        .iter()
+        .map(|name| {
+            COLUMNS
+                .iter()
+                .chain([&FAIRNESS_CARRIED])
+                .find(|(n, _)| n == name)
+                .copied()
+                .ok_or_else(|| {
+                    let known: Vec<&str> = COLUMNS
+                        .iter()
+                        .chain([&FAIRNESS_CARRIED])
+                        .map(|(n, _)| *n)
+                        .collect();
+                    format!("unknown column '{name}' (known: {})", known.join(", "))
+                })
+        })
+        .collect()
+}
+
+/// The markdown table of `rows` with every metric of [`COLUMNS`]; with
+/// `versus_paper_exploration`, two more columns give each row's distance to the paper's
+/// Exploration (energy ratio − 1, fairness difference).
 pub fn markdown(rows: &[Row], versus_paper_exploration: bool) -> String {
+    markdown_of(rows, &COLUMNS, versus_paper_exploration)
+}
+
+/// [`markdown`] with only the metrics `shown` (see [`columns`]), and the episodes of each row
+/// in a column of its own.
+pub fn markdown_of(
+    rows: &[Row],
+    shown: &[(&'static str, &'static str)],
+    versus_paper_exploration: bool,
+) -> String {
     let mut head: Vec<&str> = vec!["policy"];
-    head.extend(COLUMNS.iter().map(|(_, h)| *h));
+    let all = shown.len() == COLUMNS.len();
+    if !all {
+        head.push("episodes");
+    }
+    head.extend(shown.iter().map(|(_, h)| *h));
     if versus_paper_exploration {
         head.extend(["energy vs paper's 19.88 kJ", "final f̂ − paper's 0.98"]);
     }
@@ -115,7 +171,16 @@ pub fn markdown(rows: &[Row], versus_paper_exploration: bool) -> String {
     out.push_str(&format!("|{}\n", "---|".repeat(head.len())));
     for row in rows {
         let mut cells = vec![row.label.clone()];
-        cells.extend(COLUMNS.iter().map(|(name, _)| cell(row.stat(name))));
+        if !all {
+            cells.push(row.len().to_string());
+        }
+        cells.extend(shown.iter().map(|&(name, _)| match name {
+            "fairness_carried" => match row.carried.as_slice() {
+                [Some([value, low, high])] => format!("{value:.4} [{low:.4}, {high:.4}]"),
+                _ => "—".into(),
+            },
+            _ => cell(row.stat(name)),
+        }));
         if versus_paper_exploration {
             let (fairness, energy) = PAPER_EXPLORATION;
             cells.push(match row.stat("energy_kj") {
@@ -162,6 +227,33 @@ mod tests {
         assert_eq!(parse_row("+ γ = 0.99=d").unwrap().0, "+ γ = 0.99");
         assert!(parse_row("nolabel").is_err());
         assert!(Row::read("x", &[dir.join("missing")]).is_err());
+        // Chosen columns, in the order asked, after the episode count.
+        let row = Row::read("b", std::slice::from_ref(&b)).unwrap();
+        let shown = columns(&["energy_kj".into(), "final_fairness".into()]).unwrap();
+        let table = markdown_of(&[row], &shown, false);
+        assert_eq!(
+            table.lines().next().unwrap(),
+            "| policy | episodes | energy (kJ) | final f̂ |"
+        );
+        assert!(table
+            .lines()
+            .nth(2)
+            .unwrap()
+            .starts_with("| b | 0 | 10.00 ± 7.84 |"));
+        assert!(columns(&["fairness".into()])
+            .unwrap_err()
+            .contains("known: return"));
+        // Fairness carried: from summary.json, for a row of one evaluation only.
+        let summary =
+            r#"{"fairness_carried": {"value": 0.99036, "ci95_low": 0.97699, "ci95_high": 1.0}}"#;
+        std::fs::write(a.join("summary.json"), summary).unwrap();
+        let shown = columns(&["fairness_carried".into()]).unwrap();
+        let one = Row::read("a", std::slice::from_ref(&a)).unwrap();
+        let both = Row::read("ab", &[a.clone(), b.clone()]).unwrap();
+        let table = markdown_of(&[one, both], &shown, false);
+        let lines: Vec<&str> = table.lines().collect();
+        assert_eq!(lines[2], "| a | 0 | 0.9904 [0.9770, 1.0000] |");
+        assert_eq!(lines[3], "| ab | 0 | — |", "carried fairness does not pool");
         let _ = std::fs::remove_dir_all(&dir);
     }
 }

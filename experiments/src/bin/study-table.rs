@@ -1,14 +1,16 @@
-//! `study-table --row LABEL=EVAL_DIR[+EVAL_DIR...] ... [--versus-paper-exploration] [--out FILE]`
+//! `study-table --row LABEL=EVAL_DIR[+EVAL_DIR...] ... [--columns M,M...]
+//! [--versus-paper-exploration] [--out FILE]`
 //!
 //! Writes the markdown table of labelled evaluations (issue 12's study): every metric of their
-//! pooled `episodes.csv` as mean ± 95% CI, one row per `--row`, in the order given.
+//! pooled `episodes.csv` (or those `--columns` names) as mean ± 95% CI, one row per `--row`, in
+//! the order given.
 
 use std::path::PathBuf;
 use std::process::ExitCode;
 
 use anyhow::{Context, Result};
 use clap::Parser;
-use experiments::table::{markdown, parse_row, Row};
+use experiments::table::{columns, markdown_of, parse_row, Row, COLUMNS};
 
 /// Tabulates evaluations as markdown.
 #[derive(Debug, Parser)]
@@ -17,6 +19,10 @@ struct Args {
     /// A row: its label and the evaluation directories (holding episodes.csv) pooled in it.
     #[arg(long = "row", value_parser = parse_row, required = true)]
     rows: Vec<(String, Vec<PathBuf>)>,
+    /// Only these metrics, in this order (`episodes.csv` names: return, final_fairness,
+    /// mean_fairness, energy_kj, ...), after each row's episode count [default: all].
+    #[arg(long, value_delimiter = ',')]
+    columns: Vec<String>,
     /// Add each row's distance to the paper's Exploration (19.88 kJ, final fairness 0.98).
     #[arg(long)]
     versus_paper_exploration: bool,
@@ -31,7 +37,12 @@ fn run(args: Args) -> Result<()> {
         .iter()
         .map(|(label, dirs)| Row::read(label, dirs))
         .collect::<Result<Vec<_>, _>>()?;
-    let table = markdown(&rows, args.versus_paper_exploration);
+    let shown = if args.columns.is_empty() {
+        COLUMNS.to_vec()
+    } else {
+        columns(&args.columns).map_err(anyhow::Error::msg)?
+    };
+    let table = markdown_of(&rows, &shown, args.versus_paper_exploration);
     match args.out {
         Some(path) => std::fs::write(&path, table).with_context(|| path.display().to_string())?,
         None => print!("{table}"),
