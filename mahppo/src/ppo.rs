@@ -31,8 +31,8 @@ pub fn advantages(
     let (gamma, lambda) = (config.gamma, config.gae_lambda);
     let mut adv = vec![0.0; rollout.len()];
     let mut targets = vec![0.0; rollout.len()];
-    for (segment, &bootstrap) in rollout.segments.iter().zip(next_values) {
-        let (mut next_value, mut gae, mut ret) = (bootstrap, 0.0, bootstrap);
+    for (segment, &next) in rollout.segments.iter().zip(next_values) {
+        let (mut next_value, mut gae, mut ret) = (next, 0.0, next);
         for t in segment.clone().rev() {
             let nonterminal = 1.0 - f64::from(rollout.transitions.dones[t]);
             let r = f64::from(rollout.transitions.rewards[t]);

@@ -23,7 +23,7 @@
 //! D = observation length, M agents (UAVs), N subcarriers, K GUs, C continuous values per
 //! agent, W = ⌈K / 64⌉ mask words.
 
-use swarm_env::EpisodeMetrics;
+use trajectory::EpisodeMetrics;
 pub use trajectory::EpisodeRecord;
 use trajectory::{Batch, ColumnLengthError, ColumnLens, Dims, Transitions};
 

@@ -5,8 +5,8 @@ use protocol::{
     decode, Control, DecodeError, EpisodeRecord, Fragment, FragmentInfo, Message, MessageHeader,
     Outgoing, RejectCounts, RejectReason, WeightsInfo, MAGIC, PROTOCOL_VERSION,
 };
-use swarm_env::{EpisodeMetrics, Interventions};
 use trajectory::Dims;
+use trajectory::{EpisodeMetrics, Interventions};
 
 const HASH: u64 = 0xabcdef;
 

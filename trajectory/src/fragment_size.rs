@@ -44,7 +44,7 @@ impl FragmentShape {
     pub fn payload_len(&self, episodes: usize, shard_state: usize) -> Option<usize> {
         let rows = self.num_steps.checked_mul(self.num_envs)?;
         let c = ColumnLens::of(&self.dims, rows)?;
-        let bootstrap = self.num_envs.checked_mul(self.dims.observation_len)?;
+        let next_observations = self.num_envs.checked_mul(self.dims.observation_len)?;
         let bytes = [
             FRAGMENT_META_LEN,
             self.num_envs.checked_mul(4)?,
@@ -55,7 +55,7 @@ impl FragmentShape {
             c.masks.checked_mul(8)?,
             c.rewards.checked_mul(4)?,
             c.dones,
-            bootstrap.checked_mul(4)?,
+            next_observations.checked_mul(4)?,
             episodes.checked_mul(EPISODE_RECORD_LEN)?,
             shard_state,
         ];

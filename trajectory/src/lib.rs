@@ -26,4 +26,7 @@ pub use batch::{Batch, EpisodeRecord};
 pub use dims::Dims;
 pub use fragment_size::FragmentShape;
 pub use rollout::Rollout;
+/// An episode's metrics as the environment reports them (re-exported, so the protocol
+/// carries them without depending on the environment).
+pub use swarm_env::{EpisodeMetrics, Interventions};
 pub use transitions::{ColumnLengthError, ColumnLens, Transitions};
