@@ -166,8 +166,19 @@ impl TrainingRun {
     }
 }
 
+/// `fairness_carried` of a parsed summary.json and its 95% interval (value, low, high), if
+/// it has it.
+pub(crate) fn carried_fairness_in(summary: &serde_json::Value) -> Option<(f64, f64, f64)> {
+    let c = &summary["fairness_carried"];
+    Some((
+        c["value"].as_f64()?,
+        c["ci95_low"].as_f64()?,
+        c["ci95_high"].as_f64()?,
+    ))
+}
+
 /// `dir`/summary.json (written by `eval`), parsed, and its path for errors.
-fn read_summary(dir: &Path) -> Result<(PathBuf, serde_json::Value), ExperimentError> {
+pub(crate) fn read_summary(dir: &Path) -> Result<(PathBuf, serde_json::Value), ExperimentError> {
     let path = dir.join("summary.json");
     let text = std::fs::read_to_string(&path).map_err(ExperimentError::io(&path))?;
     let summary = serde_json::from_str(&text).map_err(|e| ExperimentError::Malformed {
@@ -242,12 +253,7 @@ impl EvalRun {
 
     /// `fairness_carried` and its 95% interval (value, low, high), if the evaluation has it.
     pub fn carried_fairness(&self) -> Option<(f64, f64, f64)> {
-        let c = &self.summary["fairness_carried"];
-        Some((
-            c["value"].as_f64()?,
-            c["ci95_low"].as_f64()?,
-            c["ci95_high"].as_f64()?,
-        ))
+        carried_fairness_in(&self.summary)
     }
 
     /// Several evaluations of one method and T (e.g. one per training seed) as one: their

@@ -37,7 +37,7 @@ pub struct Row {
     pub dirs: Vec<PathBuf>,
     episodes: Vec<Table>,
     /// `fairness_carried` of each evaluation's summary.json: value, interval low and high.
-    carried: Vec<Option<[f64; 3]>>,
+    carried: Vec<Option<(f64, f64, f64)>>,
 }
 
 impl Row {
@@ -85,12 +85,9 @@ impl Row {
 }
 
 /// `fairness_carried` of `dir`'s summary.json, if it has one.
-fn read_carried(dir: &Path) -> Option<[f64; 3]> {
-    let text = std::fs::read_to_string(dir.join("summary.json")).ok()?;
-    let json: serde_json::Value = serde_json::from_str(&text).ok()?;
-    let c = json.get("fairness_carried")?;
-    let get = |k: &str| c.get(k).and_then(serde_json::Value::as_f64);
-    Some([get("value")?, get("ci95_low")?, get("ci95_high")?])
+fn read_carried(dir: &Path) -> Option<(f64, f64, f64)> {
+    let (_, summary) = crate::report::read_summary(dir).ok()?;
+    crate::report::carried_fairness_in(&summary)
 }
 
 /// `LABEL=DIR[+DIR...]` as given on the command line (split at the last `=`, so a label may
@@ -176,7 +173,7 @@ pub fn markdown_of(
         }
         cells.extend(shown.iter().map(|&(name, _)| match name {
             "fairness_carried" => match row.carried.as_slice() {
-                [Some([value, low, high])] => format!("{value:.4} [{low:.4}, {high:.4}]"),
+                [Some((value, low, high))] => format!("{value:.4} [{low:.4}, {high:.4}]"),
                 _ => "—".into(),
             },
             _ => cell(row.stat(name)),

@@ -98,6 +98,20 @@ pub fn check(field: &str, value: Option<&str>) -> Result<bool, crate::MahppoConf
     Ok(false)
 }
 
+/// The fields of a `[mahppo]` table, given as `(field, its value if a string)`, that a reader
+/// drops ([`check`]); an error for the first other retired option.
+pub fn to_drop<'a>(
+    entries: impl IntoIterator<Item = (&'a str, Option<&'a str>)>,
+) -> Result<Vec<String>, crate::MahppoConfigError> {
+    let mut dropped = Vec::new();
+    for (field, value) in entries {
+        if check(field, value)? {
+            dropped.push(field.to_string());
+        }
+    }
+    Ok(dropped)
+}
+
 #[cfg(test)]
 mod tests {
     use super::check;

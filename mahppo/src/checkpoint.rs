@@ -282,12 +282,8 @@ pub fn strip_retired(
     mahppo: &mut serde_json::Value,
 ) -> Result<(), crate::config::MahppoConfigError> {
     if let Some(fields) = mahppo.as_object_mut() {
-        let mut dropped = Vec::new();
-        for (field, value) in fields.iter() {
-            if crate::config::retired::check(field, value.as_str())? {
-                dropped.push(field.clone());
-            }
-        }
+        let dropped =
+            crate::config::retired::to_drop(fields.iter().map(|(k, v)| (k.as_str(), v.as_str())))?;
         for field in dropped {
             fields.remove(&field);
         }

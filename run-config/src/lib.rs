@@ -184,12 +184,8 @@ pub(crate) fn strip_retired(
     let Some(mahppo) = doc.get_mut("mahppo").and_then(|m| m.as_table_mut()) else {
         return Ok(false);
     };
-    let mut dropped = Vec::new();
-    for (field, value) in mahppo.iter() {
-        if mahppo_config::retired::check(field, value.as_str())? {
-            dropped.push(field.clone());
-        }
-    }
+    let dropped =
+        mahppo_config::retired::to_drop(mahppo.iter().map(|(k, v)| (k.as_str(), v.as_str())))?;
     for field in &dropped {
         mahppo.remove(field);
     }
@@ -280,7 +276,8 @@ impl RunConfig {
         self.validate_run(origin)
     }
 
-    /// Checks `[run]`: counts, timeouts and that a fragment fits the transport's buffer.
+    /// Checks `[run]`: counts, timeouts, bounds, then that a fragment fits the transport's
+    /// buffer.
     fn validate_run(&self, origin: &str) -> Result<(), RunConfigError> {
         let r = &self.run;
         let run = |field: &str, why: &str, value: String| RunConfigError::Invalid {
@@ -346,8 +343,13 @@ impl RunConfig {
                 r.actor_timeout_s.to_string(),
             ));
         }
-        // One fragment must fit the transport's buffer, the last of an order with the shard
-        // state it carries.
+        self.validate_fragment_fits(origin)
+    }
+
+    /// One fragment must fit the transport's buffer: the last of an order, with the shard
+    /// state it carries.
+    fn validate_fragment_fits(&self, origin: &str) -> Result<(), RunConfigError> {
+        let r = &self.run;
         let shape = self.fragment_shape(r.envs_per_actor, r.fragment_steps);
         let most_episodes = r
             .envs_per_actor
@@ -358,14 +360,15 @@ impl RunConfig {
             .payload_len(most_episodes, shard_state)
             .unwrap_or(usize::MAX);
         if bytes > trajectory::fragment_size::FRAGMENT_BYTES {
-            return Err(run(
-                "fragment_steps",
-                "makes fragments larger than the transport's 1 MiB buffer",
-                format!(
-                    "{} ({bytes} bytes with {} envs)",
+            return Err(RunConfigError::Invalid {
+                origin: origin.to_string(),
+                section: "run",
+                message: format!(
+                    "field `fragment_steps` makes fragments larger than the transport's 1 MiB \
+                     buffer, got {} ({bytes} bytes with {} envs)",
                     r.fragment_steps, r.envs_per_actor
                 ),
-            ));
+            });
         }
         Ok(())
     }

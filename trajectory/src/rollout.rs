@@ -29,11 +29,6 @@ impl Rollout {
         }
     }
 
-    /// The scenario's dimensions.
-    pub fn dims(&self) -> &Dims {
-        &self.dims
-    }
-
     /// Rows held.
     pub fn len(&self) -> usize {
         self.transitions.len()
