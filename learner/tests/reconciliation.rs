@@ -55,7 +55,7 @@ fn fragment(actor_id: u32, nonce: u64, learner_epoch: u64, sequence: u64) -> Fra
     };
     let mut f = Fragment::with_capacity(info, dims, 1, 1);
     f.env_ids = vec![0];
-    f.batch.transitions.observations = vec![0.5; 2];
+    f.batch.transitions.observations = vec![0.5; 2].into();
     f.batch.transitions.assignments = vec![0];
     f.batch.transitions.continuous = vec![0.0; 5];
     f.batch.transitions.log_probs = vec![0.0];

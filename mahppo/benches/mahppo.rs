@@ -61,8 +61,8 @@ fn act(c: &mut Criterion) {
     let agent = Agent::new(&config, MahppoConfig::default()).unwrap();
     let mut group = c.benchmark_group("act");
     for batch in [1usize, 8, 32] {
-        let envs = VecEnv::new(&config, batch, 1).unwrap();
-        let obs = envs.observations().to_vec();
+        let mut envs = VecEnv::new(&config, batch, 1).unwrap();
+        let obs = envs.gather_observations().to_vec();
         let mut rng = Xoshiro256PlusPlus::seed_from_u64(2);
         group.throughput(Throughput::Elements(batch as u64));
         group.bench_function(BenchmarkId::new("batch", batch), |b| {

@@ -18,7 +18,7 @@ use crate::network::{ActionLayout, Networks};
 use crate::policy::{self, allowed_mask, ActionBounds, Sampled};
 use crate::weights::{self, LayoutError, WeightsLayout};
 pub use trajectory::Rollout;
-use trajectory::{Batch, Dims, EpisodeRecord};
+use trajectory::{Batch, Dims, EpisodeRecord, Observations, ALIGNMENT_BYTES};
 
 /// GAE(γ, λ) advantages and critic targets for `rollout` given V of every observation and of
 /// every segment's next observation (eq. 35 and GAE).
@@ -171,9 +171,19 @@ impl Agent {
         deterministic: bool,
         rng: &mut R,
     ) -> Sampled {
-        let d = self.nets.layout.observation_len;
         let obs32: Vec<f32> = obs.iter().map(|&x| x as f32).collect();
-        let t = Tensor::from_slice(&obs32).view([-1, d]);
+        self.act_f32(&obs32, deterministic, rng)
+    }
+
+    /// [`Agent::act`] on observations already in the networks' f32 (an actor's batch rows).
+    pub fn act_f32<R: rand::Rng + ?Sized>(
+        &self,
+        obs: &[f32],
+        deterministic: bool,
+        rng: &mut R,
+    ) -> Sampled {
+        let d = self.nets.layout.observation_len;
+        let t = Tensor::from_slice(obs).view([-1, d]);
         policy::sample(&self.nets, &t, &self.bounds, deterministic, rng)
     }
 
@@ -198,12 +208,14 @@ impl Agent {
     }
 
     /// The whole rollout as tensors for the minibatches, with GAE advantages and critic
-    /// targets from V of every observation and of every segment's next observation.
-    fn update_batch(&self, rollout: &Rollout) -> UpdateBatch {
+    /// targets from V of every observation and of every segment's next observation. The
+    /// observations are the rollout's own memory ([`view_observations`]), the other columns
+    /// copies.
+    fn update_batch<'r>(&self, rollout: &'r Rollout) -> UpdateBatch<'r> {
         let l = self.nets.layout;
         let t_len = rollout.len() as i64;
         let t = &rollout.transitions;
-        let obs = Tensor::from_slice(&t.observations).view([t_len, l.observation_len]);
+        let obs = view_observations(&t.observations, l.observation_len);
         let next = Tensor::from_slice(&rollout.next_observations).view([-1, l.observation_len]);
         let (values, next_values) =
             tch::no_grad(|| (self.nets.value(&obs), self.nets.value(&next)));
@@ -236,6 +248,7 @@ impl Agent {
             explained_variance: explained_variance(&values, &targets),
             targets: f32s(&targets),
             obs,
+            rollout: std::marker::PhantomData,
         }
     }
 
@@ -351,8 +364,8 @@ pub fn explained_variance(predicted: &[f64], target: &[f64]) -> f64 {
 }
 
 /// A rollout as the update's tensors (first dimension: the T transitions).
-struct UpdateBatch {
-    /// `[T, D]`.
+struct UpdateBatch<'r> {
+    /// `[T, D]`: for the whole rollout a view of its observations, for a minibatch a copy.
     obs: Tensor,
     /// `[T, M, N]` choices as i64.
     assignments: Tensor,
@@ -368,11 +381,43 @@ struct UpdateBatch {
     targets: Tensor,
     /// 1 − Var(targets − V) / Var(targets) of the critic before the update.
     explained_variance: f64,
+    /// The rollout whose observations `obs` may view: the batch must not outlive it.
+    rollout: std::marker::PhantomData<&'r Rollout>,
 }
 
-impl UpdateBatch {
+/// `observations` (rows × `d`) as a `[rows, d]` tensor over their own memory, without a copy:
+/// the update's one read of the rollout's observations. [`Observations`] start at libtorch's
+/// own alignment, so the kernels see what a copied tensor would show them (same values, same
+/// strides, same alignment) and round the same way.
+fn view_observations(observations: &Observations, d: i64) -> Tensor {
+    assert!(
+        (observations.as_ptr() as usize).is_multiple_of(ALIGNMENT_BYTES),
+        "observations aligned for a tensor"
+    );
+    let rows = observations.len() as i64 / d;
+    assert_eq!(
+        rows * d,
+        observations.len() as i64,
+        "whole observations of {d} values"
+    );
+    // SAFETY: the pointer is valid for rows × d initialised f32s; the tensor is kept in an
+    // `UpdateBatch<'r>` that cannot outlive the rollout it borrows from, and nothing writes
+    // to it (the update reads it through `value` and `index_select`, which allocate their
+    // results).
+    unsafe {
+        Tensor::from_blob(
+            observations.as_ptr().cast::<u8>(),
+            &[rows, d],
+            &[d, 1],
+            Kind::Float,
+            Device::Cpu,
+        )
+    }
+}
+
+impl<'r> UpdateBatch<'r> {
     /// The rows `index` (a minibatch) of every tensor.
-    fn rows(&self, index: &Tensor) -> UpdateBatch {
+    fn rows(&self, index: &Tensor) -> UpdateBatch<'r> {
         let pick = |t: &Tensor| t.index_select(0, index);
         UpdateBatch {
             obs: pick(&self.obs),
@@ -383,6 +428,7 @@ impl UpdateBatch {
             advantages: pick(&self.advantages),
             targets: pick(&self.targets),
             explained_variance: self.explained_variance,
+            rollout: std::marker::PhantomData,
         }
     }
 }
@@ -486,12 +532,19 @@ pub fn collect_batch(
     rng: &mut Xoshiro256PlusPlus,
     batch: &mut Batch,
 ) -> Result<(), swarm_env::vec_env::VecStepError> {
-    batch.clear(envs.num_envs());
+    let num_envs = envs.num_envs();
+    batch.clear(num_envs);
+    let d = envs.observation_len();
     for _ in 0..steps {
-        let obs = envs.observations();
+        // Each env's observation is copied once, from the env into the batch, and the policy
+        // acts on the batch's rows.
         let t = &mut batch.transitions;
-        t.observations.extend(obs.iter().map(|&x| x as f32));
-        let sampled = agent.act(obs, false, rng);
+        let start = t.observations.len();
+        for e in 0..num_envs {
+            t.observations
+                .extend(envs.observation(e).iter().map(|&x| x as f32));
+        }
+        let sampled = agent.act_f32(&t.observations[start..start + num_envs * d], false, rng);
         let step = envs.step(&sampled.actions)?;
         let t = &mut batch.transitions;
         t.assignments.extend_from_slice(&sampled.assignments);
@@ -508,9 +561,11 @@ pub fn collect_batch(
                 metrics: f.metrics,
             }));
     }
-    batch
-        .next_observations
-        .extend(envs.observations().iter().map(|&x| x as f32));
+    for e in 0..num_envs {
+        batch
+            .next_observations
+            .extend(envs.observation(e).iter().map(|&x| x as f32));
+    }
     Ok(())
 }
 
@@ -526,4 +581,23 @@ pub fn collect(
     let mut batch = Batch::with_capacity(&dims, envs.num_envs(), steps);
     collect_batch(agent, envs, steps, rng, &mut batch).expect("the policy's actions are valid");
     Rollout::from_runs(dims, &[vec![&batch]], usize::MAX).0
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_observation_tensor_is_the_columns_memory_with_its_values() {
+        let values: Vec<f32> = (0..3 * 37).map(|i| i as f32 / 7.0).collect();
+        let column = Observations::from(values.as_slice());
+        let t = view_observations(&column, 37);
+        assert_eq!(t.size(), [3, 37]);
+        assert_eq!(t.data_ptr() as usize, column.as_ptr() as usize, "no copy");
+        let back = Vec::<f32>::try_from(t.view(-1)).unwrap();
+        assert_eq!(back, values);
+        // A tensor libtorch allocates for the same values starts at the same alignment.
+        let owned = Tensor::from_slice(&values);
+        assert!((owned.data_ptr() as usize).is_multiple_of(ALIGNMENT_BYTES));
+    }
 }

@@ -4,7 +4,7 @@
 use mahppo::config::{CriticTarget, MahppoConfig};
 use mahppo::ppo::{advantages, Rollout};
 use mahppo::Dims;
-use trajectory::Transitions;
+use trajectory::{Observations, Transitions};
 
 const DIMS: Dims = Dims {
     num_uavs: 1,
@@ -17,7 +17,7 @@ const DIMS: Dims = Dims {
 fn push(rollout: &mut Rollout, rewards: &[f32], dones: &[u8], bootstrap_obs: f32) {
     let steps = rewards.len();
     let t = Transitions {
-        observations: vec![0.0; steps],
+        observations: Observations::zeros(steps),
         assignments: vec![2; steps],
         continuous: vec![0.0; steps * DIMS.continuous_len()],
         log_probs: vec![0.0; steps],

@@ -150,7 +150,7 @@ fn a_checkpoints_model_file_holds_the_networks_and_loads_into_fresh_ones() {
         .unwrap();
         let obs = Tensor::from_slice(
             &envs
-                .observations()
+                .gather_observations()
                 .iter()
                 .map(|&x| x as f32)
                 .collect::<Vec<_>>(),

@@ -32,10 +32,10 @@ fn obs_batch(config: &Config, n: usize, seed: u64) -> Vec<f64> {
     let agent = Agent::new(config, small(Algo::Mahppo)).unwrap();
     let mut rng = Xoshiro256PlusPlus::seed_from_u64(seed);
     for _ in 0..5 {
-        let s = agent.act(envs.observations(), false, &mut rng);
+        let s = agent.act(envs.gather_observations(), false, &mut rng);
         envs.step(&s.actions).unwrap();
     }
-    envs.observations().to_vec()
+    envs.gather_observations().to_vec()
 }
 
 #[test]

@@ -25,7 +25,7 @@
 
 use trajectory::EpisodeMetrics;
 pub use trajectory::EpisodeRecord;
-use trajectory::{Batch, ColumnLengthError, ColumnLens, Dims, Transitions};
+use trajectory::{Batch, ColumnLengthError, ColumnLens, Dims, Observations, Transitions};
 
 use crate::error::DecodeError;
 use crate::message::checksum_or;
@@ -449,8 +449,10 @@ impl<'a> FragmentView<'a> {
             copy_f32s(bytes, &mut v);
             v
         };
+        let mut observations = Observations::zeros(self.observations.len() / 4);
+        copy_f32s(self.observations, &mut observations);
         let transitions = Transitions {
-            observations: f32_col(self.observations),
+            observations,
             assignments: self
                 .assignments
                 .chunks_exact(2)

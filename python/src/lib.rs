@@ -584,8 +584,8 @@ impl Env {
 // E environments at once.
 
 /// E environments of one scenario with derived seeds and same-step autoreset. Observations,
-/// rewards, dones and final observations are NumPy views of Rust's own buffers (no copies),
-/// overwritten by every `step`.
+/// rewards, dones and final observations are NumPy views of Rust's own buffers (no copies
+/// into Python), overwritten by every `step` (the observations gathered there from the envs).
 #[pyclass(module = "swarmrl._core")]
 struct VecEnv {
     inner: RustVecEnv,
@@ -665,7 +665,11 @@ impl VecEnv {
         }
         let c = config_of(config, overrides)?;
         check_memory(num_envs, &c)?;
-        let inner = RustVecEnv::new(&c, num_envs, seed).map_err(|e| value_error(e.to_string()))?;
+        let mut inner =
+            RustVecEnv::new(&c, num_envs, seed).map_err(|e| value_error(e.to_string()))?;
+        // The observations view shows the shard's gathered buffer: refreshed by every call
+        // that changes the envs.
+        inner.gather_observations();
         Ok(Self {
             inner,
             dims: Dims::of(&c),
@@ -690,9 +694,10 @@ impl VecEnv {
     /// its next episode's first observation).
     fn observations<'py>(slf: Bound<'py, Self>) -> PyResult<Bound<'py, PyAny>> {
         let (ptr, e, d) = {
-            let s = slf.borrow();
-            let o = s.inner.observations();
-            (o.as_ptr(), s.inner.num_envs(), s.inner.observation_len())
+            let mut s = slf.borrow_mut();
+            let o = s.inner.gather_observations();
+            let ptr = o.as_ptr();
+            (ptr, s.inner.num_envs(), s.inner.observation_len())
         };
         // SAFETY: VecEnv allocates its buffers once and never resizes them.
         unsafe { view(slf.into_any(), ptr, &[e, d]) }
@@ -774,7 +779,8 @@ impl VecEnv {
             .inner
             .step(&self.actions)
             .map_err(|e| value_error(e.to_string()))?;
-        step.finished
+        let finished = step
+            .finished
             .iter()
             .map(|f| {
                 Ok((
@@ -784,7 +790,9 @@ impl VecEnv {
                     metrics_dict(py, &f.metrics)?,
                 ))
             })
-            .collect()
+            .collect();
+        self.inner.gather_observations();
+        finished
     }
 
     /// Steps every env `steps` times with the actions of the last `step`, in one call (for
@@ -795,6 +803,7 @@ impl VecEnv {
             for _ in 0..steps {
                 inner.step(actions)?;
             }
+            inner.gather_observations();
             Ok::<(), swarm_env::vec_env::VecStepError>(())
         })
         .map_err(|e| value_error(e.to_string()))
@@ -803,6 +812,7 @@ impl VecEnv {
     /// Switches to the seed stream of `seed` (envs at slot 0 restart with its first seeds).
     fn reseed(&mut self, seed: u64) {
         self.inner.reseed(seed);
+        self.inner.gather_observations();
     }
 
     /// Episodes finished so far by each env.

@@ -66,11 +66,10 @@ pub enum VecStepError {
     },
 }
 
-/// The result of stepping every env once.
+/// The result of stepping every env once (the observations after it:
+/// [`VecEnv::observation`] or [`VecEnv::gather_observations`]).
 #[derive(Debug)]
 pub struct VecStep<'a> {
-    /// Row-major E × D observations after the step; a finished env shows its reset observation.
-    pub observations: &'a [f64],
     /// r(t) of each env.
     pub rewards: &'a [f64],
     /// Whether each env's episode ended in this step (it has been reset since).
@@ -172,7 +171,9 @@ pub struct VecEnv {
     /// The seed of each env's current episode.
     seeds: Vec<u64>,
     observation_len: usize,
-    observations: Vec<f64>,
+    /// Row-major E × D: the current observations, gathered from the envs when asked
+    /// ([`Self::gather_observations`]); stale in between.
+    gathered: Vec<f64>,
     /// Row-major E × D: the last observation of each env's episode that ended in the last
     /// step (rows of other envs are stale), for bootstrapping across the time limit.
     final_observations: Vec<f64>,
@@ -193,7 +194,7 @@ impl VecEnv {
             resets: vec![0; num_envs],
             seeds: vec![0; num_envs],
             observation_len,
-            observations: vec![0.0; num_envs * observation_len],
+            gathered: vec![0.0; num_envs * observation_len],
             final_observations: vec![0.0; num_envs * observation_len],
             rewards: vec![0.0; num_envs],
             dones: vec![false; num_envs],
@@ -209,9 +210,7 @@ impl VecEnv {
         let seed = episode_seed(self.base_seed, i as u64, self.resets[i]);
         self.resets[i] += 1;
         self.seeds[i] = seed;
-        let obs = self.envs[i].reset(seed);
-        self.observations[i * self.observation_len..(i + 1) * self.observation_len]
-            .copy_from_slice(obs);
+        self.envs[i].reset(seed);
     }
 
     /// Switches to the seed stream of `seed`: envs at the start of an episode (slot 0) are
@@ -266,10 +265,6 @@ impl VecEnv {
         self.episodes = state.episodes;
         self.resets = state.resets;
         self.seeds = state.seeds;
-        let d = self.observation_len;
-        for (i, env) in self.envs.iter().enumerate() {
-            self.observations[i * d..(i + 1) * d].copy_from_slice(env.observation());
-        }
         Ok(())
     }
 
@@ -288,14 +283,25 @@ impl VecEnv {
         self.observation_len
     }
 
-    /// Row-major E × D current observations.
-    pub fn observations(&self) -> &[f64] {
-        &self.observations
+    /// Env `i`'s current observation (a finished env shows its next episode's first), in the
+    /// env's own memory: what an actor copies, once, into its batch.
+    pub fn observation(&self, i: usize) -> &[f64] {
+        self.envs[i].observation()
+    }
+
+    /// The E current observations, row-major E × D, copied into one buffer of the shard's
+    /// (the same buffer every time, so a view of it, as Python's, sees each refresh).
+    pub fn gather_observations(&mut self) -> &[f64] {
+        let d = self.observation_len;
+        for (row, env) in self.gathered.chunks_exact_mut(d).zip(&self.envs) {
+            row.copy_from_slice(env.observation());
+        }
+        &self.gathered
     }
 
     /// Row-major E × D last observations of the episodes that ended in the last step: row i
     /// is meaningful where [`Self::dones`]`[i]` (the observation after the final slot, before
-    /// the reset that [`Self::observations`] shows).
+    /// the reset that [`Self::observation`] shows).
     pub fn final_observations(&self) -> &[f64] {
         &self.final_observations
     }
@@ -346,13 +352,9 @@ impl VecEnv {
                 });
                 self.episodes[i] += 1;
                 self.reset_env(i);
-            } else {
-                let d = self.observation_len;
-                self.observations[i * d..(i + 1) * d].copy_from_slice(t.observation);
             }
         }
         Ok(VecStep {
-            observations: &self.observations,
             rewards: &self.rewards,
             dones: &self.dones,
             finished: &self.finished,

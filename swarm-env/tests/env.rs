@@ -581,18 +581,15 @@ fn vec_env_matches_single_envs_and_auto_resets() {
     let mut actions = vec![JointAction::idle(&config); num_envs];
     for step in 1..=12 {
         for (i, a) in actions.iter_mut().enumerate() {
-            policy.act(&vec_env.observations()[i * d..(i + 1) * d], a);
+            policy.act(vec_env.observation(i), a);
         }
         let finished: Vec<_>;
-        let (obs, rewards, dones) = {
+        let (rewards, dones) = {
             let s = vec_env.step(&actions).unwrap();
             finished = s.finished.to_vec();
-            (
-                s.observations.to_vec(),
-                s.rewards.to_vec(),
-                s.dones.to_vec(),
-            )
+            (s.rewards.to_vec(), s.dones.to_vec())
         };
+        let obs = vec_env.gather_observations().to_vec();
         assert_eq!(vec_env.rewards(), &rewards[..]);
         assert_eq!(vec_env.dones(), &dones[..]);
         for (i, env) in singles.iter_mut().enumerate() {
@@ -623,15 +620,16 @@ fn vec_env_matches_single_envs_and_auto_resets() {
                 env.observation(),
                 "env {i} step {step}"
             );
+            assert_eq!(vec_env.observation(i), env.observation());
         }
         assert_eq!(finished.len(), if step % 5 == 0 { num_envs } else { 0 });
     }
     // A bad action anywhere steps nothing.
-    let before = vec_env.observations().to_vec();
+    let before = vec_env.gather_observations().to_vec();
     actions[1].uavs[0].polar_rad = 0.0;
     let err = vec_env.step(&actions).unwrap_err();
     assert!(err.to_string().starts_with("env 1:"), "{err}");
-    assert_eq!(before, vec_env.observations());
+    assert_eq!(before, vec_env.gather_observations());
     assert!(vec_env.step(&actions[..2]).is_err());
 }
 
@@ -645,8 +643,9 @@ fn reseed_restarts_fresh_episodes_and_lets_running_ones_finish() {
     // Both envs at slot 0: reseeding resets them with the new stream's first seeds.
     vec_env.reseed(500);
     let mut fresh = SwarmEnv::new(config.clone()).unwrap();
+    assert_eq!(vec_env.observation(1), fresh.reset(episode_seed(500, 1, 0)));
     assert_eq!(
-        &vec_env.observations()[d..],
+        &vec_env.gather_observations()[d..],
         fresh.reset(episode_seed(500, 1, 0))
     );
     // Mid-episode: the running episodes finish, then the new stream continues at its start.
@@ -659,15 +658,15 @@ fn reseed_restarts_fresh_episodes_and_lets_running_ones_finish() {
     assert_eq!(finished.len(), 2);
     assert_eq!(finished[0].seed, episode_seed(500, 0, 0));
     assert_eq!(finished[0].episode, 0);
-    assert_eq!(
-        &vec_env.observations()[..d],
-        fresh.reset(episode_seed(900, 0, 0))
-    );
+    assert_eq!(vec_env.observation(0), fresh.reset(episode_seed(900, 0, 0)));
     assert_eq!(vec_env.episodes(), &[1, 1]);
     // A restarted shard reseeded at an episode boundary replays the same episode.
     let mut restarted = VecEnv::new(&config, 2, 12345).unwrap();
     restarted.reseed(900);
-    assert_eq!(restarted.observations(), vec_env.observations());
+    assert_eq!(
+        restarted.gather_observations(),
+        vec_env.gather_observations()
+    );
 }
 
 #[test]
@@ -1036,13 +1035,12 @@ fn a_restored_shard_continues_exactly_as_the_one_it_was_taken_from() {
         config.fairness_reset = reset;
         config.observation_extras = true;
         let num_envs = 3;
-        let d = config.observation_len();
         let mut original = VecEnv::new(&config, num_envs, 77).unwrap();
         let mut policy = RandomPolicy::new(&config, 3);
         let mut actions = vec![JointAction::idle(&config); num_envs];
         let act = |env: &VecEnv, policy: &mut RandomPolicy, actions: &mut [JointAction]| {
             for (i, a) in actions.iter_mut().enumerate() {
-                policy.act(&env.observations()[i * d..(i + 1) * d], a);
+                policy.act(env.observation(i), a);
             }
         };
         for _ in 0..100 {
@@ -1056,9 +1054,15 @@ fn a_restored_shard_continues_exactly_as_the_one_it_was_taken_from() {
         assert_eq!(state, original.state());
         assert_eq!(state.num_envs(), num_envs);
         let mut restored = VecEnv::new(&config, num_envs, 12345).unwrap();
-        assert_ne!(restored.observations(), original.observations());
+        assert_ne!(
+            restored.gather_observations(),
+            original.gather_observations()
+        );
         restored.restore(state.clone()).unwrap();
-        assert_eq!(restored.observations(), original.observations());
+        assert_eq!(
+            restored.gather_observations(),
+            original.gather_observations()
+        );
         assert_eq!(restored.episodes(), original.episodes());
         // The policy's stream is the caller's: one copy drives both.
         let mut twin = policy.clone();
@@ -1071,18 +1075,18 @@ fn a_restored_shard_continues_exactly_as_the_one_it_was_taken_from() {
             act(&restored, &mut twin, &mut twin_actions);
             assert_eq!(actions, twin_actions);
             let a = original.step(&actions).unwrap();
-            let (ao, ar, ad, af) = (
-                a.observations.to_vec(),
-                a.rewards.to_vec(),
-                a.dones.to_vec(),
-                a.finished.to_vec(),
-            );
+            let (ar, ad, af) = (a.rewards.to_vec(), a.dones.to_vec(), a.finished.to_vec());
             let b = restored.step(&twin_actions).unwrap();
             let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
-            assert_eq!(bits(&ao), bits(b.observations), "step {step}");
             assert_eq!(bits(&ar), bits(b.rewards), "step {step}");
             assert_eq!(ad, b.dones);
             assert_eq!(af, b.finished);
+            let ao = original.gather_observations().to_vec();
+            assert_eq!(
+                bits(&ao),
+                bits(restored.gather_observations()),
+                "step {step}"
+            );
             finished += af.len();
         }
         assert_eq!(finished, 2 * num_envs, "two episode ends per env crossed");

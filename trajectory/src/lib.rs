@@ -6,7 +6,8 @@
 //! * [`Transitions`] — rows of transitions in eight columns: observations, assignments,
 //!   continuous (raw samples), log-probs, masks, rewards, dones (the next observations, after
 //!   a run of steps, live beside them in a [`Batch`] or a [`Rollout`]). Every crate uses
-//!   these names.
+//!   these names. The observations are an [`Observations`] column: a `[f32]` aligned like a
+//!   libtorch tensor, so that the update views a rollout's observations instead of copying them.
 //! * [`Batch`] — E envs stepped S times together (rows step-major, row s·E + e), the observation
 //!   after the last step of each env and the episodes that finished: what an actor fills and a
 //!   protocol fragment carries.
@@ -19,12 +20,14 @@
 mod batch;
 mod dims;
 pub mod fragment_size;
+mod observations;
 mod rollout;
 mod transitions;
 
 pub use batch::{Batch, EpisodeRecord};
 pub use dims::Dims;
 pub use fragment_size::FragmentShape;
+pub use observations::{Observations, ALIGNMENT_BYTES};
 pub use rollout::Rollout;
 /// An episode's metrics as the environment reports them (re-exported, so the protocol
 /// carries them without depending on the environment).

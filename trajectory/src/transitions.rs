@@ -2,14 +2,14 @@
 
 use std::ops::Range;
 
-use crate::Dims;
+use crate::{Dims, Observations};
 
 /// Transitions in eight columns, one row per (env, slot). Row r of every column is the same
 /// transition; per-row widths come from [`Dims`].
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct Transitions {
-    /// rows × D observations at decision time.
-    pub observations: Vec<f32>,
+    /// rows × D observations at decision time, aligned so that a tensor can view them.
+    pub observations: Observations,
     /// rows × M × N assignment choices, in (m, n) order; K = idle.
     pub assignments: Vec<u16>,
     /// rows × M × C raw continuous samples, before squashing into physical ranges.
@@ -93,7 +93,7 @@ impl Transitions {
     pub fn with_capacity(dims: &Dims, rows: usize) -> Self {
         let c = ColumnLens::of(dims, rows).expect("a buffer that fits in memory");
         Self {
-            observations: Vec::with_capacity(c.observations),
+            observations: Observations::with_capacity(c.observations),
             assignments: Vec::with_capacity(c.assignments),
             continuous: Vec::with_capacity(c.continuous),
             log_probs: Vec::with_capacity(c.log_probs),
