@@ -534,7 +534,6 @@ pub fn collect_batch(
 ) -> Result<(), swarm_env::vec_env::VecStepError> {
     let num_envs = envs.num_envs();
     batch.clear(num_envs);
-    let d = envs.observation_len();
     for _ in 0..steps {
         // Each env's observation is copied once, from the env into the batch, and the policy
         // acts on the batch's rows.
@@ -544,7 +543,7 @@ pub fn collect_batch(
             t.observations
                 .extend(envs.observation(e).iter().map(|&x| x as f32));
         }
-        let sampled = agent.act_f32(&t.observations[start..start + num_envs * d], false, rng);
+        let sampled = agent.act_f32(&t.observations[start..], false, rng);
         let step = envs.step(&sampled.actions)?;
         let t = &mut batch.transitions;
         t.assignments.extend_from_slice(&sampled.assignments);

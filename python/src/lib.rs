@@ -665,11 +665,7 @@ impl VecEnv {
         }
         let c = config_of(config, overrides)?;
         check_memory(num_envs, &c)?;
-        let mut inner =
-            RustVecEnv::new(&c, num_envs, seed).map_err(|e| value_error(e.to_string()))?;
-        // The observations view shows the shard's gathered buffer: refreshed by every call
-        // that changes the envs.
-        inner.gather_observations();
+        let inner = RustVecEnv::new(&c, num_envs, seed).map_err(|e| value_error(e.to_string()))?;
         Ok(Self {
             inner,
             dims: Dims::of(&c),
@@ -691,7 +687,8 @@ impl VecEnv {
     }
 
     /// [E, D] observations: a read-only view every `step` overwrites (a finished env shows
-    /// its next episode's first observation).
+    /// its next episode's first observation). The shard's buffer is gathered here, and again
+    /// by every call that changes the envs (`step`, `step_repeat`, `reseed`).
     fn observations<'py>(slf: Bound<'py, Self>) -> PyResult<Bound<'py, PyAny>> {
         let (ptr, e, d) = {
             let mut s = slf.borrow_mut();
