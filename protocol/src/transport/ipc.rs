@@ -414,8 +414,8 @@ fn receive_blocking(
             std::hint::spin_loop();
             continue;
         }
-        match listener.timed_wait(|_| {}, deadline - now) {
-            Ok(_) => {}
+        match wait_for_event(listener, deadline - now) {
+            Ok(()) => {}
             // A signal reached this thread during the wait (SIGCHLD of an exiting actor,
             // SIGCONT after a pause, SIGWINCH, ...): not a failure of the transport. Look
             // again until the deadline; SIGINT and SIGTERM are the binaries' own flags.
@@ -423,6 +423,22 @@ fn receive_blocking(
             Err(e) => return Err(TransportError::receive("wait", e)),
         }
     }
+}
+
+/// The shortest wait handed to iceoryx2. Its listener waits on a socket's `SO_RCVTIMEO`, whole
+/// microseconds, where 0 means *no* timeout: a wait of under 1 µs (what is left of a deadline
+/// that has all but passed) would block until the next event, which over zenoh-only runs never
+/// comes, and the learner's port thread would hang.
+const MIN_WAIT: Duration = Duration::from_micros(1);
+
+/// Waits up to `timeout` (at least [`MIN_WAIT`]) for `listener`'s next event.
+fn wait_for_event(
+    listener: &Listener<Service>,
+    timeout: Duration,
+) -> Result<(), ListenerWaitError> {
+    listener
+        .timed_wait(|_| {}, timeout.max(MIN_WAIT))
+        .map(|_| ())
 }
 
 /// The learner's end over iceoryx2.
@@ -592,5 +608,38 @@ impl ActorPort for IpcActor {
     fn maintain(&mut self) -> Result<(), TransportError> {
         reclaim_dead_nodes(&self.node);
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A wait shorter than a microsecond returns (after about a microsecond) instead of
+    /// blocking until an event that never comes.
+    #[test]
+    fn a_wait_of_under_a_microsecond_times_out() {
+        let (done, finished) = std::sync::mpsc::channel();
+        // iceoryx2's ports stay on the thread that made them; a regression hangs only it.
+        std::thread::spawn(move || {
+            let root =
+                std::env::temp_dir().join(format!("swarmrl-ipc-wait-{}", std::process::id()));
+            std::fs::create_dir_all(&root).unwrap();
+            std::fs::set_permissions(&root, std::fs::Permissions::from_mode(0o700)).unwrap();
+            let settings = IpcSettings {
+                root: root.clone(),
+                ..IpcSettings::new(format!("swarmrl-test/wait-{}", std::process::id()))
+            };
+            let learner = IpcLearner::new(&settings).unwrap();
+            for nanos in [1, 999] {
+                wait_for_event(&learner.up_listener, Duration::from_nanos(nanos)).unwrap();
+            }
+            drop(learner);
+            let _ = std::fs::remove_dir_all(&root);
+            done.send(()).unwrap();
+        });
+        finished
+            .recv_timeout(Duration::from_secs(20))
+            .expect("a sub-microsecond wait returned");
     }
 }
