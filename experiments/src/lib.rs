@@ -10,6 +10,7 @@
 //! `study-table` and `export`.
 #![deny(missing_docs)]
 
+pub mod cli;
 pub mod eval;
 pub mod export;
 pub mod method;

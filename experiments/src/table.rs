@@ -25,8 +25,10 @@ pub const COLUMNS: [(&str, &str); 9] = [
 /// interval; shown for rows of one evaluation only (it does not pool).
 pub const FAIRNESS_CARRIED: (&str, &str) = ("fairness_carried", "fairness carried");
 
-/// The paper's Exploration (Sec. IV): final fairness 0.98 and 19.88 kJ per episode.
-pub const PAPER_EXPLORATION: (f64, f64) = (0.98, 19.88);
+/// The paper's Exploration (Sec. IV, SPEC §8): mean Jain fairness 0.9808 (the mean over the
+/// episode's slots, so it is compared with our `mean_fairness`, not the final f̂) and 19.88 kJ
+/// per episode.
+pub const PAPER_EXPLORATION: (f64, f64) = (0.9808, 19.88);
 
 /// One labelled group of evaluations, their episodes pooled.
 #[derive(Debug, Clone)]
@@ -38,6 +40,8 @@ pub struct Row {
     episodes: Vec<Table>,
     /// `fairness_carried` of each evaluation's summary.json: value, interval low and high.
     carried: Vec<Option<(f64, f64, f64)>>,
+    /// The evaluation seed of each evaluation's summary.json (`None` without one).
+    seeds: Vec<Option<u64>>,
 }
 
 impl Row {
@@ -48,11 +52,13 @@ impl Row {
             .map(|d| Table::read(&d.join("episodes.csv")))
             .collect::<Result<Vec<_>, _>>()?;
         let carried = dirs.iter().map(|d| read_carried(d)).collect();
+        let seeds = dirs.iter().map(|d| read_seed(d)).collect();
         Ok(Self {
             label: label.to_string(),
             dirs: dirs.to_vec(),
             episodes,
             carried,
+            seeds,
         })
     }
 
@@ -81,6 +87,28 @@ impl Row {
         }
         let stat = crate::eval::Stat::of(&values);
         Some((stat.mean, stat.ci95))
+    }
+}
+
+/// The evaluation seed in `dir`'s summary.json, if it has one.
+fn read_seed(dir: &Path) -> Option<u64> {
+    let (_, summary) = crate::report::read_summary(dir).ok()?;
+    summary["seed"].as_u64()
+}
+
+impl Row {
+    /// The row's evaluation seeds, as its evaluations' summary.json files give them: each
+    /// once, in row order (`—` for an evaluation without one), so a table's label of its
+    /// episodes comes from the data, not from prose.
+    pub fn seeds_cell(&self) -> String {
+        let mut seen: Vec<String> = Vec::new();
+        for s in &self.seeds {
+            let text = s.map_or("—".to_string(), |s| s.to_string());
+            if !seen.contains(&text) {
+                seen.push(text);
+            }
+        }
+        seen.join(", ")
     }
 }
 
@@ -143,34 +171,28 @@ pub fn columns(names: &[String]) -> Result<Vec<(&'static str, &'static str)>, St
 
 /// The markdown table of `rows` with every metric of [`COLUMNS`]; with
 /// `versus_paper_exploration`, two more columns give each row's distance to the paper's
-/// Exploration (energy ratio − 1, fairness difference).
+/// Exploration (energy ratio − 1, mean fairness difference: the paper's is a mean over the
+/// episode, so like is compared with like).
 pub fn markdown(rows: &[Row], versus_paper_exploration: bool) -> String {
     markdown_of(rows, &COLUMNS, versus_paper_exploration)
 }
 
-/// [`markdown`] with only the metrics `shown` (see [`columns`]), and the episodes of each row
-/// in a column of its own.
+/// [`markdown`] with only the metrics `shown` (see [`columns`]); every table has each row's
+/// episodes and evaluation seeds (from its summary.json files) in columns of their own.
 pub fn markdown_of(
     rows: &[Row],
     shown: &[(&'static str, &'static str)],
     versus_paper_exploration: bool,
 ) -> String {
-    let mut head: Vec<&str> = vec!["policy"];
-    let all = shown.len() == COLUMNS.len();
-    if !all {
-        head.push("episodes");
-    }
+    let mut head: Vec<&str> = vec!["policy", "episodes", "eval seed"];
     head.extend(shown.iter().map(|(_, h)| *h));
     if versus_paper_exploration {
-        head.extend(["energy vs paper's 19.88 kJ", "final f̂ − paper's 0.98"]);
+        head.extend(["energy vs paper's 19.88 kJ", "mean f̂ − paper's 0.9808"]);
     }
     let mut out = format!("| {} |\n", head.join(" | "));
     out.push_str(&format!("|{}\n", "---|".repeat(head.len())));
     for row in rows {
-        let mut cells = vec![row.label.clone()];
-        if !all {
-            cells.push(row.len().to_string());
-        }
+        let mut cells = vec![row.label.clone(), row.len().to_string(), row.seeds_cell()];
         cells.extend(shown.iter().map(|&(name, _)| match name {
             "fairness_carried" => match row.carried.as_slice() {
                 [Some((value, low, high))] => format!("{value:.4} [{low:.4}, {high:.4}]"),
@@ -184,8 +206,8 @@ pub fn markdown_of(
                 Some((e, _)) => format!("{:+.0}%", 100.0 * (e / energy - 1.0)),
                 None => "—".into(),
             });
-            cells.push(match row.stat("final_fairness") {
-                Some((f, _)) => format!("{:+.3}", f - fairness),
+            cells.push(match row.stat("mean_fairness") {
+                Some((f, _)) => format!("{:+.4}", f - fairness),
                 None => "—".into(),
             });
         }
@@ -202,9 +224,12 @@ mod tests {
     fn rows_pool_episodes_with_their_ci_and_the_distance_to_the_paper() {
         let dir = std::env::temp_dir().join(format!("swarmrl-table-{}", std::process::id()));
         let (a, b) = (dir.join("a"), dir.join("b"));
-        for (d, rows) in [(&a, "1,10,0.5\n"), (&b, "2,14,0.48\n3,6,0.49\n")] {
+        for (d, rows) in [
+            (&a, "1,10,0.5,0.4\n"),
+            (&b, "2,14,0.48,0.3\n3,6,0.49,0.2\n"),
+        ] {
             std::fs::create_dir_all(d).unwrap();
-            let text = format!("episode,energy_kj,final_fairness\n{rows}");
+            let text = format!("episode,energy_kj,final_fairness,mean_fairness\n{rows}");
             std::fs::write(d.join("episodes.csv"), text).unwrap();
         }
         let row = Row::read("exploration, clip", &[a.clone(), b.clone()]).unwrap();
@@ -214,9 +239,13 @@ mod tests {
         assert!((mean - 10.0).abs() < 1e-12 && (ci - 1.96 * 4.0 / 3f64.sqrt()).abs() < 1e-12);
         let table = markdown(&[row], true);
         let line = table.lines().nth(2).unwrap();
-        assert!(line.starts_with("| exploration, clip | — | 0.490 ± 0.011 | — | 10.00 ± 4.53 |"));
-        // 10 / 19.88 − 1 = −50%; 0.49 − 0.98 = −0.490.
-        assert!(line.ends_with("| -50% | -0.490 |"), "{line}");
+        // No return column, so 0 episodes counted; no summary.json, so no seed.
+        assert!(line.starts_with(
+            "| exploration, clip | 0 | — | — | 0.490 ± 0.011 | 0.300 ± 0.113 | 10.00 ± 4.53 |"
+        ));
+        // 10 / 19.88 − 1 = −50%; the mean f̂ (0.4 + 0.3 + 0.2) / 3 − 0.9808 = −0.6808, not the
+        // final f̂'s 0.49 − 0.9808.
+        assert!(line.ends_with("| -50% | -0.6808 |"), "{line}");
         assert_eq!(
             parse_row("x=a+b").unwrap(),
             ("x".into(), vec![PathBuf::from("a"), PathBuf::from("b")])
@@ -230,27 +259,31 @@ mod tests {
         let table = markdown_of(&[row], &shown, false);
         assert_eq!(
             table.lines().next().unwrap(),
-            "| policy | episodes | energy (kJ) | final f̂ |"
+            "| policy | episodes | eval seed | energy (kJ) | final f̂ |"
         );
         assert!(table
             .lines()
             .nth(2)
             .unwrap()
-            .starts_with("| b | 0 | 10.00 ± 7.84 |"));
+            .starts_with("| b | 0 | — | 10.00 ± 7.84 |"));
         assert!(columns(&["fairness".into()])
             .unwrap_err()
             .contains("known: return"));
         // Fairness carried: from summary.json, for a row of one evaluation only.
-        let summary =
-            r#"{"fairness_carried": {"value": 0.99036, "ci95_low": 0.97699, "ci95_high": 1.0}}"#;
+        let summary = r#"{"seed": 7, "fairness_carried": {"value": 0.99036, "ci95_low": 0.97699, "ci95_high": 1.0}}"#;
         std::fs::write(a.join("summary.json"), summary).unwrap();
+        std::fs::write(b.join("summary.json"), r#"{"seed": 0}"#).unwrap();
         let shown = columns(&["fairness_carried".into()]).unwrap();
         let one = Row::read("a", std::slice::from_ref(&a)).unwrap();
         let both = Row::read("ab", &[a.clone(), b.clone()]).unwrap();
         let table = markdown_of(&[one, both], &shown, false);
         let lines: Vec<&str> = table.lines().collect();
-        assert_eq!(lines[2], "| a | 0 | 0.9904 [0.9770, 1.0000] |");
-        assert_eq!(lines[3], "| ab | 0 | — |", "carried fairness does not pool");
+        // The seed column is each row's summary.json seeds, each once.
+        assert_eq!(lines[2], "| a | 0 | 7 | 0.9904 [0.9770, 1.0000] |");
+        assert_eq!(
+            lines[3], "| ab | 0 | 7, 0 | — |",
+            "carried fairness does not pool"
+        );
         let _ = std::fs::remove_dir_all(&dir);
     }
 }

@@ -15,6 +15,7 @@
 //! behaviour log-probs keep the ratio right), older ones are dropped and counted.
 #![deny(missing_docs)]
 
+pub mod cli;
 pub mod gather;
 pub mod inbox;
 pub mod membership;

@@ -283,8 +283,21 @@ mod tests {
             "Accepting link... tcp/a:1 => tcp/10.0.0.3:9",
             t,
         );
+        // Pending at first, and still just before its time runs out ...
+        assert_eq!(s.pending.len(), 1);
+        assert_eq!(s.pending[0].0, "tcp/10.0.0.3:9");
+        observe(
+            &mut s,
+            ACCEPT_TARGET,
+            "",
+            t + PENDING_FOR - Duration::from_millis(1),
+        );
+        assert_eq!(s.pending.len(), 1, "forgotten before PENDING_FOR");
+        // ... forgotten once it has: a refusal then names no stale link.
         observe(&mut s, ACCEPT_TARGET, "", t + PENDING_FOR);
-        assert!(s.pending.is_empty());
+        assert!(s.pending.is_empty(), "{:?}", s.pending);
+        observe(&mut s, ACCEPT_TARGET, FAILED, t + PENDING_FOR);
+        assert_eq!(s.unlogged[0].1, "an unknown address");
     }
 
     #[test]

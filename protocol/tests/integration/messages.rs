@@ -326,10 +326,12 @@ fn valid_messages() -> Vec<(MessageHeader, Vec<u8>)> {
 proptest! {
     #![proptest_config(ProptestConfig { cases: 2000, .. ProptestConfig::default() })]
 
-    /// Random bytes under a plausible header: never a panic, and (with overwhelming
-    /// probability) never accepted.
+    /// Random bytes under a plausible header: never a panic, and never accepted: unsealed
+    /// (checksum 0), by the checksum; resealed, a fragment or weights message by its deeper
+    /// checks (random bytes are not a fragment's or weights' layout), and a control message
+    /// (a bincode enum, which short random bytes can spell) only as what it re-encodes to.
     #[test]
-    fn random_bytes_never_panic(kind in 0u16..5, bytes in proptest::collection::vec(any::<u8>(), 0..600), reseal_it in any::<bool>()) {
+    fn random_bytes_are_rejected(kind in 0u16..5, bytes in proptest::collection::vec(any::<u8>(), 0..600), reseal_it in any::<bool>()) {
         let mut header = MessageHeader {
             magic: MAGIC,
             protocol_version: PROTOCOL_VERSION,
@@ -341,7 +343,18 @@ proptest! {
         if reseal_it {
             reseal(&mut header, &bytes);
         }
-        let _ = decode(&header, &bytes, HASH);
+        let sealed = header.checksum == protocol::header::checksum(&bytes);
+        match decode(&header, &bytes, HASH) {
+            Err(DecodeError::UnknownKind { .. }) => prop_assert!(!(1..=3).contains(&kind)),
+            Err(_) => {}
+            Ok(Message::Control(c)) => {
+                prop_assert!(sealed);
+                let (h, p) = Outgoing::control(&c).to_vec();
+                let Ok(Message::Control(again)) = decode(&h, &p, HASH) else { panic!("re-encoded control rejected") };
+                prop_assert_eq!(again, c);
+            }
+            Ok(m) => prop_assert!(false, "accepted random bytes as {m:?}"),
+        }
     }
 
     /// Any change of a valid message's bytes that keeps the header is caught by the checksum.

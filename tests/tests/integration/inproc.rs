@@ -12,8 +12,6 @@ use mahppo::ppo::Agent;
 use protocol::transport::inproc::InProcessHub;
 use run_config::RunConfig;
 
-mod common;
-
 fn small_config(episodes: usize) -> RunConfig {
     let mut c = RunConfig::default();
     c.env.slots_per_episode = 32;
@@ -518,7 +516,7 @@ fn a_resume_from_inside_episodes_is_exact() {
             Some(&split_out),
         );
         assert_eq!(second.updates, 6);
-        let columns = |dir: &Path| common::learning_columns(dir);
+        let columns = |dir: &Path| crate::common::learning_columns(dir);
         let (a, b) = (columns(&straight_out), columns(&split_out));
         assert_eq!(a.len(), 7);
         assert!(a[0].len() >= 20, "{:?}", a[0]);

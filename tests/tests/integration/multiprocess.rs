@@ -9,8 +9,7 @@ use std::path::PathBuf;
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
-mod common;
-use common::{bin, learning_columns};
+use crate::common::{command, learning_columns};
 
 const CONFIG: &str = r#"
 [env]
@@ -61,7 +60,7 @@ impl Drop for Proc {
 
 impl Run {
     fn learner(&self, extra: &[&str]) -> Proc {
-        let child = Command::new(bin("learner"))
+        let child = command("learner")
             .args([
                 "--spawn-actors",
                 "0",
@@ -88,7 +87,7 @@ impl Run {
             .append(true)
             .open(self.dir.join(format!("actor-{id}.log")))
             .unwrap();
-        let child = Command::new(bin("actor"))
+        let child = command("actor")
             .args(["--id", &id.to_string(), "--service", &self.service])
             .arg("--config")
             .arg(self.dir.join("config.toml"))
@@ -283,7 +282,7 @@ fn a_rogue_config_and_a_duplicate_id_are_refused_and_rounds_go_on() {
     .unwrap();
     let rogue_log = dir.join("rogue.log");
     let mut rogue = Proc(
-        Command::new(bin("actor"))
+        command("actor")
             .args(["--id", "5", "--service", &run.service])
             .arg("--config")
             .arg(&rogue_config)
@@ -304,7 +303,7 @@ fn a_rogue_config_and_a_duplicate_id_are_refused_and_rounds_go_on() {
     // A second process with the member's id.
     let dup_log = dir.join("duplicate.log");
     let mut duplicate = Proc(
-        Command::new(bin("actor"))
+        command("actor")
             .args(["--id", "0", "--service", &run.service])
             .arg("--config")
             .arg(run.dir.join("config.toml"))
@@ -632,7 +631,7 @@ fn train_default(link: Link, run: &std::path::Path, episodes: usize, resume: boo
         Link::Iceoryx2 => {
             args.extend(["--spawn-actors".into(), "2".into()]);
             Proc(
-                Command::new(bin("learner"))
+                command("learner")
                     .args(&args)
                     .env("RUST_LOG", "info")
                     .stdin(Stdio::null())
@@ -659,7 +658,7 @@ fn train_default(link: Link, run: &std::path::Path, episodes: usize, resume: boo
             ]);
             let err = fs::File::create(run.with_extension("err")).unwrap();
             let learner = Proc(
-                Command::new(bin("learner"))
+                command("learner")
                     .args(&args)
                     .env("RUST_LOG", "info")
                     .stdin(Stdio::null())
@@ -680,7 +679,7 @@ fn train_default(link: Link, run: &std::path::Path, episodes: usize, resume: boo
                     .open(run.join(format!("remote-{id}.log")))
                     .unwrap();
                 actors.push(Proc(
-                    Command::new(bin("actor"))
+                    command("actor")
                         .args([
                             "--id",
                             &id.to_string(),

@@ -6,16 +6,13 @@
 //! transition and the run goes on; the learner SIGKILLed and resumed is followed by the remote
 //! actors into its new epoch.
 //!
-//! Needs root (`ip netns`); skipped with a message otherwise. The namespaces, addresses
+//! Needs root (`ip netns`); skipped with a message otherwise, a failure under `CI=true`. The namespaces, addresses
 //! (10.213.x.0/24 on that pair only) and processes are removed even when the test fails.
 
 use std::fs;
 use std::path::Path;
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
-
-mod common;
-use common::bin;
 
 const CONFIG: &str = r#"
 [env]
@@ -113,9 +110,12 @@ impl Net {
         net
     }
 
-    fn exec(&self, ns: &str, program: &Path) -> Command {
+    /// The workspace's command `name` (see [`crate::common::command`]) in namespace `ns`.
+    fn exec(&self, ns: &str, name: &str) -> Command {
         let mut c = Command::new("ip");
-        c.args(["netns", "exec", ns]).arg(program);
+        c.args(["netns", "exec", ns])
+            .arg(crate::common::multi_call())
+            .arg(name);
         c
     }
 
@@ -214,15 +214,16 @@ fn column(rows: &[Vec<String>], name: &str) -> Vec<f64> {
         .collect()
 }
 
-/// Whether namespaces can be made here (root and iproute2); says why not otherwise.
+/// Whether namespaces can be made here (root and iproute2); says why not otherwise, and under
+/// `CI=true` fails instead (see [`crate::common::cannot_run`]).
 fn can_make_namespaces() -> bool {
     // SAFETY: geteuid has no preconditions.
     if unsafe { libc::geteuid() } != 0 {
-        eprintln!("skipped: network namespaces need root (CI runs as root)");
+        crate::common::cannot_run("network namespaces need root");
         return false;
     }
     if Command::new("ip").arg("-V").output().is_err() {
-        eprintln!("skipped: no `ip` tool (iproute2)");
+        crate::common::cannot_run("no `ip` tool (iproute2: apt-get install iproute2)");
         return false;
     }
     true
@@ -254,7 +255,7 @@ fn remote_actors_over_zenoh_across_namespaces() {
             .open(dir.join("learner.err"))
             .unwrap();
         Proc(
-            net.exec(&net.learner_ns, &bin("learner"))
+            net.exec(&net.learner_ns, "learner")
                 .args([
                     "--spawn-actors",
                     "1",
@@ -290,7 +291,7 @@ fn remote_actors_over_zenoh_across_namespaces() {
             .open(dir.join(format!("remote-{id}.log")))
             .unwrap();
         Proc(
-            net.exec(&net.actor_ns, &bin("actor"))
+            net.exec(&net.actor_ns, "actor")
                 .args(["--id", &id.to_string(), "--service", &service])
                 .args(["--connect", &endpoint])
                 .arg("--token")
@@ -364,7 +365,13 @@ fn remote_actors_over_zenoh_across_namespaces() {
     wait_for("the second intruder to stop", long, || {
         again.0.try_wait().unwrap().is_some()
     });
-    std::thread::sleep(Duration::from_secs(2));
+    // The learner logs refusals from its port loop (`maintain`), between receives; an update
+    // finished after the second intruder was refused means the loop has gone round since, so a
+    // second log line would be there by now.
+    let rows = metrics(&run).len();
+    wait_for("an update after the second refusal", long, || {
+        metrics(&run).len() > rows
+    });
     assert_eq!(log().matches(&refusal).count(), 1, "{}", log());
     assert!(
         !log().contains("actor=20"),
@@ -494,7 +501,7 @@ fn a_tls_run_completes_and_refuses_clear_tcp_and_a_foreign_certificate() {
     let long = Duration::from_secs(180);
     let log = fs::File::create(dir.join("learner.err")).unwrap();
     let mut learner = Proc(
-        net.exec(&net.learner_ns, &bin("learner"))
+        net.exec(&net.learner_ns, "learner")
             .args(["--spawn-actors", "0", "--min-actors", "1"])
             .args(["--service", &service, "--listen", &tls_endpoint, "--tls"])
             .arg("--config")
@@ -523,7 +530,7 @@ fn a_tls_run_completes_and_refuses_clear_tcp_and_a_foreign_certificate() {
     assert!(learner_log().contains(&net.learner_ip), "{}", learner_log());
     let actor = |id: u32, endpoint: &str, pinned: Option<&Path>| {
         let log = fs::File::create(dir.join(format!("remote-{id}.log"))).unwrap();
-        let mut c = net.exec(&net.actor_ns, &bin("actor"));
+        let mut c = net.exec(&net.actor_ns, "actor");
         c.args(["--id", &id.to_string(), "--service", &service])
             .args(["--connect", endpoint])
             .arg("--token")

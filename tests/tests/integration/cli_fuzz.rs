@@ -9,14 +9,13 @@
 //! 160 command lines, about a minute of the test run on 2 cores.
 
 use std::path::PathBuf;
-use std::process::{Command, Stdio};
+use std::process::Stdio;
 use std::time::{Duration, Instant};
 
 use proptest::prelude::*;
 use proptest::test_runner::{Config, RngSeed, TestRunner};
 
-mod common;
-use common::bin;
+use crate::common::command;
 
 /// A run that finishes in a second or two.
 const TINY: &str = "[env]\nslots_per_episode = 10\n\
@@ -27,6 +26,8 @@ no_actor_timeout_s = 2\nno_learner_timeout_s = 2\nlearner_threads = 1\n";
 
 /// How long a process may run before the test stops it (it started: that is a pass).
 const LIMIT: Duration = Duration::from_secs(3);
+/// How long a command still running at [`LIMIT`] may take to exit after SIGTERM.
+const STOP_LIMIT: Duration = Duration::from_secs(30);
 
 struct Scratch {
     dir: PathBuf,
@@ -48,7 +49,7 @@ impl Scratch {
         )
         .unwrap();
         let s = Self { dir };
-        let out = Command::new(bin("learner"))
+        let out = command("learner")
             .current_dir(&s.dir)
             .args(["--transport", "inproc", "--spawn-actors", "1"])
             .args(["--config", "tiny.toml", "--out", "run"])
@@ -61,7 +62,7 @@ impl Scratch {
             "{}",
             String::from_utf8_lossy(&out.stderr)
         );
-        let out = Command::new(bin("eval"))
+        let out = command("eval")
             .current_dir(&s.dir)
             .args([
                 "--policy",
@@ -313,14 +314,18 @@ const STUDY_TABLE: &[(&str, Kind)] = &[
 #[derive(Debug)]
 enum Outcome {
     Exited(i32),
-    /// Still working at [`LIMIT`]: stopped by the test.
-    Working,
+    /// Still working at [`LIMIT`] (a learner or an actor that accepted its command line and
+    /// started), then stopped by the test's SIGTERM; `stopped` is whether it exited within
+    /// [`STOP_LIMIT`] of it (otherwise it was SIGKILLed, and the case fails).
+    Working {
+        stopped: bool,
+    },
     Signalled(#[allow(dead_code)] i32),
 }
 
 fn run(scratch: &Scratch, name: &str, args: &[String]) -> (Outcome, String) {
     use std::os::unix::process::ExitStatusExt;
-    let mut command = Command::new(bin(name));
+    let mut command = command(name);
     command
         .current_dir(&scratch.dir)
         .args(args)
@@ -345,13 +350,20 @@ fn run(scratch: &Scratch, name: &str, args: &[String]) -> (Outcome, String) {
             // SIGTERM first (the binaries checkpoint and stop their actors), then SIGKILL.
             // SAFETY: kill(2) on our own child's pid.
             unsafe { libc::kill(child.id() as i32, libc::SIGTERM) };
-            let deadline = Instant::now() + Duration::from_secs(10);
-            while child.try_wait().unwrap().is_none() && Instant::now() < deadline {
+            // A learner in an update finishes it first (the paper's networks, a debug build,
+            // tests beside it on 2 cores: several seconds), then checkpoints and exits.
+            let deadline = Instant::now() + STOP_LIMIT;
+            let mut stopped = false;
+            while Instant::now() < deadline {
+                if child.try_wait().unwrap().is_some() {
+                    stopped = true;
+                    break;
+                }
                 std::thread::sleep(Duration::from_millis(20));
             }
             let _ = child.kill();
             let _ = child.wait();
-            Outcome::Working
+            Outcome::Working { stopped }
         }
         Some(s) => match (s.code(), s.signal()) {
             (Some(code), _) => Outcome::Exited(code),
@@ -367,11 +379,22 @@ fn run(scratch: &Scratch, name: &str, args: &[String]) -> (Outcome, String) {
     (outcome, err)
 }
 
+/// Whether a command line may still be running at [`LIMIT`]: only for the binaries that
+/// legitimately run long once they accept it (the learner trains, an actor waits for its
+/// learner, eval plays up to 2⁶⁴ episodes); report, study-table and export finish on their
+/// own in well under it, so one still running is a failure.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum AtLimit {
+    Started,
+    Failure,
+}
+
 fn fuzz(
     name: &'static str,
     required: &'static [(&'static str, Kind)],
     optional: &'static [(&'static str, Kind)],
     cases: u32,
+    at_limit: AtLimit,
 ) {
     let scratch = Scratch::new(name);
     let mut runner = TestRunner::new(Config {
@@ -394,7 +417,12 @@ fn fuzz(
             eprintln!("{name} {} → {outcome:?}: {last}", args.join(" "));
         }
         let panicked = err.contains("panicked at");
-        let fine = matches!(outcome, Outcome::Exited(0..=2) | Outcome::Working);
+        let fine = match outcome {
+            Outcome::Exited(0..=2) => true,
+            // Counted apart below; it must also stop when asked.
+            Outcome::Working { stopped } => at_limit == AtLimit::Started && stopped,
+            _ => false,
+        };
         let slot = match outcome {
             Outcome::Exited(code @ 0..=2) => code as usize,
             _ => 3,
@@ -421,7 +449,8 @@ fn fuzz(
     let seen = seen.into_inner();
     // The generator reaches both sides: some command lines are accepted, some refused.
     eprintln!(
-        "{name}: {cases} command lines; exit 0: {}, 1: {}, 2: {}, stopped: {}",
+        "{name}: {cases} command lines; exit 0: {}, 1: {}, 2: {}, still running at {LIMIT:?} \
+         and stopped by SIGTERM: {}",
         seen[0], seen[1], seen[2], seen[3]
     );
     assert!(seen[1] + seen[2] > 0, "{name}: nothing was refused");
@@ -429,28 +458,34 @@ fn fuzz(
 
 #[test]
 fn learner_command_lines_start_or_are_refused_never_panic() {
-    fuzz("learner", NONE, LEARNER, 48);
+    fuzz("learner", NONE, LEARNER, 48, AtLimit::Started);
 }
 
 #[test]
 fn actor_command_lines_start_or_are_refused_never_panic() {
-    fuzz("actor", ACTOR_REQUIRED, ACTOR, 24);
+    fuzz("actor", ACTOR_REQUIRED, ACTOR, 24, AtLimit::Started);
 }
 
 #[test]
 fn eval_command_lines_start_or_are_refused_never_panic() {
-    fuzz("eval", EVAL_REQUIRED, EVAL, 32);
+    fuzz("eval", EVAL_REQUIRED, EVAL, 32, AtLimit::Started);
 }
 
 #[test]
 fn report_and_study_table_command_lines_are_refused_or_run_never_panic() {
-    fuzz("report", NONE, REPORT, 20);
-    fuzz("study-table", STUDY_TABLE_REQUIRED, STUDY_TABLE, 20);
+    fuzz("report", NONE, REPORT, 20, AtLimit::Failure);
+    fuzz(
+        "study-table",
+        STUDY_TABLE_REQUIRED,
+        STUDY_TABLE,
+        20,
+        AtLimit::Failure,
+    );
 }
 
 const EXPORT: &[(&str, Kind)] = &[("--policy", Kind::Path), ("--out", Kind::Path)];
 
 #[test]
 fn export_command_lines_export_or_are_refused_never_panic() {
-    fuzz("export", NONE, EXPORT, 16);
+    fuzz("export", NONE, EXPORT, 16, AtLimit::Failure);
 }

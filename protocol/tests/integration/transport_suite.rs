@@ -14,8 +14,6 @@ use protocol::transport::{ActorPort, Delivery, LearnerPort, Received, TransportE
 use protocol::{Control, Fragment, FragmentInfo, Message, Outgoing, WeightsInfo};
 use trajectory::Dims;
 
-mod common;
-
 const CONFIG_HASH: u64 = 0x5eed_cafe;
 const WAIT: Duration = Duration::from_secs(5);
 
@@ -93,7 +91,7 @@ impl Harness for Zenoh {
 fn zenoh() -> Zenoh {
     static NEXT: AtomicU32 = AtomicU32::new(0);
     let n = NEXT.fetch_add(1, Ordering::Relaxed);
-    let endpoint = common::loopback_endpoint();
+    let endpoint = crate::common::loopback_endpoint();
     Zenoh(ZenohSettings {
         listen: vec![endpoint.clone()],
         connect: vec![endpoint],

@@ -18,8 +18,15 @@ fn golden() -> ReferenceFile {
     serde_json::from_str(&golden_text()).expect("golden.json parses")
 }
 
+/// What the code meets, well inside golden.json's own tolerance of 1e-9 ([`reference::TOLERANCE`]):
+/// the worst normalised error over every section is about 5e-15 (a few ulps, from evaluating the
+/// same formulas in another order), so a bound of 1e-13 leaves 20× room across CPUs and libm
+/// builds while catching any change of a formula (a perturbation of 1e-12 fails it). This is
+/// the tolerance the README states.
+const MET: f64 = 1e-13;
+
 #[test]
-fn every_section_of_golden_json_matches_to_1e_9() {
+fn every_section_of_golden_json_matches_to_1e_13() {
     let file = golden();
     // The file really has data in every section (a parse that dropped one would pass vacuously).
     assert!(!file.los_probability.is_empty());
@@ -32,13 +39,30 @@ fn every_section_of_golden_json_matches_to_1e_9() {
     for r in &reports {
         assert!(r.values > 0, "{} compared nothing", r.section);
         assert!(
-            r.passes(),
-            "{}: {:e} at {}",
+            r.passes() && r.worst_error <= MET,
+            "{}: {:e} at {} (the tests' bound: {MET:e})",
             r.section,
             r.worst_error,
             r.worst_value
         );
     }
+}
+
+#[test]
+fn a_perturbation_of_1e_12_breaks_the_tests_bound() {
+    let mut value: serde_json::Value = serde_json::from_str(&golden_text()).unwrap();
+    // A path loss of about 100 dB: its normalised error is the relative one, 1e-12.
+    let p = &mut value["path_loss_db"][0]["los_db"];
+    *p = serde_json::json!(p.as_f64().unwrap() * (1.0 + 1e-12));
+    let file: ReferenceFile = serde_json::from_value(value).unwrap();
+    let reports = reference::check(&file).unwrap();
+    let los = reports
+        .iter()
+        .find(|r| r.section == "path_loss_db")
+        .unwrap();
+    // Within golden.json's 1e-9, beyond what the code meets.
+    assert!(los.passes());
+    assert!(los.worst_error > MET, "{:e}", los.worst_error);
 }
 
 #[test]

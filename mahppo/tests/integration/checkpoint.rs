@@ -160,20 +160,32 @@ fn a_checkpoint_from_before_the_acceleration_reading_reads_as_tangential() {
 
 /// A checkpoint that does not fit on the disk fails as an I/O error, leaves no temporary
 /// directory (before: its hidden `.update-*.tmp-*` kept the disk full) and the previous
-/// checkpoint still loads. Needs root for a small tmpfs; skipped with a message otherwise.
+/// checkpoint still loads. Needs root for a small tmpfs; skipped with a message otherwise (a
+/// failure under `CI=true`).
 #[test]
 fn a_checkpoint_on_a_full_disk_leaves_no_temporary_and_the_previous_one_loads() {
     let disk = tmp("full-disk");
     std::fs::create_dir_all(&disk).unwrap();
-    let mounted = std::process::Command::new("mount")
+    let mount = std::process::Command::new("mount")
         .args(["-t", "tmpfs", "-o", "size=6m", "tmpfs"])
         .arg(&disk)
-        .stderr(std::process::Stdio::null())
-        .status()
-        .is_ok_and(|s| s.success());
-    if !mounted {
-        eprintln!("skipped: cannot mount a tmpfs here (needs root)");
-        return;
+        .output();
+    match &mount {
+        Ok(out) if out.status.success() => {}
+        failed => {
+            // Off CI a skip, saying so; under CI=true (root, mount there) a failure.
+            let why = match failed {
+                Ok(out) => String::from_utf8_lossy(&out.stderr).trim().to_string(),
+                Err(e) => e.to_string(),
+            };
+            let ci = std::env::var("CI").is_ok_and(|v| v == "true");
+            assert!(
+                !ci,
+                "CI=true, but cannot mount a 6 MB tmpfs (needs root and mount): {why}"
+            );
+            eprintln!("skipped (not on CI): cannot mount a tmpfs here (needs root): {why}");
+            return;
+        }
     }
     let config = Config::default();
     // The paper's networks: about 3.7 MB of tensors (parameters and Adam moments).
