@@ -15,8 +15,25 @@ if [ ! -f ../shared/reference/golden.json ]; then
   exit 1
 fi
 
+# Each stage's time on stderr, so a slow stage shows itself (docs/build-times.md).
+start=$(date +%s) last=$(date +%s)
+took() {
+  local now; now=$(date +%s)
+  echo "test.sh: $1: $((now - last)) s (total $((now - start)) s)" >&2
+  last=$now
+}
+
+# The tests across network namespaces need iproute2's `ip` (and root, which CI has); under
+# CI=true a test that cannot run fails, so install it where it is missing and we may.
+if ! command -v ip >/dev/null 2>&1 && [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null; then
+  echo "test.sh: installing iproute2 (the network-namespace tests need ip)" >&2
+  (apt-get update -qq && apt-get install -y -qq iproute2) >&2 \
+    || echo "test.sh: warning: could not install iproute2" >&2
+fi
+
 # libtorch for the mahppo crate (idempotent; ~10 s and ~500 MB the first time).
 ./deploy/setup-libtorch.sh
+took "libtorch"
 
 # The Python test environment's requirements (mostly downloading and unpacking wheels, little
 # CPU) install in the background while cargo builds; its log is shown if it fails.
@@ -27,19 +44,26 @@ trap 'kill "$venv_pid" 2>/dev/null || true; rm -f "$venv_log"' EXIT
 
 # Unit, integration and doc tests; this also builds the examples, which tests run.
 cargo test --workspace --locked "$@"
+took "the test build and the Rust tests"
 # Every benchmark once, as a smoke test (criterion's test mode; no timing).
 cargo test --workspace --benches --locked
+took "the benchmarks' smoke test"
 if ! wait "$venv_pid"; then
   cat "$venv_log" >&2
   echo "test.sh: error: making the Python test environment failed (its log is above)" >&2
   exit 1
 fi
 cat "$venv_log" >&2
+took "waiting for the Python environment"
+# The checker of every quoted figure (deploy/quotes.py; results.sh --check runs it below).
+python3 -m unittest -v deploy/test_quotes.py
 # Every command the README shows, in a cheap form (test build, a tiny run).
 ./deploy/readme-commands.sh
+took "the README's commands"
 # The Python package (python/): its tests, the example and a short benchmark, in the
 # virtualenv deploy/python-env.sh makes (readme-commands.sh made it already).
 python_bin="$(./deploy/python-env.sh)"
 "$python_bin" -m pytest -q python/tests
 "$python_bin" python/examples/random_rollout.py
 "$python_bin" python/bench/bench_steps.py --seconds 0.2
+took "the Python package"

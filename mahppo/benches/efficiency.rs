@@ -4,7 +4,9 @@
 //! threads), for the paper's configuration (`deploy/default.toml`), `deploy/toward.toml` and
 //! `deploy/fast.toml`.
 //!
-//! `cargo bench -p mahppo --bench efficiency`
+//! `cargo bench -p mahppo --bench efficiency`; the counted FLOP also go to
+//! `target/criterion/efficiency-flop.json`, beside criterion's estimates (what
+//! docs/results/fast.md quotes, from its committed copy in docs/results/fast/bench/).
 //!
 //! Every benchmark's throughput is in FLOP, so criterion's "elem/s" reads as FLOP/s:
 //! * `update/<config>` — a whole update (⌊K̄·M̄/B⌋ minibatch steps) on 2 threads, counted as
@@ -20,6 +22,9 @@ use rand_xoshiro::Xoshiro256PlusPlus;
 use swarm_env::VecEnv;
 
 use mahppo::ppo::{collect, Agent};
+
+/// The side of the square `f32` matmul that measures the machine's peak.
+const MATMUL_N: i64 = 1024;
 
 /// The deploy files measured, by name.
 const CONFIGS: [(&str, &str); 3] = [
@@ -47,10 +52,21 @@ fn update_flop(agent: &Agent, config: &mahppo::MahppoConfig) -> f64 {
     3.0 * 2.0 * macs * config.minibatch_size as f64 * steps
 }
 
+/// Where the counted FLOP go, beside criterion's own results (`target/criterion/`), so a
+/// results page can quote both from files: `{"paper": {"gflop_per_update": ..., ...}, ...}`.
+fn flop_file() -> std::path::PathBuf {
+    let target = std::env::var_os("CARGO_TARGET_DIR").map_or_else(
+        || Path::new(env!("CARGO_MANIFEST_DIR")).join("../target"),
+        std::path::PathBuf::from,
+    );
+    target.join("criterion/efficiency-flop.json")
+}
+
 fn update(c: &mut Criterion) {
     let mut group = c.benchmark_group("update");
     group.sample_size(10);
     mahppo::runtime::configure(2);
+    let mut counted = serde_json::Map::new();
     for (name, file) in CONFIGS {
         let config = read(file);
         let mut agent = Agent::new(&config.env, config.mahppo.clone()).unwrap();
@@ -60,6 +76,16 @@ fn update(c: &mut Criterion) {
             flop / 1e9,
             config.mahppo.reuse * config.mahppo.buffer_size / config.mahppo.minibatch_size,
             config.mahppo.minibatch_size
+        );
+        counted.insert(
+            name.to_string(),
+            serde_json::json!({
+                "gflop_per_update": flop / 1e9,
+                "minibatch_steps": config.mahppo.reuse * config.mahppo.buffer_size
+                    / config.mahppo.minibatch_size,
+                "minibatch_size": config.mahppo.minibatch_size,
+                "buffer_size": config.mahppo.buffer_size,
+            }),
         );
         // M̄ transitions from 8 envs, as the actors collect them.
         let envs_count = 8;
@@ -77,12 +103,22 @@ fn update(c: &mut Criterion) {
         });
     }
     group.finish();
+    let path = flop_file();
+    if let Some(dir) = path.parent() {
+        std::fs::create_dir_all(dir).expect("target/criterion");
+    }
+    counted.insert(
+        "matmul".to_string(),
+        serde_json::json!({ "n": MATMUL_N, "gflop": 2.0 * (MATMUL_N as f64).powi(3) / 1e9 }),
+    );
+    let text = serde_json::to_string_pretty(&serde_json::Value::Object(counted)).unwrap();
+    std::fs::write(&path, text).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
 }
 
 fn peak(c: &mut Criterion) {
     let mut group = c.benchmark_group("peak");
     group.sample_size(20);
-    let n = 1024i64;
+    let n = MATMUL_N;
     let a = tch::Tensor::randn([n, n], (tch::Kind::Float, tch::Device::Cpu));
     let b = tch::Tensor::randn([n, n], (tch::Kind::Float, tch::Device::Cpu));
     for threads in [1, 2] {
