@@ -42,42 +42,6 @@ cargo build --release --locked -p learner -p actor -p experiments
 bin=target/release
 mkdir -p "$work/evals" "$out"
 
-# name, training seed, then the learner's --set override.
-runs=(
-  "beta2 0 env.fairness_exponent=2"
-  "beta3 0 env.fairness_exponent=3"
-  "beta4 0 env.fairness_exponent=4"
-  "beta8 0 env.fairness_exponent=8"
-  "trainhb0.1 0 mahppo.hold_back_margin=0.1"
-  "trainhb0.5 0 mahppo.hold_back_margin=0.5"
-  # The middle (issue 40): the training hold-back between 0.1 and 0.5, and two more seeds of
-  # β = 4, the configuration best paid from fairness 0.84 to 0.97 on the 500 episodes.
-  "trainhb0.3 0 mahppo.hold_back_margin=0.3"
-  "trainhb0.4 0 mahppo.hold_back_margin=0.4"
-  "beta4-s1 1 env.fairness_exponent=4"
-  "beta4-s2 2 env.fairness_exponent=4"
-)
-finished() { # run dir → whether its metrics reached fast.toml's 32000 episodes
-  [ -f "$1/metrics.csv" ] && tail -n 1 "$1/metrics.csv" | awk -F, '{ exit !($4 >= 32000) }'
-}
-for entry in "${runs[@]}"; do
-  read -r name seed set <<<"$entry"
-  dir="$work/$name"
-  [ -z "$only" ] || [[ "$only" == *",$name,"* ]] || continue
-  if finished "$dir"; then
-    log "$name: already trained"
-  elif ls "$dir"/checkpoints/update-* >/dev/null 2>&1; then
-    log "$name: resuming"
-    ./deploy/local.sh 2 --resume "$dir" >"$dir.out" 2>&1
-  else
-    log "$name: training (--seed $seed --set $set)"
-    rm -rf "$dir"
-    ./deploy/local.sh 2 --config deploy/fast.toml --seed "$seed" --set "$set" --out "$dir" >"$dir.out" 2>&1
-  fi
-done
-
-[ -z "$train_only" ] || { log "trained (--train-only)"; exit 0; }
-
 # 4. The middle (issue 40), on episodes no earlier point used: 2000 of evaluation seed 2027
 # (the 500 of seed 7 left heuristic-fair:0.5 undominated with intervals overlapping by 0.21).
 # The set was fixed before any of it was evaluated: heuristic-fair at 0.3, 0.5 and 0.7; every
@@ -137,10 +101,52 @@ middle() {
   done
   log "middle: done: $mout/report/report.md"
 }
+# --middle-only: step 4 alone, on runs already trained (it trains nothing).
 if [ -n "$middle_only" ]; then
+  for name in trainhb0.3 trainhb0.4 beta4-s1 beta4-s2; do
+    [ -f "$work/$name/metrics.csv" ] && tail -n 1 "$work/$name/metrics.csv" | awk -F, '{ exit !($4 >= 32000) }' \
+      || die "--middle-only: $work/$name is not a finished run (train it first: --only $name)"
+  done
   middle
   exit 0
 fi
+
+# name, training seed, then the learner's --set override.
+runs=(
+  "beta2 0 env.fairness_exponent=2"
+  "beta3 0 env.fairness_exponent=3"
+  "beta4 0 env.fairness_exponent=4"
+  "beta8 0 env.fairness_exponent=8"
+  "trainhb0.1 0 mahppo.hold_back_margin=0.1"
+  "trainhb0.5 0 mahppo.hold_back_margin=0.5"
+  # The middle (issue 40): the training hold-back between 0.1 and 0.5, and two more seeds of
+  # β = 4, the configuration best paid from fairness 0.84 to 0.97 on the 500 episodes.
+  "trainhb0.3 0 mahppo.hold_back_margin=0.3"
+  "trainhb0.4 0 mahppo.hold_back_margin=0.4"
+  "beta4-s1 1 env.fairness_exponent=4"
+  "beta4-s2 2 env.fairness_exponent=4"
+)
+finished() { # run dir → whether its metrics reached fast.toml's 32000 episodes
+  [ -f "$1/metrics.csv" ] && tail -n 1 "$1/metrics.csv" | awk -F, '{ exit !($4 >= 32000) }'
+}
+for entry in "${runs[@]}"; do
+  read -r name seed set <<<"$entry"
+  dir="$work/$name"
+  [ -z "$only" ] || [[ "$only" == *",$name,"* ]] || continue
+  if finished "$dir"; then
+    log "$name: already trained"
+  elif ls "$dir"/checkpoints/update-* >/dev/null 2>&1; then
+    log "$name: resuming"
+    ./deploy/local.sh 2 --resume "$dir" >"$dir.out" 2>&1
+  else
+    log "$name: training (--seed $seed --set $set)"
+    rm -rf "$dir"
+    ./deploy/local.sh 2 --config deploy/fast.toml --seed "$seed" --set "$set" --out "$dir" >"$dir.out" 2>&1
+  fi
+done
+
+[ -z "$train_only" ] || { log "trained (--train-only)"; exit 0; }
+
 
 evaluate() { # name, eval args...
   local name="$1"; shift

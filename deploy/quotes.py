@@ -20,6 +20,7 @@ it. Sources, paths relative to the page's own directory:
                           (first / last: the first / last row whose cell is a number)
 
     pooled:A+B:METRIC     mean ± 95% CI of METRIC over the episodes.csv of A, B, ... together
+    averaged:A+B:METRIC   mean ± 95% CI of A, B, ... averaged per episode (same episodes)
     paired:A+B:C:METRIC   mean ± 95% CI of (A, B, ... averaged per episode) − C, episode by
                           episode (same evaluation seed and episodes; deploy/paired.py)
     wins:A+B:C:METRIC     how many episodes that difference is > 0
@@ -169,6 +170,17 @@ def source(spec, base):
         if len(parts) != 3:
             raise SourceError(f"`{spec}`: csv:FILE:COLUMN:ROW")
         return scale * csv_cell(base / parts[0], parts[1], parts[2]), None
+    if kind == "averaged":
+        # averaged:A+B:METRIC: A, B, ... (say, training seeds on the same evaluation episodes)
+        # averaged per episode, then mean ± 95% CI over the episodes.
+        parts = rest.split(":")
+        if len(parts) != 2:
+            raise SourceError(f"`{spec}`: averaged:A+B:METRIC")
+        columns = [episodes(base / d, parts[1]) for d in parts[0].split("+")]
+        if len({len(c) for c in columns}) != 1:
+            raise SourceError(f"`{spec}`: the evaluations have different episode counts")
+        averaged = [sum(v) / len(v) for v in zip(*columns)]
+        return tuple(scale * v for v in mean_ci(averaged))
     if kind in ("pooled", "paired", "wins"):
         # pooled:A+B:METRIC; paired:A+B:C:METRIC (A, B averaged per episode, minus C); wins
         # likewise: the episodes where that difference is > 0.
@@ -213,7 +225,7 @@ def source(spec, base):
             raise SourceError(f"{run}/metrics.csv: no number in `{column}`")
         return scale * value, None
     raise SourceError(
-        f"`{spec}`: a source is eval:, json:, csv:, pooled:, paired:, wins: or settle:"
+        f"`{spec}`: a source is eval:, json:, csv:, pooled:, averaged:, paired:, wins: or settle:"
     )
 
 

@@ -61,6 +61,11 @@ class Quotes(unittest.TestCase):
         )
         self.assertEqual(problems, [])
 
+    def test_averaged_per_episode(self):
+        # (a + b) / 2 per episode: 1.5, 2, 4: mean 2.5, s = 1.32, 1.96 · s / √3 = 1.50.
+        problems, _ = self.check("2.50 ± 1.50<!--q averaged:a+b:return -->\n")
+        self.assertEqual(problems, [])
+
     def test_an_interval_without_a_source_and_a_missing_source_fail(self):
         problems, _ = self.check("x 2.00 ± 1.13 and 3<!--q eval:nowhere:return -->\n")
         self.assertEqual(len(problems), 2)
