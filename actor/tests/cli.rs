@@ -102,7 +102,9 @@ fn an_actor_with_no_learner_exits_after_its_timeout() {
 fn cannot_run(why: &str) {
     let ci = std::env::var("CI").is_ok_and(|v| v == "true");
     assert!(!ci, "CI=true, but this test cannot run here: {why}");
-    eprintln!("skipped (not on CI): {why}");
+    // Straight to stderr, past the test harness's capture, so the skip shows in the output.
+    use std::io::Write as _;
+    let _ = writeln!(std::io::stderr(), "skipped (not on CI): {why}");
 }
 
 /// The actor binary and the libraries it loads from `$LIBTORCH/lib`, linked (or copied, across

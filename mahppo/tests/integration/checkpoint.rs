@@ -183,7 +183,12 @@ fn a_checkpoint_on_a_full_disk_leaves_no_temporary_and_the_previous_one_loads() 
                 !ci,
                 "CI=true, but cannot mount a 6 MB tmpfs (needs root and mount): {why}"
             );
-            eprintln!("skipped (not on CI): cannot mount a tmpfs here (needs root): {why}");
+            // Straight to stderr, past the test harness's capture, so the skip shows.
+            use std::io::Write as _;
+            let _ = writeln!(
+                std::io::stderr(),
+                "skipped (not on CI): cannot mount a tmpfs here (needs root): {why}"
+            );
             return;
         }
     }

@@ -19,10 +19,11 @@ fn golden() -> ReferenceFile {
 }
 
 /// What the code meets, well inside golden.json's own tolerance of 1e-9 ([`reference::TOLERANCE`]):
-/// the worst normalised error over every section is about 5e-15 (a few ulps, from evaluating the
-/// same formulas in another order), so a bound of 1e-13 leaves 20× room across CPUs and libm
-/// builds while catching any change of a formula (a perturbation of 1e-12 fails it). This is
-/// the tolerance the README states.
+/// the worst normalised error over every section is 4.98e-15 (propulsion energy, case 3; `cargo
+/// run --example check_reference -p swarm-env --features reference -- ../shared/reference/golden.json`),
+/// a few ulps from evaluating the same formulas in another order, so a bound of 1e-13 leaves 20×
+/// room across CPUs and libm builds while catching any change of a formula (a perturbation of
+/// 1e-12 fails it). This is the tolerance the README states.
 const MET: f64 = 1e-13;
 
 #[test]

@@ -25,7 +25,9 @@ pub fn multi_call() -> PathBuf {
 pub fn cannot_run(why: &str) {
     let ci = std::env::var("CI").is_ok_and(|v| v == "true");
     assert!(!ci, "CI=true, but this test cannot run here: {why}");
-    eprintln!("skipped (not on CI): {why}");
+    // Straight to stderr, past the test harness's capture, so the skip shows in the output.
+    use std::io::Write as _;
+    let _ = writeln!(std::io::stderr(), "skipped (not on CI): {why}");
 }
 
 /// metrics.csv's columns that measure time, not learning: they differ between any two runs.
