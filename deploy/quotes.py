@@ -39,6 +39,9 @@ import re
 import sys
 from pathlib import Path
 
+sys.path.insert(0, str(Path(__file__).parent))
+from paired import mean_ci  # noqa: E402  the mean and 1.96 standard errors, as eval computes
+
 MARKER = re.compile(r"<!--q\s+(.*?)\s*-->")
 NUMBER = r"[+\-−]?\d+(?:\.\d+)?"
 # The figure right before a marker: `a ± b`, or one number, maybe with a `%`.
@@ -102,14 +105,6 @@ def episodes(directory, metric):
     if not rows or metric not in rows[0]:
         raise SourceError(f"{directory}/episodes.csv: no column `{metric}`")
     return [float(r[metric]) for r in rows]
-
-
-def mean_ci(values):
-    """The mean and 1.96 standard errors, as eval and deploy/paired.py compute them."""
-    n = len(values)
-    mean = sum(values) / n
-    var = sum((v - mean) ** 2 for v in values) / (n - 1) if n > 1 else 0.0
-    return mean, 1.96 * math.sqrt(var / n)
 
 
 def csv_cell(path, column, row):

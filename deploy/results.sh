@@ -46,7 +46,7 @@ declare -A row_dirs=()
 # Whether two +-joined lists of evaluations are of the same policies (summary.json's `policy`:
 # the heuristic, or the trained run's checkpoint), so one label names one run; how many
 # episodes of which seed each row is are the table's own columns.
-same_evaluations() {
+same_policies() {
   python3 - "$1" "$2" <<'PY'
 import json, sys
 def key(d):
@@ -62,7 +62,7 @@ st() {
     if [ "$prev" = "--row" ]; then
       label="${arg%=*}" dirs="${arg##*=}"
       if [ -n "${row_dirs[$label]+x}" ] && [ "${row_dirs[$label]}" != "$dirs" ] \
-         && ! same_evaluations "${row_dirs[$label]}" "$dirs"; then
+         && ! same_policies "${row_dirs[$label]}" "$dirs"; then
         die "the row label '$label' names two different evaluations: ${row_dirs[$label]} and $dirs"
       fi
       row_dirs[$label]="$dirs"

@@ -472,7 +472,8 @@ fn die_with_parent(learner_pid: libc::pid_t) -> std::io::Result<()> {
     Ok(())
 }
 
-async fn run(args: Args) -> Result<ExitCode> {
+/// The flags that only make sense together, refused before anything else is read.
+fn check_flags(args: &Args) -> Result<()> {
     if args.transport == Transport::Inproc && args.spawn_actors == 0 {
         bail!("--transport inproc runs the actors as threads of the learner: --spawn-actors must be ≥ 1 (external actors need --transport iceoryx2)");
     }
@@ -490,6 +491,95 @@ async fn run(args: Args) -> Result<ExitCode> {
     if !args.listen.is_empty() {
         protocol::transport::require_remote("--listen", "learner", cfg!(feature = "remote"))?;
     }
+    Ok(())
+}
+
+/// Everything that can refuse the start, checked before anything is written to the run
+/// directory: the configuration, the checkpoint (read in full), a fresh start into an existing
+/// run, a foreign or tamperable iceoryx2 directory (before actors are spawned), another learner
+/// on the service, and another learner owning the directory. On success, the locks held.
+async fn claim(
+    opts: &TrainOptions,
+    iceoryx2: bool,
+) -> Result<Result<(Option<ServiceLock>, RunLock), LearnerError>> {
+    // On a thread of its own, as the training: libtorch work on this (the runtime's) thread
+    // first made every later update 2× slower (its thread pool state follows the first
+    // thread that used it).
+    let checked = {
+        let opts = opts.clone();
+        tokio::task::spawn_blocking(move || crate::train::preflight(&opts)).await?
+    };
+    let (config, service, out) = (&opts.config, &opts.service, &opts.out_dir);
+    Ok(checked
+        .and_then(|()| {
+            if iceoryx2 {
+                let root = actor::ipc_settings(config, service).root;
+                ipc::check_root(&root, ipc::effective_uid())?;
+            }
+            Ok(())
+        })
+        .and_then(|()| iceoryx2.then(|| ServiceLock::acquire(service)).transpose())
+        .and_then(|service_lock| Ok((service_lock, RunLock::acquire(out)?))))
+}
+
+/// `--spawn-actors` actor processes, each supervised (restarted if it dies, stopped at the
+/// end); the resolved config is written first, since the actors read it.
+fn spawn_actor_processes(
+    args: &Args,
+    config: &RunConfig,
+    out: &Path,
+    service: &str,
+    stop: &Arc<AtomicBool>,
+    done: &watch::Receiver<bool>,
+) -> Result<Vec<tokio::task::JoinHandle<()>>> {
+    let mut supervisors = Vec::new();
+    if args.spawn_actors == 0 {
+        return Ok(supervisors);
+    }
+    let (bin, prefix) = actor_command(args)?;
+    // The learner writes the resolved config before it opens the transport, so the actors,
+    // which read it, are started once it exists.
+    let config_path = out.join("config.toml");
+    std::fs::write(&config_path, config.to_toml_string())
+        .with_context(|| format!("writing {}", config_path.display()))?;
+    for id in 0..args.spawn_actors as u32 {
+        supervisors.push(tokio::spawn(supervise_actor(
+            id,
+            bin.clone(),
+            prefix,
+            service.to_string(),
+            config_path.clone(),
+            out.join(format!("actor-{id}.log")),
+            Arc::clone(stop),
+            done.clone(),
+        )));
+    }
+    Ok(supervisors)
+}
+
+/// `count` actors as threads of this process, on `hub`'s in-process transport.
+fn spawn_actor_threads(
+    hub: &InProcessHub,
+    count: usize,
+    config: &RunConfig,
+    stop: &Arc<AtomicBool>,
+) -> Vec<std::thread::JoinHandle<()>> {
+    (0..count as u32)
+        .map(|id| {
+            let mut port = hub.actor();
+            let (config, stop) = (config.clone(), Arc::clone(stop));
+            std::thread::spawn(move || {
+                let settings = actor::ActorSettings::from_config(&config, id);
+                if let Err(e) = actor::run(&mut port, &config, &settings, &stop) {
+                    tracing::error!(actor = id, error = %e, "actor thread failed");
+                }
+            })
+        })
+        .collect()
+}
+
+async fn run(args: Args) -> Result<ExitCode> {
+    check_flags(&args)?;
     let (config, checkpoint, out) = resolve(&args)?;
     let service = args
         .service
@@ -508,29 +598,8 @@ async fn run(args: Args) -> Result<ExitCode> {
         tensorboard: !args.no_tensorboard,
         fail_after_update: None,
     };
-    // Everything that can refuse the start is checked before anything is written to `out`:
-    // the configuration, the checkpoint (read in full), a fresh start into an existing run,
-    // another learner on the service, and another learner owning the directory.
     let iceoryx2 = args.transport == Transport::Iceoryx2;
-    // On a thread of its own, as the training: libtorch work on this (the runtime's) thread
-    // first made every later update 2× slower (its thread pool state follows the first
-    // thread that used it).
-    let checked = {
-        let opts = opts.clone();
-        tokio::task::spawn_blocking(move || crate::train::preflight(&opts)).await?
-    };
-    let claimed = checked
-        .and_then(|()| {
-            // A foreign or tamperable iceoryx2 directory is refused before actors are spawned.
-            if iceoryx2 {
-                let root = actor::ipc_settings(&config, &service).root;
-                ipc::check_root(&root, ipc::effective_uid())?;
-            }
-            Ok(())
-        })
-        .and_then(|()| iceoryx2.then(|| ServiceLock::acquire(&service)).transpose())
-        .and_then(|service_lock| Ok((service_lock, RunLock::acquire(&out)?)));
-    let _service_lock = match claimed {
+    let _service_lock = match claim(&opts, iceoryx2).await? {
         Ok((service_lock, run_lock)) => {
             opts.run_lock = Some(Arc::new(run_lock));
             service_lock
@@ -552,26 +621,7 @@ async fn run(args: Args) -> Result<ExitCode> {
     let mut threads = Vec::new();
     let result = match args.transport {
         Transport::Iceoryx2 => {
-            if args.spawn_actors > 0 {
-                let (bin, prefix) = actor_command(&args)?;
-                // The learner writes the resolved config before it opens the transport, so
-                // the actors, which read it, are started once it exists.
-                let config_path = out.join("config.toml");
-                std::fs::write(&config_path, config.to_toml_string())
-                    .with_context(|| format!("writing {}", config_path.display()))?;
-                for id in 0..args.spawn_actors as u32 {
-                    supervisors.push(tokio::spawn(supervise_actor(
-                        id,
-                        bin.clone(),
-                        prefix,
-                        service.clone(),
-                        config_path.clone(),
-                        out.join(format!("actor-{id}.log")),
-                        Arc::clone(&stop),
-                        done_rx.clone(),
-                    )));
-                }
-            }
+            supervisors = spawn_actor_processes(&args, &config, &out, &service, &stop, &done_rx)?;
             let settings = actor::ipc_settings(&config, &service);
             tokio::task::spawn_blocking(move || match remote {
                 None => crate::train(opts, move || IpcLearner::new(&settings), &mut |_| {}),
@@ -581,16 +631,7 @@ async fn run(args: Args) -> Result<ExitCode> {
         }
         Transport::Inproc => {
             let hub = InProcessHub::new();
-            for id in 0..args.spawn_actors as u32 {
-                let mut port = hub.actor();
-                let (config, stop) = (config.clone(), Arc::clone(&stop));
-                threads.push(std::thread::spawn(move || {
-                    let settings = actor::ActorSettings::from_config(&config, id);
-                    if let Err(e) = actor::run(&mut port, &config, &settings, &stop) {
-                        tracing::error!(actor = id, error = %e, "actor thread failed");
-                    }
-                }));
-            }
+            threads = spawn_actor_threads(&hub, args.spawn_actors, &config, &stop);
             tokio::task::spawn_blocking(move || {
                 crate::train(opts, move || Ok(hub.learner()), &mut |_| {})
             })
