@@ -47,7 +47,7 @@ fn rounds(actors: u32) -> (u64, Duration) {
         progress: Progress::Log,
         run_lock: None,
         tensorboard: true,
-        fail_after_update: None,
+        fault: None,
     };
     let mut gather = Duration::ZERO;
     let learner_hub = hub.clone();

@@ -596,7 +596,7 @@ async fn run(args: Args) -> Result<ExitCode> {
         progress: Progress::Auto,
         run_lock: None,
         tensorboard: !args.no_tensorboard,
-        fail_after_update: None,
+        fault: None,
     };
     let iceoryx2 = args.transport == Transport::Iceoryx2;
     let _service_lock = match claim(&opts, iceoryx2).await? {

@@ -28,7 +28,7 @@ pub mod train;
 
 use std::path::PathBuf;
 
-pub use train::{train, Exit, TrainOptions, TrainSummary, UpdateRecord};
+pub use train::{train, Exit, Fault, TrainOptions, TrainSummary, UpdateRecord};
 
 /// The learner cannot go on.
 #[derive(Debug, thiserror::Error)]
@@ -92,7 +92,7 @@ pub enum LearnerError {
     /// The transport failed.
     #[error(transparent)]
     Transport(#[from] protocol::transport::TransportError),
-    /// A failure injected by a test (`TrainOptions::fail_after_update`).
+    /// A failure injected by a test (`TrainOptions::fault`).
     #[error("injected failure after update {update}")]
     Injected {
         /// The update after which it failed.

@@ -55,9 +55,19 @@ pub struct TrainOptions {
     pub run_lock: Option<Arc<RunLock>>,
     /// Write TensorBoard event files into `RUN_DIR/tb/`.
     pub tensorboard: bool,
-    /// Fault injection for tests: fail with [`LearnerError::Injected`] right after this
-    /// update (after its checkpoint, if one is due); `None` in every real run.
-    pub fail_after_update: Option<u64>,
+    /// Fault injection for tests; `None` in every real run.
+    pub fault: Option<Fault>,
+}
+
+/// A fault a test injects into a run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Fault {
+    /// Fail with [`LearnerError::Injected`] right after this update (after its checkpoint,
+    /// if one is due).
+    FailAfter(u64),
+    /// Set the stop flag during this update, after its first minibatch step: as a Ctrl-C
+    /// that arrives while the update computes.
+    InterruptDuring(u64),
 }
 
 /// How the run ended.
@@ -640,10 +650,6 @@ impl Learner<'_> {
                 Some(Event::Fragment(f)) => {
                     let complete = self.take_fragment(&mut col, *f);
                     if complete {
-                        if self.sync() {
-                            let members = self.member_envs();
-                            self.shards.close_round(self.counters.version, &members);
-                        }
                         let dims = *self.agent.dims();
                         return Ok(Ok(col.finish(self.counters.version, dims)));
                     }
@@ -758,14 +764,21 @@ where
                     break;
                 }
             };
-            let record = l.learn(gathered)?;
+            let Some(record) = l.learn(gathered)? else {
+                tracing::warn!(
+                    update = l.agent.updates() + 1,
+                    "interrupted during an update: it is abandoned; the checkpoint is of the update before"
+                );
+                interrupt = Some(Interrupt::Stop);
+                break;
+            };
             observer(&record);
             reporter.update(&record.row, total);
             last = Some(record.row);
             if l.agent.updates() % opts.config.run.checkpoint_every == 0 {
                 l.save_checkpoint()?;
             }
-            if opts.fail_after_update == Some(l.agent.updates()) {
+            if opts.fault == Some(Fault::FailAfter(l.agent.updates())) {
                 return Err(LearnerError::Injected {
                     update: l.agent.updates(),
                 });
@@ -892,16 +905,25 @@ impl<'a> Learner<'a> {
         })
     }
 
-    /// Runs the update on a gathered round and writes its metrics and episodes.
-    fn learn(&mut self, g: Gathered) -> Result<UpdateRecord, LearnerError> {
+    /// Runs the update on a gathered round and writes its metrics and episodes; `None` when
+    /// the stop flag was set during the update, which is then undone (the agent is as after
+    /// the update before, and the round's end is not taken as the shards to checkpoint).
+    fn learn(&mut self, g: Gathered) -> Result<Option<UpdateRecord>, LearnerError> {
         let outcome = g.outcome;
         let learning_rate = self
             .agent
             .schedule_learning_rate(self.counters.episodes as usize);
         let policy_lag = policy_lag(self.counters.version, &outcome.used_by_version);
         let t0 = Instant::now();
-        let stats = self.agent.update(&outcome.rollout);
+        let Some(stats) = self.update(&outcome.rollout) else {
+            return Ok(None);
+        };
         let update_s = t0.elapsed().as_secs_f64();
+        if self.sync() {
+            // The round's end: the actors' shards a checkpoint of this update holds.
+            let members = self.member_envs();
+            self.shards.close_round(self.counters.version, &members);
+        }
         let eval = self.evaluate_if_due()?;
         let first_episode = self.counters.episodes;
         let wall_s = self.wall_s();
@@ -951,13 +973,28 @@ impl<'a> Learner<'a> {
         if non_finite {
             tracing::error!(update = row.update, "NaN or infinity in the update");
         }
-        Ok(UpdateRecord {
+        Ok(Some(UpdateRecord {
             row,
             versions: g.versions,
             used_by_version: outcome.used_by_version,
             rows: t.len(),
             episodes: outcome.episodes,
             non_finite,
+        }))
+    }
+
+    /// The PPO update, abandoned (and undone) when the stop flag is set before one of its
+    /// minibatch steps, so an interrupt waits for one step, not the whole update.
+    fn update(&mut self, rollout: &trajectory::Rollout) -> Option<mahppo::ppo::UpdateStats> {
+        let stop = Arc::clone(&self.opts.stop);
+        let inject = self.opts.fault == Some(Fault::InterruptDuring(self.agent.updates() + 1));
+        let asked = std::cell::Cell::new(0u32);
+        self.agent.update_unless(rollout, &|| {
+            asked.set(asked.get() + 1);
+            if inject && asked.get() == 2 {
+                stop.store(true, Ordering::Relaxed);
+            }
+            stop.load(Ordering::Relaxed)
         })
     }
 

@@ -26,6 +26,16 @@ pub struct Adam {
     eps: f64,
 }
 
+/// What [`Adam::snapshot`] copied.
+#[derive(Debug)]
+pub struct AdamSnapshot {
+    params: Vec<Tensor>,
+    m: Tensor,
+    v: Tensor,
+    steps: u64,
+    lr: f64,
+}
+
 /// The values of a contiguous f32 CPU tensor, to update in place.
 ///
 /// # Safety
@@ -95,6 +105,33 @@ impl Adam {
     /// Whether there are no parameters.
     pub fn is_empty(&self) -> bool {
         self.len() == 0
+    }
+
+    /// A copy of everything a step changes: the parameters' values, both moments, the step
+    /// count and the learning rate, so an update abandoned part-way can be undone.
+    pub fn snapshot(&self) -> AdamSnapshot {
+        tch::no_grad(|| AdamSnapshot {
+            params: self.params.iter().map(Tensor::copy).collect(),
+            m: self.m.copy(),
+            v: self.v.copy(),
+            steps: self.steps,
+            lr: self.lr,
+        })
+    }
+
+    /// Puts the parameters and the optimiser back as they were at `snapshot`, with no
+    /// gradient pending.
+    pub fn restore(&mut self, snapshot: &AdamSnapshot) {
+        tch::no_grad(|| {
+            for (p, saved) in self.params.iter_mut().zip(&snapshot.params) {
+                p.copy_(saved);
+            }
+            self.m.copy_(&snapshot.m);
+            self.v.copy_(&snapshot.v);
+        });
+        self.steps = snapshot.steps;
+        self.lr = snapshot.lr;
+        self.zero_grad();
     }
 
     /// Clears every parameter's gradient. [`Adam::step`] leaves them cleared too, so this is

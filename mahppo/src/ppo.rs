@@ -252,16 +252,33 @@ impl Agent {
         }
     }
 
-    /// One PPO update on `rollout` (none for Exploration): ⌊K̄ T / B⌋ minibatch steps, every
-    /// loss term (eq. 36–41) written out here.
+    /// One PPO update on `rollout` (none for Exploration): ⌊K̄ T / B⌋ minibatch steps of
+    /// [`Agent::minibatch_step`], where every loss term (eq. 36–41) is written out.
     pub fn update(&mut self, rollout: &Rollout) -> UpdateStats {
+        self.update_unless(rollout, &|| false)
+            .expect("an update that nothing stops finishes")
+    }
+
+    /// [`Agent::update`], abandoned when `stop()` says so before a minibatch step: the agent
+    /// is then exactly as before the call (parameters, Adam's moments, step count and
+    /// learning rate, the shuffling RNG, the update count) and the result is `None`. Asked
+    /// before every step, so a stop waits for one minibatch step at most (issue 41: Ctrl-C
+    /// during a long update).
+    pub fn update_unless(
+        &mut self,
+        rollout: &Rollout,
+        stop: &dyn Fn() -> bool,
+    ) -> Option<UpdateStats> {
         let c = self.config.clone();
         let t_len = rollout.len() as i64;
         if c.algo == Algo::Exploration || rollout.is_empty() {
             self.updates += 1;
-            return UpdateStats::default();
+            return Some(UpdateStats::default());
         }
         let all = self.update_batch(rollout);
+        // A copy of what the steps change; three copies of the parameters, small beside the
+        // update itself (a step alone reads and writes each of them).
+        let (before, rng_before) = (self.adam.snapshot(), self.rng.clone());
 
         let (batch, steps) = c.minibatch_plan(rollout.len());
         let mut order: Vec<i64> = (0..t_len).collect();
@@ -270,66 +287,78 @@ impl Agent {
         // Adam's step clears the gradients for the next backward; clear any from elsewhere.
         self.adam.zero_grad();
         for _ in 0..steps {
+            if stop() {
+                self.adam.restore(&before);
+                self.rng = rng_before;
+                return None;
+            }
             if cursor + batch > order.len() {
                 order.shuffle(&mut self.rng);
                 cursor = 0;
             }
             let mb = all.rows(&Tensor::from_slice(&order[cursor..cursor + batch]));
             cursor += batch;
-            let (mb_logp_old, mut mb_adv, mb_targets) = (
-                &mb.log_probs_old,
-                mb.advantages.shallow_clone(),
-                &mb.targets,
-            );
-            if c.normalize_advantages && batch > 1 {
-                mb_adv = (&mb_adv - mb_adv.mean(Kind::Float)) / (mb_adv.std(true) + 1e-8);
-            }
-            let (new_logp, entropy, new_value) = policy::evaluate(
-                &self.nets,
-                &mb.obs,
-                &mb.assignments,
-                &mb.continuous,
-                &mb.allowed,
-            );
-            // Per-agent ratios [B, M] (MAHPPO-AM) or one joint ratio [B, 1] (HPPO).
-            let log_ratio = match c.algo {
-                Algo::Hppo => (&new_logp - mb_logp_old).sum_dim_intlist(-1, true, Kind::Float),
-                _ => &new_logp - mb_logp_old,
-            };
-            let ratio = log_ratio.exp();
-            let mb_adv = mb_adv.unsqueeze(-1);
-            let pg_loss_unclipped = -&mb_adv * &ratio;
-            let pg_loss_clipped =
-                -&mb_adv * ratio.clamp(1.0 - c.clip_epsilon, 1.0 + c.clip_epsilon);
-            let pg_loss = pg_loss_unclipped
-                .maximum(&pg_loss_clipped)
-                .mean(Kind::Float);
-            let v_loss = (&new_value - mb_targets).square().mean(Kind::Float);
-            let entropy_loss = entropy.mean(Kind::Float);
-            let loss = &pg_loss - c.entropy_coef * &entropy_loss + c.value_coef * &v_loss;
-
-            loss.backward();
-            self.adam.step(c.max_grad_norm);
-
-            tch::no_grad(|| {
-                stats.pg_loss += pg_loss.double_value(&[]);
-                stats.v_loss += v_loss.double_value(&[]);
-                stats.entropy += entropy_loss.double_value(&[]);
-                stats.approx_kl += ((&ratio - 1.0) - &log_ratio)
-                    .mean(Kind::Float)
-                    .double_value(&[]);
-                stats.clip_fraction += (&ratio - 1.0)
-                    .abs()
-                    .gt(c.clip_epsilon)
-                    .to_kind(Kind::Float)
-                    .mean(Kind::Float)
-                    .double_value(&[]);
-            });
+            self.minibatch_step(&mb, &mut stats);
         }
         stats.average_over(steps);
         stats.explained_variance = all.explained_variance;
         self.updates += 1;
-        stats
+        Some(stats)
+    }
+
+    /// One clipped-surrogate step on the minibatch `mb` (eq. 36–41), its statistics added
+    /// to `stats`.
+    fn minibatch_step(&mut self, mb: &UpdateBatch<'_>, stats: &mut UpdateStats) {
+        let c = &self.config;
+        let batch = mb.advantages.size()[0];
+        let (mb_logp_old, mut mb_adv, mb_targets) = (
+            &mb.log_probs_old,
+            mb.advantages.shallow_clone(),
+            &mb.targets,
+        );
+        if c.normalize_advantages && batch > 1 {
+            mb_adv = (&mb_adv - mb_adv.mean(Kind::Float)) / (mb_adv.std(true) + 1e-8);
+        }
+        let (new_logp, entropy, new_value) = policy::evaluate(
+            &self.nets,
+            &mb.obs,
+            &mb.assignments,
+            &mb.continuous,
+            &mb.allowed,
+        );
+        // Per-agent ratios [B, M] (MAHPPO-AM) or one joint ratio [B, 1] (HPPO).
+        let log_ratio = match c.algo {
+            Algo::Hppo => (&new_logp - mb_logp_old).sum_dim_intlist(-1, true, Kind::Float),
+            _ => &new_logp - mb_logp_old,
+        };
+        let ratio = log_ratio.exp();
+        let mb_adv = mb_adv.unsqueeze(-1);
+        let pg_loss_unclipped = -&mb_adv * &ratio;
+        let pg_loss_clipped = -&mb_adv * ratio.clamp(1.0 - c.clip_epsilon, 1.0 + c.clip_epsilon);
+        let pg_loss = pg_loss_unclipped
+            .maximum(&pg_loss_clipped)
+            .mean(Kind::Float);
+        let v_loss = (&new_value - mb_targets).square().mean(Kind::Float);
+        let entropy_loss = entropy.mean(Kind::Float);
+        let loss = &pg_loss - c.entropy_coef * &entropy_loss + c.value_coef * &v_loss;
+
+        loss.backward();
+        self.adam.step(c.max_grad_norm);
+
+        tch::no_grad(|| {
+            stats.pg_loss += pg_loss.double_value(&[]);
+            stats.v_loss += v_loss.double_value(&[]);
+            stats.entropy += entropy_loss.double_value(&[]);
+            stats.approx_kl += ((&ratio - 1.0) - &log_ratio)
+                .mean(Kind::Float)
+                .double_value(&[]);
+            stats.clip_fraction += (&ratio - 1.0)
+                .abs()
+                .gt(c.clip_epsilon)
+                .to_kind(Kind::Float)
+                .mean(Kind::Float)
+                .double_value(&[]);
+        });
     }
 }
 

@@ -82,6 +82,51 @@ fn n_updates_save_load_n_more_equals_2n_uninterrupted() {
 }
 
 #[test]
+fn an_update_stopped_part_way_is_undone_and_the_next_one_is_the_uninterrupted_update() {
+    tch::set_num_threads(1);
+    let config = Config::default();
+    let run = |stop_at: Option<usize>| {
+        let mut agent = Agent::new(&config, small()).unwrap();
+        let mut envs = VecEnv::new(&config, 4, 5).unwrap();
+        let mut rng = Xoshiro256PlusPlus::seed_from_u64(6);
+        train(&mut agent, &mut envs, &mut rng, 1);
+        let rollout = collect(&agent, &mut envs, 16, &mut rng);
+        let before = (agent.export_weights(), agent.adam_steps());
+        if let Some(at) = stop_at {
+            let asked = std::cell::Cell::new(0);
+            let stopped = agent.update_unless(&rollout, &|| {
+                asked.set(asked.get() + 1);
+                asked.get() > at
+            });
+            assert!(stopped.is_none(), "the stop was not obeyed");
+            assert_eq!(asked.get(), at + 1, "asked once before each step");
+            assert_eq!(agent.updates(), 1);
+            assert_eq!(agent.adam_steps(), before.1, "Adam's steps undone");
+            assert!(
+                bits_equal(&agent.export_weights(), &before.0),
+                "the parameters are not as before the abandoned update"
+            );
+        }
+        // 64 rows × 3 reuses / 32 = 6 steps: the abandoned update had taken some.
+        let stats = agent.update(&rollout);
+        assert_eq!(stats.steps, 6);
+        (agent.export_weights(), agent.adam_steps(), stats)
+    };
+    let (straight, steps, stats) = run(None);
+    for at in [0, 2, 5] {
+        let (after, after_steps, after_stats) = run(Some(at));
+        assert_eq!(after_steps, steps);
+        // The moments and the shuffling RNG are restored too, or these would differ.
+        assert!(bits_equal(&after, &straight), "stopped at step {at}");
+        assert_eq!(after_stats.pg_loss.to_bits(), stats.pg_loss.to_bits());
+    }
+}
+
+fn bits_equal(a: &[f32], b: &[f32]) -> bool {
+    a.len() == b.len() && a.iter().zip(b).all(|(x, y)| x.to_bits() == y.to_bits())
+}
+
+#[test]
 fn truncated_corrupted_and_foreign_checkpoints_are_clear_errors() {
     tch::set_num_threads(1);
     let config = Config::default();

@@ -350,8 +350,9 @@ fn run(scratch: &Scratch, name: &str, args: &[String]) -> (Outcome, String) {
             // SIGTERM first (the binaries checkpoint and stop their actors), then SIGKILL.
             // SAFETY: kill(2) on our own child's pid.
             unsafe { libc::kill(child.id() as i32, libc::SIGTERM) };
-            // A learner in an update finishes it first (the paper's networks, a debug build,
-            // tests beside it on 2 cores: several seconds), then checkpoints and exits.
+            // A learner in an update abandons it at the next minibatch step, then
+            // checkpoints and exits. (It used to finish the update first: the paper's
+            // networks in a debug build beside other tests on 2 cores took over 30 s on CI.)
             let deadline = Instant::now() + STOP_LIMIT;
             let mut stopped = false;
             while Instant::now() < deadline {

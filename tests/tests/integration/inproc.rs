@@ -7,7 +7,7 @@ use std::sync::Arc;
 use std::thread;
 
 use learner::train::Progress;
-use learner::{Exit, TrainOptions, TrainSummary, UpdateRecord};
+use learner::{Exit, Fault, TrainOptions, TrainSummary, UpdateRecord};
 use mahppo::ppo::Agent;
 use protocol::transport::inproc::InProcessHub;
 use run_config::RunConfig;
@@ -41,24 +41,27 @@ fn run(config: &RunConfig, out: &Path, resume: Option<&Path>) -> (TrainSummary, 
     (summary.expect("training runs"), records)
 }
 
-/// [`run`], failing on purpose after update `fail_after` if given.
+/// [`run`] with a fault injected, if given.
 fn run_with(
     config: &RunConfig,
     out: &Path,
     resume: Option<&Path>,
-    fail_after: Option<u64>,
+    fault: Option<Fault>,
 ) -> (
     Result<TrainSummary, learner::LearnerError>,
     Vec<UpdateRecord>,
 ) {
     tch::set_num_threads(1);
     let hub = InProcessHub::new();
+    // The learner's and the actors' own: an interrupt of the learner alone (the actors end
+    // on its shutdown message).
     let stop = Arc::new(AtomicBool::new(false));
+    let actors_stop = Arc::new(AtomicBool::new(false));
     let actors: Vec<_> = (0..2u32)
         .map(|id| {
             let mut port = hub.actor();
             let config = config.clone();
-            let stop = Arc::clone(&stop);
+            let stop = Arc::clone(&actors_stop);
             thread::spawn(move || {
                 let settings = actor::ActorSettings::from_config(&config, id);
                 actor::run(&mut port, &config, &settings, &stop).expect("actor runs")
@@ -75,7 +78,7 @@ fn run_with(
         progress: Progress::Log,
         run_lock: None,
         tensorboard: true,
-        fail_after_update: fail_after,
+        fault,
     };
     let learner_hub = hub.clone();
     let mut records = Vec::new();
@@ -261,7 +264,7 @@ fn two_actors_and_a_learner_run_three_on_policy_updates() {
             progress: Progress::Log,
             run_lock: None,
             tensorboard: true,
-            fail_after_update: None,
+            fault: None,
         },
         || Ok(InProcessHub::new().learner()),
         &mut |_| {},
@@ -312,6 +315,7 @@ fn three_updates_then_resume_then_three_more_equals_six_uninterrupted() {
     );
     let after_three = final_weights(&small_config(48), &first.checkpoint);
     assert_ne!(after_three, b, "updates 4–6 changed the weights");
+
     // The same updates happened: versions, returns and losses of updates 4–6 agree.
     for (x, y) in straight_records[3..].iter().zip(&second_records) {
         assert_eq!(x.row.update, y.row.update);
@@ -346,7 +350,7 @@ fn three_updates_then_resume_then_three_more_equals_six_uninterrupted() {
             progress: Progress::Log,
             run_lock: None,
             tensorboard: true,
-            fail_after_update: None,
+            fault: None,
         },
         || Ok(InProcessHub::new().learner()),
         &mut |_| {},
@@ -398,7 +402,7 @@ fn with_no_actor_the_learner_checkpoints_and_fails_naming_the_service() {
             progress: Progress::Log,
             run_lock: None,
             tensorboard: true,
-            fail_after_update: None,
+            fault: None,
         },
         || Ok(InProcessHub::new().learner()),
         &mut |_| {},
@@ -437,7 +441,7 @@ fn a_run_from_before_the_full_acceleration_default_resumes_only_as_tangential() 
                 progress: Progress::Log,
                 run_lock: None,
                 tensorboard: true,
-                fail_after_update: None,
+                fault: None,
             },
             || Ok(InProcessHub::new().learner()),
             &mut |_| {},
@@ -528,6 +532,10 @@ fn a_resume_from_inside_episodes_is_exact() {
             std::fs::read_to_string(split_out.join("episodes.csv")).unwrap()
         );
 
+        if reset == swarm_env::FairnessReset::Episode {
+            assert_interrupt_during_an_update_resumes_exactly(&config, sixth, &a);
+        }
+
         // The same checkpoint without its shards, as an older learner wrote it: it resumes,
         // and update 4 is another.
         let old = inexact_out.join("checkpoints/update-000003");
@@ -556,6 +564,33 @@ fn a_resume_from_inside_episodes_is_exact() {
             let _ = std::fs::remove_dir_all(dir);
         }
     }
+}
+
+/// Interrupted while update 5 computes: it is abandoned, the checkpoint of update 4 is
+/// written again with the actors' shards of its round (not update 5's round, which the
+/// learner had gathered), and the resumed run's metrics are `straight`'s.
+fn assert_interrupt_during_an_update_resumes_exactly(
+    config: &RunConfig,
+    episodes: usize,
+    straight: &[Vec<String>],
+) {
+    let out = scratch("exact-cut");
+    let config = small_config_with(config, episodes);
+    let (cut, records) = run_with(&config, &out, None, Some(Fault::InterruptDuring(5)));
+    let cut = cut.expect("an interrupted run ends cleanly");
+    assert_eq!((cut.exit, cut.updates), (Exit::Interrupted, 4));
+    assert_eq!(records.len(), 4);
+    assert!(cut.checkpoint.ends_with("update-000004"), "{cut:?}");
+    assert!(cut.checkpoint.join(learner::shards::SHARDS_FILE).is_file());
+    assert_eq!(csv_rows(&out.join("metrics.csv")).len(), 4);
+    let (resumed, _) = run(&config, &out, Some(&out));
+    assert_eq!(resumed.updates, 6);
+    let columns = crate::common::learning_columns(&out);
+    assert_eq!(
+        straight, columns,
+        "a run interrupted during update 5 and resumed differs from the uninterrupted one"
+    );
+    let _ = std::fs::remove_dir_all(&out);
 }
 
 fn copy_dir(from: &Path, to: &Path) {
@@ -596,7 +631,7 @@ fn a_checkpoint_of_one_fairness_reset_refuses_to_resume_under_the_other() {
                     progress: Progress::Log,
                     run_lock: None,
                     tensorboard: false,
-                    fail_after_update: None,
+                    fault: None,
                 },
                 || Ok(InProcessHub::new().learner()),
                 &mut |_| {},
@@ -794,7 +829,7 @@ fn evaluation_during_training_changes_no_training_column_and_is_the_checkpoints_
 fn an_error_after_an_update_leaves_a_checkpoint_of_it_and_the_run_resumes_from_there() {
     // Checkpoints every 3 updates: update 2's would not be written but for the error.
     let out = scratch("fail");
-    let (result, records) = run_with(&small_config(48), &out, None, Some(2));
+    let (result, records) = run_with(&small_config(48), &out, None, Some(Fault::FailAfter(2)));
     let err = result.unwrap_err();
     assert!(
         matches!(err, learner::LearnerError::Injected { update: 2 }),
