@@ -27,9 +27,10 @@ struct Args {
     /// actors prints (by default one per run directory).
     #[arg(long)]
     service: String,
-    /// The run's configuration (the learner writes it to RUN_DIR/config.toml).
+    /// The run's configuration (the learner writes it to RUN_DIR/config.toml); repeatable:
+    /// later files are layered over earlier ones, as the learner's `--config`.
     #[arg(long)]
-    config: Option<PathBuf>,
+    config: Vec<PathBuf>,
     /// Environments in this actor's shard [default: the config's run.envs_per_actor].
     #[arg(long)]
     envs: Option<usize>,
@@ -54,10 +55,7 @@ fn run_cli(args: Args) -> Result<()> {
     if !args.connect.is_empty() {
         protocol::transport::require_remote("--connect", "actor", cfg!(feature = "remote"))?;
     }
-    let mut config = match &args.config {
-        Some(path) => RunConfig::from_file(path)?,
-        None => RunConfig::default(),
-    };
+    let mut config = RunConfig::from_files(&args.config)?;
     if let Some(envs) = args.envs {
         anyhow::ensure!(envs >= 1, "--envs must be ≥ 1, got 0");
         // The shard's size bounds its fragments: checked as the config's own value is.

@@ -60,7 +60,7 @@ impl ActorSettings {
             actor_id,
             num_envs: config.run.envs_per_actor,
             seed: config.mahppo.seed,
-            fragment_steps: config.run.fragment_steps,
+            fragment_steps: config.fragment_steps(),
             heartbeat: Duration::from_millis(config.run.heartbeat_ms),
             no_learner_timeout: Duration::from_secs_f64(config.run.no_learner_timeout_s),
         }
@@ -163,10 +163,11 @@ struct Holding {
 }
 
 /// The iceoryx2 settings of a run under the service prefix `service`: the transport's sizing
-/// with the run's receive spin. The learner and every actor build theirs here.
+/// with the run's receive spin and largest fragment ([`RunConfig::fragment_buffer_bytes`]). The learner and every actor build theirs here.
 pub fn ipc_settings(config: &RunConfig, service: &str) -> protocol::transport::ipc::IpcSettings {
     protocol::transport::ipc::IpcSettings {
         receive_spin: Duration::from_micros(config.run.receive_spin_us),
+        fragment_bytes: config.fragment_buffer_bytes(),
         ..protocol::transport::ipc::IpcSettings::new(service)
     }
 }

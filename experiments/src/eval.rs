@@ -366,6 +366,45 @@ fn policy_of(opts: &EvalOptions) -> Result<Subject, ExperimentError> {
     }
 }
 
+/// The scenario to evaluate a policy trained on `trained` in: `--config`'s, or the policy's
+/// own. Today's networks are fixed-size (one per UAV, over the whole swarm's observation), so
+/// a scenario of another size, or with another observation layout, is refused naming both.
+fn scenario_of(
+    opts: &EvalOptions,
+    trained: &swarm_env::Config,
+    policy: &Path,
+) -> Result<swarm_env::Config, ExperimentError> {
+    let Some(env) = &opts.env else {
+        return Ok(trained.clone());
+    };
+    let size = |c: &swarm_env::Config| {
+        format!(
+            "M = {}, K = {}, N = {}{}",
+            c.num_uavs,
+            c.num_users,
+            c.num_subcarriers,
+            if c.observation_extras {
+                " with the observation extras"
+            } else {
+                ""
+            }
+        )
+    };
+    if size(env) != size(trained) {
+        return Err(ExperimentError::Malformed {
+            path: policy.to_path_buf(),
+            message: format!(
+                "this policy's networks are fixed-size (one per UAV over the whole swarm's \
+                 observation): trained at {}, it cannot fly the --config scenario's {}; \
+                 evaluate it at its own size",
+                size(trained),
+                size(env)
+            ),
+        });
+    }
+    Ok(env.clone())
+}
+
 /// A checkpoint's (or an export's) policy, with the hold-back if one is asked for.
 fn checkpoint_subject(
     opts: &EvalOptions,
@@ -374,7 +413,7 @@ fn checkpoint_subject(
 ) -> Result<Subject, ExperimentError> {
     if crate::export::is_export(path) {
         let exported = crate::export::Exported::read(path)?;
-        let env = opts.env.clone().unwrap_or_else(|| exported.env.clone());
+        let env = scenario_of(opts, &exported.env, path)?;
         let mut mahppo = exported.mahppo.clone();
         if opts.hold_back.is_some() {
             mahppo.hold_back_margin = opts.hold_back;
@@ -390,7 +429,7 @@ fn checkpoint_subject(
     } else {
         let dir = mahppo::checkpoint::resolve(path)?;
         let manifest = mahppo::checkpoint::read_manifest(&dir)?;
-        let env = opts.env.clone().unwrap_or_else(|| manifest.env.clone());
+        let env = scenario_of(opts, &manifest.env, &dir)?;
         let mut mahppo = manifest.mahppo.clone();
         if opts.hold_back.is_some() {
             mahppo.hold_back_margin = opts.hold_back;

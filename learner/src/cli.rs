@@ -49,10 +49,13 @@ enum AlgoArg {
 #[derive(Debug, Parser)]
 #[command(version, about)]
 struct Args {
-    /// Run configuration (TOML with [env], [mahppo], [run]; see deploy/default.toml)
-    /// [default: the paper's Table 1, or the checkpoint's when resuming].
+    /// Run configuration (TOML with [env], [mahppo], [run]; see deploy/default.toml);
+    /// repeatable: later files are layered over earlier ones, as `extends` layers (e.g. a
+    /// learning configuration, then a scenario: `--config deploy/fast.toml --config
+    /// deploy/scale/m10.toml`) [default: the paper's Table 1, or the checkpoint's when
+    /// resuming].
     #[arg(long)]
-    config: Option<PathBuf>,
+    config: Vec<PathBuf>,
     /// Override one field of the configuration: a dotted path and a TOML value, e.g.
     /// `--set mahppo.learning_rate=3e-4 --set env.num_users=12` (repeatable; applied in order
     /// after --config, before the flags below).
@@ -137,10 +140,10 @@ fn parse_override(arg: &str) -> Result<run_config::Override, String> {
 /// The configuration, checkpoint and run directory the arguments mean.
 fn resolve(args: &Args) -> Result<(RunConfig, Option<PathBuf>, PathBuf)> {
     let checkpoint = args.resume.as_deref().map(resolve_checkpoint).transpose()?;
-    let mut config = match (&args.config, &checkpoint) {
+    let mut config = match (args.config.as_slice(), &checkpoint) {
         // Validated once, below, after the overrides and flags.
-        (Some(path), _) => RunConfig::parse_file(path)?,
-        (None, Some(ckpt)) => {
+        ([_, ..], _) => RunConfig::parse_files(&args.config)?,
+        ([], Some(ckpt)) => {
             let manifest = mahppo::checkpoint::read_manifest(ckpt)?;
             let mut c = match run_dir_of(ckpt).map(|r| r.join("config.toml")) {
                 Some(p) if p.is_file() => RunConfig::from_file(&p)?,
@@ -150,7 +153,7 @@ fn resolve(args: &Args) -> Result<(RunConfig, Option<PathBuf>, PathBuf)> {
             c.mahppo = manifest.mahppo;
             c
         }
-        (None, None) => RunConfig::default(),
+        ([], None) => RunConfig::default(),
     };
     config = config.with_overrides(&args.overrides)?;
     if let Some(algo) = args.algo {
@@ -175,10 +178,11 @@ fn resolve(args: &Args) -> Result<(RunConfig, Option<PathBuf>, PathBuf)> {
     config.run.min_actors = args
         .min_actors
         .unwrap_or(args.spawn_actors.max(config.run.min_actors).max(1));
-    let mut origin = args
-        .config
-        .as_ref()
-        .map_or("the configuration".to_string(), |p| p.display().to_string());
+    let mut origin = if args.config.is_empty() {
+        "the configuration".to_string()
+    } else {
+        RunConfig::describe_files(&args.config)
+    };
     if !args.overrides.is_empty() {
         let given: Vec<&str> = args.overrides.iter().map(|o| o.arg.as_str()).collect();
         origin = format!("{origin} with --set {}", given.join(", --set "));

@@ -2,6 +2,10 @@
 //! every field of that file (path relative to this one), and this file's fields replace or add
 //! to them, table by table. Chains may be as long as needed; a cycle, a file that cannot be
 //! read and an `extends` that is not a string are errors naming the chain.
+//!
+//! Files given one after another (`--config deploy/entity.toml --config deploy/scale/m10.toml`)
+//! are layered the same way: each over the ones before ([`resolve_layers`]), so a scenario file
+//! that holds only `[env]` composes with any learning configuration.
 
 use std::path::{Path, PathBuf};
 
@@ -16,6 +20,30 @@ pub(crate) fn resolve(path: &Path) -> Result<(toml::Table, Vec<PathBuf>), RunCon
     let mut chain = Vec::new();
     let table = load(path, &mut chain)?;
     Ok((table, chain))
+}
+
+/// The TOML of `paths` layered in order: each file (with the files it extends under it)
+/// over the ones before, as if it extended the file before it; and every file read.
+pub(crate) fn resolve_layers(
+    paths: &[PathBuf],
+) -> Result<(toml::Table, Vec<PathBuf>), RunConfigError> {
+    let mut merged = toml::Table::new();
+    let mut read = Vec::new();
+    for path in paths {
+        let (table, chain) = resolve(path)?;
+        merge(&mut merged, table);
+        read.extend(chain);
+    }
+    Ok((merged, read))
+}
+
+/// How layered files read in errors: `a.toml + b.toml`.
+pub(crate) fn describe_layers(paths: &[PathBuf]) -> String {
+    paths
+        .iter()
+        .map(|p| p.display().to_string())
+        .collect::<Vec<_>>()
+        .join(" + ")
 }
 
 /// How a chain reads in errors: `a.toml → b.toml → c.toml`.

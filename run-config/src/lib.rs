@@ -42,8 +42,12 @@ pub fn error_chain(error: &(dyn std::error::Error + 'static)) -> String {
 pub struct RunSection {
     /// Environments each actor steps (its `VecEnv` shard, E); default 4.
     pub envs_per_actor: usize,
-    /// Steps of every env in one fragment (at most); default 64.
-    pub fragment_steps: usize,
+    /// Steps of every env in one fragment (at most). Absent (the default): the most steps up
+    /// to [`DEFAULT_FRAGMENT_STEPS`] whose fragment fits the transport's buffer
+    /// ([`RunConfig::fragment_steps`]), 64 at the paper's scenario. A value whose fragment
+    /// does not fit is refused, naming the largest that does.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub fragment_steps: Option<usize>,
     /// Policy versions a fragment may lag behind (0 = synchronous, as the paper); default 0.
     pub max_policy_lag: u64,
     /// Actors the learner waits for before it publishes the first weights; default 1
@@ -85,6 +89,10 @@ pub struct RunSection {
     pub eval_episodes: usize,
 }
 
+/// The most steps of a fragment when `fragment_steps` is not set: 64, what the paper's
+/// scenario used before fragments sized themselves (a round of 4 envs is then 4 fragments).
+pub const DEFAULT_FRAGMENT_STEPS: usize = 64;
+
 /// The largest [`RunSection::receive_spin_us`]: 100 ms, beyond which a spin only burns CPU
 /// the actors need.
 pub const MAX_RECEIVE_SPIN_US: u64 = 100_000;
@@ -98,7 +106,7 @@ impl Default for RunSection {
     fn default() -> Self {
         Self {
             envs_per_actor: 4,
-            fragment_steps: 64,
+            fragment_steps: None,
             max_policy_lag: 0,
             min_actors: 1,
             checkpoint_every: 10,
@@ -251,6 +259,42 @@ impl RunConfig {
         })
     }
 
+    /// Reads and parses `paths` layered in order (each over the ones before, as `extends`
+    /// layers; see [`extends`]) without [`RunConfig::validate`]; none: the defaults.
+    pub fn parse_files(paths: &[PathBuf]) -> Result<Self, RunConfigError> {
+        match paths {
+            [] => Ok(Self::default()),
+            [one] => Self::parse_file(one),
+            _ => {
+                let (mut table, _) = extends::resolve_layers(paths)?;
+                let origin = extends::describe_layers(paths);
+                strip_retired(&mut table).map_err(|e| retired_error(&origin, e))?;
+                RunConfig::deserialize(toml::Value::Table(table)).map_err(|e| {
+                    RunConfigError::Parse {
+                        origin,
+                        message: e.to_string().trim_end().to_string(),
+                    }
+                })
+            }
+        }
+    }
+
+    /// [`RunConfig::parse_files`], then [`RunConfig::validate`].
+    pub fn from_files(paths: &[PathBuf]) -> Result<Self, RunConfigError> {
+        let config = Self::parse_files(paths)?;
+        config.validate(&Self::describe_files(paths))?;
+        Ok(config)
+    }
+
+    /// How `paths` read in errors: `a.toml + b.toml` (`the defaults` for none).
+    pub fn describe_files(paths: &[PathBuf]) -> String {
+        if paths.is_empty() {
+            "the defaults".into()
+        } else {
+            extends::describe_layers(paths)
+        }
+    }
+
     /// Checks every section; the error names the file, section and field.
     pub fn validate(&self, origin: &str) -> Result<(), RunConfigError> {
         let invalid = |section, message: String| RunConfigError::Invalid {
@@ -287,7 +331,7 @@ impl RunConfig {
         };
         for (field, value) in [
             ("envs_per_actor", r.envs_per_actor),
-            ("fragment_steps", r.fragment_steps),
+            ("fragment_steps", r.fragment_steps.unwrap_or(1)),
             ("keep_checkpoints", r.keep_checkpoints),
             ("learner_threads", r.learner_threads),
             ("eval_episodes", r.eval_episodes),
@@ -346,31 +390,78 @@ impl RunConfig {
         self.validate_fragment_fits(origin)
     }
 
-    /// One fragment must fit the transport's buffer: the last of an order, with the shard
-    /// state it carries.
+    /// A set `fragment_steps` must fit the transport's buffer ([`RunConfig::fragment_buffer_bytes`]).
     fn validate_fragment_fits(&self, origin: &str) -> Result<(), RunConfigError> {
         let r = &self.run;
-        let shape = self.fragment_shape(r.envs_per_actor, r.fragment_steps);
-        let most_episodes = r
-            .envs_per_actor
-            .saturating_mul(r.fragment_steps / self.env.slots_per_episode.max(1) + 1);
-        let shard_state =
-            swarm_env::VecEnvState::max_bytes(&self.env, r.envs_per_actor).unwrap_or(usize::MAX);
-        let bytes = shape
-            .payload_len(most_episodes, shard_state)
-            .unwrap_or(usize::MAX);
-        if bytes > trajectory::fragment_size::FRAGMENT_BYTES {
-            return Err(RunConfigError::Invalid {
-                origin: origin.to_string(),
-                section: "run",
-                message: format!(
-                    "field `fragment_steps` makes fragments larger than the transport's 1 MiB \
-                     buffer, got {} ({bytes} bytes with {} envs)",
-                    r.fragment_steps, r.envs_per_actor
-                ),
-            });
+        let Some(steps) = r.fragment_steps else {
+            return Ok(());
+        };
+        let (bytes, buffer) = (self.fragment_bytes(steps), self.fragment_buffer_bytes());
+        if bytes <= buffer {
+            return Ok(());
         }
-        Ok(())
+        Err(RunConfigError::Invalid {
+            origin: origin.to_string(),
+            section: "run",
+            message: format!(
+                "field `fragment_steps` makes fragments larger than the transport's buffer of \
+                 {buffer} bytes ({}), got {steps} ({bytes} bytes with {} envs); the largest \
+                 that fits is {} (or leave it out: it then sizes itself)",
+                if buffer == trajectory::fragment_size::FRAGMENT_BYTES {
+                    "1 MiB"
+                } else {
+                    "one step of every env"
+                },
+                r.envs_per_actor,
+                self.largest_fitting_steps(steps),
+            ),
+        })
+    }
+
+    /// Bytes of the largest fragment of `steps` steps of every env of an actor: the last of
+    /// a collection order, with the episodes that can finish in it and the shard state it
+    /// carries (`usize::MAX` if that overflows).
+    pub fn fragment_bytes(&self, steps: usize) -> usize {
+        let envs = self.run.envs_per_actor;
+        let shape = self.fragment_shape(envs, steps);
+        let most_episodes = envs.saturating_mul(steps / self.env.slots_per_episode.max(1) + 1);
+        let shard_state = swarm_env::VecEnvState::max_bytes(&self.env, envs).unwrap_or(usize::MAX);
+        shape
+            .payload_len(most_episodes, shard_state)
+            .unwrap_or(usize::MAX)
+    }
+
+    /// The largest fragment the transports are sized for in this run: 1 MiB
+    /// ([`trajectory::fragment_size::FRAGMENT_BYTES`]), or one step of every env where that
+    /// is larger (large scenarios), so that every scenario has fragments that fit. Every
+    /// process of a run derives the same value from the configuration.
+    pub fn fragment_buffer_bytes(&self) -> usize {
+        self.fragment_bytes(1)
+            .max(trajectory::fragment_size::FRAGMENT_BYTES)
+    }
+
+    /// Steps of every env in one fragment: `run.fragment_steps` if set, otherwise the most
+    /// up to [`DEFAULT_FRAGMENT_STEPS`] that fit [`RunConfig::fragment_buffer_bytes`].
+    pub fn fragment_steps(&self) -> usize {
+        self.run
+            .fragment_steps
+            .unwrap_or_else(|| self.largest_fitting_steps(DEFAULT_FRAGMENT_STEPS))
+    }
+
+    /// The most steps up to `at_most` whose fragment fits the buffer (at least 1: one step
+    /// always does). The size grows with the steps, so a bisection finds it.
+    fn largest_fitting_steps(&self, at_most: usize) -> usize {
+        let buffer = self.fragment_buffer_bytes();
+        let (mut fits, mut too_many) = (1usize, at_most.saturating_add(1));
+        while too_many - fits > 1 {
+            let mid = fits + (too_many - fits) / 2;
+            if self.fragment_bytes(mid) <= buffer {
+                fits = mid;
+            } else {
+                too_many = mid;
+            }
+        }
+        fits
     }
 
     /// The learner's estimated peak memory ([`mahppo_config::memory::estimate`]) for this
@@ -584,6 +675,7 @@ mod tests {
         assert!(e.to_string().contains("bogus"), "{e}");
         let e = RunConfig::from_toml_str("[run]\nfragment_steps = 100000\n", "e.toml").unwrap_err();
         assert!(e.to_string().contains("1 MiB"), "{e}");
+        assert!(e.to_string().contains("the largest that fits is "), "{e}");
         let e =
             RunConfig::from_toml_str("[run]\nreceive_spin_us = 100001\n", "f.toml").unwrap_err();
         assert_eq!(
@@ -599,6 +691,154 @@ mod tests {
         // Every field, [run] included: the code's defaults are the file's.
         assert_eq!(file, RunConfig::default());
         assert_eq!(file.run.learner_threads, 2);
+    }
+
+    fn scale_file(name: &str) -> PathBuf {
+        Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("../deploy/scale/{name}.toml"))
+    }
+
+    #[test]
+    fn the_scale_family_keeps_the_papers_densities_and_m3_is_the_paper() {
+        let paper = RunConfig::default();
+        let m3 = RunConfig::from_file(&scale_file("m3")).unwrap();
+        assert_eq!(m3.env, paper.env);
+        assert_eq!(
+            m3.hash(),
+            paper.hash(),
+            "m3.toml is default.toml's scenario"
+        );
+        for m in [10usize, 30, 64] {
+            let c = RunConfig::from_file(&scale_file(&format!("m{m}"))).unwrap();
+            let e = &c.env;
+            assert_eq!((e.num_uavs, e.num_users, e.num_subcarriers), (m, 3 * m, 3));
+            let side = 1500.0 * (m as f64 / 3.0).sqrt();
+            assert!(
+                (e.area_x_m - side).abs() < 1e-3 && e.area_y_m == e.area_x_m,
+                "m{m}"
+            );
+            // Obstructed areas per square metre as the paper's 2 in 1500 m × 1500 m.
+            let count = (2.0 * m as f64 / 3.0).round() as usize;
+            assert_eq!(e.obstruction.count, count, "m{m}");
+            assert_eq!(e.obstruction.side_m, paper.env.obstruction.side_m);
+            assert_eq!(e.uav_start, swarm_env::UavStart::Grid);
+            let q0 = e.initial_positions_m();
+            assert_eq!(q0.len(), m);
+            // Everything else is the paper's.
+            let mut rest = e.clone();
+            (rest.num_uavs, rest.num_users, rest.area_x_m, rest.area_y_m) = (3, 9, 1500.0, 1500.0);
+            rest.obstruction.count = 2;
+            rest.uav_start = swarm_env::UavStart::Positions;
+            rest.uav_initial_positions_m = paper.env.uav_initial_positions_m.clone();
+            assert_eq!(rest, paper.env, "m{m} changes only the family's fields");
+        }
+        let dense = RunConfig::from_file(&scale_file("dense")).unwrap().env;
+        assert_eq!(
+            (dense.num_uavs, dense.num_users, dense.num_subcarriers),
+            (10, 100, 10)
+        );
+        assert_eq!((dense.area_x_m, dense.obstruction.count), (1500.0, 2));
+        // Scenario files hold only [env], so they compose with any learning configuration.
+        for name in ["m3", "m10", "m30", "m64", "dense"] {
+            let text = std::fs::read_to_string(scale_file(name)).unwrap();
+            let table: toml::Table = text.parse().unwrap();
+            assert_eq!(table.keys().collect::<Vec<_>>(), ["env"], "{name}");
+        }
+    }
+
+    #[test]
+    fn config_files_layer_in_order_over_each_other() {
+        let deploy = Path::new(env!("CARGO_MANIFEST_DIR")).join("../deploy");
+        let layered =
+            RunConfig::from_files(&[deploy.join("fast.toml"), scale_file("m10")]).unwrap();
+        let fast = RunConfig::from_file(&deploy.join("fast.toml")).unwrap();
+        let m10 = RunConfig::from_file(&scale_file("m10")).unwrap();
+        assert_eq!(layered.mahppo, fast.mahppo);
+        assert_eq!(layered.run, fast.run);
+        // The scenario's fields over the learning configuration's [env] options (fast.toml's
+        // observation extras stay).
+        let mut want = m10.env.clone();
+        want.observation_extras = fast.env.observation_extras;
+        assert!(want.observation_extras);
+        assert_eq!(layered.env, want);
+        // The later file wins; an error names the layers.
+        let dir = std::env::temp_dir().join(format!("swarmrl-layers-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        std::fs::write(dir.join("a.toml"), "[env]\nnum_users = 12\n").unwrap();
+        std::fs::write(
+            dir.join("b.toml"),
+            "[env]\nnum_users = 20\nslots_per_episode = 30\n",
+        )
+        .unwrap();
+        std::fs::write(dir.join("bad.toml"), "[env]\nnum_userz = 1\n").unwrap();
+        let ab = RunConfig::from_files(&[dir.join("a.toml"), dir.join("b.toml")]).unwrap();
+        assert_eq!((ab.env.num_users, ab.env.slots_per_episode), (20, 30));
+        let ba = RunConfig::from_files(&[dir.join("b.toml"), dir.join("a.toml")]).unwrap();
+        assert_eq!((ba.env.num_users, ba.env.slots_per_episode), (12, 30));
+        let e = RunConfig::from_files(&[dir.join("a.toml"), dir.join("bad.toml")])
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("a.toml + ") && e.contains("bad.toml") && e.contains("num_userz"));
+        assert_eq!(RunConfig::from_files(&[]).unwrap(), RunConfig::default());
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn fragments_size_themselves_at_every_scale_and_a_set_value_that_cannot_fit_names_the_largest()
+    {
+        let fast = Path::new(env!("CARGO_MANIFEST_DIR")).join("../deploy/fast.toml");
+        let names = ["m3", "m10", "m30", "m64", "dense"];
+        let mut scenarios: Vec<(String, RunConfig)> = names
+            .iter()
+            .map(|n| (n.to_string(), RunConfig::from_file(&scale_file(n)).unwrap()))
+            .collect();
+        // With the observation extras (K + M·K more entries) of fast.toml.
+        scenarios.extend(names.iter().map(|n| {
+            let c = RunConfig::parse_files(&[fast.clone(), scale_file(n)]).unwrap();
+            (format!("fast.toml + {n}"), c)
+        }));
+        let largest = RunConfig {
+            env: swarm_env::Config::with_counts(64, 1024, 16),
+            ..RunConfig::default()
+        };
+        scenarios.push(("M64 K1024 N16".into(), largest));
+        for (name, c) in &scenarios {
+            c.validate_run(name).unwrap();
+            let steps = c.fragment_steps();
+            let buffer = c.fragment_buffer_bytes();
+            assert!(
+                (1..=DEFAULT_FRAGMENT_STEPS).contains(&steps),
+                "{name}: {steps}"
+            );
+            assert!(c.fragment_bytes(steps) <= buffer, "{name}");
+            if steps < DEFAULT_FRAGMENT_STEPS {
+                assert!(c.fragment_bytes(steps + 1) > buffer, "{name}: not the most");
+            }
+            // A set value one past what fits is refused, naming what fits.
+            let mut set = c.clone();
+            set.run.fragment_steps = Some(c.largest_fitting_steps(100_000) + 1);
+            let e = set.validate_run(name).unwrap_err().to_string();
+            assert!(
+                e.contains("field `fragment_steps`")
+                    && e.contains(&format!(
+                        "the largest that fits is {}",
+                        c.largest_fitting_steps(100_000)
+                    )),
+                "{name}: {e}"
+            );
+            set.run.fragment_steps = Some(c.largest_fitting_steps(100_000));
+            set.validate_run(name).unwrap();
+        }
+        // The paper's scenario keeps its 64 steps, the others fewer, the largest one step
+        // in a buffer sized for it.
+        let steps: Vec<usize> = scenarios.iter().map(|(_, c)| c.fragment_steps()).collect();
+        // m3 m10 m30 m64 dense, then the same with fast.toml's extras, then the largest; what
+        // docs/architecture.md quotes.
+        assert_eq!(steps, [64, 64, 56, 13, 64, 64, 64, 12, 1, 29, 1]);
+        assert_eq!(scenarios[0].1.fragment_steps(), 64);
+        assert_eq!(scenarios[0].1.fragment_buffer_bytes(), 1 << 20);
+        let big = &scenarios[10].1;
+        assert_eq!(big.fragment_steps(), 1);
+        assert!(big.fragment_buffer_bytes() > 1 << 20);
     }
 
     #[test]

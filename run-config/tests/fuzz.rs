@@ -106,7 +106,7 @@ proptest! {
                     policy.act(&obs, &mut action);
                     env.step(&action).unwrap();
                 }
-                let shape = config.fragment_shape(config.run.envs_per_actor, config.run.fragment_steps);
+                let shape = config.fragment_shape(config.run.envs_per_actor, config.fragment_steps());
                 let _ = shape.payload_len(0, 0);
                 prop_assert!(config.mahppo.minibatch_plan(config.mahppo.buffer_size).1 >= 1);
             }

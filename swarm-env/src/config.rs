@@ -12,6 +12,7 @@ use serde::{Deserialize, Serialize};
 use crate::channel::FadingModel;
 use crate::energy::{AccelerationEnergy, Airframe, EnergyReading};
 use crate::fairness::FairnessReset;
+use crate::mobility::{grid_positions_m, UavStart};
 
 /// The lowest UAV altitude for which the 3GPP TR 36.777 UMi-AV model is defined (m).
 pub const UMI_AV_MIN_ALTITUDE_M: f64 = 22.5;
@@ -95,8 +96,16 @@ pub struct Config {
     pub obstruction: ObstructionConfig,
     /// Airframe of every UAV (ρ, A, δ, c_S, S_FP, c_T, c_f, m', g).
     pub airframe: Airframe,
-    /// Fixed initial UAV positions q_m(0) as `[x, y, h]` (m), one per UAV **[reading]**.
+    /// Fixed initial UAV positions q_m(0) as `[x, y, h]` (m), one per UAV **[reading]**;
+    /// empty when `uav_start = "grid"`.
     pub uav_initial_positions_m: Vec<[f64; 3]>,
+    /// Where the UAVs start (beyond the paper): `"positions"` (default), at
+    /// `uav_initial_positions_m`; or `"grid"`, on a regular grid of ⌈√M⌉ columns over the
+    /// area at 60 m ([`crate::mobility::grid_positions_m`]), with
+    /// `uav_initial_positions_m = []`. At `"positions"` it is left out of the serialised
+    /// config, so every configuration without it keeps its hash.
+    #[serde(skip_serializing_if = "is_listed")]
+    pub uav_start: UavStart,
     /// Which acceleration a^c enters the thrust of eq. 14 (SPEC §5): `"full"` (default),
     /// a^c = q̈, so turning costs thrust; or `"tangential"`, only the change of speed along
     /// the flight direction. The speed-change limit of SPEC §2 is the same under both.
@@ -154,6 +163,7 @@ impl Default for Config {
                 [1125.0, 375.0, 60.0],
                 [750.0, 1125.0, 60.0],
             ],
+            uav_start: UavStart::Positions,
             acceleration_energy: AccelerationEnergy::Full,
             descent_recovers_energy: false,
             reward_scale: 1.0,
@@ -167,6 +177,11 @@ impl Default for Config {
 /// Whether β is eq. 32's (serde's `skip_serializing_if`).
 fn is_eq_32(fairness_exponent: &f64) -> bool {
     *fairness_exponent == 1.0
+}
+
+/// Whether the UAVs start at listed positions, the default (serde's `skip_serializing_if`).
+fn is_listed(start: &UavStart) -> bool {
+    *start == UavStart::Positions
 }
 
 /// Whether R̄_k resets every episode, SPEC §4's default (serde's `skip_serializing_if`).
@@ -301,17 +316,21 @@ impl Config {
             num_subcarriers,
             ..Self::default()
         };
-        let cols = (num_uavs as f64).sqrt().ceil().max(1.0) as usize;
-        let rows = num_uavs.div_ceil(cols).max(1);
-        let dx = config.area_x_m / cols as f64;
-        let dy = config.area_y_m / rows as f64;
-        config.uav_initial_positions_m = (0..num_uavs)
-            .map(|m| {
-                let (r, c) = (m / cols, m % cols);
-                [(c as f64 + 0.5) * dx, (r as f64 + 0.5) * dy, 60.0]
-            })
-            .collect();
+        config.uav_initial_positions_m =
+            grid_positions_m(num_uavs, config.area_x_m, config.area_y_m);
         config
+    }
+
+    /// q_m(0) of every UAV: the listed positions, or the grid's (`uav_start`).
+    pub fn initial_positions_m(&self) -> std::borrow::Cow<'_, [[f64; 3]]> {
+        match self.uav_start {
+            UavStart::Positions => std::borrow::Cow::Borrowed(&self.uav_initial_positions_m),
+            UavStart::Grid => std::borrow::Cow::Owned(grid_positions_m(
+                self.num_uavs,
+                self.area_x_m,
+                self.area_y_m,
+            )),
+        }
     }
 
     /// Noise power of one subcarrier σ² (W).
@@ -446,7 +465,22 @@ impl Config {
     }
 
     fn validate_initial_positions(&self) -> Result<(), ConfigError> {
-        let positions = &self.uav_initial_positions_m;
+        if self.uav_start == UavStart::Grid && !self.uav_initial_positions_m.is_empty() {
+            return Err(invalid(
+                "uav_initial_positions_m",
+                format!(
+                    "must be empty (`[]`) with uav_start = \"grid\", which places the UAVs; \
+                     got {} positions",
+                    self.uav_initial_positions_m.len()
+                ),
+            ));
+        }
+        let positions = &*self.initial_positions_m();
+        // On the grid the field to change is the start, not a position.
+        let name = |m: usize| match self.uav_start {
+            UavStart::Positions => format!("uav_initial_positions_m[{m}]"),
+            UavStart::Grid => format!("uav_start (grid position {m})"),
+        };
         if positions.len() != self.num_uavs {
             return Err(invalid(
                 "uav_initial_positions_m",
@@ -458,7 +492,7 @@ impl Config {
             ));
         }
         for (m, &[x, y, h]) in positions.iter().enumerate() {
-            let field = format!("uav_initial_positions_m[{m}]");
+            let field = name(m);
             let inside = (0.0..=self.area_x_m).contains(&x)
                 && (0.0..=self.area_y_m).contains(&y)
                 && (self.h_min_m..=self.h_max_m).contains(&h);

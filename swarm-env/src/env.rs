@@ -433,7 +433,7 @@ impl SwarmEnv {
         for (p, q0) in self
             .uav_positions_m
             .iter_mut()
-            .zip(&c.uav_initial_positions_m)
+            .zip(c.initial_positions_m().iter())
         {
             *p = Vector3::new(q0[0], q0[1], q0[2]);
         }

@@ -65,7 +65,7 @@ pub use evaluate::{
 };
 pub use fairness::{carried_fairness, carried_fairness_with_ci, CarriedFairness, FairnessReset};
 pub use mask::AssignmentMask;
-pub use mobility::Interventions;
+pub use mobility::{Interventions, UavStart};
 pub use policy::{HeuristicPolicy, Policy, RandomPolicy};
 pub use vec_env::{
     episode_seed, FinishedEpisode, StateBytesError, VecEnv, VecEnvState, VecRestoreError, VecStep,

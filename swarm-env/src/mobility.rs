@@ -8,6 +8,41 @@
 use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
 
+/// Where the UAVs are at every reset, q_m(0).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum UavStart {
+    /// At the configuration's `uav_initial_positions_m`, one per UAV (the default; the
+    /// paper's three positions).
+    #[default]
+    Positions,
+    /// On a regular grid over the area ([`grid_positions_m`]), so a scenario of 64 UAVs need
+    /// not list 64 positions (`deploy/scale/`).
+    Grid,
+}
+
+/// The altitude of UAVs that start on the grid: the paper's starting altitude (m).
+pub const GRID_ALTITUDE_M: f64 = 60.0;
+
+/// `num_uavs` positions on a grid of ⌈√M⌉ columns and ⌈M / columns⌉ rows over an
+/// `area_x_m` × `area_y_m` area, each at the centre of its cell at [`GRID_ALTITUDE_M`], row by
+/// row from (0, 0).
+pub fn grid_positions_m(num_uavs: usize, area_x_m: f64, area_y_m: f64) -> Vec<[f64; 3]> {
+    let cols = (num_uavs as f64).sqrt().ceil().max(1.0) as usize;
+    let rows = num_uavs.div_ceil(cols).max(1);
+    let (dx, dy) = (area_x_m / cols as f64, area_y_m / rows as f64);
+    (0..num_uavs)
+        .map(|m| {
+            let (r, c) = (m / cols, m % cols);
+            [
+                (c as f64 + 0.5) * dx,
+                (r as f64 + 0.5) * dy,
+                GRID_ALTITUDE_M,
+            ]
+        })
+        .collect()
+}
+
 /// How often the environment had to overrule a commanded move, by kind (SPEC §2).
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
 pub struct Interventions {

@@ -30,9 +30,10 @@ struct Args {
     #[arg(long)]
     out: PathBuf,
     /// A run configuration whose [env] is the scenario [default: the checkpoint's, or Table 1]
-    /// and whose [mahppo] builds Exploration's networks.
+    /// and whose [mahppo] builds Exploration's networks; repeatable: later files are layered
+    /// over earlier ones (e.g. `--config deploy/scale/m10.toml`).
     #[arg(long)]
-    config: Option<PathBuf>,
+    config: Vec<PathBuf>,
     /// T, slots per episode (overrides the scenario's).
     #[arg(long)]
     slots: Option<usize>,
@@ -47,11 +48,11 @@ struct Args {
 }
 
 fn run(args: Args) -> Result<()> {
-    let config = args
-        .config
-        .as_deref()
-        .map(RunConfig::from_file)
-        .transpose()?;
+    let config = if args.config.is_empty() {
+        None
+    } else {
+        Some(RunConfig::from_files(&args.config)?)
+    };
     let env = config.as_ref().map(|c| c.env.clone());
     let exploration = config.map(|c| c.mahppo);
     // Refused before the evaluation runs, not after.

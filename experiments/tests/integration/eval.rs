@@ -134,6 +134,50 @@ fn zero_episodes_and_a_missing_checkpoint_are_clear_errors() {
     assert!(e.to_string().contains("/nonexistent/ckpt"), "{e}");
 }
 
+/// A fixed-size policy (the committed fast.toml seed 0, trained at M3 K9 N3) asked to fly
+/// a scenario of the scale family is refused naming both sizes; at its own size, with another
+/// field changed, it is evaluated.
+#[test]
+fn a_fixed_size_policy_is_refused_at_another_swarm_size_naming_both() {
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+    let policy =
+        PolicyChoice::parse(root.join("docs/results/policies/fast-s0").to_str().unwrap()).unwrap();
+    let layers = |scenario: &str| {
+        run_config::RunConfig::from_files(&[
+            root.join("deploy/fast.toml"),
+            root.join(format!("deploy/scale/{scenario}.toml")),
+        ])
+        .unwrap()
+        .env
+    };
+    for (scenario, asked) in [
+        ("m10", "M = 10, K = 30, N = 3"),
+        ("dense", "M = 10, K = 100, N = 10"),
+    ] {
+        let e = eval::evaluate(&EvalOptions {
+            env: Some(layers(scenario)),
+            ..opts(policy.clone())
+        })
+        .unwrap_err()
+        .to_string();
+        assert!(
+            e.contains("fixed-size")
+                && e.contains("trained at M = 3, K = 9, N = 3 with the observation extras")
+                && e.contains(asked),
+            "{scenario}: {e}"
+        );
+    }
+    let mut own = layers("m3");
+    own.fading = swarm_env::channel::FadingModel::None;
+    let evaluation = eval::evaluate(&EvalOptions {
+        env: Some(own),
+        episodes: 1,
+        ..opts(policy)
+    })
+    .unwrap();
+    assert_eq!(evaluation.episodes.len(), 1);
+}
+
 #[test]
 fn evaluations_and_reports_never_write_into_a_run_directory() {
     let dir = std::env::temp_dir().join(format!("swarmrl-eval-into-run-{}", std::process::id()));

@@ -138,5 +138,54 @@ fn set_overrides_are_applied_after_the_file_and_bad_ones_name_the_key() {
         log.contains("resolved configuration") && log.contains("minibatch_size = 64"),
         "the whole configuration is logged"
     );
+
+    // --config is repeatable: a second file is layered over the first (a scenario over a
+    // learning configuration), errors name both, and config.toml is the resolved whole.
+    let scenario = dir.join("scenario.toml");
+    std::fs::write(&scenario, "[env]\nnum_users = 6\nslots_per_episode = 16\n").unwrap();
+    let out2 = dir.join("layered");
+    let layered = |extra: &[&str]| {
+        let mut a = vec![
+            "--transport",
+            "inproc",
+            "--spawn-actors",
+            "1",
+            "--no-tensorboard",
+        ];
+        for f in [&file, &scenario] {
+            a.extend_from_slice(&["--config", f.to_str().unwrap()]);
+        }
+        a.extend_from_slice(&["--out", out2.to_str().unwrap()]);
+        a.extend_from_slice(extra);
+        learner_logging(&a, "info")
+    };
+    let (code, err) = layered(&[]);
+    assert_eq!(code, 1, "{err}");
+    assert!(
+        err.contains("run.toml + ")
+            && err.contains("scenario.toml")
+            && err.contains("minibatch_size"),
+        "{err}"
+    );
+    let small = [
+        "--set",
+        "mahppo.minibatch_size=64",
+        "--set",
+        "mahppo.buffer_size=128",
+        "--set",
+        "mahppo.episodes=8",
+        "--set",
+        "mahppo.actor_trunk=[16]",
+        "--set",
+        "mahppo.critic_hidden=[16]",
+        "--set",
+        "mahppo.branch_width=8",
+    ];
+    let (code, err) = layered(&small);
+    assert_eq!(code, 0, "{err}");
+    let written = run_config::RunConfig::from_file(&out2.join("config.toml")).unwrap();
+    assert_eq!(written.env.num_users, 6, "the later file's value");
+    assert_eq!(written.env.slots_per_episode, 16);
+    assert_eq!(written.mahppo.minibatch_size, 64);
     let _ = std::fs::remove_dir_all(&dir);
 }

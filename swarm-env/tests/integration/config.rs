@@ -266,3 +266,56 @@ fn the_fairness_reset_round_trips_and_is_written_only_when_never() {
         .to_string();
     assert!(message.contains("fairness_reset"), "{message}");
 }
+
+/// `uav_start = "grid"`: ⌈√M⌉ columns, each UAV at its cell's centre at 60 m, the first row
+/// at the bottom; not written at `"positions"` (every hash stands); with listed positions
+/// too, or a grid too tight for d_min, a named error; the env starts its UAVs there.
+#[test]
+fn uav_start_grid_places_every_uav_at_its_cells_centre_and_conflicts_are_named() {
+    use swarm_env::UavStart;
+    assert!(!Config::default().to_toml_string().contains("uav_start"));
+    let c = Config::from_toml_str(
+        "num_uavs = 5\nnum_users = 15\narea_x_m = 3000.0\narea_y_m = 1000.0\n\
+         uav_start = \"grid\"\nuav_initial_positions_m = []\n",
+    )
+    .unwrap();
+    assert_eq!(c.uav_start, UavStart::Grid);
+    // 5 UAVs: 3 columns of 1000 m, 2 rows of 500 m.
+    let want = [
+        [500.0, 250.0, 60.0],
+        [1500.0, 250.0, 60.0],
+        [2500.0, 250.0, 60.0],
+        [500.0, 750.0, 60.0],
+        [1500.0, 750.0, 60.0],
+    ];
+    assert_eq!(&*c.initial_positions_m(), &want);
+    assert_eq!(Config::from_toml_str(&c.to_toml_string()).unwrap(), c);
+    let mut env = swarm_env::SwarmEnv::new(c.clone()).unwrap();
+    env.reset(1);
+    let q: Vec<[f64; 3]> = env
+        .uav_positions_m()
+        .iter()
+        .map(|p| [p.x, p.y, p.z])
+        .collect();
+    assert_eq!(q, want);
+
+    let mut both = c.clone();
+    both.uav_initial_positions_m = vec![[1.0, 1.0, 60.0]; 5];
+    let e = both.validate().unwrap_err().to_string();
+    assert!(
+        e.contains("uav_initial_positions_m") && e.contains("must be empty"),
+        "{e}"
+    );
+    let mut tight = c.clone();
+    (tight.area_x_m, tight.area_y_m) = (60.0, 60.0);
+    tight.obstruction.side_m = 10.0;
+    let e = tight.validate().unwrap_err().to_string();
+    assert!(
+        e.contains("uav_start (grid position 1)") && e.contains("d_min"),
+        "{e}"
+    );
+    let e = Config::from_toml_str("uav_start = \"ring\"\n")
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("uav_start"), "{e}");
+}

@@ -21,7 +21,7 @@ fn small_config(episodes: usize) -> RunConfig {
     c.mahppo.episodes = episodes;
     c.mahppo.seed = 11;
     c.run.envs_per_actor = 2;
-    c.run.fragment_steps = 16;
+    c.run.fragment_steps = Some(16);
     c.run.min_actors = 2;
     c.run.checkpoint_every = 3;
     c.run.heartbeat_ms = 100;
