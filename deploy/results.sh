@@ -171,7 +171,7 @@ table() {
 # Every figure the pages quote, against its source (deploy/quotes.py): the pages' prose, where
 # each quoted figure carries a marker naming the committed file it comes from.
 pages=(README.md docs/results/README.md.in docs/results/fast.md docs/results/frontier.md
-       docs/results/findings.md docs/build-times.md)
+       docs/results/findings.md docs/results/scale.md docs/build-times.md)
 if [ -n "$check" ]; then
   python3 deploy/quotes.py --check "${pages[@]}" \
     || die "a quoted figure disagrees with its source (above); ./deploy/results.sh rewrites them"

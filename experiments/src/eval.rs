@@ -366,17 +366,38 @@ fn policy_of(opts: &EvalOptions) -> Result<Subject, ExperimentError> {
     }
 }
 
-/// The scenario to evaluate a policy trained on `trained` in: `--config`'s, or the policy's
-/// own. Today's networks are fixed-size (one per UAV, over the whole swarm's observation), so
-/// a scenario of another size, or with another observation layout, is refused naming both.
+/// The scenario to evaluate a policy trained on `trained` with `network` in: `--config`'s,
+/// or the policy's own. The per-UAV networks are fixed-size (one per UAV, over the whole
+/// swarm's observation), so a scenario of another size, or with another observation layout,
+/// is refused naming both; the entity networks fly any M and K (N and the observation layout
+/// stay).
 fn scenario_of(
     opts: &EvalOptions,
     trained: &swarm_env::Config,
+    network: mahppo::config::Network,
     policy: &Path,
 ) -> Result<swarm_env::Config, ExperimentError> {
     let Some(env) = &opts.env else {
         return Ok(trained.clone());
     };
+    if network == mahppo::config::Network::Entity {
+        let layout = |c: &swarm_env::Config| (c.num_subcarriers, c.observation_extras);
+        if layout(env) != layout(trained) {
+            return Err(ExperimentError::Malformed {
+                path: policy.to_path_buf(),
+                message: format!(
+                    "this size-free policy flies any M and K, but not another N or observation \
+                     layout: trained with N = {} and observation_extras = {}, the --config \
+                     scenario has N = {} and observation_extras = {}",
+                    trained.num_subcarriers,
+                    trained.observation_extras,
+                    env.num_subcarriers,
+                    env.observation_extras
+                ),
+            });
+        }
+        return Ok(env.clone());
+    }
     let size = |c: &swarm_env::Config| {
         format!(
             "M = {}, K = {}, N = {}{}",
@@ -413,7 +434,7 @@ fn checkpoint_subject(
 ) -> Result<Subject, ExperimentError> {
     if crate::export::is_export(path) {
         let exported = crate::export::Exported::read(path)?;
-        let env = scenario_of(opts, &exported.env, path)?;
+        let env = scenario_of(opts, &exported.env, exported.mahppo.network, path)?;
         let mut mahppo = exported.mahppo.clone();
         if opts.hold_back.is_some() {
             mahppo.hold_back_margin = opts.hold_back;
@@ -429,7 +450,7 @@ fn checkpoint_subject(
     } else {
         let dir = mahppo::checkpoint::resolve(path)?;
         let manifest = mahppo::checkpoint::read_manifest(&dir)?;
-        let env = scenario_of(opts, &manifest.env, &dir)?;
+        let env = scenario_of(opts, &manifest.env, manifest.mahppo.network, &dir)?;
         let mut mahppo = manifest.mahppo.clone();
         if opts.hold_back.is_some() {
             mahppo.hold_back_margin = opts.hold_back;

@@ -64,6 +64,11 @@ pub struct PolicyJson {
     pub mahppo: mahppo::MahppoConfig,
     /// The observation, block by block.
     pub observation: Vec<ObservationBlock>,
+    /// Whether no weight's shape depends on M or K (`network = "entity"`): the policy flies
+    /// other swarm sizes with the same N and observation layout (`eval --config`). Written
+    /// only when true.
+    #[serde(skip_serializing_if = "std::ops::Not::not")]
+    pub size_free: bool,
     /// What the five branches read.
     pub branches: String,
     /// How the assignment logits `[M, N, K + 1]` become assignments.
@@ -195,7 +200,8 @@ pub fn export(checkpoint: &Path, out: &Path) -> Result<PolicyJson, ExperimentErr
         env: env.clone(),
         mahppo: manifest.mahppo.clone(),
         observation: observation_blocks(&env),
-        branches: agent.nets().actor.branch_input_description().into(),
+        size_free: agent.nets().is_size_free(),
+        branches: agent.nets().branch_input_description().into(),
         assignment: format!(
             "For UAV m = 0..M-1, then subcarrier n = 0..{}: option k < K serves GU k on that \
              subcarrier, option K idles it. A GU chosen by an earlier (m, n) is not allowed \
@@ -209,7 +215,7 @@ pub fn export(checkpoint: &Path, out: &Path) -> Result<PolicyJson, ExperimentErr
                      exceeds (1 + {margin}) times the mean of the K served shares"
                 ),
             },
-            agent.nets().actor.assignment_logits_description(),
+            agent.nets().assignment_logits_description(),
         ),
         continuous: continuous_outputs(&env, &manifest.mahppo),
         deterministic_action: "assignments as above; every continuous value from its mean \

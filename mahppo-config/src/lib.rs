@@ -88,6 +88,28 @@ pub enum AssignmentHead {
     Pointer,
 }
 
+/// Which networks act and judge (issue 41).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Network {
+    #[default]
+    /// One actor per UAV over the whole swarm's observation and a critic on it (default,
+    /// SPEC §7): every weight shape is tied to the scenario's M and K.
+    PerUav,
+    /// One actor shared by every UAV, each acting from its own view (itself, the other UAVs
+    /// and the GUs as sets, pooled by deep sets and attention), with a set critic
+    /// (`mahppo::entity`): no weight shape depends on M or K (N stays fixed), so a policy
+    /// trained at one swarm size flies another. Scores GUs pointer-style and reads an
+    /// attention summary of them: needs `assignment_head = "pointer"` and `branch_input =
+    /// "gu_attention"`, and a state-independent log-std.
+    Entity,
+}
+
+/// Whether the networks are the paper's per-UAV ones (serde's `skip_serializing_if`).
+fn is_per_uav(network: &Network) -> bool {
+    *network == Network::PerUav
+}
+
 /// What an actor's five branches read (SPEC §7: the trunk's output).
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -226,6 +248,10 @@ pub struct MahppoConfig {
     pub hold_back_margin: Option<f64>,
     /// Learning-rate schedule; default `constant`.
     pub lr_schedule: LrSchedule,
+    /// The networks; default `per_uav` (the paper's). Not written at the default, so every
+    /// configuration without it keeps its hash.
+    #[serde(skip_serializing_if = "is_per_uav")]
+    pub network: Network,
     /// Assignment head; default `indexed` (one output per GU index).
     pub assignment_head: AssignmentHead,
     /// What the five branches read; default `trunk`.
@@ -276,6 +302,7 @@ impl Default for MahppoConfig {
             action_squash: Squash::Sigmoid,
             hold_back_margin: None,
             lr_schedule: LrSchedule::Constant,
+            network: Network::PerUav,
             assignment_head: AssignmentHead::Indexed,
             branch_input: BranchInput::Trunk,
             imitation: Imitation::None,
@@ -352,6 +379,35 @@ impl MahppoConfig {
     /// The widths and depths of the networks.
     fn validate_networks(&self) -> Result<(), MahppoConfigError> {
         let bad = |field, message: String| Err(MahppoConfigError { field, message });
+        if self.network == Network::Entity {
+            let entity = |field, what: &str| {
+                bad(
+                    field,
+                    format!(
+                        "network = \"entity\" {what} (deploy/entity.toml has a configuration \
+                         for it)"
+                    ),
+                )
+            };
+            if self.assignment_head != AssignmentHead::Pointer {
+                return entity(
+                    "assignment_head",
+                    "scores GUs pointer-style: needs assignment_head = \"pointer\"",
+                );
+            }
+            if self.branch_input != BranchInput::GuAttention {
+                return entity(
+                    "branch_input",
+                    "reads an attention summary of the GUs: needs branch_input = \"gu_attention\"",
+                );
+            }
+            if self.log_std != LogStd::StateIndependent {
+                return entity(
+                    "log_std",
+                    "has one log-std per continuous value: needs log_std = \"state_independent\"",
+                );
+            }
+        }
         if self.actor_trunk.is_empty() || self.actor_trunk.iter().any(|&w| w < 1) {
             return bad(
                 "actor_trunk",

@@ -7,7 +7,7 @@
 //! checked against the peak RSS of real runs, see [`MemoryEstimate`]). It is meant to catch
 //! configurations that are off by orders of magnitude, not to budget the last megabyte.
 
-use crate::{Algo, LogStd, MahppoConfig};
+use crate::{Algo, LogStd, MahppoConfig, Network};
 
 /// The dimensions of the scenario the networks see.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -102,6 +102,9 @@ fn mlp(input: f64, widths: &[f64]) -> (f64, f64) {
 
 /// The estimate for `config` on `shape` (f64 throughout: absurd values do not overflow).
 pub fn estimate(config: &MahppoConfig, shape: &NetworkShape) -> MemoryEstimate {
+    if config.network == Network::Entity {
+        return estimate_entity(config, shape);
+    }
     let m = shape.num_uavs as f64;
     let n = shape.num_subcarriers as f64;
     let options = shape.num_users as f64 + 1.0;
@@ -138,6 +141,50 @@ pub fn estimate(config: &MahppoConfig, shape: &NetworkShape) -> MemoryEstimate {
         parameter_bytes: parameters * F32 * PARAMETER_COPIES,
         buffer_bytes: buffer * shape.transition_bytes as f64 * BUFFER_COPIES
             + buffer * widest * F32 * 2.0,
+        activation_bytes: minibatch * units * F32 * ACTIVATION_COPIES,
+    }
+}
+
+/// [`estimate`] for `network = "entity"` (`mahppo::entity`): a fixed number of weights, and
+/// activations per UAV, per pair of UAVs and per (UAV, GU) pair.
+fn estimate_entity(config: &MahppoConfig, shape: &NetworkShape) -> MemoryEstimate {
+    let (m, n, k) = (
+        shape.num_uavs as f64,
+        shape.num_subcarriers as f64,
+        shape.num_users as f64,
+    );
+    let d = config.branch_width as f64;
+    let paper_len = 2 * shape.num_users + 6 * shape.num_uavs + 1;
+    let gu_features = if shape.observation_len > paper_len {
+        6.0
+    } else {
+        4.0
+    };
+    let c = n + 1.0 + 3.0;
+    // One encoder: own (7), other UAVs (6) and GUs embedded to d, the attention query, then
+    // the trunk on their three d-wide parts; its units per observation and its weights.
+    let encoder = |widths: &[i64]| {
+        let widths: Vec<f64> = widths.iter().map(|&w| w as f64).collect();
+        let (trunk_units, trunk_weights) = mlp(3.0 * d, &widths);
+        let weights = (7.0 + 6.0 + gu_features + d + 4.0) * d + trunk_weights;
+        let units = m * (2.0 * d + (m - 1.0).max(0.0) * d + k * (d + 1.0) + trunk_units);
+        (units, weights, widths.last().copied().unwrap_or(0.0))
+    };
+    let (actor_units, actor_weights, t) = encoder(&config.actor_trunk);
+    let head_weights = t * (c + n * d + n) + (c + n * d + n) + d * d + d + c;
+    let head_units = m * (n * d + k * d + n * (k + 1.0) + c);
+    let (critic_units, critic_weights, w) = encoder(&config.critic_hidden);
+    let parameters = actor_weights + head_weights + critic_weights + w + 1.0;
+    let units = actor_units + head_units + critic_units + 1.0;
+    let buffer = config.buffer_size as f64;
+    let minibatch = (config.minibatch_size as f64).min(buffer);
+    MemoryEstimate {
+        parameters,
+        parameter_bytes: parameters * F32 * PARAMETER_COPIES,
+        // The critic's no-gradient pass over the whole buffer keeps about two layers of
+        // (UAV, GU) pairs alive.
+        buffer_bytes: buffer * shape.transition_bytes as f64 * BUFFER_COPIES
+            + buffer * m * k * d * F32 * 2.0,
         activation_bytes: minibatch * units * F32 * ACTIVATION_COPIES,
     }
 }

@@ -5,6 +5,7 @@
 //! # Overview
 //! * [`MahppoConfig`] — every hyperparameter, with the paper's symbols.
 //! * [`network`] — actors (trunk 256–128, five branches of 64) and the critic (256–128–64–1).
+//! * [`entity`] — the size-free networks (`network = "entity"`): one actor for any swarm.
 //! * [`policy`] — [`policy::sample`] joint actions under the mask of eq. 33 and
 //!   [`policy::evaluate`] stored ones.
 //! * [`continuous`] — each parametrisation of the continuous actions once: forward, inverse
@@ -21,6 +22,7 @@
 pub mod adam;
 pub mod checkpoint;
 pub mod continuous;
+pub mod entity;
 pub mod evaluation;
 pub mod imitation;
 /// The hyperparameters (the `mahppo-config` crate, torch-free).

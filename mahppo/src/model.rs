@@ -15,7 +15,7 @@ use std::path::{Path, PathBuf};
 use safetensors::tensor::{Dtype, SafeTensors, TensorView};
 use serde::{Deserialize, Serialize};
 
-use crate::config::{Activation, Algo, AssignmentHead, BranchInput, LogStd};
+use crate::config::{Activation, Algo, AssignmentHead, BranchInput, LogStd, Network};
 use crate::ppo::Agent;
 
 /// The file name of the model inside a checkpoint directory.
@@ -32,6 +32,10 @@ pub enum Part {
     Whole,
     /// The actor only (a deployable policy).
     Actor,
+}
+
+fn is_per_uav(network: &Network) -> bool {
+    *network == Network::PerUav
 }
 
 /// What a reader needs besides the tensors to run the actor.
@@ -72,6 +76,12 @@ pub struct ModelMeta {
     /// so `actor.branches.l0` is wider. Files without the key are `trunk`.
     #[serde(default)]
     pub branch_input: BranchInput,
+    /// `per_uav` (files without the key), or `entity`: one actor for every UAV over its
+    /// own view ([`entity`](crate::entity)), so the tensors fit any M and K; then
+    /// `groups` is 1, `agents_per_group` the M it was exported at, and the trunk and
+    /// branches are the entity encoder's, not the per-UAV actor's.
+    #[serde(default, skip_serializing_if = "is_per_uav")]
+    pub network: Network,
     /// Whether the critic's tensors are in the file.
     pub has_critic: bool,
     /// (name, shape) of every tensor, in the order of the networks' flat weights.
@@ -103,9 +113,9 @@ pub enum ModelError {
 pub fn meta(agent: &Agent, part: Part) -> ModelMeta {
     let config = agent.config();
     let layout = agent.nets().layout;
-    let (groups, agents_per_group) = match config.algo {
-        Algo::Mahppo | Algo::Exploration => (layout.num_uavs, 1),
-        Algo::Hppo => (1, layout.num_uavs),
+    let (groups, agents_per_group) = match (config.network, config.algo) {
+        (Network::Entity, _) | (_, Algo::Hppo) => (1, layout.num_uavs),
+        (Network::PerUav, Algo::Mahppo | Algo::Exploration) => (layout.num_uavs, 1),
     };
     ModelMeta {
         format: MODEL_FORMAT,
@@ -122,6 +132,7 @@ pub fn meta(agent: &Agent, part: Part) -> ModelMeta {
         log_std: config.log_std,
         assignment_head: config.assignment_head,
         branch_input: config.branch_input,
+        network: config.network,
         has_critic: part == Part::Whole,
         layout: agent
             .weights_layout()

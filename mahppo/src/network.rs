@@ -14,7 +14,8 @@ use tch::{Kind, Tensor};
 
 use trajectory::Dims;
 
-use crate::config::{Activation, Algo, AssignmentHead, BranchInput, LogStd, MahppoConfig};
+use crate::config::{Activation, Algo, AssignmentHead, BranchInput, LogStd, MahppoConfig, Network};
+use crate::entity::{EntityActor, EntityCritic, EntityScenario};
 
 /// A scenario's [`Dims`] as the i64 sizes tensor shapes are built from.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -51,7 +52,7 @@ impl ActionLayout {
     }
 }
 
-fn activate(x: Tensor, activation: Activation) -> Tensor {
+pub(crate) fn activate(x: Tensor, activation: Activation) -> Tensor {
     match activation {
         Activation::Tanh => x.tanh(),
         Activation::Relu => x.relu(),
@@ -63,13 +64,13 @@ fn activate(x: Tensor, activation: Activation) -> Tensor {
 /// per-UAV actors run: M separate networks, one op per layer instead of M (per-op overhead
 /// dominates at these sizes).
 #[derive(Debug)]
-struct GroupLinear {
+pub(crate) struct GroupLinear {
     weight: Tensor,
     bias: Tensor,
 }
 
 impl GroupLinear {
-    fn new(path: &nn::Path<'_>, groups: i64, input: i64, output: i64) -> Self {
+    pub(crate) fn new(path: &nn::Path<'_>, groups: i64, input: i64, output: i64) -> Self {
         // Values are set by the agent's seeded initialisation; zeros until then.
         Self {
             weight: path.var("weight", &[groups, input, output], nn::Init::Const(0.0)),
@@ -77,20 +78,20 @@ impl GroupLinear {
         }
     }
 
-    fn forward(&self, x: &Tensor) -> Tensor {
+    pub(crate) fn forward(&self, x: &Tensor) -> Tensor {
         self.bias.baddbmm(x, &self.weight, 1.0, 1.0)
     }
 }
 
 /// Linear layers with the hidden activation after each, per group.
 #[derive(Debug)]
-struct GroupMlp {
+pub(crate) struct GroupMlp {
     layers: Vec<GroupLinear>,
     activation: Activation,
 }
 
 impl GroupMlp {
-    fn new(
+    pub(crate) fn new(
         path: &nn::Path<'_>,
         groups: i64,
         input: i64,
@@ -106,7 +107,7 @@ impl GroupMlp {
         Self { layers, activation }
     }
 
-    fn forward(&self, x: &Tensor) -> Tensor {
+    pub(crate) fn forward(&self, x: &Tensor) -> Tensor {
         let mut h = x.shallow_clone();
         for l in &self.layers {
             h = activate(l.forward(&h), self.activation);
@@ -679,28 +680,70 @@ impl Critic {
     }
 }
 
+/// The actor of a configuration (`mahppo.network`).
+#[derive(Debug)]
+pub enum ActorNet {
+    /// M per-UAV actors (MAHPPO-AM, Exploration) or one shared actor (HPPO), run together,
+    /// over the whole swarm's observation: fixed to the scenario's M and K.
+    PerUav(Actor),
+    /// One actor for every UAV, over each UAV's own view: any M and K.
+    Entity(EntityActor),
+}
+
+/// The critic of a configuration (`mahppo.network`).
+#[derive(Debug)]
+pub enum CriticNet {
+    /// An MLP on the global observation.
+    Global(Critic),
+    /// The average of the UAVs' states under a set encoder.
+    Entity(EntityCritic),
+}
+
 /// The actors of an algorithm and the critic.
 #[derive(Debug)]
 pub struct Networks {
-    /// M per-UAV actors (MAHPPO-AM, Exploration) or one shared actor (HPPO), run together.
-    pub actor: Actor,
+    /// The actor(s).
+    pub actor: ActorNet,
     /// The critic.
-    pub critic: Critic,
+    pub critic: CriticNet,
     /// The action dimensions.
     pub layout: ActionLayout,
 }
 
 impl Networks {
-    /// Builds the networks of `config.algo` in `vs`.
-    pub fn new(vs: &nn::VarStore, layout: ActionLayout, config: &MahppoConfig) -> Self {
+    /// Builds the networks of `config` (`network`, `algo`) for the scenario `env` in `vs`.
+    pub fn new(vs: &nn::VarStore, env: &swarm_env::Config, config: &MahppoConfig) -> Self {
         let root = vs.root();
-        let (groups, agents) = match config.algo {
-            Algo::Mahppo | Algo::Exploration => (layout.num_uavs, 1),
-            Algo::Hppo => (1, layout.num_uavs),
+        let layout = ActionLayout::of(&Dims::of(env));
+        let (actor, critic) = match config.network {
+            Network::PerUav => {
+                let (groups, agents) = match config.algo {
+                    Algo::Mahppo | Algo::Exploration => (layout.num_uavs, 1),
+                    Algo::Hppo => (1, layout.num_uavs),
+                };
+                (
+                    ActorNet::PerUav(Actor::new(
+                        &(&root / "actor"),
+                        layout,
+                        config,
+                        groups,
+                        agents,
+                    )),
+                    CriticNet::Global(Critic::new(&(&root / "critic"), layout, config)),
+                )
+            }
+            Network::Entity => {
+                // HPPO's joint ratio is the update's; the entity actor is shared either way.
+                let scenario = EntityScenario::of(env);
+                (
+                    ActorNet::Entity(EntityActor::new(&(&root / "actor"), &scenario, config)),
+                    CriticNet::Entity(EntityCritic::new(&(&root / "critic"), &scenario, config)),
+                )
+            }
         };
         Self {
-            actor: Actor::new(&(&root / "actor"), layout, config, groups, agents),
-            critic: Critic::new(&(&root / "critic"), layout, config),
+            actor,
+            critic,
             layout,
         }
     }
@@ -708,12 +751,50 @@ impl Networks {
     /// Every UAV's policy outputs: logits `[B, M, N, K + 1]`, means `[B, M, C]`, log-stds
     /// `[B or 1, M, C]`.
     pub fn policy(&self, obs: &Tensor) -> (Tensor, Tensor, Tensor) {
-        self.actor.forward(obs)
+        match &self.actor {
+            ActorNet::PerUav(actor) => actor.forward(obs),
+            ActorNet::Entity(actor) => actor.forward(obs),
+        }
     }
 
     /// V(s).
     pub fn value(&self, obs: &Tensor) -> Tensor {
-        self.critic.forward(obs)
+        match &self.critic {
+            CriticNet::Global(critic) => critic.forward(obs),
+            CriticNet::Entity(critic) => critic.forward(obs),
+        }
+    }
+
+    /// Whether no weight's shape depends on M or K (`network = "entity"`).
+    pub fn is_size_free(&self) -> bool {
+        matches!(self.actor, ActorNet::Entity(_))
+    }
+
+    /// What the branches read, in words (`policy.json`'s `branches`).
+    pub fn branch_input_description(&self) -> &'static str {
+        match &self.actor {
+            ActorNet::PerUav(actor) => actor.branch_input_description(),
+            ActorNet::Entity(_) => {
+                "the entity network (mahppo::entity): one actor for every UAV; h_m = \
+                 trunk([own_m, mean_j uav(o_mj), Σ_k α_mk e_mk]), own_m = trunk_own(UAV m's \
+                 position, velocity, t/T), o_mj UAV j's offset from m and velocity, e_mk = \
+                 trunk_gu(GU k's offset from m, position, and with the extras its served share \
+                 and distance from m; offsets in units of 1500 m), α_m = \
+                 softmax_k(attention_query(own_m) · e_mk / √d); continuous means = \
+                 continuous(h_m)"
+            }
+        }
+    }
+
+    /// Where the assignment logits come from, in words (`policy.json`'s `assignment`).
+    pub fn assignment_logits_description(&self) -> &'static str {
+        match &self.actor {
+            ActorNet::PerUav(actor) => actor.assignment_logits_description(),
+            ActorNet::Entity(_) => {
+                "GU k's logit on subcarrier n is assignment_query(h_m)_n · \
+                 assignment_key(e_mk) / √d; idle's is assignment_idle(h_m)"
+            }
+        }
     }
 }
 

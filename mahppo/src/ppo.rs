@@ -14,7 +14,7 @@ use tch::{Device, Kind, Tensor};
 
 use crate::adam::Adam;
 use crate::config::{Algo, CriticTarget, Init, MahppoConfig, MahppoConfigError};
-use crate::network::{ActionLayout, Networks};
+use crate::network::Networks;
 use crate::policy::{self, allowed_mask, ActionBounds, Sampled};
 use crate::weights::{self, LayoutError, WeightsLayout};
 pub use trajectory::Rollout;
@@ -101,7 +101,7 @@ impl Agent {
         }
         let vs = VarStore::new(Device::Cpu);
         let dims = Dims::of(env);
-        let nets = Networks::new(&vs, ActionLayout::of(&dims), &config);
+        let nets = Networks::new(&vs, env, &config);
         let weights_layout = WeightsLayout::of(&vs);
         // libtorch's global RNG is shared by every thread, so initialise from our own.
         initialise(&vs, &weights_layout, &config);

@@ -2,6 +2,7 @@
 //! executable per crate instead of one per file (issue 40: the test build's links).
 
 mod checkpoint;
+mod entity;
 mod gae;
 mod imitation;
 mod model;

@@ -364,6 +364,27 @@ fn option_configs() -> Vec<(&'static str, MahppoConfig)> {
             },
         ),
         (
+            "network = entity",
+            MahppoConfig {
+                network: mahppo::config::Network::Entity,
+                assignment_head: AssignmentHead::Pointer,
+                branch_input: BranchInput::GuAttention,
+                ..base()
+            },
+        ),
+        (
+            "network = entity, orthogonal, toward_served, HPPO",
+            MahppoConfig {
+                algo: Algo::Hppo,
+                network: mahppo::config::Network::Entity,
+                assignment_head: AssignmentHead::Pointer,
+                branch_input: BranchInput::GuAttention,
+                init: Init::Orthogonal,
+                azimuth: Azimuth::TowardServed,
+                ..base()
+            },
+        ),
+        (
             "all, HPPO",
             MahppoConfig {
                 algo: Algo::Hppo,
