@@ -3,13 +3,14 @@
 #
 # Zero-shot transfer of a size-free policy (issue 41, part 6), unattended and resumable:
 #   1. trains deploy/entity.toml at the paper's scenario (M3 K9 N3), training seed 0, into
-#      WORK/entity-m3-s0 (~6 min on a 2-core machine; a finished run is skipped, an
-#      interrupted one resumed);
-#   2. exports it to docs/results/policies/entity-m3;
+#      WORK/entity-m3-s0 (~6 min on a 2-core machine), and at m10 from scratch into
+#      WORK/entity-m10-s0 (19,200 episodes, ~22 min); a finished run is skipped, an
+#      interrupted one resumed;
+#   2. exports them to docs/results/policies/entity-m3 and entity-m10;
 #   3. evaluates it without retraining at every scale of deploy/scale/ (default m3 m10 m30
 #      m64), and heuristic-loiter and heuristic-fair:0.7 there, on N episodes (default 500) of
 #      evaluation seed S (default 4242, used by no other published evaluation): the same
-#      episodes for the three;
+#      episodes for the three; and entity-m10 at m10;
 #   4. copies the evaluations (summary.json, episodes.csv) and the run's metrics into DIR
 #      (default docs/results/scale) and writes DIR/transfer.md with study-table, one table per
 #      scale.
@@ -27,7 +28,7 @@ while [ $# -gt 0 ]; do
     --episodes) episodes="${2:?}"; shift 2 ;;
     --seed) seed="${2:?}"; shift 2 ;;
     --scales) scales="${2:?}"; shift 2 ;;
-    -h|--help) sed -n 2,18p "$0"; exit 0 ;;
+    -h|--help) sed -n 2,19p "$0"; exit 0 ;;
     *) die "unknown argument '$1' (see --help)" ;;
   esac
 done
@@ -42,50 +43,68 @@ cargo build --release --locked -p learner -p actor -p experiments
 bin=target/release
 mkdir -p "$work/evals" "$out"
 
-run="$work/entity-m3-s0"
-if [ -f "$run/metrics.csv" ] && tail -n 1 "$run/metrics.csv" | awk -F, '{ exit !($4 >= 32000) }'; then
-  log "entity-m3-s0: already trained"
-elif ls "$run"/checkpoints/update-* >/dev/null 2>&1; then
-  log "entity-m3-s0: resuming"
-  ./deploy/local.sh 2 --resume "$run" >"$run.out" 2>&1
-else
-  log "entity-m3-s0: training deploy/entity.toml at m3"
-  ./deploy/local.sh 2 --config deploy/entity.toml --seed 0 --out "$run" >"$run.out" 2>&1
-fi
-policy=docs/results/policies/entity-m3
-[ -f "$policy/policy.json" ] || "$bin/export" --policy "$run" --out "$policy"
-
-for s in $scales; do
-  for entry in "entity $policy" "heuristic-loiter heuristic-loiter" "heuristic-fair-0.7 heuristic-fair:0.7"; do
-    read -r name p <<<"$entry"
-    dir="$work/evals/$name-$s-$seed-$episodes"
-    [ -f "$dir/summary.json" ] && continue
-    log "evaluating $name at $s ($episodes episodes of seed $seed)"
-    t0=$(date +%s)
-    "$bin/eval" --policy "$p" --config deploy/entity.toml --config "deploy/scale/$s.toml" \
-      --episodes "$episodes" --seed "$seed" --out "$dir" 2>>"$work/eval.log"
-    log "$name at $s: $(( $(date +%s) - t0 )) s"
-  done
+# name, scale, episodes (E_p): the policy trained at m3 only, and one trained at m10 from
+# scratch in under 30 minutes (19,200 episodes: fewer than m3's 32,000, each update costing
+# about 8× more there).
+trainings=("entity-m3-s0 m3 32000" "entity-m10-s0 m10 19200")
+for entry in "${trainings[@]}"; do
+  read -r name scale total <<<"$entry"
+  run="$work/$name"
+  if [ -f "$run/metrics.csv" ] && tail -n 1 "$run/metrics.csv" | awk -F, -v t="$total" '{ exit !($4 >= t) }'; then
+    log "$name: already trained"
+  elif ls "$run"/checkpoints/update-* >/dev/null 2>&1; then
+    log "$name: resuming"
+    ./deploy/local.sh 2 --resume "$run" >"$run.out" 2>&1
+  else
+    log "$name: training deploy/entity.toml at $scale, $total episodes"
+    ./deploy/local.sh 2 --config deploy/entity.toml --config "deploy/scale/$scale.toml" \
+      --seed 0 --episodes "$total" --out "$run" >"$run.out" 2>&1
+  fi
+  policy="docs/results/policies/${name%-s0}"
+  [ -f "$policy/policy.json" ] || "$bin/export" --policy "$run" --out "$policy"
 done
 
-mkdir -p "$out/runs/entity-m3-s0" "$out/evals"
-cp "$run/metrics.csv" "$run/config.toml" "$out/runs/entity-m3-s0/"
+evaluate() { # name, policy, scale
+  local dir="$work/evals/$1-$3-$seed-$episodes" t0
+  [ -f "$dir/summary.json" ] && return 0
+  log "evaluating $1 at $3 ($episodes episodes of seed $seed)"
+  t0=$(date +%s)
+  "$bin/eval" --policy "$2" --config deploy/entity.toml --config "deploy/scale/$3.toml" \
+    --episodes "$episodes" --seed "$seed" --out "$dir" 2>>"$work/eval.log"
+  log "$1 at $3: $(( $(date +%s) - t0 )) s"
+}
+for s in $scales; do
+  evaluate entity docs/results/policies/entity-m3 "$s"
+  evaluate heuristic-loiter heuristic-loiter "$s"
+  evaluate heuristic-fair-0.7 heuristic-fair:0.7 "$s"
+done
+evaluate entity-m10 docs/results/policies/entity-m10 m10
+
+mkdir -p "$out/evals"
+for entry in "${trainings[@]}"; do
+  read -r name _ <<<"$entry"
+  mkdir -p "$out/runs/$name"
+  cp "$work/$name/metrics.csv" "$work/$name/config.toml" "$out/runs/$name/"
+done
+copy() { # evaluation name → its copy in DIR
+  mkdir -p "$out/evals/$1"
+  cp "$work/evals/$1/summary.json" "$work/evals/$1/episodes.csv" "$out/evals/$1/"
+  echo "$out/evals/$1"
+}
 {
   echo "# Zero-shot transfer: an entity policy trained at m3 only"
   echo
   echo "Made by \`./deploy/transfer.sh --episodes $episodes --seed $seed\` (issue 41): the policy"
   echo "\`docs/results/policies/entity-m3\` (deploy/entity.toml at the paper's scenario, training"
   echo "seed 0) evaluated without retraining at each scale of \`deploy/scale/\`, beside the two"
-  echo "heuristics on the same episodes. Means with 95% intervals over the episodes."
+  echo "heuristics on the same episodes, and at m10 beside \`entity-m10\`, trained there from"
+  echo "scratch. Means with 95% intervals over the episodes."
   for s in $scales; do
     rows=()
     for name in entity heuristic-loiter heuristic-fair-0.7; do
-      src="$work/evals/$name-$s-$seed-$episodes"
-      dst="$out/evals/$name-$s-$seed-$episodes"
-      mkdir -p "$dst"
-      cp "$src/summary.json" "$src/episodes.csv" "$dst/"
-      rows+=(--row "$name=$dst")
+      rows+=(--row "$name=$(copy "$name-$s-$seed-$episodes")")
     done
+    [ "$s" = m10 ] && rows+=(--row "entity-m10 (trained at m10)=$(copy "entity-m10-m10-$seed-$episodes")")
     echo
     echo "## $s"
     echo

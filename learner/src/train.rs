@@ -183,13 +183,27 @@ fn differing_fields(prefix: &str, a: &toml::Value, b: &toml::Value, out: &mut Ve
     }
 }
 
+/// The scenario fields a size-free policy (`network = "entity"`) may change when it resumes:
+/// the swarm's size and what scales with it (the scale family's fields, `deploy/scale/`).
+const RESIZABLE: [&str; 7] = [
+    "env.num_uavs",
+    "env.num_users",
+    "env.area_x_m",
+    "env.area_y_m",
+    "env.obstruction.count",
+    "env.uav_start",
+    "env.uav_initial_positions_m",
+];
+
 /// A checkpoint can be resumed with `config` if the scenario and the algorithm are the same
-/// (`episodes` may change: it is the new total).
+/// (`episodes` may change: it is the new total), or, for a size-free policy, if only the
+/// swarm's size differs ([`RESIZABLE`]; then `Ok(true)`: a fine-tune at another size, not an
+/// exact continuation).
 fn check_compatible(
     manifest: &checkpoint::Manifest,
     config: &RunConfig,
     dir: &Path,
-) -> Result<(), LearnerError> {
+) -> Result<bool, LearnerError> {
     let mut theirs = manifest.mahppo.clone();
     theirs.episodes = config.mahppo.episodes;
     let mut diffs = Vec::new();
@@ -200,16 +214,26 @@ fn check_compatible(
     let b = toml::Value::try_from(&config.mahppo).expect("serialises");
     differing_fields("mahppo", &a, &b, &mut diffs);
     if diffs.is_empty() {
-        Ok(())
-    } else {
-        Err(LearnerError::Resume {
-            path: dir.to_path_buf(),
-            message: format!(
-                "the checkpoint was trained with another configuration; these differ: {}",
-                diffs.join(", ")
-            ),
-        })
+        return Ok(false);
     }
+    let resized = diffs.iter().all(|d| RESIZABLE.contains(&d.as_str()));
+    let size_free = config.mahppo.network == mahppo::config::Network::Entity;
+    if resized && size_free {
+        return Ok(true);
+    }
+    Err(LearnerError::Resume {
+        path: dir.to_path_buf(),
+        message: format!(
+            "the checkpoint was trained with another configuration; these differ: {}{}",
+            diffs.join(", "),
+            if resized {
+                " (the swarm's size: the per-UAV networks are fixed-size, only a size-free \
+                 policy, mahppo.network = \"entity\", resumes at another size)"
+            } else {
+                ""
+            }
+        ),
+    })
 }
 
 /// Before a fresh run's first weights: behaviour cloning of `mahppo.imitation`'s reference
@@ -819,10 +843,19 @@ fn checked_start(opts: &TrainOptions) -> Result<(Agent, Counters, ResumedShards)
     if let Some(path) = &opts.resume {
         let dir = resolve_checkpoint(path)?;
         let manifest = checkpoint::read_manifest(&dir)?;
-        check_compatible(&manifest, cfg, &dir)?;
+        let resized = check_compatible(&manifest, cfg, &dir)?;
         checkpoint::load(&mut agent, &dir)?;
         counters = Counters::from_extra(&manifest.extra, &dir)?;
-        resumed_shards = Some(RoundShards::read(&dir, &manifest.extra)?);
+        if resized {
+            // The actors' env shards are of the other size: nothing to restore.
+            tracing::warn!(
+                from = format!("M {} K {}", manifest.env.num_uavs, manifest.env.num_users),
+                to = format!("M {} K {}", cfg.env.num_uavs, cfg.env.num_users),
+                "resuming a size-free policy at another swarm size: a fine-tune from fresh episodes, not an exact continuation"
+            );
+        } else {
+            resumed_shards = Some(RoundShards::read(&dir, &manifest.extra)?);
+        }
         tracing::info!(
             checkpoint = %dir.display(),
             updates = agent.updates(),

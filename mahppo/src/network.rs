@@ -695,8 +695,8 @@ pub enum ActorNet {
 pub enum CriticNet {
     /// An MLP on the global observation.
     Global(Critic),
-    /// The average of the UAVs' states under a set encoder.
-    Entity(EntityCritic),
+    /// The average of the UAVs' states under a set encoder (boxed: it is the larger).
+    Entity(Box<EntityCritic>),
 }
 
 /// The actors of an algorithm and the critic.
@@ -737,7 +737,11 @@ impl Networks {
                 let scenario = EntityScenario::of(env);
                 (
                     ActorNet::Entity(EntityActor::new(&(&root / "actor"), &scenario, config)),
-                    CriticNet::Entity(EntityCritic::new(&(&root / "critic"), &scenario, config)),
+                    CriticNet::Entity(Box::new(EntityCritic::new(
+                        &(&root / "critic"),
+                        &scenario,
+                        config,
+                    ))),
                 )
             }
         };

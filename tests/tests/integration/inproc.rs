@@ -358,8 +358,48 @@ fn three_updates_then_resume_then_three_more_equals_six_uninterrupted() {
     .unwrap_err()
     .to_string();
     assert!(err.contains("env.num_users"), "{err}");
+    assert!(
+        err.contains("fixed-size") && err.contains("entity"),
+        "the swarm's size alone: a size-free policy could: {err}"
+    );
     let _ = std::fs::remove_dir_all(&straight_out);
     let _ = std::fs::remove_dir_all(&split_out);
+}
+
+/// A size-free policy (`network = "entity"`) trained at M3 K9 resumes at M4 K12: the same
+/// weights go on learning in the larger swarm (a fine-tune from fresh episodes), and the run's
+/// config.toml is the new scenario's.
+#[test]
+fn a_size_free_policy_resumes_at_another_swarm_size() {
+    use mahppo::config::{AssignmentHead, BranchInput, Network};
+    let entity = |episodes| {
+        let mut c = small_config(episodes);
+        c.mahppo.network = Network::Entity;
+        c.mahppo.assignment_head = AssignmentHead::Pointer;
+        c.mahppo.branch_input = BranchInput::GuAttention;
+        c
+    };
+    let out = scratch("resize");
+    let (first, _) = run(&entity(24), &out, None);
+    assert_eq!(first.updates, 3);
+    let after_three = final_weights(&entity(24), &first.checkpoint);
+    let mut bigger = entity(48);
+    bigger.env.num_uavs = 4;
+    bigger.env.num_users = 12;
+    bigger.env.uav_start = swarm_env::UavStart::Grid;
+    bigger.env.uav_initial_positions_m = Vec::new();
+    let (second, records) = run(&bigger, &out, Some(&out));
+    assert_eq!((second.exit, second.updates), (Exit::Finished, 6));
+    assert_eq!(records.first().map(|r| r.row.update), Some(4));
+    let written = RunConfig::from_file(&out.join("config.toml")).unwrap();
+    assert_eq!((written.env.num_uavs, written.env.num_users), (4, 12));
+    let resumed = final_weights(&bigger, &second.checkpoint);
+    assert_eq!(resumed.len(), after_three.len(), "one layout at both sizes");
+    assert_ne!(
+        resumed, after_three,
+        "updates 4–6 trained the weights at M4"
+    );
+    let _ = std::fs::remove_dir_all(&out);
 }
 
 #[test]
