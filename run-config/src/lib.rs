@@ -89,6 +89,11 @@ pub struct RunSection {
     pub eval_episodes: usize,
 }
 
+/// The largest fragment buffer a run may ask the transports for (1 GiB): one step of every
+/// env of an actor must fit, so an absurd `envs_per_actor` is refused before any buffer is
+/// sized.
+pub const MAX_FRAGMENT_BUFFER_BYTES: usize = 1 << 30;
+
 /// The most steps of a fragment when `fragment_steps` is not set: 64, what the paper's
 /// scenario used before fragments sized themselves (a round of 4 envs is then 4 fragments).
 pub const DEFAULT_FRAGMENT_STEPS: usize = 64;
@@ -390,9 +395,29 @@ impl RunConfig {
         self.validate_fragment_fits(origin)
     }
 
-    /// A set `fragment_steps` must fit the transport's buffer ([`RunConfig::fragment_buffer_bytes`]).
+    /// One step of every env must make a fragment the transports can size a buffer for
+    /// ([`MAX_FRAGMENT_BUFFER_BYTES`]), and a set `fragment_steps` must fit the buffer
+    /// ([`RunConfig::fragment_buffer_bytes`]).
     fn validate_fragment_fits(&self, origin: &str) -> Result<(), RunConfigError> {
         let r = &self.run;
+        let one_step = self.fragment_bytes(1);
+        if one_step > MAX_FRAGMENT_BUFFER_BYTES {
+            return Err(RunConfigError::Invalid {
+                origin: origin.to_string(),
+                section: "run",
+                message: format!(
+                    "field `envs_per_actor` makes one step's fragment larger than the \
+                     transports' largest buffer of {MAX_FRAGMENT_BUFFER_BYTES} bytes (1 GiB), \
+                     got {} ({} bytes)",
+                    r.envs_per_actor,
+                    if one_step == usize::MAX {
+                        "more than 2^64".to_string()
+                    } else {
+                        one_step.to_string()
+                    }
+                ),
+            });
+        }
         let Some(steps) = r.fragment_steps else {
             return Ok(());
         };
@@ -676,6 +701,14 @@ mod tests {
         let e = RunConfig::from_toml_str("[run]\nfragment_steps = 100000\n", "e.toml").unwrap_err();
         assert!(e.to_string().contains("1 MiB"), "{e}");
         assert!(e.to_string().contains("the largest that fits is "), "{e}");
+        // Fragments size themselves, but one step of every env must still fit a buffer.
+        let e = RunConfig::from_toml_str("[run]\nenvs_per_actor = 100000000\n", "g.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("field `envs_per_actor`") && e.contains("1 GiB"),
+            "{e}"
+        );
         let e =
             RunConfig::from_toml_str("[run]\nreceive_spin_us = 100001\n", "f.toml").unwrap_err();
         assert_eq!(
