@@ -35,6 +35,15 @@ def test_pettingzoo_parallel_api():
     parallel_api_test(swarmrl.parallel_env(invalid_actions="repair"), num_cycles=300)
 
 
+def test_pettingzoo_parallel_api_at_thirty_uavs():
+    # deploy/scale/m30.toml (issue 41): 30 UAVs starting on a grid, 90 GUs, a 4.7 km area.
+    env = swarmrl.parallel_env(REPO / "deploy/scale/m30.toml", invalid_actions="repair")
+    assert len(env.possible_agents) == 30
+    obs, _ = env.reset(seed=2)
+    assert obs["uav_0"].shape == (2 * 90 + 6 * 30 + 1,)
+    parallel_api_test(env, num_cycles=60)
+
+
 def test_pettingzoo_seed_test():
     parallel_seed_test(lambda: swarmrl.parallel_env(invalid_actions="repair"), num_cycles=100)
 
