@@ -42,12 +42,32 @@ venv_log="$(mktemp)"
 venv_pid=$!
 trap 'kill "$venv_pid" 2>/dev/null || true; rm -f "$venv_log"' EXIT
 
-# Unit, integration and doc tests; this also builds the examples, which tests run.
-cargo test --workspace --locked "$@"
-took "the test build and the Rust tests"
-# Every benchmark once, as a smoke test (criterion's test mode; no timing).
-cargo test --workspace --benches --locked
-took "the benchmarks' smoke test"
+# Build every test, example and benchmark first (one build; "$@" goes to it, e.g. --timings).
+cargo test --workspace --locked --all-targets --no-run "$@"
+took "the test build"
+
+# Then two streams side by side, since the whole-loop tests (multi-process runs, SIGKILLs,
+# zenoh across namespaces: about 3 min) keep only about 1.2 of the 2 cores busy:
+# * every crate's `integration` test target, the whole-loop one among them, in the background
+#   (its own process group, so an early failure here stops it), its output shown at the end;
+# * here, the other test targets (found by cargo metadata, so a new one runs without being
+#   listed), the unit, binary and doc tests, every benchmark once as a smoke test (criterion's
+#   test mode, no timing), the README's commands and the Python package.
+integration_log="$(mktemp)"
+setsid cargo test --workspace --locked --test integration >"$integration_log" 2>&1 &
+integration_pid=$!
+trap 'kill -- -"$integration_pid" 2>/dev/null || true; kill "$venv_pid" 2>/dev/null || true
+      rm -f "$venv_log" "$integration_log"' EXIT
+other_tests=()
+while read -r name; do other_tests+=(--test "$name"); done < <(
+  cargo metadata --no-deps --locked --format-version 1 | python3 -c '
+import json, sys
+names = {t["name"] for p in json.load(sys.stdin)["packages"] for t in p["targets"]
+         if t["kind"] == ["test"] and t["name"] != "integration"}
+print("\n".join(sorted(names)))')
+cargo test --workspace --locked --lib --bins --examples --benches "${other_tests[@]}"
+cargo test --workspace --locked --doc
+took "the unit, doc and other tests and the benchmarks' smoke test"
 if ! wait "$venv_pid"; then
   cat "$venv_log" >&2
   echo "test.sh: error: making the Python test environment failed (its log is above)" >&2
@@ -67,3 +87,13 @@ python_bin="$(./deploy/python-env.sh)"
 "$python_bin" python/examples/random_rollout.py
 "$python_bin" python/bench/bench_steps.py --seconds 0.2
 took "the Python package"
+
+# The integration tests that ran beside all this: their output, and their verdict.
+integration_status=0
+wait "$integration_pid" || integration_status=$?
+cat "$integration_log"
+took "waiting for the integration tests"
+if [ "$integration_status" != 0 ]; then
+  echo "test.sh: error: the integration tests failed (exit $integration_status; output above)" >&2
+  exit 1
+fi

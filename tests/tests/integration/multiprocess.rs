@@ -601,7 +601,10 @@ enum Link {
 }
 
 /// Trains the default configuration (Table 1, 2 actors × 4 envs) in `run` to `episodes`, or
-/// resumes it (`resume`), to the end; returns the learner's log.
+/// resumes it (`resume`, with the configuration of its checkpoint), to the end; returns the
+/// learner's log. Its reuse is 2 instead of 20: every update still makes more than one pass
+/// over its buffer (so each epoch's shuffle draws from the saved rng), at a tenth of the
+/// debug build's update time (these runs were 2 of the tests' slowest minutes).
 fn train_default(link: Link, run: &std::path::Path, episodes: usize, resume: bool) -> String {
     let long = Duration::from_secs(300);
     let service = format!(
@@ -618,6 +621,8 @@ fn train_default(link: Link, run: &std::path::Path, episodes: usize, resume: boo
             run.display().to_string(),
             "--seed".into(),
             "3".into(),
+            "--set".into(),
+            "mahppo.reuse=2".into(),
         ]);
     }
     args.extend([
@@ -715,7 +720,7 @@ fn train_default(link: Link, run: &std::path::Path, episodes: usize, resume: boo
     log
 }
 
-/// Issue 32, part 2: the default configuration trained straight for 200 episodes (6 updates),
+/// Issue 32, part 2: the default configuration (reuse 2) trained straight for 200 episodes (6 updates),
 /// and trained for 100 (4 updates: 1024 slots per env, inside the 18th episode) then resumed
 /// to 200, agree bit for bit in every metrics.csv column but the wall-clock ones, and in
 /// episodes.csv; over iceoryx2 and over zenoh. The same checkpoint without its actors' shards
