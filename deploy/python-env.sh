@@ -27,7 +27,9 @@ if ! { [ -x "$python_bin" ] && [ -f "$stamp" ] && [ "$(cat "$stamp")" = "${requi
   echo "python-env: creating $venv with ${requirements[*]} (minutes, the first time)" >&2
   rm -rf "$venv"
   python3 -m venv "$venv" >&2
-  "$python_bin" -m pip install --quiet --disable-pip-version-check \
+  # --no-compile: no bytecode for the thousands of modules of torch's wheel up front (minutes of
+  # CPU beside the test build); Python compiles the few it imports when it imports them.
+  "$python_bin" -m pip install --quiet --disable-pip-version-check --no-compile \
     --find-links .libtorch-cache "${requirements[@]}" >&2 \
     || { echo "python-env: error: pip install failed (is PyPI reachable? see above)" >&2; exit 1; }
   echo "${requirements[*]}" >"$stamp"

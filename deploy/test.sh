@@ -35,15 +35,19 @@ fi
 ./deploy/setup-libtorch.sh
 took "libtorch"
 
-# The Python test environment's requirements (mostly downloading and unpacking wheels, little
-# CPU) install in the background while cargo builds; its log is shown if it fails.
+# The Python test environment's requirements (downloading and unpacking wheels) install in the
+# background while cargo builds; its log is shown if it fails.
 venv_log="$(mktemp)"
-./deploy/python-env.sh --requirements-only >"$venv_log" 2>&1 &
+# At the lowest priority: the build keeps both cores busy, and pip then takes only what it
+# leaves idle (it used to slow the build by minutes).
+nice -n 19 ./deploy/python-env.sh --requirements-only >"$venv_log" 2>&1 &
 venv_pid=$!
 trap 'kill "$venv_pid" 2>/dev/null || true; rm -f "$venv_log"' EXIT
 
-# Build every test, example and benchmark first (one build; "$@" goes to it, e.g. --timings).
-cargo test --workspace --locked --all-targets --no-run "$@"
+# Build every test, example and benchmark first ("$@" goes to the build, e.g. --timings).
+# The examples are built as the programs some tests run (not as tests: --all-targets would).
+cargo test --workspace --locked --no-run "$@"
+cargo test --workspace --locked --benches --no-run
 took "the test build"
 
 # Then two streams side by side, since the whole-loop tests (multi-process runs, SIGKILLs,
@@ -65,7 +69,7 @@ import json, sys
 names = {t["name"] for p in json.load(sys.stdin)["packages"] for t in p["targets"]
          if t["kind"] == ["test"] and t["name"] != "integration"}
 print("\n".join(sorted(names)))')
-cargo test --workspace --locked --lib --bins --examples --benches "${other_tests[@]}"
+cargo test --workspace --locked --lib --bins --benches "${other_tests[@]}"
 cargo test --workspace --locked --doc
 took "the unit, doc and other tests and the benchmarks' smoke test"
 if ! wait "$venv_pid"; then

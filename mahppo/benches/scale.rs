@@ -1,0 +1,260 @@
+//! Cost at scale (issue 41, part 4): for the paper's networks (`deploy/default.toml`),
+//! `deploy/fast.toml` and `deploy/entity.toml`, each layered with every scenario of
+//! `deploy/scale/` (m3, m10, m30, m64, dense) as the learner layers `--config` files:
+//!
+//! * `env/<config>/<scenario>` — one slot of 8 envs stepped with the random policy's actions
+//!   (drawn up front): elem/s are env slots/s; times M, agent-steps/s (UAV decisions per
+//!   second). The observation layout is the configuration's (`observation_extras`).
+//! * `act/<config>/<scenario>` — one slot of 8 envs as an actor steps it: the policy's forward
+//!   pass and sampling on their observations, then the env step; elem/s are act slots/s.
+//! * `update/<config>/<scenario>` — one whole update (the value pass over the buffer, then
+//!   ⌊K̄·M̄/B⌋ minibatch steps) on 2 threads, of a buffer the policy collected from 8 envs.
+//!
+//! An update that takes longer than `SWARMRL_SCALE_MAX_UPDATE_S` (default 8 s) once is not
+//! sampled by criterion (10 samples would be minutes); its single timed update (after one
+//! untimed one) is what `target/criterion/scale.json` records for it, marked `"samples": 1`.
+//! That file also holds, for every case, the parameter count, the bytes of one step of an
+//! actor's envs in a fragment (what the transition store grows by per slot) and the bench
+//! process's peak resident memory while the case built its agent, collected its
+//! buffer and ran its updates (`VmHWM`, reset before each case through
+//! `/proc/self/clear_refs`): the learner's memory, less its fragment buffers.
+//! It also records the cores the timed update kept busy (CPU time over wall time: 2 where
+//! it is compute-bound on its 2 threads, towards 1 where it is serial).
+//! `deploy/scale-cost.sh` runs this bench and writes docs/results/scale/cost.json from it.
+//!
+//! `SWARMRL_SCALE_CASES=entity/m64,fast/m3` limits the cases (by `config/scenario`).
+
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+use criterion::{black_box, criterion_group, criterion_main, BenchmarkId, Criterion, Throughput};
+use rand::SeedableRng;
+use rand_xoshiro::Xoshiro256PlusPlus;
+use swarm_env::{JointAction, Policy, RandomPolicy, VecEnv};
+
+use mahppo::ppo::{collect, Agent};
+use trajectory::Batch;
+
+/// The learning configurations measured, by name.
+const CONFIGS: [(&str, &str); 3] = [
+    ("paper", "default.toml"),
+    ("fast", "fast.toml"),
+    ("entity", "entity.toml"),
+];
+
+/// The scenarios of `deploy/scale/`, smallest first.
+const SCENARIOS: [&str; 5] = ["m3", "m10", "m30", "m64", "dense"];
+
+/// Envs per actor in every case: what the learner's actors step (run.envs_per_actor · 2).
+const ENVS: usize = 8;
+
+fn deploy() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../deploy")
+}
+
+fn read(config: &str, scenario: &str) -> run_config::RunConfig {
+    let files = [
+        deploy().join(config),
+        deploy().join("scale").join(format!("{scenario}.toml")),
+    ];
+    run_config::RunConfig::from_files(&files).expect("a deploy file and a scenario")
+}
+
+/// Whether criterion was asked to measure (`cargo bench` passes `--bench`); without it
+/// (`cargo test --benches`, the tests' smoke run) every benchmark runs once, untimed.
+fn measuring() -> bool {
+    std::env::args().any(|a| a == "--bench")
+}
+
+/// Whether to run `case`: those of `SWARMRL_SCALE_CASES` if set; otherwise all of them when
+/// measuring, and the m3 ones in a smoke run (the large updates would take the tests minutes).
+fn selected(case: &str) -> bool {
+    match std::env::var("SWARMRL_SCALE_CASES") {
+        Ok(list) => list.split(',').any(|c| c.trim() == case),
+        Err(_) => measuring() || case.ends_with("/m3"),
+    }
+}
+
+fn max_sampled_update() -> Duration {
+    let seconds = std::env::var("SWARMRL_SCALE_MAX_UPDATE_S")
+        .ok()
+        .map(|s| {
+            s.parse::<f64>()
+                .unwrap_or_else(|e| panic!("SWARMRL_SCALE_MAX_UPDATE_S={s:?}: {e}"))
+        })
+        .unwrap_or(8.0);
+    Duration::from_secs_f64(seconds)
+}
+
+/// Where the per-case figures go, beside criterion's own results (`target/criterion/`).
+fn record_file() -> PathBuf {
+    let target = std::env::var_os("CARGO_TARGET_DIR").map_or_else(
+        || Path::new(env!("CARGO_MANIFEST_DIR")).join("../target"),
+        PathBuf::from,
+    );
+    target.join("criterion/scale.json")
+}
+
+/// A field of `/proc/self/status` in bytes (`VmHWM`, `VmRSS`), where Linux has it.
+fn status_bytes(field: &str) -> Option<u64> {
+    let status = std::fs::read_to_string("/proc/self/status").ok()?;
+    let line = status.lines().find(|l| l.starts_with(field))?;
+    let kib: u64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kib * 1024)
+}
+
+/// Returns freed memory to the system and resets `VmHWM` to the current resident set
+/// (Linux ≥ 4.0), so each case's peak is its own; returns that resident set.
+fn reset_peak_memory() -> Option<u64> {
+    // SAFETY: malloc_trim only releases the allocator's free memory.
+    unsafe { libc::malloc_trim(0) };
+    let _ = std::fs::write("/proc/self/clear_refs", "5");
+    status_bytes("VmRSS:")
+}
+
+/// This process's CPU time so far (user + system, every thread), in seconds.
+fn cpu_s() -> f64 {
+    // SAFETY: getrusage writes into the zeroed struct we own.
+    let mut usage: libc::rusage = unsafe { std::mem::zeroed() };
+    unsafe { libc::getrusage(libc::RUSAGE_SELF, &mut usage) };
+    let s = |t: libc::timeval| t.tv_sec as f64 + t.tv_usec as f64 * 1e-6;
+    s(usage.ru_utime) + s(usage.ru_stime)
+}
+
+/// One slot's actions for every env, an episode of them, from the random policy.
+fn random_actions(env: &swarm_env::Config, envs: &mut VecEnv) -> Vec<Vec<JointAction>> {
+    let mut policies: Vec<RandomPolicy> = (0..ENVS)
+        .map(|e| RandomPolicy::new(env, e as u64))
+        .collect();
+    let mut slots = Vec::new();
+    for _ in 0..env.slots_per_episode {
+        let mut actions = vec![JointAction::idle(env); ENVS];
+        for (e, (policy, action)) in policies.iter_mut().zip(&mut actions).enumerate() {
+            policy.act(envs.observation(e), action);
+        }
+        envs.step(&actions).expect("the random policy's actions are valid");
+        slots.push(actions);
+    }
+    slots
+}
+
+fn env_slots(c: &mut Criterion, name: &str, env: &swarm_env::Config) {
+    let mut envs = VecEnv::new(env, ENVS, 0).unwrap();
+    let slots = random_actions(env, &mut envs);
+    let mut envs = VecEnv::new(env, ENVS, 0).unwrap();
+    let mut group = c.benchmark_group("env");
+    group.throughput(Throughput::Elements(ENVS as u64));
+    let mut t = 0;
+    group.bench_function(name, |b| {
+        b.iter(|| {
+            // Episodes end on the same slot in every env; the VecEnv resets them.
+            envs.step(black_box(&slots[t])).unwrap();
+            t = (t + 1) % slots.len();
+        })
+    });
+    group.finish();
+}
+
+fn act_slots(c: &mut Criterion, name: &str, agent: &Agent, env: &swarm_env::Config) {
+    let mut envs = VecEnv::new(env, ENVS, 0).unwrap();
+    let mut rng = Xoshiro256PlusPlus::seed_from_u64(1);
+    let mut batch = Batch::with_capacity(agent.dims(), ENVS, 1);
+    let mut group = c.benchmark_group("act");
+    group.throughput(Throughput::Elements(ENVS as u64));
+    group.bench_function(name, |b| {
+        b.iter(|| mahppo::ppo::collect_batch(agent, &mut envs, 1, &mut rng, &mut batch).unwrap())
+    });
+    group.finish();
+}
+
+fn scale(c: &mut Criterion) {
+    mahppo::runtime::configure(2);
+    let cap = max_sampled_update();
+    let mut record = serde_json::Map::new();
+    for (config_name, file) in CONFIGS {
+        for scenario in SCENARIOS {
+            let name = format!("{config_name}/{scenario}");
+            if !selected(&name) {
+                continue;
+            }
+            let mut config = read(file, scenario);
+            if !measuring() {
+                // The smoke run: one minibatch step on one minibatch, the code paths only.
+                config.mahppo.buffer_size = config.mahppo.minibatch_size.max(ENVS);
+                config.mahppo.reuse = 1;
+            }
+            let env = &config.env;
+            env_slots(c, &name, env);
+            let rss_at_start = reset_peak_memory();
+            let mut agent = Agent::new(env, config.mahppo.clone()).unwrap();
+            act_slots(c, &name, &agent, env);
+            let mut envs = VecEnv::new(env, ENVS, 0).unwrap();
+            let mut rng = Xoshiro256PlusPlus::seed_from_u64(0);
+            let rollout = collect(&agent, &mut envs, config.mahppo.buffer_size / ENVS, &mut rng);
+            // One untimed update (libtorch's first allocations), then one timed.
+            if measuring() {
+                agent.update(&rollout);
+            }
+            let (start, cpu_start) = (Instant::now(), cpu_s());
+            agent.update(&rollout);
+            let once = start.elapsed();
+            // 2 on 2 threads when the update is compute-bound; towards 1 where it is serial.
+            let cores_busy = (cpu_s() - cpu_start) / once.as_secs_f64();
+            let sampled = once <= cap;
+            if sampled {
+                let mut group = c.benchmark_group("update");
+                group.sample_size(10);
+                group.bench_function(BenchmarkId::from_parameter(&name), |b| {
+                    b.iter(|| agent.update(&rollout))
+                });
+                group.finish();
+            } else {
+                eprintln!(
+                    "update/{name}: {:.1} s, over {:.0} s: one timed update, not sampled",
+                    once.as_secs_f64(),
+                    cap.as_secs_f64()
+                );
+            }
+            record.insert(
+                name.clone(),
+                serde_json::json!({
+                    "config": file,
+                    "scenario": scenario,
+                    "num_uavs": env.num_uavs,
+                    "num_users": env.num_users,
+                    "num_subcarriers": env.num_subcarriers,
+                    "parameters": agent.export_weights().len(),
+                    "observation_len": agent.dims().observation_len,
+                    "envs_per_actor": config.run.envs_per_actor,
+                    "fragment_bytes_per_step": config.fragment_bytes(1),
+                    "buffer_size": config.mahppo.buffer_size,
+                    "minibatch_steps": config.mahppo.reuse * config.mahppo.buffer_size
+                        / config.mahppo.minibatch_size,
+                    "update_s_once": once.as_secs_f64(),
+                    "update_cores_busy": cores_busy,
+                    "samples": if sampled { 10 } else { 1 },
+                    "rss_at_start_bytes": rss_at_start,
+                    "peak_rss_bytes": status_bytes("VmHWM:"),
+                }),
+            );
+        }
+    }
+    if !measuring() {
+        return;
+    }
+    let path = record_file();
+    if let Some(dir) = path.parent() {
+        std::fs::create_dir_all(dir).expect("target/criterion");
+    }
+    let text = serde_json::to_string_pretty(&serde_json::Value::Object(record)).unwrap();
+    std::fs::write(&path, text).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+}
+
+criterion_group! {
+    name = benches;
+    config = Criterion::default()
+        .warm_up_time(Duration::from_millis(500))
+        .measurement_time(Duration::from_secs(3));
+    targets = scale
+}
+criterion_main!(benches);
