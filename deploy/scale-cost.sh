@@ -2,10 +2,10 @@
 # Cost at scale (issue 41, part 4): runs the criterion bench mahppo/benches/scale.rs (the paper's
 # networks, fast.toml and entity.toml at every scenario of deploy/scale/: env, act and update
 # speed, parameters, memory) and writes docs/results/scale/cost.json and cost.svg from it
-# (deploy/scale_cost.py). About 15 minutes on 2 cores; run it on an idle machine, since its
+# (deploy/scale_cost.py). About 40 minutes on 2 cores (fast.toml's update at m64 alone is 13); run it on an idle machine, since its
 # figures are times. Arguments go to the bench (e.g. a criterion filter).
 #   SWARMRL_SCALE_CASES=entity/m64,fast/m3   only these cases (config/scenario)
-#   SWARMRL_SCALE_MAX_UPDATE_S=8             updates slower than this are timed once, not sampled
+#   SWARMRL_SCALE_MAX_UPDATE_S=3             updates slower than this are timed once, not sampled
 set -euo pipefail
 cd "$(dirname "$0")/.."
 out="${SWARMRL_SCALE_OUT:-docs/results/scale}"
@@ -15,9 +15,11 @@ rm -f "$target/criterion/scale.json"
 cargo bench --locked -p mahppo --bench scale -- "$@"
 python3 deploy/scale_cost.py "$target/criterion" "$out"
 
-# Whether m64 trains: the learner (release build) and 2 actors run 3 updates of entity.toml at
-# m64; the largest resident set among them (RUSAGE_CHILDREN: the learner's, unless an actor's is
-# larger) and each update's seconds from its metrics.csv go to m64-run.json.
+# With SWARMRL_SCALE_TRAIN_M64=1, whether m64 trains: the learner (release build) and 2 actors
+# run 2 updates of entity.toml at m64 (minutes each today: see cost.md); the largest resident
+# set among them (RUSAGE_CHILDREN: the learner's, unless an actor's is larger) and each
+# update's seconds from its metrics.csv go to m64-run.json.
+[ "${SWARMRL_SCALE_TRAIN_M64:-0}" = 1 ] || exit 0
 cargo build --release --locked -p learner -p actor
 run="$(mktemp -d "${TMPDIR:-/tmp}/swarmrl-m64.XXXXXX")"
 trap 'rm -rf "$run"' EXIT
@@ -25,7 +27,7 @@ python3 - "$run/run" "$out/m64-run.json" <<'PY'
 import csv, json, resource, subprocess, sys, time
 run, path = sys.argv[1], sys.argv[2]
 command = ["target/release/learner", "--config", "deploy/entity.toml",
-           "--config", "deploy/scale/m64.toml", "--spawn-actors", "2", "--episodes", "102"]
+           "--config", "deploy/scale/m64.toml", "--spawn-actors", "2", "--episodes", "68"]
 start = time.time()
 subprocess.run(command + ["--out", run], check=True)
 wall = time.time() - start

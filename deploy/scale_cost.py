@@ -6,9 +6,9 @@
 CRITERION_DIR is the bench's target/criterion: its scale.json (written by
 mahppo/benches/scale.rs: parameters, memory, the once-timed update of every case) and
 criterion's own estimates (new/benchmark.json and new/estimates.json of each benchmark). Writes
-OUT_DIR/cost.json (one row per case, the figures the page quotes) and OUT_DIR/cost.svg (update
-seconds against M·K on log-log axes, one line per configuration, with the slope from m10 to
-m64). deploy/scale-cost.sh runs the bench, then this. Standard library only.
+OUT_DIR/cost.json (one row per case, the figures the page quotes), OUT_DIR/cost.md (the table
+of them) and OUT_DIR/cost.svg (update seconds against M·K on log-log axes, one line per
+configuration, with the slope from m10 to m64). deploy/scale-cost.sh runs the bench, then this. Standard library only.
 """
 
 import json
@@ -157,6 +157,44 @@ def svg(rows, path):
     path.write_text("\n".join(out) + "\n")
 
 
+def markdown(summary):
+    """The table of every case, one row each, in the order of the configurations and scales."""
+    c = summary["cpu"]
+    lines = [
+        "# Cost at scale",
+        "",
+        "Made by `./deploy/scale-cost.sh` (the criterion bench `mahppo/benches/scale.rs`, then",
+        "`deploy/scale_cost.py`) on a 2-core " + f"{c['model_name']} (family {c['family']} model "
+        f"{c['model']}, {c['simd']}); every figure of one run of it. Env and act: 8 envs, one",
+        "thread; update: 2 threads, of a buffer the policy collected. Updates marked * were",
+        "timed once (their first; too slow for criterion's 10 samples); the rest are criterion's",
+        "means. Cores busy: the update's CPU time over its wall time (2 = both threads",
+        "computing). Peak RSS: the bench process's, while the case built its agent, collected",
+        "its buffer and updated.",
+        "",
+        "| config | scale | M·K | parameters | env slots/s | agent-steps/s | act slots/s "
+        "| update (s) | cores busy | peak RSS (GiB) |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for config in CONFIGS:
+        for scenario in SCENARIOS:
+            r = summary["cases"].get(f"{config}/{scenario}")
+            if not r:
+                continue
+            star = "" if r["samples"] > 1 else "*"
+            rss = r["peak_rss_bytes"] / 2**30 if r.get("peak_rss_bytes") else float("nan")
+            lines.append(
+                f"| {config} | {scenario} | {r['pairs']} | {r['parameters']:,} "
+                f"| {r['env_slots_per_s']:,.0f} | {r['agent_steps_per_s']:,.0f} "
+                f"| {r['act_slots_per_s']:,.0f} | {r['update_s']:.3g}{star} "
+                f"| {r['update_cores_busy']:.2f} | {rss:.2f} |")
+    lines += ["", "Slope of log(update) against log(M·K) from m10 to m64:"]
+    for config, slope_value in summary["slope_m10_m64"].items():
+        lines.append(f"* {config}: " + ("not measured" if slope_value is None
+                                         else f"{slope_value:.2f}"))
+    return "\n".join(lines) + "\n"
+
+
 def main():
     if len(sys.argv) != 3:
         die("usage: scale_cost.py CRITERION_DIR OUT_DIR")
@@ -175,8 +213,9 @@ def main():
     if m3 and dense:
         summary["entity_dense_over_fast_m3"] = dense["update_s"] / m3["update_s"]
     (out / "cost.json").write_text(json.dumps(summary, indent=1, sort_keys=True) + "\n")
+    (out / "cost.md").write_text(markdown(summary))
     svg(rows, out / "cost.svg")
-    print(f"scale_cost: wrote {out / 'cost.json'} and {out / 'cost.svg'} ({len(rows)} cases)")
+    print(f"scale_cost: wrote {out}/cost.json, cost.md and cost.svg ({len(rows)} cases)")
 
 
 if __name__ == "__main__":

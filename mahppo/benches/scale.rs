@@ -10,9 +10,9 @@
 //! * `update/<config>/<scenario>` — one whole update (the value pass over the buffer, then
 //!   ⌊K̄·M̄/B⌋ minibatch steps) on 2 threads, of a buffer the policy collected from 8 envs.
 //!
-//! An update that takes longer than `SWARMRL_SCALE_MAX_UPDATE_S` (default 8 s) once is not
-//! sampled by criterion (10 samples would be minutes); its single timed update (after one
-//! untimed one) is what `target/criterion/scale.json` records for it, marked `"samples": 1`.
+//! An update whose first run takes longer than `SWARMRL_SCALE_MAX_UPDATE_S` (default 3 s) is
+//! not sampled by criterion (10 samples would be minutes); that first timed update is what
+//! `target/criterion/scale.json` records for it, marked `"samples": 1`.
 //! That file also holds, for every case, the parameter count, the bytes of one step of an
 //! actor's envs in a fragment (what the transition store grows by per slot) and the bench
 //! process's peak resident memory while the case built its agent, collected its
@@ -82,7 +82,7 @@ fn max_sampled_update() -> Duration {
             s.parse::<f64>()
                 .unwrap_or_else(|e| panic!("SWARMRL_SCALE_MAX_UPDATE_S={s:?}: {e}"))
         })
-        .unwrap_or(8.0);
+        .unwrap_or(3.0);
     Duration::from_secs_f64(seconds)
 }
 
@@ -132,7 +132,8 @@ fn random_actions(env: &swarm_env::Config, envs: &mut VecEnv) -> Vec<Vec<JointAc
         for (e, (policy, action)) in policies.iter_mut().zip(&mut actions).enumerate() {
             policy.act(envs.observation(e), action);
         }
-        envs.step(&actions).expect("the random policy's actions are valid");
+        envs.step(&actions)
+            .expect("the random policy's actions are valid");
         slots.push(actions);
     }
     slots
@@ -190,11 +191,14 @@ fn scale(c: &mut Criterion) {
             act_slots(c, &name, &agent, env);
             let mut envs = VecEnv::new(env, ENVS, 0).unwrap();
             let mut rng = Xoshiro256PlusPlus::seed_from_u64(0);
-            let rollout = collect(&agent, &mut envs, config.mahppo.buffer_size / ENVS, &mut rng);
-            // One untimed update (libtorch's first allocations), then one timed.
-            if measuring() {
-                agent.update(&rollout);
-            }
+            let rollout = collect(
+                &agent,
+                &mut envs,
+                config.mahppo.buffer_size / ENVS,
+                &mut rng,
+            );
+            // The first update, timed: libtorch's first allocations are in it, which is
+            // noise beside an update long enough not to be sampled (the rest are sampled).
             let (start, cpu_start) = (Instant::now(), cpu_s());
             agent.update(&rollout);
             let once = start.elapsed();
