@@ -243,7 +243,9 @@ where
     L: LearnerPort,
     A: ActorPort,
 {
-    let (done_tx, done_rx) = mpsc::channel::<(u64, Instant)>();
+    // (actor, version, when): an actor may receive a version twice (zenoh's actor also asks
+    // for the latest weights when it connects), so each actor is counted once per version.
+    let (done_tx, done_rx) = mpsc::channel::<(usize, u64, Instant)>();
     let (stop_tx, stop_rx) = mpsc::channel::<()>();
     let stop_rx = std::sync::Arc::new(std::sync::Mutex::new(stop_rx));
     let actors: Vec<_> = (0..2)
@@ -260,7 +262,7 @@ where
                             panic!("a valid weights message")
                         };
                         done_tx
-                            .send((w.info.policy_version, Instant::now()))
+                            .send((id as usize, w.info.policy_version, Instant::now()))
                             .unwrap();
                     } else if stop_rx.lock().unwrap().try_recv().is_ok() {
                         return;
@@ -283,9 +285,9 @@ where
         version += 1;
         learner.maintain().unwrap();
         learner.publish_weights(info(version), params, &[]).unwrap();
-        while let Ok((v, _)) = done_rx.recv_timeout(Duration::from_millis(20)) {
+        while let Ok((id, v, _)) = done_rx.recv_timeout(Duration::from_millis(20)) {
             if v == version {
-                seen[seen.iter().position(|s| !s).unwrap()] = true;
+                seen[id] = true;
             }
         }
         seen = if seen.iter().all(|&s| s) {
@@ -305,11 +307,11 @@ where
             protocol::transport::Delivery::Delivered { receivers }
         );
         let mut last = start;
-        let mut got = 0;
-        while got < 2 {
-            let (v, at) = done_rx.recv().unwrap();
-            if v == version {
-                got += 1;
+        let mut got = [false; 2];
+        while !got.iter().all(|&g| g) {
+            let (id, v, at) = done_rx.recv().unwrap();
+            if v == version && !got[id] {
+                got[id] = true;
                 last = last.max(at);
             }
         }
