@@ -14,7 +14,7 @@
 //!   the buffer and the elementwise ops are not counted;
 //! * `peak/matmul_<n>/<threads>` — one n × n × n `f32` matmul, 2n³ FLOP.
 
-use std::path::Path;
+mod bench_record;
 
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion, Throughput};
 use rand::SeedableRng;
@@ -34,10 +34,7 @@ const CONFIGS: [(&str, &str); 3] = [
 ];
 
 fn read(file: &str) -> run_config::RunConfig {
-    let path = Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("../deploy")
-        .join(file);
-    run_config::RunConfig::from_file(&path).expect("a deploy file")
+    run_config::RunConfig::from_file(&bench_record::deploy_dir().join(file)).expect("a deploy file")
 }
 
 /// FLOP of one update of `agent`, counted from its layer shapes.
@@ -50,16 +47,6 @@ fn update_flop(agent: &Agent, config: &mahppo::MahppoConfig) -> f64 {
     );
     let steps = (config.reuse * config.buffer_size / config.minibatch_size) as f64;
     3.0 * 2.0 * macs * config.minibatch_size as f64 * steps
-}
-
-/// Where the counted FLOP go, beside criterion's own results (`target/criterion/`), so a
-/// results page can quote both from files: `{"paper": {"gflop_per_update": ..., ...}, ...}`.
-fn flop_file() -> std::path::PathBuf {
-    let target = std::env::var_os("CARGO_TARGET_DIR").map_or_else(
-        || Path::new(env!("CARGO_MANIFEST_DIR")).join("../target"),
-        std::path::PathBuf::from,
-    );
-    target.join("criterion/efficiency-flop.json")
 }
 
 fn update(c: &mut Criterion) {
@@ -103,16 +90,15 @@ fn update(c: &mut Criterion) {
         });
     }
     group.finish();
-    let path = flop_file();
-    if let Some(dir) = path.parent() {
-        std::fs::create_dir_all(dir).expect("target/criterion");
-    }
     counted.insert(
         "matmul".to_string(),
         serde_json::json!({ "n": MATMUL_N, "gflop": 2.0 * (MATMUL_N as f64).powi(3) / 1e9 }),
     );
-    let text = serde_json::to_string_pretty(&serde_json::Value::Object(counted)).unwrap();
-    std::fs::write(&path, text).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    // Beside criterion's estimates, so a results page can quote both from files.
+    bench_record::write_beside_criterion(
+        "efficiency-flop.json",
+        serde_json::Value::Object(counted),
+    );
 }
 
 fn peak(c: &mut Criterion) {

@@ -24,7 +24,6 @@
 //!
 //! `SWARMRL_SCALE_CASES=entity/m64,fast/m3` limits the cases (by `config/scenario`).
 
-use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
 use criterion::{black_box, criterion_group, criterion_main, BenchmarkId, Criterion, Throughput};
@@ -34,6 +33,8 @@ use swarm_env::{JointAction, Policy, RandomPolicy, VecEnv};
 
 use mahppo::ppo::{collect, Agent};
 use trajectory::Batch;
+
+mod bench_record;
 
 /// The learning configurations measured, by name.
 const CONFIGS: [(&str, &str); 3] = [
@@ -48,14 +49,12 @@ const SCENARIOS: [&str; 5] = ["m3", "m10", "m30", "m64", "dense"];
 /// Envs per actor in every case: what the learner's actors step (run.envs_per_actor · 2).
 const ENVS: usize = 8;
 
-fn deploy() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../deploy")
-}
-
 fn read(config: &str, scenario: &str) -> run_config::RunConfig {
     let files = [
-        deploy().join(config),
-        deploy().join("scale").join(format!("{scenario}.toml")),
+        bench_record::deploy_dir().join(config),
+        bench_record::deploy_dir()
+            .join("scale")
+            .join(format!("{scenario}.toml")),
     ];
     run_config::RunConfig::from_files(&files).expect("a deploy file and a scenario")
 }
@@ -84,15 +83,6 @@ fn max_sampled_update() -> Duration {
         })
         .unwrap_or(3.0);
     Duration::from_secs_f64(seconds)
-}
-
-/// Where the per-case figures go, beside criterion's own results (`target/criterion/`).
-fn record_file() -> PathBuf {
-    let target = std::env::var_os("CARGO_TARGET_DIR").map_or_else(
-        || Path::new(env!("CARGO_MANIFEST_DIR")).join("../target"),
-        PathBuf::from,
-    );
-    target.join("criterion/scale.json")
 }
 
 /// A field of `/proc/self/status` in bytes (`VmHWM`, `VmRSS`), where Linux has it.
@@ -246,12 +236,7 @@ fn scale(c: &mut Criterion) {
     if !measuring() {
         return;
     }
-    let path = record_file();
-    if let Some(dir) = path.parent() {
-        std::fs::create_dir_all(dir).expect("target/criterion");
-    }
-    let text = serde_json::to_string_pretty(&serde_json::Value::Object(record)).unwrap();
-    std::fs::write(&path, text).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    bench_record::write_beside_criterion("scale.json", serde_json::Value::Object(record));
 }
 
 criterion_group! {
