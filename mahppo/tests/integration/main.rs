@@ -7,3 +7,4 @@ mod gae;
 mod imitation;
 mod model;
 mod policy;
+mod runtime;
