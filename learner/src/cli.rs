@@ -772,8 +772,6 @@ pub fn main(args: Vec<OsString>) -> ExitCode {
     if args.get(1).is_some_and(|a| a == "actor") {
         return actor::cli::main(args.into_iter().skip(1));
     }
-    // Before any thread starts: the update's thread must allocate from the main arena.
-    mahppo::runtime::keep_freed_memory();
     let args = Args::parse_from(args);
     let runtime = match tokio::runtime::Builder::new_current_thread()
         .enable_all()

@@ -28,6 +28,20 @@ pub mod train;
 
 use std::path::PathBuf;
 
+/// Every allocation of a process that links the learner, libtorch's too (mimalloc's
+/// `override` replaces `malloc` and `free` for the whole process), comes from mimalloc.
+///
+/// An update allocates and frees the same tensors every minibatch step; for the entity
+/// network at scale they are hundreds of megabytes (its GU embeddings are B · M · K · d floats).
+/// glibc's malloc maps every block over its mmap threshold (at most 32 MiB; in a thread's own
+/// arena, as the update's is, every block over 64 MiB) and unmaps it on `free`, so each step
+/// paid for fresh zeroed pages from the kernel; serving them from glibc's heap instead fragmented
+/// it past twice the live memory (fast.toml's update at m64 ran out of 24 GiB). mimalloc reuses
+/// freed blocks and returns them to the system soon after. Measured in
+/// docs/results/scale.md.
+#[global_allocator]
+static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
 pub use train::{train, Exit, Fault, TrainOptions, TrainSummary, UpdateRecord};
 
 /// The learner cannot go on.
@@ -110,4 +124,73 @@ pub enum LearnerError {
         /// The run's config file.
         config: PathBuf,
     },
+}
+
+#[cfg(test)]
+mod allocator_tests {
+    use std::ffi::c_void;
+
+    extern "C" {
+        // mimalloc's: whether `p` is in memory it manages.
+        fn mi_is_in_heap_region(p: *const c_void) -> bool;
+    }
+
+    fn minor_faults_of_this_thread() -> i64 {
+        // SAFETY: getrusage writes only the struct it is given.
+        let mut usage: libc::rusage = unsafe { std::mem::zeroed() };
+        assert_eq!(
+            unsafe { libc::getrusage(libc::RUSAGE_THREAD, &mut usage) },
+            0
+        );
+        usage.ru_minflt
+    }
+
+    #[test]
+    fn libtorch_and_malloc_allocate_from_mimalloc() {
+        let tensor = tch::Tensor::zeros([1 << 20], (tch::Kind::Float, tch::Device::Cpu));
+        assert!(
+            unsafe { mi_is_in_heap_region(tensor.data_ptr()) },
+            "a tensor's storage"
+        );
+        // SAFETY: a block allocated, checked and freed here.
+        unsafe {
+            let block = libc::malloc(64 << 20);
+            assert!(
+                !block.is_null() && mi_is_in_heap_region(block),
+                "a malloc'd block"
+            );
+            libc::free(block);
+        }
+    }
+
+    #[test]
+    fn a_freed_block_of_256_mib_is_reused_without_page_faults() {
+        const BLOCK: usize = 256 << 20;
+        let pages = BLOCK / 4096;
+        // On a thread of its own, as the update runs (glibc's malloc maps such a block there
+        // and unmaps it on free, whatever its settings).
+        let faults = std::thread::spawn(|| {
+            [(); 2].map(|()| {
+                let before = minor_faults_of_this_thread();
+                let block = vec![1u8; BLOCK];
+                std::hint::black_box(&block);
+                drop(block);
+                minor_faults_of_this_thread() - before
+            })
+        })
+        .join()
+        .expect("the allocating thread");
+        // The first block is fresh memory, so it faults (in 4 KiB or, where the kernel gives
+        // mimalloc transparent huge pages, 2 MiB pages); the second reuses it.
+        assert!(
+            faults[0] > 0,
+            "the first block faulted none of its {pages} pages"
+        );
+        assert!(
+            faults[1] <= faults[0] / 10,
+            "the second block faulted {} times, the first {}",
+            faults[1],
+            faults[0]
+        );
+    }
 }

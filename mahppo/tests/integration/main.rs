@@ -7,4 +7,3 @@ mod gae;
 mod imitation;
 mod model;
 mod policy;
-mod runtime;
