@@ -166,15 +166,17 @@ def markdown(summary):
         "Made by `./deploy/scale-cost.sh` (the criterion bench `mahppo/benches/scale.rs`, then",
         "`deploy/scale_cost.py`) on a 2-core " + f"{c['model_name']} (family {c['family']} model "
         f"{c['model']}, {c['simd']}); every figure of one run of it. Env and act: 8 envs, one",
-        "thread; update: 2 threads, of a buffer the policy collected. Updates marked * were",
+        "thread; update: 2 threads, of a buffer the policy collected, allocating with the",
+        "learner's allocator (mimalloc: learner/src/lib.rs). Updates marked * were",
         "timed once (their first; too slow for criterion's 10 samples); the rest are criterion's",
         "means. Cores busy: the update's CPU time over its wall time (2 = both threads",
         "computing). Peak RSS: the bench process's, while the case built its agent, collected",
-        "its buffer and updated.",
+        "its buffer and updated. Steal: the share of the machine's CPU time the hypervisor gave",
+        "to others while the case ran (/proc/stat); a case's times are slower by about it.",
         "",
         "| config | scale | M·K | parameters | env slots/s | agent-steps/s | act slots/s "
-        "| update (s) | cores busy | peak RSS (GiB) |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "| update (s) | cores busy | peak RSS (GiB) | steal |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for config in CONFIGS:
         for scenario in SCENARIOS:
@@ -183,11 +185,13 @@ def markdown(summary):
                 continue
             star = "" if r["samples"] > 1 else "*"
             rss = r["peak_rss_bytes"] / 2**30 if r.get("peak_rss_bytes") else float("nan")
+            stolen = r.get("cpu_steal_fraction")
+            steal = "?" if stolen is None else f"{100 * stolen:.0f}%"
             lines.append(
                 f"| {config} | {scenario} | {r['pairs']} | {r['parameters']:,} "
                 f"| {r['env_slots_per_s']:,.0f} | {r['agent_steps_per_s']:,.0f} "
                 f"| {r['act_slots_per_s']:,.0f} | {r['update_s']:.3g}{star} "
-                f"| {r['update_cores_busy']:.2f} | {rss:.2f} |")
+                f"| {r['update_cores_busy']:.2f} | {rss:.2f} | {steal} |")
     lines += ["", "Slope of log(update) against log(M·K) from m10 to m64:"]
     for config, slope_value in summary["slope_m10_m64"].items():
         lines.append(f"* {config}: " + ("not measured" if slope_value is None
@@ -207,6 +211,9 @@ def main():
         "cpu": cpu(),
         "slope_m10_m64": {c: slope(rows, c) for c in CONFIGS},
         "cases": rows,
+        "max_cpu_steal_fraction": max(
+            (r["cpu_steal_fraction"] for r in rows.values()
+             if r.get("cpu_steal_fraction") is not None), default=None),
     }
     m3 = rows.get("fast/m3")
     dense = rows.get("entity/dense")

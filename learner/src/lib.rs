@@ -36,7 +36,7 @@ use std::path::PathBuf;
 /// glibc's malloc maps every block over its mmap threshold (at most 32 MiB; in a thread's own
 /// arena, as the update's is, every block over 64 MiB) and unmaps it on `free`, so each step
 /// paid for fresh zeroed pages from the kernel; serving them from glibc's heap instead fragmented
-/// it past twice the live memory (fast.toml's update at m64 ran out of 24 GiB). mimalloc reuses
+/// it until fast.toml's update at m64 ran out of 24 GiB. mimalloc reuses
 /// freed blocks and returns them to the system soon after. Measured in
 /// docs/results/scale.md.
 #[global_allocator]

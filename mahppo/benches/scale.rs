@@ -111,6 +111,28 @@ fn cpu_s() -> f64 {
     s(usage.ru_utime) + s(usage.ru_stime)
 }
 
+/// The machine's CPU time so far, all cores, from /proc/stat: (stolen by the hypervisor,
+/// in total), in clock ticks. A virtual machine whose host is busy runs slower by the stolen
+/// share, so each case records it beside its times.
+fn cpu_ticks() -> Option<(u64, u64)> {
+    let stat = std::fs::read_to_string("/proc/stat").ok()?;
+    let ticks: Vec<u64> = stat
+        .lines()
+        .next()?
+        .split_whitespace()
+        .skip(1)
+        .map(|t| t.parse().ok())
+        .collect::<Option<_>>()?;
+    // user nice system idle iowait irq softirq steal ...; guest time is inside user.
+    Some((*ticks.get(7)?, ticks.iter().take(8).sum()))
+}
+
+/// The stolen share of the machine's CPU time since `start` (from [`cpu_ticks`]).
+fn steal_since(start: Option<(u64, u64)>) -> Option<f64> {
+    let ((s0, t0), (s1, t1)) = (start?, cpu_ticks()?);
+    (t1 > t0).then(|| (s1 - s0) as f64 / (t1 - t0) as f64)
+}
+
 /// One slot's actions for every env, an episode of them, from the random policy.
 fn random_actions(env: &swarm_env::Config, envs: &mut VecEnv) -> Vec<Vec<JointAction>> {
     let mut policies: Vec<RandomPolicy> = (0..ENVS)
@@ -175,6 +197,7 @@ fn scale(c: &mut Criterion) {
                 config.mahppo.reuse = 1;
             }
             let env = &config.env;
+            let ticks_at_start = cpu_ticks();
             env_slots(c, &name, env);
             let rss_at_start = reset_peak_memory();
             let mut agent = Agent::new(env, config.mahppo.clone()).unwrap();
@@ -229,6 +252,7 @@ fn scale(c: &mut Criterion) {
                     "samples": if sampled { 10 } else { 1 },
                     "rss_at_start_bytes": rss_at_start,
                     "peak_rss_bytes": status_bytes("VmHWM:"),
+                    "cpu_steal_fraction": steal_since(ticks_at_start),
                 }),
             );
         }
@@ -247,3 +271,7 @@ criterion_group! {
     targets = scale
 }
 criterion_main!(benches);
+
+/// The learner's allocator (learner/src/lib.rs), so the updates here cost what they cost there.
+#[global_allocator]
+static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
