@@ -40,16 +40,8 @@ bin=target/release
 mkdir -p "$work/evals" "$out"
 
 name=entity-dense-s0 run="$work/entity-dense-s0"
-if [ -f "$run/metrics.csv" ] && tail -n 1 "$run/metrics.csv" | awk -F, -v t="$total" '{ exit !($4 >= t) }'; then
-  log "$name: already trained"
-elif ls "$run"/checkpoints/update-* >/dev/null 2>&1; then
-  log "$name: resuming"
-  ./deploy/local.sh 2 --resume "$run" >"$run.out" 2>&1
-else
-  log "$name: training deploy/entity.toml at dense, $total episodes"
-  ./deploy/local.sh 2 --config deploy/entity.toml --config deploy/scale/dense.toml \
-    --seed 0 --episodes "$total" --out "$run" >"$run.out" 2>&1
-fi
+./deploy/train-or-resume.sh "$run" "$total" --config deploy/entity.toml \
+  --config deploy/scale/dense.toml --seed 0
 policy=docs/results/policies/entity-dense
 [ -f "$policy/policy.json" ] || "$bin/export" --policy "$run" --out "$policy"
 

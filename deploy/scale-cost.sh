@@ -16,7 +16,7 @@ cargo bench --locked -p mahppo --bench scale -- "$@"
 python3 deploy/scale_cost.py "$target/criterion" "$out"
 
 # With SWARMRL_SCALE_TRAIN_M64=1, whether m64 trains: the learner (release build) and 2 actors
-# run 2 updates of entity.toml at m64 (minutes each today: see cost.md); the largest resident
+# run 3 updates of entity.toml at m64 (68 episodes; minutes each: see cost.md); the largest resident
 # set among them (RUSAGE_CHILDREN: the learner's, unless an actor's is larger) and each
 # update's seconds from its metrics.csv go to m64-run.json.
 [ "${SWARMRL_SCALE_TRAIN_M64:-0}" = 1 ] || exit 0

@@ -50,16 +50,8 @@ trainings=("entity-m3-s0 m3 32000" "entity-m10-s0 m10 19200")
 for entry in "${trainings[@]}"; do
   read -r name scale total <<<"$entry"
   run="$work/$name"
-  if [ -f "$run/metrics.csv" ] && tail -n 1 "$run/metrics.csv" | awk -F, -v t="$total" '{ exit !($4 >= t) }'; then
-    log "$name: already trained"
-  elif ls "$run"/checkpoints/update-* >/dev/null 2>&1; then
-    log "$name: resuming"
-    ./deploy/local.sh 2 --resume "$run" >"$run.out" 2>&1
-  else
-    log "$name: training deploy/entity.toml at $scale, $total episodes"
-    ./deploy/local.sh 2 --config deploy/entity.toml --config "deploy/scale/$scale.toml" \
-      --seed 0 --episodes "$total" --out "$run" >"$run.out" 2>&1
-  fi
+  ./deploy/train-or-resume.sh "$run" "$total" --config deploy/entity.toml \
+    --config "deploy/scale/$scale.toml" --seed 0
   policy="docs/results/policies/${name%-s0}"
   [ -f "$policy/policy.json" ] || "$bin/export" --policy "$run" --out "$policy"
 done
