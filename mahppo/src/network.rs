@@ -812,31 +812,70 @@ pub fn gaussian_log_prob(x: &Tensor, mean: &Tensor, log_std: &Tensor) -> Tensor 
 
 /// Multiply–adds of one forward pass of every network (the actors and the critic) for one
 /// observation, counted from the weight shapes of `layout`: a `[G, in, out]` weight costs
-/// G · in · out per row it is applied to. That is one row per observation, except for the
-/// per-GU layers of the pointer head and the attention summary (`*_gu`, `assignment_score`),
-/// which run on each (agent, GU) pair of their group: M / G · K rows. Biases, activations,
-/// the softmax and the mask are not counted. A training step (forward and backward) is about
-/// three forward passes.
+/// G · in · out per row it is applied to. The per-UAV networks apply a layer to one row per
+/// observation, except for the per-GU layers of the pointer head and the attention summary
+/// (`*_gu`, `assignment_score`), which run on each (agent, GU) pair of their group: M / G · K
+/// rows. The entity networks (`mahppo::entity`, recognised by their `actor.trunk_gu` layer)
+/// apply every layer to each UAV's view (M rows), the GU layers (`trunk_gu`,
+/// `assignment_key`) to each (UAV, GU) pair (M · K), the other-UAV layer to each ordered pair
+/// (M · (M − 1)), and the critic's output layer once, to the UAVs' mean; their products
+/// without weights are counted too: per encoder (actor's, critic's) the attention's scores
+/// and its weighted sum (2 · M · K · d), and the actor's assignment scores (M · N · K · d).
+/// Biases, activations, the softmax and the mask are not counted. A training step (forward
+/// and backward) is about three forward passes.
 pub fn multiply_adds_per_observation(
     layout: &crate::weights::WeightsLayout,
     num_uavs: i64,
     num_users: i64,
 ) -> f64 {
-    layout
+    let weights = layout
         .entries
         .iter()
-        .filter(|(name, shape)| name.ends_with(".weight") && shape.len() == 3)
+        .filter(|(name, shape)| name.ends_with(".weight") && shape.len() == 3);
+    let shape_of = |layer: &str| {
+        layout
+            .entries
+            .iter()
+            .find(|(name, _)| name == layer)
+            .map(|(_, shape)| shape.clone())
+    };
+    let Some(gu) = shape_of("actor.trunk_gu.weight") else {
+        return weights
+            .map(|(name, shape)| {
+                let (groups, input, output) = (shape[0], shape[1], shape[2]);
+                let per_gu = name.contains("_gu.") || name.contains("assignment_score.");
+                let rows = if per_gu {
+                    num_uavs / groups * num_users
+                } else {
+                    1
+                };
+                (groups * rows * input * output) as f64
+            })
+            .sum();
+    };
+    let (m, k) = (num_uavs, num_users);
+    let layers: i64 = weights
         .map(|(name, shape)| {
-            let (groups, input, output) = (shape[0], shape[1], shape[2]);
-            let per_gu = name.contains("_gu.") || name.contains("assignment_score.");
-            let rows = if per_gu {
-                num_uavs / groups * num_users
-            } else {
+            let rows = if name.contains("trunk_gu.") || name.contains("assignment_key.") {
+                m * k
+            } else if name.contains("trunk_uav.") {
+                m * (m - 1)
+            } else if name == "critic.out.weight" {
                 1
+            } else {
+                m
             };
-            (groups * rows * input * output) as f64
+            shape[0] * rows * shape[1] * shape[2]
         })
-        .sum()
+        .sum();
+    let d = gu[2];
+    let n = shape_of("actor.assignment_idle.weight").map_or(0, |s| s[2]);
+    let encoders = if shape_of("critic.trunk_gu.weight").is_some() {
+        2
+    } else {
+        1
+    };
+    (layers + encoders * 2 * m * k * d + m * n * k * d) as f64
 }
 
 #[cfg(test)]
@@ -880,6 +919,37 @@ mod tests {
         let head = 9.0 * (f * 64.0 + 64.0 * 3.0) + 64.0 * 64.0 + 64.0 * 3.0;
         let plain = 256.0 * d + 256.0 * 128.0 + 128.0 * 320.0 + 64.0 * 4.0 + 192.0;
         assert_eq!(count(pointer), 3.0 * (plain + head) + critic);
+
+        // The entity networks (deploy/entity.toml's shapes: d = 32, trunks [64, 64], critic
+        // [64]) at M UAVs and K GUs, by hand: per UAV its own 7 features → d, the M − 1 other
+        // UAVs' 6 → d, the K GUs' 4 → d (no extras: offset and position), the attention query d → d and its
+        // 2 · K · d products, the trunk 3d → 64 → 64; the actor's heads 64 → 7, 64 → 3 · d,
+        // 64 → 3, the keys d → d per GU and the 3 · K · d assignment scores; the critic's
+        // encoder again with the trunk 3d → 64, then 64 → 1 once.
+        let entity = crate::MahppoConfig {
+            network: crate::config::Network::Entity,
+            assignment_head: crate::config::AssignmentHead::Pointer,
+            branch_input: crate::config::BranchInput::GuAttention,
+            actor_trunk: vec![64, 64],
+            critic_hidden: vec![64],
+            branch_width: 32,
+            ..Default::default()
+        };
+        for (m, k) in [(3, 9), (10, 30)] {
+            let mut env = swarm_env::Config::with_counts(m, k, 3);
+            env.observation_extras = false;
+            let agent = crate::ppo::Agent::new(&env, entity.clone()).unwrap();
+            let counted =
+                super::multiply_adds_per_observation(agent.weights_layout(), m as i64, k as i64);
+            let (m, k, d) = (m as f64, k as f64, 32.0);
+            let encoder = |trunk: f64| {
+                m * (7.0 * d + (m - 1.0) * 6.0 * d + k * 4.0 * d + d * d + 2.0 * k * d + trunk)
+            };
+            let actor = encoder(3.0 * d * 64.0 + 64.0 * 64.0)
+                + m * (64.0 * 7.0 + 64.0 * 3.0 * d + 64.0 * 3.0 + k * d * d + 3.0 * k * d);
+            let critic = encoder(3.0 * d * 64.0) + 64.0;
+            assert_eq!(counted, actor + critic, "M{m} K{k}");
+        }
     }
 
     #[test]

@@ -245,3 +245,52 @@ fn an_update_runs_at_thirty_uavs_and_bad_combinations_name_the_field() {
         .unwrap()
         .contains("network = \"entity\""));
 }
+
+/// The paper's baselines (SPEC §7) with the size-free networks: the algorithm changes no
+/// weight's shape; on the same rollout from the same weights HPPO's one joint ratio trains
+/// other weights than MAHPPO-AM's per-UAV ratios, Exploration takes no gradient step; and the
+/// HPPO weights trained at M3 fly M10 under eq. 33.
+#[test]
+fn hppo_and_exploration_train_the_entity_network_and_it_flies_another_size() {
+    use mahppo::config::Algo;
+    tch::set_num_threads(1);
+    let small = family(3, true);
+    let with = |algo, env: &Config| Agent::new(env, MahppoConfig { algo, ..entity() }).unwrap();
+    let mut mahppo = with(Algo::Mahppo, &small);
+    let start = mahppo.export_weights();
+    let hash = mahppo.weights_layout().hash();
+    let mut envs = VecEnv::new(&small, 2, 21).unwrap();
+    let mut rng = Xoshiro256PlusPlus::seed_from_u64(22);
+    let rollout = collect(&mahppo, &mut envs, 32, &mut rng);
+    let mut trained = Vec::new();
+    for algo in [Algo::Hppo, Algo::Exploration] {
+        let mut agent = with(algo, &small);
+        assert_eq!(agent.weights_layout(), mahppo.weights_layout(), "{algo:?}");
+        agent.import_weights(hash, &start).unwrap();
+        agent.update(&rollout);
+        trained.push(agent.export_weights());
+    }
+    mahppo.update(&rollout);
+    let (hppo, exploration) = (&trained[0], &trained[1]);
+    assert_eq!(exploration, &start, "Exploration takes no gradient step");
+    assert_ne!(hppo, &start);
+    assert_ne!(
+        hppo,
+        &mahppo.export_weights(),
+        "the joint ratio is not the per-UAV ones"
+    );
+
+    let env = family(10, true);
+    let mut big = with(Algo::Hppo, &env);
+    big.import_weights(hash, hppo).unwrap();
+    let mut envs = VecEnv::new(&env, 4, 23).unwrap();
+    let mut mask = AssignmentMask::new(env.num_users);
+    for _ in 0..3 {
+        let obs = envs.gather_observations().to_vec();
+        let s = big.act(&obs, false, &mut rng);
+        for a in &s.actions {
+            validate(a, &env, &mut mask).unwrap();
+        }
+        envs.step(&s.actions).unwrap();
+    }
+}
