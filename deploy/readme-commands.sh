@@ -130,6 +130,7 @@ grep -q "loiter, pooled" "$work/study.md" || { echo "readme-commands: no study t
 # docs/results/README.md is what the committed evaluations give (its tables regenerated).
 step "deploy/results.sh --check" ./deploy/results.sh --check --bin "$bin"
 step "deploy/study.sh --help" ./deploy/study.sh --help
+step "deploy/finetune.sh --help" ./deploy/finetune.sh --help
 step "deploy/remote-e2e.sh --help" ./deploy/remote-e2e.sh --help
 step "deploy/remote-actors.sh --help" ./deploy/remote-actors.sh --help
 step "cargo run -p experiments --bin report" \
