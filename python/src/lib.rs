@@ -15,6 +15,8 @@ use pyo3::exceptions::{PyRuntimeError, PyTypeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::{PyBool, PyDict, PyFloat, PyInt, PyList, PyString, PyTuple};
 
+use std::f64::consts::{FRAC_PI_3, TAU};
+
 use swarm_env::action::POWER_BUDGET_RELATIVE_TOLERANCE;
 use swarm_env::energy::{propulsion_energy_j as energy_j, AccelerationEnergy, Airframe};
 use swarm_env::policy::fair_margin_of;
@@ -270,6 +272,9 @@ struct Repairs {
     assignments_idled: u64,
     /// UAVs whose powers summed over p_max, scaled down to it.
     power_scaled: u64,
+    /// Angles outside their ranges: an azimuth wrapped into [0, 2π), a polar angle clipped
+    /// into [π/3, 2π/3] (eq. 17g's ranges; speeds over v_max the environment clips itself).
+    angles_repaired: u64,
 }
 
 /// Shape of one env's action arrays.
@@ -360,6 +365,20 @@ fn fill_action(
         uav.speed_mps = speed[m];
         uav.azimuth_rad = azimuth[m];
         uav.polar_rad = polar[m];
+        if let Some((_, r)) = repair.as_mut() {
+            // Only finite angles: a NaN is not an action to repair, and is refused.
+            if uav.azimuth_rad.is_finite() && !(0.0..TAU).contains(&uav.azimuth_rad) {
+                // rem_euclid can round up to TAU itself for a tiny negative angle.
+                let wrapped = uav.azimuth_rad.rem_euclid(TAU);
+                uav.azimuth_rad = if wrapped < TAU { wrapped } else { 0.0 };
+                r.angles_repaired += 1;
+            }
+            if uav.polar_rad.is_finite() && !(FRAC_PI_3..=2.0 * FRAC_PI_3).contains(&uav.polar_rad)
+            {
+                uav.polar_rad = uav.polar_rad.clamp(FRAC_PI_3, 2.0 * FRAC_PI_3);
+                r.angles_repaired += 1;
+            }
+        }
     }
     Ok(())
 }
@@ -398,6 +417,7 @@ fn info_dict<'py>(py: Python<'py>, info: &SlotInfo, r: Repairs) -> PyResult<Boun
     let repairs = PyDict::new(py);
     repairs.set_item("assignments_idled", r.assignments_idled)?;
     repairs.set_item("power_scaled", r.power_scaled)?;
+    repairs.set_item("angles_repaired", r.angles_repaired)?;
     d.set_item("repairs", repairs)?;
     Ok(d)
 }
@@ -412,6 +432,10 @@ fn scenario_dict<'py>(py: Python<'py>, c: &Config) -> PyResult<Bound<'py, PyDict
     d.set_item("p_max_w", c.p_max_w)?;
     d.set_item("v_max_mps", c.v_max_mps)?;
     d.set_item("observation_extras", c.observation_extras)?;
+    // The bounds of every observation entry (SPEC §6), for the observation space.
+    let (low, high) = swarm_env::observation::observation_bounds(c);
+    d.set_item("observation_low", PyArray1::from_vec(py, low))?;
+    d.set_item("observation_high", PyArray1::from_vec(py, high))?;
     Ok(d)
 }
 

@@ -21,10 +21,15 @@ Actions: ``assignment`` holds, per subcarrier, a GU index ``0..K-1`` or ``K`` fo
 subcarrier (W, sum ≤ p_max); ``speed_mps``, ``azimuth_rad`` ∈ [0, 2π) and ``polar_rad`` ∈
 [π/3, 2π/3] the motion command. A GU may be served by one (UAV, subcarrier) per slot (eq. 33):
 sample assignments with :func:`sample_assignment` or :meth:`SwarmParallelEnv.sample_actions`.
-An invalid action raises ``ValueError`` naming the agent and subcarrier, unless the env was
-made with ``invalid_actions="repair"``: then a GU already taken earlier in (UAV, subcarrier)
-index order becomes idle and an over-budget power vector is scaled to p_max, each counted in
-``info["repairs"]`` (the way the environment clips speeds and counts interventions).
+By default (``invalid_actions="repair"``) every action the env's own ``action_space`` can
+sample is accepted, so ``{a: env.action_space(a).sample() for a in env.agents}`` steps: a GU
+already taken earlier in (UAV, subcarrier) index order becomes idle (eq. 33: the first keeps
+it), a power vector over p_max is scaled onto it, an azimuth is wrapped into [0, 2π) and a
+polar angle clipped into [π/3, 2π/3], each counted in ``info["repairs"]``; speeds over v_max
+the environment clips itself (``info["interventions"]``). What no rule repairs (NaN, a
+negative power, a GU index out of range, a wrong shape) raises ``ValueError``. Strict mode,
+``invalid_actions="raise"``, raises on every invalid action, naming the agent and
+subcarrier, and changes nothing.
 """
 
 from __future__ import annotations
@@ -147,6 +152,15 @@ def sample_assignment(
     return out
 
 
+def _observation_space(s: Mapping[str, Any]) -> spaces.Box:
+    """The global observation's space: every entry's bounds (SPEC §6) from the Rust env."""
+    return spaces.Box(
+        np.asarray(s["observation_low"], np.float64),
+        np.asarray(s["observation_high"], np.float64),
+        dtype=np.float64,
+    )
+
+
 def _agent_action_space(s: Mapping[str, Any]) -> spaces.Dict:
     k, n = s["num_users"], s["num_subcarriers"]
     return spaces.Dict(
@@ -173,7 +187,7 @@ class SwarmParallelEnv(ParallelEnv):
 
     metadata = {"name": "swarmrl_v0", "render_modes": [], "is_parallelizable": True}
 
-    def __init__(self, config: Config = None, *, invalid_actions: str = "raise", **overrides: Any):
+    def __init__(self, config: Config = None, *, invalid_actions: str = "repair", **overrides: Any):
         repair = _invalid_actions(invalid_actions)
         self._env = _core.Env(config, overrides, repair=repair)
         s = self._env.scenario()
@@ -182,10 +196,7 @@ class SwarmParallelEnv(ParallelEnv):
         self.num_subcarriers = s["num_subcarriers"]
         self.possible_agents = [f"uav_{m}" for m in range(self.num_uavs)]
         self.agents: list[str] = []
-        d = s["observation_len"]
-        self.observation_spaces = {
-            a: spaces.Box(-np.inf, np.inf, (d,), np.float64) for a in self.possible_agents
-        }
+        self.observation_spaces = {a: _observation_space(s) for a in self.possible_agents}
         self.action_spaces = {a: _agent_action_space(s) for a in self.possible_agents}
         m, n = self.num_uavs, self.num_subcarriers
         self._assignment = np.empty((m, n), np.int64)
@@ -314,7 +325,7 @@ class SwarmParallelEnv(ParallelEnv):
 
 
 def parallel_env(
-    config: Config = None, *, invalid_actions: str = "raise", **overrides: Any
+    config: Config = None, *, invalid_actions: str = "repair", **overrides: Any
 ) -> SwarmParallelEnv:
     """The scenario as a PettingZoo ``ParallelEnv`` (see :class:`SwarmParallelEnv`)."""
     return SwarmParallelEnv(config, invalid_actions=invalid_actions, **overrides)
@@ -345,7 +356,7 @@ class VecEnv(_GymVectorEnv):
         config: Config = None,
         *,
         seed: int = 0,
-        invalid_actions: str = "raise",
+        invalid_actions: str = "repair",
         **overrides: Any,
     ):
         repair = _invalid_actions(invalid_actions)
@@ -359,9 +370,7 @@ class VecEnv(_GymVectorEnv):
         self.scenario = s
         self.num_envs = int(num_envs)
         m, k, n = s["num_uavs"], s["num_users"], s["num_subcarriers"]
-        self.single_observation_space = spaces.Box(
-            -np.inf, np.inf, (s["observation_len"],), np.float64
-        )
+        self.single_observation_space = _observation_space(s)
         self.single_action_space = spaces.Dict(
             {
                 "assignment": spaces.MultiDiscrete(np.full((m, n), k + 1)),

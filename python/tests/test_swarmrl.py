@@ -31,21 +31,75 @@ def golden():
 
 
 def test_pettingzoo_parallel_api():
-    # Random samples of the Dict space break eq. 33 and the power budget: repair mode.
-    parallel_api_test(swarmrl.parallel_env(invalid_actions="repair"), num_cycles=300)
+    # Random samples of the Dict space break eq. 33 and the power budget: the default repairs
+    # them (issue 42).
+    parallel_api_test(swarmrl.parallel_env(), num_cycles=300)
+
+
+def test_the_first_loop_a_pettingzoo_user_writes_runs_and_strict_mode_refuses_it():
+    env = swarmrl.parallel_env(slots_per_episode=20)
+    env.reset(seed=0)
+    for a in env.possible_agents:
+        env.action_space(a).seed(7)
+    counted = {"assignments_idled": 0, "power_scaled": 0, "angles_repaired": 0}
+    slots = 0
+    while env.agents:
+        actions = {a: env.action_space(a).sample() for a in env.agents}
+        *_, infos = env.step(actions)
+        slots += 1
+        for key, n in infos["uav_0"]["repairs"].items():
+            counted[key] += n
+    assert slots == 20
+    # Three UAVs drawing 3 of 10 options each collide, and three uniform powers in [0, 1]
+    # sum past p_max = 1 most of the time: both rules were used.
+    assert counted["assignments_idled"] > 0 and counted["power_scaled"] > 0, counted
+    strict = swarmrl.parallel_env(invalid_actions="raise")
+    strict.reset(seed=0)
+    for a in strict.possible_agents:
+        strict.action_space(a).seed(7)
+    with pytest.raises(ValueError, match="already served|p_max|budget"):
+        for _ in range(20):
+            strict.step({a: strict.action_space(a).sample() for a in strict.agents})
 
 
 def test_pettingzoo_parallel_api_at_thirty_uavs():
     # deploy/scale/m30.toml (issue 41): 30 UAVs starting on a grid, 90 GUs, a 4.7 km area.
-    env = swarmrl.parallel_env(REPO / "deploy/scale/m30.toml", invalid_actions="repair")
+    env = swarmrl.parallel_env(REPO / "deploy/scale/m30.toml")
     assert len(env.possible_agents) == 30
     obs, _ = env.reset(seed=2)
     assert obs["uav_0"].shape == (2 * 90 + 6 * 30 + 1,)
     parallel_api_test(env, num_cycles=60)
 
 
+@pytest.mark.parametrize("extras", [False, True])
+def test_every_observation_lies_in_the_observation_space(extras):
+    # Issue 42: the space's real bounds (SPEC §6), not (-inf, inf); random actions of the
+    # env's own space, speeds at the limits and the box biting included.
+    env = swarmrl.parallel_env(observation_extras=extras, slots_per_episode=40)
+    space = env.observation_space("uav_0")
+    assert np.all(np.isfinite(space.low)) and np.all(np.isfinite(space.high))
+    assert space.low.min() >= -1.0 - 1e-6 and space.high[: 2 * 9 + 6 * 3 + 1].max() <= 1.0 + 1e-6
+    for a in env.possible_agents:
+        env.action_space(a).seed(3)
+    for seed in range(4):
+        obs, _ = env.reset(seed=seed)
+        assert space.contains(obs["uav_0"])
+        while env.agents:
+            actions = {a: env.action_space(a).sample() for a in env.agents}
+            for a in actions.values():
+                a["speed_mps"][:] = env.scenario["v_max_mps"]  # full speed into the walls
+            obs, *_ = env.step(actions)
+            assert space.contains(obs["uav_0"]), obs["uav_0"]
+    v = swarmrl.VecEnv(4, seed=1, observation_extras=extras)
+    batch, _ = v.reset()
+    v.action_space.seed(5)
+    for _ in range(50):
+        assert v.observation_space.contains(np.array(batch))
+        batch, *_ = v.step(v.action_space.sample())
+
+
 def test_pettingzoo_seed_test():
-    parallel_seed_test(lambda: swarmrl.parallel_env(invalid_actions="repair"), num_cycles=100)
+    parallel_seed_test(lambda: swarmrl.parallel_env(), num_cycles=100)
 
 
 def test_an_episode_is_truncated_at_the_time_limit_and_agents_leave():
@@ -126,8 +180,8 @@ def test_vec_env_arrays_are_views_of_rust_buffers():
             a[0] = 0
 
 
-def test_gymnasium_space_samples_step_in_repair_mode():
-    v = swarmrl.VecEnv(3, seed=0, invalid_actions="repair")
+def test_gymnasium_space_samples_step_by_default():
+    v = swarmrl.VecEnv(3, seed=0)
     v.reset()
     v.action_space.seed(0)
     for _ in range(5):
@@ -308,7 +362,11 @@ def test_sampled_actions_are_accepted_in_raise_mode_for_whole_episodes():
             joint = np.stack([actions[a]["assignment"] for a in env.agents])
             assert satisfies_eq33(joint, 4)
             *_, infos = env.step(actions)
-            assert infos["uav_0"]["repairs"] == {"assignments_idled": 0, "power_scaled": 0}
+            assert infos["uav_0"]["repairs"] == {
+                "assignments_idled": 0,
+                "power_scaled": 0,
+                "angles_repaired": 0,
+            }
 
 
 def test_assignment_mask():
@@ -382,7 +440,7 @@ def valid_actions(env, rng=None):
     ],
 )
 def test_invalid_actions_raise_and_change_nothing(change, message):
-    env = swarmrl.parallel_env()
+    env = swarmrl.parallel_env(invalid_actions="raise")
     env.reset(seed=0)
     before = env.state()
     actions = valid_actions(env)
@@ -396,17 +454,31 @@ def test_invalid_actions_raise_and_change_nothing(change, message):
     assert np.array_equal(before, env.state())
 
 
-def test_repair_mode_idles_duplicates_and_scales_power():
-    env = swarmrl.parallel_env(invalid_actions="repair")
+def test_repair_mode_idles_duplicates_scales_power_and_brings_angles_into_range():
+    env = swarmrl.parallel_env()
     env.reset(seed=0)
     actions = valid_actions(env)
     actions["uav_0"].update(assignment=np.array([4, 4, 5]), power_w=np.array([1.0, 1.0, 2.0]))
-    actions["uav_1"].update(assignment=np.array([5, 9, 9]))
-    actions["uav_2"].update(assignment=np.array([9, 9, 9]))
+    actions["uav_1"].update(assignment=np.array([5, 9, 9]), azimuth_rad=[-0.5])
+    actions["uav_2"].update(assignment=np.array([9, 9, 9]), polar_rad=[0.0])
     *_, infos = env.step(actions)
-    assert infos["uav_0"]["repairs"] == {"assignments_idled": 2, "power_scaled": 1}
+    assert infos["uav_0"]["repairs"] == {
+        "assignments_idled": 2,
+        "power_scaled": 1,
+        "angles_repaired": 2,
+    }
+    # The repaired action is the one the rule names: the same step in strict mode.
+    strict = swarmrl.parallel_env(invalid_actions="raise")
+    strict.reset(seed=0)
+    fixed = valid_actions(strict)
+    fixed["uav_0"].update(assignment=np.array([4, 9, 5]), power_w=np.array([0.25, 0.25, 0.5]))
+    fixed["uav_1"].update(assignment=np.array([9, 9, 9]), azimuth_rad=[2 * math.pi - 0.5])
+    # π/3 as Rust's FRAC_PI_3 rounds it (math.pi / 3 is one ulp below).
+    fixed["uav_2"].update(assignment=np.array([9, 9, 9]), polar_rad=[float("1.0471975511965977462")])
+    strict.step(fixed)
+    assert np.array_equal(env.state(), strict.state())
     # What cannot be repaired still raises.
-    actions["uav_0"].update(polar_rad=[0.0])
+    actions["uav_0"].update(speed_mps=[float("nan")])
     with pytest.raises(ValueError):
         env.step(actions)
 
@@ -438,9 +510,12 @@ def test_other_errors():
     good = sample_batch(v, np.random.default_rng(0))
     with pytest.raises(ValueError, match=r"`assignment` has shape"):
         v.step(dict(good, assignment=good["assignment"][:1]))
+    # A polar angle out of range: strict mode names the env; the default clips it.
     bad = dict(good, polar_rad=np.zeros((2, 3)))
     with pytest.raises(ValueError, match="env 0"):
-        v.step(bad)
+        swarmrl.VecEnv(2, invalid_actions="raise").step(bad)
+    v.step(bad)
+    assert v.info(0)["repairs"]["angles_repaired"] == 3
     with pytest.raises(ValueError, match="actions must be a dict"):
         v.step([1, 2, 3])
     with pytest.raises(ValueError, match="does not exist"):

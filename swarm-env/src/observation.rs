@@ -94,6 +94,70 @@ pub struct ObservedState<'a> {
     pub cumulative_rates: &'a [f64],
 }
 
+/// Relative widening of the bounds of the entries that are computed rather than clamped (the
+/// velocities, the distances): a realised velocity is a difference of positions over T_s, and
+/// a distance a square root, each a few roundings past its exact range.
+pub const BOUNDS_ROUNDING_MARGIN: f64 = 1e-9;
+
+/// The lowest and highest value of every entry of the observation (SPEC §6, in
+/// [`ObservationLayout`] order) over every state the environment can reach: GU and UAV
+/// positions inside the area (UAV altitudes in [h_min, h_max]), velocities over v_max in
+/// [−1, 1] horizontally and [−cos(π/3), cos(π/3)] vertically (polar angles in [π/3, 2π/3]),
+/// t/T and the served shares in [0, 1], distances between the UAV's altitude over the GU and
+/// the diagonal of the box over the diagonal of the area. Clamped entries are bounded with
+/// [`write_observation`]'s own arithmetic, exactly; computed ones are widened by
+/// [`BOUNDS_ROUNDING_MARGIN`].
+pub fn observation_bounds(config: &Config) -> (Vec<f64>, Vec<f64>) {
+    let layout = ObservationLayout::new(config);
+    let (mut low, mut high) = (vec![0.0; layout.len()], vec![0.0; layout.len()]);
+    let (inv_x, inv_y, inv_z) = (
+        1.0 / config.area_x_m,
+        1.0 / config.area_y_m,
+        1.0 / config.ceiling_m,
+    );
+    let widen = |lo: f64, hi: f64| {
+        (
+            lo - lo.abs() * BOUNDS_ROUNDING_MARGIN,
+            hi + hi.abs() * BOUNDS_ROUNDING_MARGIN,
+        )
+    };
+    let mut set = |o: usize, (lo, hi): (f64, f64)| {
+        low[o] = lo;
+        high[o] = hi;
+    };
+    for k in 0..layout.num_users {
+        let o = layout.user(k);
+        set(o, (0.0, config.area_x_m * inv_x));
+        set(o + 1, (0.0, config.area_y_m * inv_y));
+    }
+    let vertical = 0.5;
+    for m in 0..layout.num_uavs {
+        let o = layout.uav_position(m);
+        set(o, (0.0, config.area_x_m * inv_x));
+        set(o + 1, (0.0, config.area_y_m * inv_y));
+        set(o + 2, (config.h_min_m * inv_z, config.h_max_m * inv_z));
+        let o = layout.uav_velocity(m);
+        set(o, widen(-1.0, 1.0));
+        set(o + 1, widen(-1.0, 1.0));
+        set(o + 2, widen(-vertical, vertical));
+    }
+    set(layout.time(), (0.0, 1.0));
+    if layout.extras {
+        let inv_diagonal = 1.0 / config.area_x_m.hypot(config.area_y_m);
+        let farthest_m = Vector3::new(config.area_x_m, config.area_y_m, config.h_max_m).norm();
+        for k in 0..layout.num_users {
+            set(layout.served_share(k), (0.0, 1.0));
+            for m in 0..layout.num_uavs {
+                set(
+                    layout.distance(m, k),
+                    widen(config.h_min_m * inv_diagonal, farthest_m * inv_diagonal),
+                );
+            }
+        }
+    }
+    (low, high)
+}
+
 /// Writes the normalised observation of `state` into `out` (length
 /// [`ObservationLayout::len`]).
 pub fn write_observation(config: &Config, state: &ObservedState<'_>, out: &mut [f64]) {

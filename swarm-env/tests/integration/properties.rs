@@ -62,6 +62,40 @@ fn scenario(choice: u8) -> Config {
 }
 
 proptest! {
+    #![proptest_config(ProptestConfig { cases: 64, .. ProptestConfig::default() })]
+
+    /// The bounds the Python env's observation space declares (issue 42): every entry of every
+    /// observation inside them, with and without the extras, the box and separation limits
+    /// biting in the crowded scenario.
+    #[test]
+    fn every_observation_lies_inside_the_declared_bounds(
+        env_seed in any::<u64>(),
+        action_seed in any::<u64>(),
+        which in any::<u8>(),
+        extras in any::<bool>(),
+    ) {
+        let mut config = scenario(which);
+        config.observation_extras = extras;
+        let (low, high) = swarm_env::observation::observation_bounds(&config);
+        let mut env = SwarmEnv::new(config.clone()).unwrap();
+        prop_assert_eq!(low.len(), env.observation().len());
+        let mut rng = Xoshiro256PlusPlus::seed_from_u64(action_seed);
+        let mut action = JointAction::idle(&config);
+        let inside = |obs: &[f64]| {
+            obs.iter().enumerate().find(|&(i, x)| !(low[i]..=high[i]).contains(x))
+                .map(|(i, x)| format!("entry {i} = {x} outside [{}, {}]", low[i], high[i]))
+        };
+        let first = env.reset(env_seed).to_vec();
+        prop_assert_eq!(inside(&first), None);
+        for _ in 0..config.slots_per_episode {
+            random_action(&config, &mut rng, 0.2, &mut action);
+            let tr = env.step(&action).unwrap();
+            prop_assert_eq!(inside(tr.observation), None);
+        }
+    }
+}
+
+proptest! {
     #![proptest_config(ProptestConfig { cases: 256, .. ProptestConfig::default() })]
 
     #[test]
@@ -154,4 +188,39 @@ proptest! {
             prop_assert!(!mask.is_available(k));
         }
     }
+}
+
+/// The declared bounds by hand at the paper's scenario (1500 m square, ceiling 100 m,
+/// h ∈ [40, 100] m): tight, not merely containing.
+#[test]
+fn the_declared_bounds_at_the_papers_scenario_by_hand() {
+    let mut config = Config::default();
+    config.observation_extras = true;
+    let (low, high) = swarm_env::observation::observation_bounds(&config);
+    let layout = swarm_env::observation::ObservationLayout::new(&config);
+    let margin = swarm_env::observation::BOUNDS_ROUNDING_MARGIN;
+    let close = |a: f64, b: f64| (a - b).abs() <= 4.0 * margin * b.abs().max(1.0);
+    assert_eq!((low[layout.user(8)], high[layout.user(8) + 1]), (0.0, 1.0));
+    let o = layout.uav_position(2);
+    assert_eq!(
+        (low[o], high[o], low[o + 1], high[o + 1]),
+        (0.0, 1.0, 0.0, 1.0)
+    );
+    assert_eq!((low[o + 2], high[o + 2]), (0.4, 1.0));
+    let o = layout.uav_velocity(1);
+    assert!(close(low[o], -1.0) && close(high[o + 1], 1.0) && high[o] >= 1.0);
+    assert!(close(low[o + 2], -0.5) && close(high[o + 2], 0.5) && high[o + 2] >= 0.5);
+    assert_eq!((low[layout.time()], high[layout.time()]), (0.0, 1.0));
+    assert_eq!(
+        (low[layout.served_share(3)], high[layout.served_share(3)]),
+        (0.0, 1.0)
+    );
+    let diagonal = 1500.0 * 2f64.sqrt();
+    let d = layout.distance(2, 8);
+    assert!(close(low[d], 40.0 / diagonal), "{}", low[d]);
+    assert!(close(
+        high[d],
+        (2.0 * 1500.0f64.powi(2) + 100.0f64.powi(2)).sqrt() / diagonal
+    ));
+    assert_eq!(low.len(), layout.len());
 }
