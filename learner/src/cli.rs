@@ -768,6 +768,7 @@ fn report(result: Result<crate::TrainSummary, LearnerError>, out: &Path) -> Resu
 
 /// The `learner` command on `args` (the program's name first, as `std::env::args_os`).
 pub fn main(args: Vec<OsString>) -> ExitCode {
+    crate::configure_allocator();
     // `learner actor ...` is an actor process (see `supervise_actor`).
     if args.get(1).is_some_and(|a| a == "actor") {
         return actor::cli::main(args.into_iter().skip(1));

@@ -42,6 +42,27 @@ use std::path::PathBuf;
 #[global_allocator]
 static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
 
+/// How long mimalloc keeps freed memory before returning it to the system (ms), instead of
+/// its default 1000 ms: at m64 the learner's largest process peaked at 7.0 GiB with 100 ms
+/// against 7.9–8.0 GiB at 1000 (the goal is 8 GiB), its updates no slower
+/// (docs/results/scale/purge-delay.json, one run each).
+pub const ALLOCATOR_PURGE_DELAY_MS: i64 = 100;
+
+/// Sets mimalloc's options for the learner's processes ([`ALLOCATOR_PURGE_DELAY_MS`]), unless
+/// the environment sets them (`MIMALLOC_PURGE_DELAY`, mimalloc's own variable, wins).
+pub fn configure_allocator() {
+    extern "C" {
+        fn mi_option_set(option: std::ffi::c_int, value: std::ffi::c_long);
+    }
+    // mimalloc.h's `mi_option_purge_delay` (v3; libmimalloc-sys does not export it).
+    const MI_OPTION_PURGE_DELAY: std::ffi::c_int = 15;
+    if std::env::var_os("MIMALLOC_PURGE_DELAY").is_none() {
+        // SAFETY: sets one option of the allocator this crate links; `cli::main` calls this
+        // first, before the learner starts a thread.
+        unsafe { mi_option_set(MI_OPTION_PURGE_DELAY, ALLOCATOR_PURGE_DELAY_MS as _) };
+    }
+}
+
 pub use train::{train, Exit, Fault, TrainOptions, TrainSummary, UpdateRecord};
 
 /// The learner cannot go on.
@@ -133,6 +154,27 @@ mod allocator_tests {
     extern "C" {
         // mimalloc's: whether `p` is in memory it manages.
         fn mi_is_in_heap_region(p: *const c_void) -> bool;
+        fn mi_option_get(option: std::ffi::c_int) -> std::ffi::c_long;
+    }
+
+    #[test]
+    fn the_purge_delay_is_the_learners_unless_the_environment_sets_it() {
+        // The option index is mimalloc.h's; a wrong one would read another option.
+        // SAFETY: reads one option.
+        let set = std::env::var("MIMALLOC_PURGE_DELAY").ok();
+        let before = unsafe { mi_option_get(15) };
+        if set.is_none() {
+            assert_eq!(
+                before, 1000,
+                "mimalloc v3's default purge delay (ms), by index 15"
+            );
+        }
+        super::configure_allocator();
+        let after = unsafe { mi_option_get(15) };
+        let expected = set.map_or(super::ALLOCATOR_PURGE_DELAY_MS as std::ffi::c_long, |v| {
+            v.parse().unwrap()
+        });
+        assert_eq!(after, expected);
     }
 
     fn minor_faults_of_this_thread() -> i64 {
