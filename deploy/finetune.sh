@@ -61,13 +61,9 @@ if [ ! -d "$ft" ]; then
   # metrics.csv, after the m3 rows.
   cp -r "$work/entity-m3-s0" "$ft.tmp" && mv "$ft.tmp" "$ft"
 fi
-if tail -n 1 "$ft/metrics.csv" | awk -F, -v t="$ft_total" '{ exit !($4 >= t) }'; then
-  log "fine-tune: $ft already trained"
-else
-  log "fine-tune: $ft to $ft_total episodes at m10"
-  ./deploy/local.sh 2 --resume "$ft" --config deploy/entity.toml --config deploy/scale/m10.toml \
-    --seed 0 --episodes "$ft_total" "${eval_every[@]}" >>"$ft.out" 2>&1
-fi
+log "fine-tune: $ft to $ft_total episodes at m10"
+./deploy/train-or-resume.sh "$ft" "$ft_total" --config deploy/entity.toml \
+  --config deploy/scale/m10.toml --seed 0 "${eval_every[@]}"
 
 log "from scratch: entity-m10-s0"
 ./deploy/train-or-resume.sh "$work/entity-m10-s0" 19200 --config deploy/entity.toml \

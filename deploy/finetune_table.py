@@ -173,9 +173,8 @@ def main():
         s = sc_same_budget[-1]
         p(f"After the fine-tune's {t(ft_m10_s)} at m10 the run from scratch evaluated "
           f"{s[1]:.2f} ± {s[2]:.2f} (update {s[3]}). ", end="")
-    ratio = cost_ratio
     p(f"The m3 policy needed {t(m3_train_s)} of training at m3 first, where an update took "
-      f"1/{ratio:.1f} of one at m10 (training seconds per update of the two runs). "
+      f"1/{cost_ratio:.1f} of one at m10 (training seconds per update of the two runs). "
       f"The run from scratch "
       + ("never matched the m3 policy carried over untrained "
          f"({zero_shot[0]:.2f} ± {zero_shot[1]:.2f} on the 500 episodes)."

@@ -48,14 +48,15 @@ static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
 /// (docs/results/scale/purge-delay.json, one run each).
 pub const ALLOCATOR_PURGE_DELAY_MS: i64 = 100;
 
+/// mimalloc.h's `mi_option_purge_delay` (v3; libmimalloc-sys does not export it).
+const MI_OPTION_PURGE_DELAY: std::ffi::c_int = 15;
+
 /// Sets mimalloc's options for the learner's processes ([`ALLOCATOR_PURGE_DELAY_MS`]), unless
 /// the environment sets them (`MIMALLOC_PURGE_DELAY`, mimalloc's own variable, wins).
 pub fn configure_allocator() {
     extern "C" {
         fn mi_option_set(option: std::ffi::c_int, value: std::ffi::c_long);
     }
-    // mimalloc.h's `mi_option_purge_delay` (v3; libmimalloc-sys does not export it).
-    const MI_OPTION_PURGE_DELAY: std::ffi::c_int = 15;
     if std::env::var_os("MIMALLOC_PURGE_DELAY").is_none() {
         // SAFETY: sets one option of the allocator this crate links; `cli::main` calls this
         // first, before the learner starts a thread.
@@ -159,18 +160,18 @@ mod allocator_tests {
 
     #[test]
     fn the_purge_delay_is_the_learners_unless_the_environment_sets_it() {
-        // The option index is mimalloc.h's; a wrong one would read another option.
+        // The index is mimalloc.h's; a wrong one would read (and set) another option.
         // SAFETY: reads one option.
         let set = std::env::var("MIMALLOC_PURGE_DELAY").ok();
-        let before = unsafe { mi_option_get(15) };
+        let before = unsafe { mi_option_get(super::MI_OPTION_PURGE_DELAY) };
         if set.is_none() {
             assert_eq!(
                 before, 1000,
-                "mimalloc v3's default purge delay (ms), by index 15"
+                "mimalloc v3's default purge delay (ms): the option's index is right"
             );
         }
         super::configure_allocator();
-        let after = unsafe { mi_option_get(15) };
+        let after = unsafe { mi_option_get(super::MI_OPTION_PURGE_DELAY) };
         let expected = set.map_or(super::ALLOCATOR_PURGE_DELAY_MS as std::ffi::c_long, |v| {
             v.parse().unwrap()
         });
