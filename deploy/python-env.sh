@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Makes the Python test environment: a virtualenv in the git-ignored .venv/ with PyTorch (the
 # torch 2.13.0 wheel setup-libtorch.sh already downloaded, and its dependencies from PyPI),
-# safetensors, tensorboard, numpy, gymnasium, pettingzoo and pytest, then installs this
+# safetensors, tensorboard, numpy, gymnasium, pettingzoo, TorchRL and its tensordict (pinned to
+# releases that install beside torch 2.13.0 without replacing it) and pytest, then installs this
 # checkout's Python package (`pip install ./python`: maturin from PyPI builds the Rust
 # extension, ~1.5 min the first time, seconds after). The requirements are installed once;
 # the package every time, so the venv always holds the current source.
@@ -20,7 +21,7 @@ cd "$(dirname "$0")/.."
 venv=.venv
 python_bin="$venv/bin/python"
 requirements=(torch==2.13.0 safetensors==0.8.0 tensorboard==2.22.0 numpy==2.4.6
-  gymnasium==1.4.0 pettingzoo==1.28.0 pytest==9.2.0)
+  gymnasium==1.4.0 pettingzoo==1.28.0 torchrl==0.14.1 tensordict==0.14.3 pytest==9.2.0)
 stamp="$venv/.swarmrl-requirements"
 if ! { [ -x "$python_bin" ] && [ -f "$stamp" ] && [ "$(cat "$stamp")" = "${requirements[*]}" ]; }; then
   command -v python3 >/dev/null || { echo "python-env: error: python3 is needed" >&2; exit 1; }

@@ -30,6 +30,10 @@ the environment clips itself (``info["interventions"]``). What no rule repairs (
 negative power, a GU index out of range, a wrong shape) raises ``ValueError``. Strict mode,
 ``invalid_actions="raise"``, raises on every invalid action, naming the agent and
 subcarrier, and changes nothing.
+
+Infos: nested by default (``info["repairs"]`` a dict, ``info["interventions"]`` one dict per
+UAV, ``info["action_mask"]`` in ``Dict.sample(mask=...)`` form); ``infos="flat"`` gives fixed-
+shape arrays only, as TorchRL's ``PettingZooWrapper`` needs (python/examples/torchrl_mappo.py).
 """
 
 from __future__ import annotations
@@ -161,6 +165,36 @@ def _observation_space(s: Mapping[str, Any]) -> spaces.Box:
     )
 
 
+_INFOS = ("nested", "flat")
+
+
+def _check_infos(value: str) -> bool:
+    if value not in _INFOS:
+        raise ValueError(f"infos must be one of {_INFOS}, got {value!r}")
+    return value == "flat"
+
+
+def _flat_info(info: Mapping[str, Any], assignment_mask: np.ndarray) -> dict[str, np.ndarray]:
+    """The slot's info as fixed-shape arrays only (what TorchRL's PettingZooWrapper turns into
+    specs): the nested ``repairs`` counts and per-UAV ``interventions`` become one entry per
+    count, and the mask becomes ``assignment_mask`` (N, K+1) — not ``action_mask``, which
+    TorchRL takes as the mask of the whole action and cannot apply to a Dict action."""
+    out: dict[str, np.ndarray] = {}
+    for key, value in info.items():
+        if key == "action_mask":
+            continue
+        if key == "repairs":
+            for name, count in value.items():
+                out[f"repairs_{name}"] = np.asarray(count, np.int64)
+        elif key == "interventions":
+            for name in value[0]:
+                out[f"interventions_{name}"] = np.array([u[name] for u in value], np.int64)
+        else:
+            out[key] = np.asarray(value)
+    out["assignment_mask"] = assignment_mask
+    return out
+
+
 def _agent_action_space(s: Mapping[str, Any]) -> spaces.Dict:
     k, n = s["num_users"], s["num_subcarriers"]
     return spaces.Dict(
@@ -183,12 +217,25 @@ class SwarmParallelEnv(ParallelEnv):
     slot's rates, fairness, energy, η, interventions and repairs, and ``action_mask``: the
     per-subspace masks of ``Dict.sample(mask=...)``, the eq. 33 mask at the start of the slot
     (the constraint couples agents; :meth:`sample_actions` samples a valid joint action).
+
+    ``infos="flat"`` gives every info entry as a fixed-shape NumPy array instead (what TorchRL's
+    ``PettingZooWrapper`` needs): ``repairs_<count>``, ``interventions_<count>`` (one per UAV),
+    the scalars and arrays as they are, and ``assignment_mask`` (N, K+1), True where a GU (or
+    idle, the last column) may be chosen at the start of the slot.
     """
 
     metadata = {"name": "swarmrl_v0", "render_modes": [], "is_parallelizable": True}
 
-    def __init__(self, config: Config = None, *, invalid_actions: str = "repair", **overrides: Any):
+    def __init__(
+        self,
+        config: Config = None,
+        *,
+        invalid_actions: str = "repair",
+        infos: str = "nested",
+        **overrides: Any,
+    ):
         repair = _invalid_actions(invalid_actions)
+        self._flat_infos = _check_infos(infos)
         self._env = _core.Env(config, overrides, repair=repair)
         s = self._env.scenario()
         self.scenario = s
@@ -212,6 +259,7 @@ class SwarmParallelEnv(ParallelEnv):
             "azimuth_rad": None,
             "polar_rad": None,
         }
+        self._assignment_mask = np.ones((n, self.num_users + 1), bool)
 
     def observation_space(self, agent: str) -> spaces.Box:
         return self.observation_spaces[agent]
@@ -230,10 +278,12 @@ class SwarmParallelEnv(ParallelEnv):
         self._env.reset(env_seed)
         self.agents = list(self.possible_agents)
         obs = np.array(self._env.observation())
-        return (
-            {a: obs for a in self.agents},
-            {a: {"action_mask": self._mask} for a in self.agents},
-        )
+        if self._flat_infos:
+            # The same entries as a step's (TorchRL makes its info specs from the reset's).
+            info = _flat_info(self._env.info(), self._assignment_mask)
+        else:
+            info = {"action_mask": self._mask}
+        return {a: obs for a in self.agents}, {a: info for a in self.agents}
 
     def step(self, actions: Mapping[str, Mapping[str, Any]]):
         if not self.agents:
@@ -278,7 +328,10 @@ class SwarmParallelEnv(ParallelEnv):
             self._assignment, self._power, self._speed, self._azimuth, self._polar
         )
         info = self._env.info()
-        info["action_mask"] = self._mask
+        if self._flat_infos:
+            info = _flat_info(info, self._assignment_mask)
+        else:
+            info["action_mask"] = self._mask
         obs = np.array(self._env.observation())
         agents = self.agents
         result = (
@@ -325,10 +378,14 @@ class SwarmParallelEnv(ParallelEnv):
 
 
 def parallel_env(
-    config: Config = None, *, invalid_actions: str = "repair", **overrides: Any
+    config: Config = None,
+    *,
+    invalid_actions: str = "repair",
+    infos: str = "nested",
+    **overrides: Any,
 ) -> SwarmParallelEnv:
     """The scenario as a PettingZoo ``ParallelEnv`` (see :class:`SwarmParallelEnv`)."""
-    return SwarmParallelEnv(config, invalid_actions=invalid_actions, **overrides)
+    return SwarmParallelEnv(config, invalid_actions=invalid_actions, infos=infos, **overrides)
 
 
 class VecEnv(_GymVectorEnv):
