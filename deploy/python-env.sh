@@ -7,6 +7,8 @@
 # extension, ~1.5 min the first time, seconds after). The requirements are installed once;
 # the package every time, so the venv always holds the current source.
 # Prints the venv's python on stdout. About 3 min and 5 GB the first time.
+# SWARMRL_PYTHON_BUILD=test (deploy/test.sh) builds the package unoptimised but for the env
+# itself, sharing the test build's compiled dependencies; otherwise it is a release build.
 # `--requirements-only` makes the venv and its requirements and stops (prints nothing):
 # deploy/test.sh runs it in the background while cargo builds.
 set -euo pipefail
@@ -37,6 +39,11 @@ if ! { [ -x "$python_bin" ] && [ -f "$stamp" ] && [ "$(cat "$stamp")" = "${requi
 fi
 [ -z "$only_requirements" ] || exit 0
 echo "python-env: installing ./python (the swarmrl package) into $venv" >&2
+if [ "${SWARMRL_PYTHON_BUILD:-}" = test ]; then
+  # deploy/test.sh: python/Cargo.toml's dev profile, into the Rust workspace's target/, whose
+  # test build compiled the dependencies both share (a release build of its own took ~1.5 min).
+  export MATURIN_PEP517_ARGS="--profile dev" CARGO_TARGET_DIR="$PWD/target"
+fi
 "$python_bin" -m pip install --quiet --disable-pip-version-check --no-deps --force-reinstall \
   ./python >&2 \
   || { echo "python-env: error: pip install ./python failed (see above)" >&2; exit 1; }

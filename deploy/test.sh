@@ -31,6 +31,10 @@ if ! command -v ip >/dev/null 2>&1 && [ "$(id -u)" = 0 ] && command -v apt-get >
     || echo "test.sh: warning: could not install iproute2" >&2
 fi
 
+# The Python package (python/) is built in its dev profile into target/, reusing what the test
+# build compiled (deploy/python-env.sh; a release build of its own took ~1.5 min here).
+export SWARMRL_PYTHON_BUILD=test
+
 # libtorch for the mahppo crate (idempotent; ~10 s and ~500 MB the first time).
 ./deploy/setup-libtorch.sh
 took "libtorch"
