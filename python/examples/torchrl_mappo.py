@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import json
 import math
 import sys
 import time
@@ -40,7 +41,15 @@ from torchrl.collectors import Collector
 from torchrl.data.replay_buffers import ReplayBuffer
 from torchrl.data.replay_buffers.samplers import SamplerWithoutReplacement
 from torchrl.data.replay_buffers.storages import LazyTensorStorage
-from torchrl.envs import DoubleToFloat, PettingZooWrapper, RewardSum, TransformedEnv
+from tensordict import TensorDict
+from torchrl.envs import (
+    DoubleToFloat,
+    ExplorationType,
+    PettingZooWrapper,
+    RewardSum,
+    TransformedEnv,
+    set_exploration_type,
+)
 from torchrl.modules import MaskedCategorical, MultiAgentMLP, ProbabilisticActor, TanhNormal
 from torchrl.objectives import ClipPPOLoss, ValueEstimators
 
@@ -61,7 +70,8 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument("--config", default=None,
                    help="a TOML file of [env] fields (default: the paper's scenario)")
     p.add_argument("--minutes", type=float, default=10.0,
-                   help="wall-clock budget of the training (stops after the batch that passes it)")
+                   help="wall-clock budget of the training, evaluations during it not counted"
+                        " (stops after the iteration that passes it)")
     p.add_argument("--iterations", type=int, default=None,
                    help="at most this many collect-and-train iterations (default: until --minutes)")
     p.add_argument("--frames-per-batch", type=int, default=6000,
@@ -80,7 +90,23 @@ def parse_args(argv=None) -> argparse.Namespace:
                         " small networks are slower when split across threads)")
     p.add_argument("--log", default=None, help="CSV of iteration, wall_s, frames, mean return")
     p.add_argument("--save", default=None, help="write the policy's state dict here")
+    p.add_argument("--eval-every", type=int, default=0,
+                   help="evaluate the policy's mode every N iterations during training, on"
+                        " --eval-during-episodes episodes of seed --eval-during-seed (the"
+                        " learner's run.eval_every_updates); its time is not training time")
+    p.add_argument("--eval-during-episodes", type=int, default=64)
+    p.add_argument("--eval-during-seed", type=int, default=1)
+    p.add_argument("--eval-episodes", type=int, default=0,
+                   help="then evaluate the trained policy (its mode) for this many episodes"
+                        " through swarmrl.evaluate: the episodes `eval --seed` plays")
+    p.add_argument("--eval-seed", type=int, default=0)
+    p.add_argument("--eval-out", default=None, help="write the evaluation's summary as JSON")
     args = p.parse_args(argv)
+    for name in ("eval_episodes", "eval_every"):
+        if getattr(args, name) < 0:
+            p.error(f"--{name.replace('_', '-')} must be 0 or more")
+    if args.eval_during_episodes <= 0:
+        p.error("--eval-during-episodes must be positive")
     for name in ("frames_per_batch", "minibatch_size", "hidden", "threads"):
         if getattr(args, name) <= 0:
             p.error(f"--{name.replace('_', '-')} must be positive")
@@ -203,6 +229,60 @@ def make_critic(env: TransformedEnv, hidden: int, centralised: bool) -> TensorDi
     return TensorDictModule(net, in_keys=[("uav", "observation")], out_keys=[("uav", "state_value")])
 
 
+class Greedy:
+    """The trained actor as a policy for ``swarmrl.evaluate``: each distribution's mode for the
+    global observation (every agent's), with every assignment allowed at the slot's start (the
+    env's ``assignment_mask``), the joint action as the five arrays."""
+
+    def __init__(self, actor: ProbabilisticActor, scenario: dict):
+        self.actor = actor
+        m, k, n = scenario["num_uavs"], scenario["num_users"], scenario["num_subcarriers"]
+        self.m, self.mask = m, torch.ones(m, n, k + 1)
+
+    @torch.no_grad()
+    def __call__(self, observation):
+        obs = torch.as_tensor(observation, dtype=torch.float32).expand(self.m, -1)
+        td = TensorDict(
+            {"uav": TensorDict({"observation": obs, "info": {"assignment_mask": self.mask}},
+                               batch_size=[self.m])},
+            batch_size=[],
+        )
+        with set_exploration_type(ExplorationType.DETERMINISTIC):
+            td = self.actor(td)
+        sample = td["uav", "sample"]
+        return (
+            sample["assignment"].numpy(),
+            sample["power_w"].double().numpy(),
+            *(sample[key][:, 0].double().numpy() for key in CONTINUOUS[1:]),
+        )
+
+
+def evaluate(args: argparse.Namespace, actor: ProbabilisticActor, out=sys.stdout) -> dict:
+    """``args.eval_episodes`` episodes of evaluation seed ``args.eval_seed``: the same episodes
+    as ``eval --seed`` and ``swarmrl.evaluate(NAME, seed=...)``, so the figures compare paired."""
+    scenario = swarmrl.parallel_env(args.config).scenario
+    e = swarmrl.evaluate(Greedy(actor, scenario), args.eval_episodes, args.eval_seed, args.config)
+    n = args.eval_episodes
+    summary = {
+        "policy": f"torchrl-{args.algo}",
+        "episodes": n,
+        "seed": args.eval_seed,
+        "metrics": {key: value for key, value in e.items() if isinstance(value, dict)
+                    and "mean" in value},
+        "fairness_carried": e["fairness_carried"],
+        "repairs": e["repairs"],
+        "per_episode_return": [ep["return"] for ep in e["episodes"]],
+    }
+    r = e["return"]
+    print(f"{args.algo}: evaluation over {n} episodes of seed {args.eval_seed}: return "
+          f"{r['mean']:.2f} ± {1.96 * r['std'] / math.sqrt(n):.2f} (95%), final fairness "
+          f"{e['final_fairness']['mean']:.3f}, energy {e['energy_kj']['mean']:.1f} kJ", file=out)
+    if args.eval_out:
+        with open(args.eval_out, "w") as f:
+            json.dump(summary, f, indent=1)
+    return summary
+
+
 def train(args: argparse.Namespace, out=sys.stdout) -> list[dict]:
     torch.manual_seed(args.seed)
     torch.set_num_threads(args.threads)
@@ -250,10 +330,15 @@ def train(args: argparse.Namespace, out=sys.stdout) -> list[dict]:
     if args.log:
         log_file = open(args.log, "w", newline="")
         writer = csv.writer(log_file)
-        writer.writerow(["iteration", "wall_s", "frames", "episodes", "mean_return"])
+        writer.writerow(["iteration", "wall_s", "train_s", "frames", "episodes", "mean_return",
+                         "eval_return", "eval_s", "env_steps_per_s", "update_samples_per_s"])
     start = time.monotonic()
     frames = 0
+    eval_total_s = 0.0
+    scenario = env.base_env._env.scenario
+    last = time.monotonic()
     for iteration, batch in enumerate(collector):
+        collect_s = time.monotonic() - last
         # The done flags per agent, as the value estimator expects them (the tutorial's step).
         shape = batch.get_item_shape(("next", env.reward_key))
         for key in ("done", "terminated"):
@@ -272,32 +357,54 @@ def train(args: argparse.Namespace, out=sys.stdout) -> list[dict]:
                 optim.step()
                 optim.zero_grad()
         collector.update_policy_weights_()
+        update_s = time.monotonic() - last - collect_s
         frames += batch.numel()
         done = batch.get(("next", "uav", "done"))[..., 0, 0]
         returns = batch.get(("next", "uav", "episode_reward"))[..., 0, 0][done]
+        eval_return, eval_s = float("nan"), 0.0
+        if args.eval_every and (iteration + 1) % args.eval_every == 0:
+            t0 = time.monotonic()
+            e = swarmrl.evaluate(Greedy(actor, scenario), args.eval_during_episodes,
+                                 args.eval_during_seed, args.config)
+            eval_return, eval_s = e["return"]["mean"], time.monotonic() - t0
+            eval_total_s += eval_s
+        wall_s = time.monotonic() - start
         row = {
             "iteration": iteration + 1,
-            "wall_s": round(time.monotonic() - start, 2),
+            "wall_s": round(wall_s, 2),
+            # Training time: the wall time without the evaluations during training.
+            "train_s": round(wall_s - eval_total_s, 2),
             "frames": frames,
             "episodes": int(done.sum()),
             "mean_return": float(returns.mean()) if returns.numel() else float("nan"),
+            "eval_return": eval_return,
+            "eval_s": round(eval_s, 2),
+            # Env steps collected per second, and samples (agent-steps) trained on per second
+            # (epochs × frames × M over the update's time).
+            "env_steps_per_s": round(batch.numel() / collect_s, 1),
+            "update_samples_per_s": round(
+                args.epochs * batch.numel() * scenario["num_uavs"] / max(update_s, 1e-9), 1),
         }
         log.append(row)
-        print(f"{args.algo} iteration {row['iteration']}: {row['wall_s']:.0f} s, "
+        evaluated = "" if math.isnan(eval_return) else f", evaluation {eval_return:.3f}"
+        print(f"{args.algo} iteration {row['iteration']}: {row['train_s']:.0f} s training, "
               f"{frames} frames, mean return {row['mean_return']:.3f} "
-              f"over {row['episodes']} episodes", file=out, flush=True)
+              f"over {row['episodes']} episodes{evaluated}", file=out, flush=True)
         if writer:
             writer.writerow(row.values())
             log_file.flush()
+        last = time.monotonic()
         if iteration + 1 >= iterations:
             break
-        if args.iterations is None and row["wall_s"] >= 60.0 * args.minutes:
+        if args.iterations is None and row["train_s"] >= 60.0 * args.minutes:
             break
     collector.shutdown()
     if writer:
         log_file.close()
     if args.save:
         torch.save(policy.state_dict(), args.save)
+    if args.eval_episodes:
+        evaluate(args, actor, out)
     return log
 
 

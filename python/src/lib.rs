@@ -985,6 +985,14 @@ fn evaluate<'py>(
     let e = py
         .detach(|| swarm_env::evaluate(p.as_mut(), &c, episodes, seed))
         .map_err(|e| value_error(e.to_string()))?;
+    evaluation_dict(py, &e)
+}
+
+/// An evaluation as the dict `evaluate` returns.
+fn evaluation_dict<'py>(
+    py: Python<'py>,
+    e: &swarm_env::Evaluation,
+) -> PyResult<Bound<'py, PyDict>> {
     let out = PyDict::new(py);
     for s in &e.summary {
         let d = PyDict::new(py);
@@ -1007,6 +1015,133 @@ fn evaluate<'py>(
     carried.set_item("resamples", e.fairness_carried.resamples)?;
     out.set_item("fairness_carried", carried)?;
     out.set_item("final_rates", e.final_rates.clone())?;
+    Ok(out)
+}
+
+/// A Python callable as a swarm-env [`Policy`]: `act(observation)` returns the joint action
+/// as the five arrays of `Policy.act` (the Python side converts other forms), `reset(seed)`
+/// (optional) starts an episode. A Python error stops the evaluation: it is kept, and the slot's
+/// action made one the environment refuses (a NaN speed), so `evaluate` returns at once.
+struct CallablePolicy<'py> {
+    act: Bound<'py, PyAny>,
+    reset: Option<Bound<'py, PyAny>>,
+    dims: Dims,
+    repair: bool,
+    mask: AssignmentMask,
+    repairs: Repairs,
+    error: Option<PyErr>,
+}
+
+impl CallablePolicy<'_> {
+    fn try_act(&mut self, observation: &[f64], action: &mut JointAction) -> PyResult<()> {
+        let py = self.act.py();
+        let obs = PyArray1::from_slice(py, observation);
+        let out = self.act.call1((obs,))?;
+        type Out<'a> = (
+            PyReadonlyArray2<'a, i64>,
+            PyReadonlyArray2<'a, f64>,
+            PyReadonlyArray1<'a, f64>,
+            PyReadonlyArray1<'a, f64>,
+            PyReadonlyArray1<'a, f64>,
+        );
+        let (assignment, power_w, speed, azimuth, polar): Out<'_> = out.extract().map_err(|e| {
+            PyTypeError::new_err(format!(
+                "the policy must return (assignment int64 [M, N], power_w [M, N], speed_mps, \
+                 azimuth_rad, polar_rad [M]) as float64 arrays: {e}"
+            ))
+        })?;
+        let d = self.dims;
+        check_shape("assignment", assignment.shape(), &[d.m, d.n])?;
+        check_shape("power_w", power_w.shape(), &[d.m, d.n])?;
+        check_shape("speed_mps", speed.shape(), &[d.m])?;
+        check_shape("azimuth_rad", azimuth.shape(), &[d.m])?;
+        check_shape("polar_rad", polar.shape(), &[d.m])?;
+        let mut r = Repairs::default();
+        fill_action(
+            d,
+            None,
+            assignment.as_array(),
+            power_w.as_array(),
+            speed.as_array(),
+            azimuth.as_array(),
+            polar.as_array(),
+            action,
+            self.repair.then_some((&mut self.mask, &mut r)),
+        )?;
+        self.repairs.assignments_idled += r.assignments_idled;
+        self.repairs.power_scaled += r.power_scaled;
+        self.repairs.angles_repaired += r.angles_repaired;
+        Ok(())
+    }
+}
+
+impl Policy for CallablePolicy<'_> {
+    fn name(&self) -> &str {
+        "python"
+    }
+
+    fn reset(&mut self, seed: u64) {
+        if let (None, Some(reset)) = (&self.error, &self.reset) {
+            if let Err(e) = reset.call1((seed,)) {
+                self.error = Some(e);
+            }
+        }
+    }
+
+    fn act(&mut self, observation: &[f64], action: &mut JointAction) {
+        if self.error.is_none() {
+            match self.try_act(observation, action) {
+                Ok(()) => return,
+                Err(e) => self.error = Some(e),
+            }
+        }
+        // An action the environment refuses, so the evaluation stops at this slot.
+        action.uavs.iter_mut().for_each(|u| u.speed_mps = f64::NAN);
+    }
+}
+
+/// [`evaluate`] of a Python policy: `act(observation) -> (assignment, power_w, speed_mps,
+/// azimuth_rad, polar_rad)` arrays, `reset(seed)` or None, on the same episodes as `eval` and
+/// `evaluate(NAME)` for the same `seed`. With `repair`, invalid actions are repaired as the
+/// env's `invalid_actions="repair"` does (their counts under "repairs"), otherwise refused.
+#[pyfunction]
+#[pyo3(signature = (act, reset, episodes, seed, repair, config=None, **overrides))]
+#[allow(clippy::too_many_arguments)]
+fn evaluate_callable<'py>(
+    py: Python<'py>,
+    act: Bound<'py, PyAny>,
+    reset: Option<Bound<'py, PyAny>>,
+    episodes: usize,
+    seed: u64,
+    repair: bool,
+    config: Option<&Bound<'py, PyAny>>,
+    overrides: Option<&Bound<'py, PyDict>>,
+) -> PyResult<Bound<'py, PyDict>> {
+    if !act.is_callable() {
+        return Err(PyTypeError::new_err("the policy must be callable"));
+    }
+    let c = config_of(config, overrides)?;
+    let mut p = CallablePolicy {
+        act,
+        reset,
+        dims: Dims::of(&c),
+        repair,
+        mask: AssignmentMask::new(c.num_users),
+        repairs: Repairs::default(),
+        error: None,
+    };
+    // The GIL is held throughout: every slot calls back into Python.
+    let result = swarm_env::evaluate(&mut p, &c, episodes, seed);
+    if let Some(e) = p.error.take() {
+        return Err(e);
+    }
+    let e = result.map_err(|e| value_error(e.to_string()))?;
+    let out = evaluation_dict(py, &e)?;
+    let repairs = PyDict::new(py);
+    repairs.set_item("assignments_idled", p.repairs.assignments_idled)?;
+    repairs.set_item("power_scaled", p.repairs.power_scaled)?;
+    repairs.set_item("angles_repaired", p.repairs.angles_repaired)?;
+    out.set_item("repairs", repairs)?;
     Ok(out)
 }
 
@@ -1145,6 +1280,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<PyPolicy>()?;
     m.add_function(wrap_pyfunction!(resolve_config, m)?)?;
     m.add_function(wrap_pyfunction!(evaluate, m)?)?;
+    m.add_function(wrap_pyfunction!(evaluate_callable, m)?)?;
     m.add_function(wrap_pyfunction!(los_probability, m)?)?;
     m.add_function(wrap_pyfunction!(path_losses_db, m)?)?;
     m.add_function(wrap_pyfunction!(mean_path_loss_db, m)?)?;

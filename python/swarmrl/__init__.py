@@ -89,20 +89,76 @@ def _check_seed(seed: Any, name: str = "seed") -> int:
 
 
 def evaluate(
-    policy: str, episodes: int = 100, seed: int = 0, config: Config = None, **overrides: Any
+    policy: Any,
+    episodes: int = 100,
+    seed: int = 0,
+    config: Config = None,
+    *,
+    invalid_actions: str = "repair",
+    **overrides: Any,
 ) -> dict:
-    """Runs the Rust policy ``policy`` (random, heuristic, heuristic-loiter,
-    heuristic-fair[:MARGIN]) for ``episodes`` episodes on the evaluation seeds of ``seed``, as
-    the ``eval`` binary does (heuristic-fair turns the observation extras on). Returns
-    ``{metric: {mean, std, min, max}}``, the per-episode metrics under ``"episodes"``, each
-    episode's cumulative rate of every GU at its end under ``"final_rates"``, and
+    """Runs ``policy`` for ``episodes`` episodes on the evaluation seeds of ``seed``, as the
+    ``eval`` binary does: the same episodes for the same ``seed``, whatever the policy.
+
+    ``policy`` is the name of a Rust policy (random, heuristic, heuristic-loiter,
+    heuristic-fair[:MARGIN]; heuristic-fair turns the observation extras on), or a Python
+    policy: a callable, or an object with ``act`` (and optionally ``reset(seed)``, called at
+    the start of every episode), given the global observation (a float64 array of length D,
+    every agent's observation) and returning the joint action either as the five arrays of
+    :meth:`Policy.act` (assignment [M, N], power_w [M, N], speed_mps, azimuth_rad, polar_rad
+    [M]) or as a PettingZoo action dict ``{"uav_0": {"assignment": ..., ...}, ...}``. Its
+    invalid actions are repaired as :func:`parallel_env`'s are (``invalid_actions="repair"``,
+    counted under ``"repairs"``) or refused (``"raise"``); an exception it raises stops the
+    evaluation and is raised again.
+
+    Returns ``{metric: {mean, std, min, max}}``, the per-episode metrics under ``"episodes"``,
+    each episode's cumulative rate of every GU at its end under ``"final_rates"``, and
     ``"fairness_carried"``: ``{value, ci95_low, ci95_high, std_error, resamples}``, Jain's index over each
     GU's rate summed over all the episodes (the figure the paper's 0.98–0.99 compares with;
     its interval is ± 1.96 bootstrap standard errors over episodes, at most 1; compare it only
     at equal numbers of episodes, as it rises towards 1 as episodes are added)."""
     if isinstance(episodes, bool) or not isinstance(episodes, (int, np.integer)) or episodes < 1:
         raise ValueError(f"episodes must be an int ≥ 1, got {episodes!r}")
-    return _core.evaluate(policy, int(episodes), _check_seed(seed), config, **overrides)
+    if isinstance(policy, str):
+        return _core.evaluate(policy, int(episodes), _check_seed(seed), config, **overrides)
+    repair = _invalid_actions(invalid_actions)
+    act = getattr(policy, "act", policy)
+    if not callable(act):
+        raise TypeError(
+            "policy must be a Rust policy's name, a callable or an object with act(observation)"
+        )
+    reset = getattr(policy, "reset", None)
+    num_uavs = resolve_config(config, **overrides)["num_uavs"]
+    agents = [f"uav_{m}" for m in range(num_uavs)]
+
+    def arrays(observation: np.ndarray):
+        out = act(observation)
+        if isinstance(out, Mapping):
+            missing = [a for a in agents if a not in out]
+            if missing:
+                raise ValueError(f"the policy's action dict lacks agents {missing}")
+            stacked = [
+                np.stack([np.ravel(np.asarray(out[a][key])) for a in agents])
+                for key in _ACTION_KEYS
+            ]
+            for key, x in zip(_ACTION_KEYS[2:], stacked[2:]):
+                if x.shape != (num_uavs, 1):
+                    raise ValueError(f"{key} must be one number per agent, got {x.shape[1]}")
+            out = (stacked[0], stacked[1], *(x[:, 0] for x in stacked[2:]))
+        if not isinstance(out, (tuple, list)) or len(out) != 5:
+            raise TypeError(
+                "the policy must return (assignment, power_w, speed_mps, azimuth_rad, "
+                "polar_rad) or a PettingZoo action dict"
+            )
+        a, p, v, az, po = out
+        return (
+            np.ascontiguousarray(a, np.int64),
+            *(np.ascontiguousarray(x, np.float64) for x in (p, v, az, po)),
+        )
+
+    return _core.evaluate_callable(
+        arrays, reset, int(episodes), _check_seed(seed), repair, config, **overrides
+    )
 
 
 def _invalid_actions(value: str) -> bool:

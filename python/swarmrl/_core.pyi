@@ -1,7 +1,7 @@
 """Type stubs of the Rust extension `swarmrl._core` (python/src/lib.rs)."""
 
 from os import PathLike
-from typing import Any, Mapping, Optional, Union
+from typing import Any, Callable, Mapping, Optional, Union
 
 import numpy as np
 import numpy.typing as npt
@@ -77,6 +77,15 @@ class Policy:
 def resolve_config(config: _Config = None, **overrides: Any) -> dict[str, Any]: ...
 def evaluate(
     policy: str, episodes: int = 100, seed: int = 0, config: _Config = None, **overrides: Any
+) -> dict[str, Any]: ...
+def evaluate_callable(
+    act: Callable[[_F64], Any],
+    reset: Optional[Callable[[int], Any]],
+    episodes: int,
+    seed: int,
+    repair: bool,
+    config: _Config = None,
+    **overrides: Any,
 ) -> dict[str, Any]: ...
 def los_probability(d2d_m: float, h_m: float) -> float: ...
 def path_losses_db(d2d_m: float, h_m: float, fc_ghz: float) -> tuple[float, float]: ...

@@ -296,6 +296,84 @@ def test_policies_and_evaluate_are_deterministic():
     step_with(env, obs, swarmrl.Policy("heuristic-loiter"))  # valid in raise mode
 
 
+class RustPolicyInPython:
+    """A Rust policy driven from Python, as any Python policy is: reset(seed), act(obs)."""
+
+    def __init__(self, name, as_dict=False):
+        self.policy, self.as_dict, self.calls = swarmrl.Policy(name), as_dict, 0
+
+    def reset(self, seed):
+        self.policy.reset(seed)
+
+    def act(self, observation):
+        self.calls += 1
+        a, p, v, az, po = self.policy.act(observation)
+        if not self.as_dict:
+            return a, p, v, az, po
+        return {
+            f"uav_{m}": {"assignment": a[m], "power_w": p[m], "speed_mps": [v[m]],
+                         "azimuth_rad": az[m], "polar_rad": np.array([po[m]])}
+            for m in range(len(v))
+        }
+
+
+@pytest.mark.parametrize("name", ["heuristic", "random"])
+@pytest.mark.parametrize("as_dict", [False, True])
+def test_a_python_policy_is_evaluated_on_the_same_episodes_as_a_rust_one(name, as_dict):
+    # The Rust policy through the Python path gives the Rust evaluation exactly: the same
+    # episode seeds and, for random, the same per-episode policy seeds through reset.
+    rust = swarmrl.evaluate(name, episodes=4, seed=9, slots_per_episode=12)
+    wrapped = RustPolicyInPython(name, as_dict)
+    python = swarmrl.evaluate(wrapped, episodes=4, seed=9, slots_per_episode=12)
+    assert python["episodes"] == rust["episodes"]
+    assert python["final_rates"] == rust["final_rates"]
+    assert python["fairness_carried"] == rust["fairness_carried"]
+    assert python["repairs"] == {"assignments_idled": 0, "power_scaled": 0, "angles_repaired": 0}
+    assert wrapped.calls == 4 * 12
+    other = swarmrl.evaluate(RustPolicyInPython(name), episodes=4, seed=10, slots_per_episode=12)
+    assert other["episodes"] != rust["episodes"]
+
+
+def test_a_python_policys_invalid_actions_are_repaired_or_refused_and_its_errors_raised():
+    m, n, t = 3, 3, 10
+
+    def greedy(observation):  # every (UAV, subcarrier) on GU 0, each at full power
+        return (np.zeros((m, n), np.int64), np.ones((m, n)), np.full(m, 5.0),
+                np.full(m, 7.0), np.full(m, 1.5))
+
+    e = swarmrl.evaluate(greedy, episodes=2, seed=0, slots_per_episode=t)
+    # Per slot: GU 0 stays with (uav_0, subcarrier 0) and the other M·N − 1 go idle; every
+    # UAV's 3 W is scaled onto p_max = 1 W; each azimuth of 7 rad is wrapped into [0, 2π).
+    assert e["repairs"] == {"assignments_idled": 2 * t * (m * n - 1),
+                            "power_scaled": 2 * t * m, "angles_repaired": 2 * t * m}
+    assert len(e["episodes"]) == 2 and e["return"]["mean"] > 0
+    with pytest.raises(ValueError, match="policy `python` in episode 0, slot 1"):
+        swarmrl.evaluate(greedy, episodes=2, slots_per_episode=t, invalid_actions="raise")
+
+    calls = []
+
+    def failing(observation):
+        calls.append(1)
+        if len(calls) == 3:
+            raise RuntimeError("boom")
+        return greedy(observation)
+
+    with pytest.raises(RuntimeError, match="boom"):
+        swarmrl.evaluate(failing, episodes=5, slots_per_episode=t)
+    assert len(calls) == 3  # stopped at the slot that raised
+    with pytest.raises(ValueError, match="`power_w` has shape"):
+        swarmrl.evaluate(lambda o: (np.zeros((m, n)), np.ones((m, 2)), *greedy(o)[2:]),
+                         episodes=1)
+    with pytest.raises(TypeError, match="must return"):
+        swarmrl.evaluate(lambda o: None, episodes=1)
+    with pytest.raises(TypeError, match="a callable or an object with act"):
+        swarmrl.evaluate(42, episodes=1)
+    with pytest.raises(ValueError, match="lacks agents"):
+        swarmrl.evaluate(lambda o: {"uav_0": {}}, episodes=1)
+    with pytest.raises(ValueError, match='invalid_actions must be "raise" or "repair"'):
+        swarmrl.evaluate(greedy, episodes=1, invalid_actions="ignore")
+
+
 def test_evaluate_reports_the_fairness_carried_across_episodes():
     e = swarmrl.evaluate("random", episodes=5, seed=2)
     rates = np.array(e["final_rates"])

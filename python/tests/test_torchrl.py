@@ -5,6 +5,7 @@ absence fails these tests instead of skipping them."""
 
 import importlib.util
 import io
+import json
 import os
 import sys
 from pathlib import Path
@@ -97,14 +98,26 @@ def _run_example(*args):
     return log, out.getvalue()
 
 
-def test_the_torchrl_example_trains_a_few_iterations(tmp_path):
+def test_the_torchrl_example_trains_a_few_iterations_and_evaluates(tmp_path):
     algo = "ippo"  # (MAPPO in the next test)
     log, printed = _run_example(
         "--algo", algo, "--iterations", "2", "--frames-per-batch", "120",
         "--minibatch-size", "60", "--epochs", "2", "--hidden", "32",
         "--config", str(REPO / "deploy/default.toml"),
         "--log", str(tmp_path / "log.csv"), "--save", str(tmp_path / "policy.pt"),
+        "--eval-episodes", "3", "--eval-seed", "5", "--eval-out", str(tmp_path / "eval.json"),
+        "--eval-every", "2", "--eval-during-episodes", "2",
     )
+    # The evaluation during training after iteration 2 only; its time is not training time.
+    assert np.isnan(log[0]["eval_return"]) and np.isfinite(log[1]["eval_return"])
+    assert log[0]["eval_s"] == 0 and log[1]["eval_s"] > 0
+    assert log[1]["train_s"] <= log[1]["wall_s"] - log[1]["eval_s"] + 0.02
+    summary = json.loads((tmp_path / "eval.json").read_text())
+    assert summary["policy"] == "torchrl-ippo" and summary["episodes"] == 3
+    assert summary["seed"] == 5 and len(summary["per_episode_return"]) == 3
+    assert summary["metrics"]["return"]["mean"] == pytest.approx(
+        np.mean(summary["per_episode_return"]))
+    assert "evaluation over 3 episodes of seed 5" in printed
     assert [row["iteration"] for row in log] == [1, 2]
     assert [row["frames"] for row in log] == [120, 240]
     # 120 frames are two whole 60-slot episodes: each batch ends two episodes.
