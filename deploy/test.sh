@@ -83,8 +83,9 @@ if ! wait "$venv_pid"; then
 fi
 cat "$venv_log" >&2
 took "waiting for the Python environment"
-# The checker of every quoted figure (deploy/quotes.py; results.sh --check runs it below).
-python3 -m unittest -v deploy/test_quotes.py
+# The checker of every quoted figure (deploy/quotes.py; results.sh --check runs it below), and
+# the peers page's table maker (deploy/peers_table.py).
+python3 -m unittest -v deploy/test_quotes.py deploy/test_peers_table.py
 # Every command the README shows, in a cheap form (test build, a tiny run).
 ./deploy/readme-commands.sh
 took "the README's commands"
