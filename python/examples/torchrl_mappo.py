@@ -6,7 +6,9 @@ Written the way TorchRL's multi-agent PPO tutorial is ("Multi-Agent Reinforcemen
 (PPO) with TorchRL"), with nothing of swarmrl's own trainer: the env goes through TorchRL's
 ``PettingZooWrapper`` (one group ``"uav"`` of M agents), a ``MultiAgentMLP`` policy with shared
 parameters, a ``MultiAgentMLP`` critic (centralised for MAPPO, per agent for IPPO), a
-``Collector``, GAE and ``ClipPPOLoss``.
+``Collector`` of one env, GAE and ``ClipPPOLoss``; the defaults are the tutorial's (6000
+frames per batch, 30 epochs of minibatches of 400, learning rate 3e-4, 2 × 256 cells, gradient
+norm 1, clip 0.2) but for γ = λ = 0.95, the ones the paper's MDP and swarmrl's runs use.
 
 The hybrid action is one ``CompositeDistribution`` per agent:
 
@@ -76,14 +78,14 @@ def parse_args(argv=None) -> argparse.Namespace:
                    help="at most this many collect-and-train iterations (default: until --minutes)")
     p.add_argument("--frames-per-batch", type=int, default=6000,
                    help="env steps collected per iteration (T = 60: 100 episodes)")
-    p.add_argument("--epochs", type=int, default=10, help="passes over each batch")
+    p.add_argument("--epochs", type=int, default=30, help="passes over each batch")
     p.add_argument("--minibatch-size", type=int, default=400)
     p.add_argument("--lr", type=float, default=3e-4)
     p.add_argument("--max-grad-norm", type=float, default=1.0)
     p.add_argument("--clip-epsilon", type=float, default=0.2)
     p.add_argument("--gamma", type=float, default=0.95)
     p.add_argument("--lmbda", type=float, default=0.95)
-    p.add_argument("--hidden", type=int, default=128, help="cells per layer (2 layers)")
+    p.add_argument("--hidden", type=int, default=256, help="cells per layer (2 layers)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--threads", type=int, default=1,
                    help="torch's intra-op threads (the collector's one-step forward passes of"
