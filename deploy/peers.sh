@@ -11,8 +11,8 @@
 #      sets it; then evaluated on the same N episodes;
 #   3. TorchRL: python/examples/torchrl_mappo.py for each ALGO:LR of the grid (default
 #      "mappo:3e-4 mappo:1e-3 ippo:3e-4 ippo:1e-3", the example's other defaults), training seed
-#      0, M minutes of training each (default 10), the policy's mode evaluated every 5
-#      iterations on 64 episodes of evaluation seed 1 (as fast.toml's evaluation during
+#      0, M minutes of training each (default 10), the policy's mode evaluated after every
+#      iteration on 64 episodes of evaluation seed 1 (as fast.toml's evaluation during
 #      training, on other held-out episodes), then on the same N episodes through
 #      swarmrl.evaluate, into WORK/torchrl-ALGO-LR;
 #   4. deploy/peers_table.py writes DIR (default docs/results)/peers.md, peers.json and
@@ -82,7 +82,7 @@ for entry in $grid; do
   mkdir -p "$dir"
   log "torchrl $algo lr $lr: $minutes min of training"
   "$python_bin" python/examples/torchrl_mappo.py --algo "$algo" --lr "$lr" --seed 0 \
-    --minutes "$minutes" --eval-every 5 --eval-during-episodes 64 --eval-during-seed 1 \
+    --minutes "$minutes" --eval-every 1 --eval-during-episodes 64 --eval-during-seed 1 \
     --eval-episodes "$episodes" --eval-seed "$seed" --log "$dir/log.csv" \
     --eval-out "$dir/eval-$seed-$episodes.json" --save "$dir/policy.pt" >"$dir/out.txt" 2>&1 \
     || { tail -n 30 "$dir/out.txt" >&2; die "torchrl $algo lr $lr failed (log: $dir/out.txt)"; }
