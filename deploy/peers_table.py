@@ -5,7 +5,8 @@ configuration of the grid, the best of each chosen on its evaluation during trai
 the final episodes) and the two heuristics, on the same evaluation episodes.
 
     python3 deploy/peers_table.py --work runs/peers --out docs/results --episodes 500 \\
-        --seed 2027 --minutes 10 --grid "mappo:3e-4 ..."
+        --seed 2027 --minutes 10 --grid "mappo:3e-4 ..."   # copy the data, write the page
+    python3 deploy/peers_table.py --out docs/results [--check]  # from docs/results/peers/
 """
 
 from __future__ import annotations
@@ -86,7 +87,7 @@ def settle_s(points: list, bar: float):
     return next((t for t, r in points if r > bar), None)
 
 
-def svg(curves: dict, bars: dict, path: Path, minutes: float) -> None:
+def svg(curves: dict, bars: dict, minutes: float) -> str:
     w, h, left, bottom, top, right = 720, 420, 60, 50, 20, 200
     lo = min([r for c in curves.values() for _, r in c["points"]] + list(bars.values()))
     hi = max([r for c in curves.values() for _, r in c["points"]] + list(bars.values()))
@@ -122,20 +123,75 @@ def svg(curves: dict, bars: dict, path: Path, minutes: float) -> None:
                    f'{name}</text>')
         legend += 1
     out.append("</svg>")
-    path.write_text("\n".join(out) + "\n")
+    return "\n".join(out) + "\n"
+
+
+def copy_data(work: Path, data: Path, args: argparse.Namespace) -> None:
+    """The files the page is made from, from peers.sh's work directory into the committed
+    DATA directory (docs/results/peers), with the arguments they were made with."""
+    import shutil
+
+    n, seed = args.episodes, args.seed
+    if data.exists():
+        shutil.rmtree(data)
+    names = [*HEURISTICS, "fast-s0"]
+    for name in names:
+        src = work / "evals" / f"{name}-{seed}-{n}"
+        (data / "evals" / src.name).mkdir(parents=True)
+        for f in ("summary.json", "episodes.csv"):
+            if (src / f).exists():
+                shutil.copy(src / f, data / "evals" / src.name / f)
+    (data / "fast-s0").mkdir(parents=True)
+    for f in ("metrics.csv", "config.toml"):
+        shutil.copy(work / "fast-s0" / f, data / "fast-s0" / f)
+    for entry in args.grid.split():
+        algo, lr = entry.split(":")
+        name = f"torchrl-{algo}-{lr}"
+        (data / name).mkdir(parents=True)
+        for f in ("log.csv", f"eval-{seed}-{n}.json", "policy.pt"):
+            shutil.copy(work / name / f, data / name / f)
+    shutil.copy(work / "machine.txt", data / "machine.txt")
+    (data / "args.json").write_text(json.dumps(
+        {"episodes": n, "seed": seed, "minutes": args.minutes, "grid": args.grid}, indent=1) + "\n")
 
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--work", type=Path, required=True)
+    p.add_argument("--work", type=Path, default=None,
+                   help="peers.sh's work directory: copy its data into OUT/peers first")
     p.add_argument("--out", type=Path, required=True)
-    p.add_argument("--episodes", type=int, required=True)
-    p.add_argument("--seed", type=int, required=True)
-    p.add_argument("--minutes", type=float, required=True)
-    p.add_argument("--grid", required=True)
+    p.add_argument("--episodes", type=int)
+    p.add_argument("--seed", type=int)
+    p.add_argument("--minutes", type=float)
+    p.add_argument("--grid")
+    p.add_argument("--check", action="store_true",
+                   help="fail if OUT/peers.md, peers.json or peers.svg is not what OUT/peers gives")
     args = p.parse_args()
-    work, n, seed = args.work, args.episodes, args.seed
+    data = args.out / "peers"
+    if args.work is not None:
+        if None in (args.episodes, args.seed, args.minutes, args.grid):
+            p.error("--work needs --episodes, --seed, --minutes and --grid")
+        copy_data(args.work, data, args)
+    saved = json.loads((data / "args.json").read_text())
+    for key, value in saved.items():
+        setattr(args, key, value)
+    work, n, seed = data, args.episodes, args.seed
+    pages = build(work, n, seed, args)
+    if args.check:
+        stale = [name for name, text in pages.items()
+                 if not (args.out / name).exists() or (args.out / name).read_text() != text]
+        if stale:
+            raise SystemExit(f"peers_table: {', '.join(stale)} in {args.out} not what {data} "
+                             "gives; run python3 deploy/peers_table.py --out " + str(args.out))
+        print(f"peers_table: {args.out}/peers.md, peers.json and peers.svg are up to date")
+        return
+    args.out.mkdir(parents=True, exist_ok=True)
+    for name, text in pages.items():
+        (args.out / name).write_text(text)
 
+
+def build(work: Path, n: int, seed: int, args: argparse.Namespace) -> dict:
+    """peers.md, peers.json and peers.svg, as texts."""
     evals = {name: rust_eval(work / "evals" / f"{name}-{seed}-{n}") for name in HEURISTICS}
     bar = {name: e["return"]["mean"] for name, e in evals.items()}
     both = max(bar.values())
@@ -203,21 +259,23 @@ def main() -> None:
             if better(a, b) == a and a != b:
                 lines.append(f"  * TorchRL wins on {key}: {a:.3f} against swarmrl's {b:.3f}.")
 
-    args.out.mkdir(parents=True, exist_ok=True)
-    svg({k: t["curve"] for k, t in trainers.items() if t["chosen"]}, bar,
-        args.out / "peers.svg", args.minutes)
+    page_svg = svg({k: t["curve"] for k, t in trainers.items() if t["chosen"]}, bar, args.minutes)
     text = [
         "# swarmrl beside TorchRL's multi-agent PPO",
         "",
+        "<!-- Written by deploy/peers_table.py from docs/results/peers/ (deploy/peers.sh); "
+        "results.sh --check makes it again. -->",
+        "",
         f"Made by `./deploy/peers.sh --minutes {args.minutes:g} --episodes {n} --seed {seed}` "
-        f"on one machine, one training at a time ({machine.replace(chr(10), '; ')}). The "
+        f"on one machine, one training at a time ({machine}). The "
         "paper's scenario; every trainer has training seed 0 and "
         f"{args.minutes:g} minutes of training; the returns are the policy's mode on the same "
         f"{n} episodes of evaluation seed {seed} (`eval` / `swarmrl.evaluate`), means with 95% "
         "intervals. \"Above both heuristics after\" is the training time at the first "
         "evaluation during training (64 held-out episodes) above both heuristics' return here. "
         "TorchRL configurations in bold are each trainer's best, chosen on its last evaluation "
-        "during training; every configuration tried is listed.",
+        "during training; every configuration tried is listed. The data, the TorchRL policies "
+        "(`policy.pt`) and swarmrl's run are in [peers/](peers/).",
         "",
         *table,
         "",
@@ -226,10 +284,13 @@ def main() -> None:
         "![return during training against training time](peers.svg)",
         "",
     ]
-    (args.out / "peers.md").write_text("\n".join(text))
-    (args.out / "peers.json").write_text(json.dumps(
-        {"episodes": n, "seed": seed, "minutes": args.minutes, "machine": machine,
-         "heuristics": evals, "trainers": trainers}, indent=1) + "\n")
+    return {
+        "peers.md": "\n".join(text),
+        "peers.json": json.dumps({"episodes": n, "seed": seed, "minutes": args.minutes,
+                                  "machine": machine, "heuristics": evals,
+                                  "trainers": trainers}, indent=1) + "\n",
+        "peers.svg": page_svg,
+    }
 
 
 if __name__ == "__main__":

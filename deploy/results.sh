@@ -5,7 +5,8 @@
 # typed, and each row's episodes and evaluation seed are its summary.json files'. The prose is
 # README.md.in's; edit that, then run this. Every figure the prose of README.md, README.md.in,
 # fast.md, frontier.md, findings.md and docs/build-times.md quotes is followed by a marker
-# naming its source (deploy/quotes.py), rewritten from it here and checked with --check.
+# naming its source (deploy/quotes.py), rewritten from it here and checked with --check; and
+# docs/results/peers.md, .json and .svg are made again from docs/results/peers/ (peers_table.py).
 #   ./deploy/results.sh            rewrite docs/results/README.md and every quoted figure
 #   ./deploy/results.sh --check    fail if README.md or a quoted figure is not what the data give
 #   --bin DIR                      use DIR/study-table (e.g. target/debug) instead of building
@@ -177,6 +178,16 @@ if [ -n "$check" ]; then
     || die "a quoted figure disagrees with its source (above); ./deploy/results.sh rewrites them"
 else
   python3 deploy/quotes.py --write "${pages[@]}" || die "a quoted figure has no source (above)"
+fi
+
+# The peers page (deploy/peers.sh), made from its committed data in docs/results/peers/.
+if [ -f "$r/peers/args.json" ]; then
+  if [ -n "$check" ]; then
+    python3 deploy/peers_table.py --out "$r" --check >&2 \
+      || die "docs/results/peers.md is not what docs/results/peers/ gives (above)"
+  else
+    python3 deploy/peers_table.py --out "$r" || die "deploy/peers_table.py failed (above)"
+  fi
 fi
 
 out="$(mktemp)"

@@ -37,6 +37,7 @@ def write_torchrl(work: Path, name: str, points: list, final_return: float, ener
     write_csv(work / name / "log.csv", header, rows)
     metrics = {key: {"mean": v, "std": 2.0, "min": v, "max": v}
                for key, v in (("return", final_return), ("final_fairness", 0.8), ("energy_kj", energy))}
+    (work / name / "policy.pt").write_bytes(b"weights")
     (work / name / "eval-7-10.json").write_text(json.dumps(
         {"episodes": 10, "seed": 7, "metrics": metrics, "repairs": {"power_scaled": 3}}))
 
@@ -51,6 +52,8 @@ class PeersTable(unittest.TestCase):
             # swarmrl: above 19 (both heuristics) first at 120 s of training.
             header = ["update", "env_steps", "episodes", "samples_per_s", "gather_s", "update_s",
                       "train_s", "eval_return"]
+            (work / "fast-s0").mkdir(parents=True)
+            (work / "fast-s0/config.toml").write_text("[mahppo]\n")
             write_csv(work / "fast-s0/metrics.csv", header, [
                 [1, 1000, 10, 5000, 1.0, 0.5, 60, 17.0],
                 [2, 2000, 20, 7000, 1.0, 0.5, 90, "NaN"],
@@ -71,6 +74,16 @@ class PeersTable(unittest.TestCase):
                             "--grid", "mappo:3e-4 mappo:1e-3 ippo:3e-4"], check=True)
             md = (out / "peers.md").read_text()
             data = json.loads((out / "peers.json").read_text())
+            # The page is made again from the copied data alone (results.sh --check does this),
+            # and a changed figure in that data fails the check.
+            self.assertTrue((out / "peers/torchrl-mappo-1e-3/policy.pt").exists())
+            check = [sys.executable, str(SCRIPT), "--out", str(out), "--check"]
+            subprocess.run(check, check=True, capture_output=True)
+            log = out / "peers/torchrl-ippo-3e-4/log.csv"
+            log.write_text(log.read_text().replace("18.9", "19.1"))
+            failed = subprocess.run(check, capture_output=True, text=True)
+            self.assertNotEqual(failed.returncode, 0)
+            self.assertIn("peers.md", failed.stderr)
 
         t = data["trainers"]
         self.assertEqual(t["swarmrl fast.toml"]["settle_s"], 120.0)
