@@ -249,8 +249,10 @@ def build(work: Path, n: int, seed: int, args: argparse.Namespace) -> dict:
             lines.append(f"* swarmrl never cleared both heuristics in its training; {name} "
                          + ("did not either." if s is None else f"did after {s / 60:.1f} min."))
         elif s is None:
-            lines.append(f"* {name} did not clear both heuristics in {args.minutes:g} min of "
-                         f"training; swarmrl did after {sw / 60:.1f} min.")
+            lines.append(f"* {name} did not clear both heuristics in its "
+                         f"{trainers[name]['curve']['train_s'] / 60:.1f} min of training; "
+                         f"swarmrl did after {sw / 60:.1f} min (a factor of more than "
+                         f"{trainers[name]['curve']['train_s'] / sw:.1f}).")
         else:
             lines.append(f"* {name} cleared both heuristics after {s / 60:.1f} min, swarmrl "
                          f"after {sw / 60:.1f} min: {s / sw:.1f}× {'later' if s > sw else 'sooner'}.")
@@ -280,6 +282,19 @@ def build(work: Path, n: int, seed: int, args: argparse.Namespace) -> dict:
         *table,
         "",
         *lines,
+        "",
+        "How to read it: TorchRL's trainers are its multi-agent PPO tutorial's "
+        "(`python/examples/torchrl_mappo.py`: one env through `PettingZooWrapper`, a "
+        "`Collector`, 6000 frames per batch, 30 epochs), with each agent's assignment sampled "
+        "independently (conflicts idled by the env, eq. 33) where swarmrl samples them in "
+        "sequence under the mask. The env steps per second differ by two orders of magnitude "
+        "(TorchRL's collector steps the Python env one slot at a time, swarmrl's actors step "
+        "Rust shards), so in the same time TorchRL trains on far fewer episodes (the second "
+        "column); "
+        "TorchRL's `ParallelEnv` (several env processes) and swarmrl's `VecEnv` behind a TorchRL "
+        "wrapper were not tried. A wider learning-rate search was planned "
+        "(`peers.sh`'s default grid) and is not in this run: the configurations above are all "
+        "that ran. The energies are per episode, at the returns of their rows.",
         "",
         "![return during training against training time](peers.svg)",
         "",

@@ -96,7 +96,8 @@ class PeersTable(unittest.TestCase):
         self.assertIn("| **torchrl-mappo lr 1e-3** |", md)
         self.assertIn("| torchrl-mappo lr 3e-4 |", md)
         self.assertIn("cleared both heuristics after 5.0 min, swarmrl after 2.0 min: 2.5× later", md)
-        self.assertIn("torchrl-ippo lr 3e-4 did not clear both heuristics in 10 min", md)
+        self.assertIn("torchrl-ippo lr 3e-4 did not clear both heuristics in its 8.3 min of "
+                      "training; swarmrl did after 2.0 min (a factor of more than 4.2)", md)
         # Energy 5.0 kJ against swarmrl's 6.0: TorchRL's win is stated; its return is not one.
         self.assertIn("TorchRL wins on energy_kj: 5.000 against swarmrl's 6.000", md)
         self.assertNotIn("wins on return", md)
