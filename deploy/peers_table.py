@@ -268,7 +268,8 @@ def build(work: Path, n: int, seed: int, args: argparse.Namespace) -> dict:
         "<!-- Written by deploy/peers_table.py from docs/results/peers/ (deploy/peers.sh); "
         "results.sh --check makes it again. -->",
         "",
-        f"Made by `./deploy/peers.sh --minutes {args.minutes:g} --episodes {n} --seed {seed}` "
+        f"Made by `./deploy/peers.sh --minutes {args.minutes:g} --episodes {n} --seed {seed} "
+        f"--grid '{args.grid}'` "
         f"on one machine, one training at a time ({machine}). The "
         "paper's scenario; every trainer has training seed 0 and "
         f"{args.minutes:g} minutes of training; the returns are the policy's mode on the same "
