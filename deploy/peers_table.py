@@ -111,10 +111,12 @@ def svg(curves: dict, bars: dict, minutes: float) -> str:
     for r in range(lo, hi + 1, max(1, (hi - lo) // 8 or 1)):
         out.append(f'<text x="{left - 6}" y="{y(r) + 4:.1f}" text-anchor="end">{r}</text>')
     legend = 0
-    for name, bar in bars.items():
+    label_y = None  # the heuristics' labels kept a line apart (their returns are close)
+    for name, bar in sorted(bars.items(), key=lambda item: -item[1]):
         out.append(f'<line x1="{left}" y1="{y(bar):.1f}" x2="{w - right}" y2="{y(bar):.1f}" '
                    'stroke="gray" stroke-dasharray="4 3"/>')
-        out.append(f'<text x="{w - right + 6}" y="{y(bar) + 4:.1f}" fill="gray">{name}</text>')
+        label_y = y(bar) + 4 if label_y is None else max(y(bar) + 4, label_y + 14)
+        out.append(f'<text x="{w - right + 6}" y="{label_y:.1f}" fill="gray">{name}</text>')
     for name, c in curves.items():
         colour = COLOURS.get(name.split(" lr")[0], "black")
         pts = " ".join(f"{x(t):.1f},{y(r):.1f}" for t, r in c["points"])
