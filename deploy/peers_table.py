@@ -53,17 +53,15 @@ def curve_of_swarmrl(metrics: Path) -> dict:
     points = [(float(r["train_s"]), float(r["eval_return"])) for r in rows
               if r["eval_return"] not in ("", "NaN")]
     last = rows[-1]
-    steps = sum(float(r["env_steps"]) for r in rows[-1:])  # cumulative in the last row
     gather = sum(float(r["gather_s"]) for r in rows)
-    update = sum(float(r["update_s"]) for r in rows)
     samples = [float(r["samples_per_s"]) for r in rows]
     return {
         "points": points,
         "train_s": float(last["train_s"]),
         "episodes": int(float(last["episodes"])),
-        "env_steps_per_s": steps / gather if gather else float("nan"),
+        # env_steps counts from the run's start.
+        "env_steps_per_s": float(last["env_steps"]) / gather if gather else float("nan"),
         "update_samples_per_s": sum(samples) / len(samples),
-        "update_s_total": update,
     }
 
 

@@ -259,10 +259,11 @@ class Greedy:
         )
 
 
-def evaluate(args: argparse.Namespace, actor: ProbabilisticActor, out=sys.stdout) -> dict:
+def evaluate(
+    args: argparse.Namespace, actor: ProbabilisticActor, scenario: dict, out=sys.stdout
+) -> dict:
     """``args.eval_episodes`` episodes of evaluation seed ``args.eval_seed``: the same episodes
     as ``eval --seed`` and ``swarmrl.evaluate(NAME, seed=...)``, so the figures compare paired."""
-    scenario = swarmrl.parallel_env(args.config).scenario
     e = swarmrl.evaluate(Greedy(actor, scenario), args.eval_episodes, args.eval_seed, args.config)
     n = args.eval_episodes
     summary = {
@@ -406,7 +407,7 @@ def train(args: argparse.Namespace, out=sys.stdout) -> list[dict]:
     if args.save:
         torch.save(policy.state_dict(), args.save)
     if args.eval_episodes:
-        evaluate(args, actor, out)
+        evaluate(args, actor, scenario, out)
     return log
 
 

@@ -277,6 +277,23 @@ struct Repairs {
     angles_repaired: u64,
 }
 
+impl Repairs {
+    fn add(&mut self, other: Repairs) {
+        self.assignments_idled += other.assignments_idled;
+        self.power_scaled += other.power_scaled;
+        self.angles_repaired += other.angles_repaired;
+    }
+
+    /// The counts as `info["repairs"]` gives them.
+    fn to_dict<'py>(self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        let d = PyDict::new(py);
+        d.set_item("assignments_idled", self.assignments_idled)?;
+        d.set_item("power_scaled", self.power_scaled)?;
+        d.set_item("angles_repaired", self.angles_repaired)?;
+        Ok(d)
+    }
+}
+
 /// Shape of one env's action arrays.
 #[derive(Debug, Clone, Copy)]
 struct Dims {
@@ -383,6 +400,36 @@ fn fill_action(
     Ok(())
 }
 
+/// One env's five arrays, shape-checked, into `action` (see [`fill_action`]).
+#[allow(clippy::too_many_arguments)]
+fn fill_checked_action(
+    d: Dims,
+    assignment: &PyReadonlyArray2<'_, i64>,
+    power_w: &PyReadonlyArray2<'_, f64>,
+    speed_mps: &PyReadonlyArray1<'_, f64>,
+    azimuth_rad: &PyReadonlyArray1<'_, f64>,
+    polar_rad: &PyReadonlyArray1<'_, f64>,
+    action: &mut JointAction,
+    repair: Option<(&mut AssignmentMask, &mut Repairs)>,
+) -> PyResult<()> {
+    check_shape("assignment", assignment.shape(), &[d.m, d.n])?;
+    check_shape("power_w", power_w.shape(), &[d.m, d.n])?;
+    check_shape("speed_mps", speed_mps.shape(), &[d.m])?;
+    check_shape("azimuth_rad", azimuth_rad.shape(), &[d.m])?;
+    check_shape("polar_rad", polar_rad.shape(), &[d.m])?;
+    fill_action(
+        d,
+        None,
+        assignment.as_array(),
+        power_w.as_array(),
+        speed_mps.as_array(),
+        azimuth_rad.as_array(),
+        polar_rad.as_array(),
+        action,
+        repair,
+    )
+}
+
 fn metrics_dict<'py>(py: Python<'py>, m: &EpisodeMetrics) -> PyResult<Bound<'py, PyDict>> {
     let d = PyDict::new(py);
     for (name, value) in m.named_values() {
@@ -414,11 +461,7 @@ fn info_dict<'py>(py: Python<'py>, info: &SlotInfo, r: Repairs) -> PyResult<Boun
     }
     d.set_item("interventions", interventions)?;
     d.set_item("obstructed", PyArray1::from_slice(py, &info.obstructed))?;
-    let repairs = PyDict::new(py);
-    repairs.set_item("assignments_idled", r.assignments_idled)?;
-    repairs.set_item("power_scaled", r.power_scaled)?;
-    repairs.set_item("angles_repaired", r.angles_repaired)?;
-    d.set_item("repairs", repairs)?;
+    d.set_item("repairs", r.to_dict(py)?)?;
     Ok(d)
 }
 
@@ -518,21 +561,14 @@ impl Env {
         azimuth_rad: PyReadonlyArray1<'_, f64>,
         polar_rad: PyReadonlyArray1<'_, f64>,
     ) -> PyResult<(f64, bool)> {
-        let d = self.dims;
-        check_shape("assignment", assignment.shape(), &[d.m, d.n])?;
-        check_shape("power_w", power_w.shape(), &[d.m, d.n])?;
-        check_shape("speed_mps", speed_mps.shape(), &[d.m])?;
-        check_shape("azimuth_rad", azimuth_rad.shape(), &[d.m])?;
-        check_shape("polar_rad", polar_rad.shape(), &[d.m])?;
         let mut repairs = Repairs::default();
-        fill_action(
-            d,
-            None,
-            assignment.as_array(),
-            power_w.as_array(),
-            speed_mps.as_array(),
-            azimuth_rad.as_array(),
-            polar_rad.as_array(),
+        fill_checked_action(
+            self.dims,
+            &assignment,
+            &power_w,
+            &speed_mps,
+            &azimuth_rad,
+            &polar_rad,
             &mut self.action,
             self.repair.then_some((&mut self.mask, &mut repairs)),
         )?;
@@ -1050,27 +1086,18 @@ impl CallablePolicy<'_> {
                  azimuth_rad, polar_rad [M]) as float64 arrays: {e}"
             ))
         })?;
-        let d = self.dims;
-        check_shape("assignment", assignment.shape(), &[d.m, d.n])?;
-        check_shape("power_w", power_w.shape(), &[d.m, d.n])?;
-        check_shape("speed_mps", speed.shape(), &[d.m])?;
-        check_shape("azimuth_rad", azimuth.shape(), &[d.m])?;
-        check_shape("polar_rad", polar.shape(), &[d.m])?;
         let mut r = Repairs::default();
-        fill_action(
-            d,
-            None,
-            assignment.as_array(),
-            power_w.as_array(),
-            speed.as_array(),
-            azimuth.as_array(),
-            polar.as_array(),
+        fill_checked_action(
+            self.dims,
+            &assignment,
+            &power_w,
+            &speed,
+            &azimuth,
+            &polar,
             action,
             self.repair.then_some((&mut self.mask, &mut r)),
         )?;
-        self.repairs.assignments_idled += r.assignments_idled;
-        self.repairs.power_scaled += r.power_scaled;
-        self.repairs.angles_repaired += r.angles_repaired;
+        self.repairs.add(r);
         Ok(())
     }
 }
@@ -1137,11 +1164,7 @@ fn evaluate_callable<'py>(
     }
     let e = result.map_err(|e| value_error(e.to_string()))?;
     let out = evaluation_dict(py, &e)?;
-    let repairs = PyDict::new(py);
-    repairs.set_item("assignments_idled", p.repairs.assignments_idled)?;
-    repairs.set_item("power_scaled", p.repairs.power_scaled)?;
-    repairs.set_item("angles_repaired", p.repairs.angles_repaired)?;
-    out.set_item("repairs", repairs)?;
+    out.set_item("repairs", p.repairs.to_dict(py)?)?;
     Ok(out)
 }
 

@@ -128,8 +128,9 @@ def evaluate(
             "policy must be a Rust policy's name, a callable or an object with act(observation)"
         )
     reset = getattr(policy, "reset", None)
-    num_uavs = resolve_config(config, **overrides)["num_uavs"]
-    agents = [f"uav_{m}" for m in range(num_uavs)]
+    c = resolve_config(config, **overrides)
+    m, n = c["num_uavs"], c["num_subcarriers"]
+    agents = [f"uav_{i}" for i in range(m)]
 
     def arrays(observation: np.ndarray):
         out = act(observation)
@@ -137,14 +138,9 @@ def evaluate(
             missing = [a for a in agents if a not in out]
             if missing:
                 raise ValueError(f"the policy's action dict lacks agents {missing}")
-            stacked = [
-                np.stack([np.ravel(np.asarray(out[a][key])) for a in agents])
-                for key in _ACTION_KEYS
-            ]
-            for key, x in zip(_ACTION_KEYS[2:], stacked[2:]):
-                if x.shape != (num_uavs, 1):
-                    raise ValueError(f"{key} must be one number per agent, got {x.shape[1]}")
-            out = (stacked[0], stacked[1], *(x[:, 0] for x in stacked[2:]))
+            joint = (np.empty((m, n), np.int64), np.empty((m, n)), *(np.empty(m) for _ in range(3)))
+            _fill_joint_action(out, agents, joint)
+            return joint
         if not isinstance(out, (tuple, list)) or len(out) != 5:
             raise TypeError(
                 "the policy must return (assignment, power_w, speed_mps, azimuth_rad, "
@@ -159,6 +155,40 @@ def evaluate(
     return _core.evaluate_callable(
         arrays, reset, int(episodes), _check_seed(seed), repair, config, **overrides
     )
+
+
+def _fill_joint_action(
+    actions: Mapping[str, Mapping[str, Any]], agents: list, out: tuple
+) -> None:
+    """Checks each agent's PettingZoo action dict and writes it into the five arrays ``out``
+    (assignment [M, N], power_w [M, N], speed_mps, azimuth_rad, polar_rad [M])."""
+    n = out[0].shape[1]
+    assignment, power, speed, azimuth, polar = out
+    for m, agent in enumerate(agents):
+        act = actions[agent]
+        if not isinstance(act, Mapping):
+            raise ValueError(f"{agent}: an action is a dict with keys {_ACTION_KEYS}")
+        for key in _ACTION_KEYS:
+            if key not in act:
+                raise ValueError(f"{agent}: action key {key!r} is missing")
+        unknown = set(act) - set(_ACTION_KEYS)
+        if unknown:
+            raise ValueError(f"{agent}: unknown action keys {sorted(unknown)}")
+        a = np.asarray(act["assignment"])
+        if a.shape != (n,) or not np.issubdtype(a.dtype, np.integer):
+            raise ValueError(
+                f"{agent}: assignment must be {n} integers, got {a.dtype} shape {a.shape}"
+            )
+        p = np.asarray(act["power_w"], dtype=np.float64)
+        if p.shape != (n,):
+            raise ValueError(f"{agent}: power_w must have shape ({n},), got {p.shape}")
+        assignment[m] = a
+        power[m] = p
+        for key, dest in (("speed_mps", speed), ("azimuth_rad", azimuth), ("polar_rad", polar)):
+            v = np.asarray(act[key], dtype=np.float64).ravel()
+            if v.shape != (1,):
+                raise ValueError(f"{agent}: {key} must be one number, got shape {v.shape}")
+            dest[m] = v[0]
 
 
 def _invalid_actions(value: str) -> bool:
@@ -315,7 +345,7 @@ class SwarmParallelEnv(ParallelEnv):
             "azimuth_rad": None,
             "polar_rad": None,
         }
-        self._assignment_mask = np.ones((n, self.num_users + 1), bool)
+        self._assignment_mask = np.array(self._mask["assignment"], bool)  # (infos="flat")
 
     def observation_space(self, agent: str) -> spaces.Box:
         return self.observation_spaces[agent]
@@ -350,36 +380,11 @@ class SwarmParallelEnv(ParallelEnv):
             raise ValueError(
                 f"actions must hold exactly the live agents: missing {missing}, unknown {extra}"
             )
-        n = self.num_subcarriers
-        for m, agent in enumerate(self.agents):
-            act = actions[agent]
-            if not isinstance(act, Mapping):
-                raise ValueError(f"{agent}: an action is a dict with keys {_ACTION_KEYS}")
-            for key in _ACTION_KEYS:
-                if key not in act:
-                    raise ValueError(f"{agent}: action key {key!r} is missing")
-            unknown = set(act) - set(_ACTION_KEYS)
-            if unknown:
-                raise ValueError(f"{agent}: unknown action keys {sorted(unknown)}")
-            a = np.asarray(act["assignment"])
-            if a.shape != (n,) or not np.issubdtype(a.dtype, np.integer):
-                raise ValueError(
-                    f"{agent}: assignment must be {n} integers, got {a.dtype} shape {a.shape}"
-                )
-            p = np.asarray(act["power_w"], dtype=np.float64)
-            if p.shape != (n,):
-                raise ValueError(f"{agent}: power_w must have shape ({n},), got {p.shape}")
-            self._assignment[m] = a
-            self._power[m] = p
-            for key, out in (
-                ("speed_mps", self._speed),
-                ("azimuth_rad", self._azimuth),
-                ("polar_rad", self._polar),
-            ):
-                v = np.asarray(act[key], dtype=np.float64).ravel()
-                if v.shape != (1,):
-                    raise ValueError(f"{agent}: {key} must be one number, got shape {v.shape}")
-                out[m] = v[0]
+        _fill_joint_action(
+            actions,
+            self.agents,
+            (self._assignment, self._power, self._speed, self._azimuth, self._polar),
+        )
         reward, done = self._env.step(
             self._assignment, self._power, self._speed, self._azimuth, self._polar
         )
