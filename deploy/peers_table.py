@@ -293,9 +293,12 @@ def build(work: Path, n: int, seed: int, args: argparse.Namespace) -> dict:
         "Rust shards), so in the same time TorchRL trains on far fewer episodes (the second "
         "column); "
         "TorchRL's `ParallelEnv` (several env processes) and swarmrl's `VecEnv` behind a TorchRL "
-        "wrapper were not tried. A wider learning-rate search was planned "
-        "(`peers.sh`'s default grid) and is not in this run: the configurations above are all "
-        "that ran. The energies are per episode, at the returns of their rows.",
+        "wrapper were not tried. The search is the grid's learning rates, every other "
+        "hyperparameter the example's defaults (the tutorial's, with γ = λ = 0.95); a best "
+        "chosen on the 64-episode evaluation during training may be below another "
+        "configuration on the 500 episodes, and the page shows both. `peers.sh` keeps every "
+        "finished step, so its rows may come from more than one invocation of it on the same "
+        "machine. The energies are per episode, at the returns of their rows.",
         "",
         "![return during training against training time](peers.svg)",
         "",
