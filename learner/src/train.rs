@@ -196,7 +196,7 @@ const RESIZABLE: [&str; 7] = [
 ];
 
 /// A checkpoint can be resumed with `config` if the scenario and the algorithm are the same
-/// (`episodes` may change: it is the new total), or, for a size-free policy, if only the
+/// (`episodes` may change: it is the new total; so may `micro_batch_pairs`), or, for a size-free policy, if only the
 /// swarm's size differs ([`RESIZABLE`]; then `Ok(true)`: a fine-tune at another size, not an
 /// exact continuation).
 fn check_compatible(
@@ -206,6 +206,9 @@ fn check_compatible(
 ) -> Result<bool, LearnerError> {
     let mut theirs = manifest.mahppo.clone();
     theirs.episodes = config.mahppo.episodes;
+    // Micro-batches slice the same update (the order of float sums changes, not the
+    // algorithm), so a resume may set them: the memory an update needs at a new size.
+    theirs.micro_batch_pairs = config.mahppo.micro_batch_pairs;
     let mut diffs = Vec::new();
     let a = toml::Value::try_from(&manifest.env).expect("serialises");
     let b = toml::Value::try_from(&config.env).expect("serialises");

@@ -110,6 +110,11 @@ fn is_per_uav(network: &Network) -> bool {
     *network == Network::PerUav
 }
 
+/// Whether a count is zero (serde's `skip_serializing_if`).
+fn is_zero(value: &usize) -> bool {
+    *value == 0
+}
+
 /// What an actor's five branches read (SPEC §7: the trunk's output).
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -252,6 +257,17 @@ pub struct MahppoConfig {
     /// configuration without it keeps its hash.
     #[serde(skip_serializing_if = "is_per_uav")]
     pub network: Network,
+    /// Micro-batches (issue 41): the most UAV–GU pairs (samples × M × K) one forward and
+    /// backward pass of the update holds, the minibatch's gradient summed over its
+    /// micro-batches of ⌊pairs / (M K)⌋ samples (at least one) before Adam's step; the
+    /// critic's values before the update are computed in the same slices. The same update
+    /// up to the order of float sums, with tensors that stay in cache at scale: the entity
+    /// network's are samples × M × K × d floats. Default 0: every minibatch in one pass, as
+    /// also whenever a micro-batch would hold the whole minibatch (the paper's scenario under
+    /// deploy/entity.toml), so those runs are bit for bit what they were. Not written at the
+    /// default, so every configuration without it keeps its hash.
+    #[serde(skip_serializing_if = "is_zero")]
+    pub micro_batch_pairs: usize,
     /// Assignment head; default `indexed` (one output per GU index).
     pub assignment_head: AssignmentHead,
     /// What the five branches read; default `trunk`.
@@ -303,6 +319,7 @@ impl Default for MahppoConfig {
             hold_back_margin: None,
             lr_schedule: LrSchedule::Constant,
             network: Network::PerUav,
+            micro_batch_pairs: 0,
             assignment_head: AssignmentHead::Indexed,
             branch_input: BranchInput::Trunk,
             imitation: Imitation::None,
@@ -366,6 +383,17 @@ impl MahppoConfig {
     pub fn minibatch_plan(&self, transitions: usize) -> (usize, usize) {
         let batch = self.minibatch_size.min(transitions);
         (batch, self.reuse * transitions / batch)
+    }
+
+    /// Samples per micro-batch of a minibatch of `batch` samples at `pairs` = M · K UAV–GU
+    /// pairs: `None` when the minibatch is one pass (`micro_batch_pairs` 0, or a micro-batch
+    /// that would hold all of it).
+    pub fn micro_batch_rows(&self, batch: usize, pairs: usize) -> Option<usize> {
+        if self.micro_batch_pairs == 0 {
+            return None;
+        }
+        let rows = (self.micro_batch_pairs / pairs.max(1)).max(1);
+        (rows < batch).then_some(rows)
     }
 
     /// Checks every field; the error names the first offending one.
@@ -584,6 +612,27 @@ mod tests {
         // A buffer smaller than B is one minibatch, used K̄ times.
         assert_eq!(c.minibatch_plan(100), (100, 20));
         assert_eq!(c.minibatch_plan(300), (256, 23));
+    }
+
+    #[test]
+    fn micro_batches_split_a_minibatch_by_uav_gu_pairs() {
+        let whole = MahppoConfig::default();
+        assert_eq!(whole.micro_batch_rows(512, 12_288), None);
+        let c = MahppoConfig {
+            micro_batch_pairs: 16_384,
+            ..MahppoConfig::default()
+        };
+        // The paper's 3 × 9 pairs: 606 samples a pass hold a minibatch of 512, so one pass.
+        assert_eq!(c.micro_batch_rows(512, 27), None);
+        // M10 K100: 16 samples; M64 K192: 1 (never none).
+        assert_eq!(c.micro_batch_rows(512, 1000), Some(16));
+        assert_eq!(c.micro_batch_rows(512, 64 * 192), Some(1));
+        assert_eq!(c.micro_batch_rows(512, 100_000), Some(1));
+        // Not written at its default, so older configurations keep their hash.
+        let written =
+            |c: &MahppoConfig| serde_json::to_value(c).unwrap()["micro_batch_pairs"].clone();
+        assert_eq!(written(&whole), serde_json::Value::Null);
+        assert_eq!(written(&c), 16_384);
     }
 
     #[test]

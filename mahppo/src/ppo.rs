@@ -217,8 +217,8 @@ impl Agent {
         let t = &rollout.transitions;
         let obs = view_observations(&t.observations, l.observation_len);
         let next = Tensor::from_slice(&rollout.next_observations).view([-1, l.observation_len]);
-        let (values, next_values) =
-            tch::no_grad(|| (self.nets.value(&obs), self.nets.value(&next)));
+        let (batch, _) = self.config.minibatch_plan(rollout.len());
+        let (values, next_values) = (self.values(&obs, batch), self.values(&next, batch));
         let to_f64 = |t: Tensor| -> Vec<f64> {
             Vec::<f32>::try_from(t)
                 .expect("f32")
@@ -307,18 +307,43 @@ impl Agent {
     }
 
     /// One clipped-surrogate step on the minibatch `mb` (eq. 36–41), its statistics added
-    /// to `stats`.
+    /// to `stats`. With micro-batches ([`MahppoConfig::micro_batch_rows`]) each slice of the
+    /// minibatch adds its share of the minibatch's mean losses to the gradient (backward per
+    /// slice), and Adam steps once on the sum.
     fn minibatch_step(&mut self, mb: &UpdateBatch<'_>, stats: &mut UpdateStats) {
         let c = &self.config;
         let batch = mb.advantages.size()[0];
-        let (mb_logp_old, mut mb_adv, mb_targets) = (
-            &mb.log_probs_old,
-            mb.advantages.shallow_clone(),
-            &mb.targets,
-        );
+        let mut mb_adv = mb.advantages.shallow_clone();
+        // Normalised over the whole minibatch, micro-batches or not.
         if c.normalize_advantages && batch > 1 {
             mb_adv = (&mb_adv - mb_adv.mean(Kind::Float)) / (mb_adv.std(true) + 1e-8);
         }
+        match self.micro_batch_rows(batch as usize) {
+            None => self.surrogate_step(mb, &mb_adv, None, stats),
+            Some(rows) => {
+                let rows = rows as i64;
+                for start in (0..batch).step_by(rows as usize) {
+                    let len = rows.min(batch - start);
+                    let part = mb.narrow(start, len);
+                    let share = len as f64 / batch as f64;
+                    self.surrogate_step(&part, &mb_adv.narrow(0, start, len), Some(share), stats);
+                }
+            }
+        }
+        self.adam.step(c.max_grad_norm);
+    }
+
+    /// The losses of eq. 36–41 on `mb` (advantages `mb_adv`), backward into the gradients and
+    /// added to `stats`; as the share `share` of a minibatch's means for a micro-batch.
+    fn surrogate_step(
+        &self,
+        mb: &UpdateBatch<'_>,
+        mb_adv: &Tensor,
+        share: Option<f64>,
+        stats: &mut UpdateStats,
+    ) {
+        let c = &self.config;
+        let (mb_logp_old, mb_targets) = (&mb.log_probs_old, &mb.targets);
         let (new_logp, entropy, new_value) = policy::evaluate(
             &self.nets,
             &mb.obs,
@@ -342,23 +367,51 @@ impl Agent {
         let entropy_loss = entropy.mean(Kind::Float);
         let loss = &pg_loss - c.entropy_coef * &entropy_loss + c.value_coef * &v_loss;
 
-        loss.backward();
-        self.adam.step(c.max_grad_norm);
+        match share {
+            None => loss.backward(),
+            Some(share) => (loss * share).backward(),
+        }
 
+        let share = share.unwrap_or(1.0);
         tch::no_grad(|| {
-            stats.pg_loss += pg_loss.double_value(&[]);
-            stats.v_loss += v_loss.double_value(&[]);
-            stats.entropy += entropy_loss.double_value(&[]);
-            stats.approx_kl += ((&ratio - 1.0) - &log_ratio)
-                .mean(Kind::Float)
-                .double_value(&[]);
-            stats.clip_fraction += (&ratio - 1.0)
-                .abs()
-                .gt(c.clip_epsilon)
-                .to_kind(Kind::Float)
-                .mean(Kind::Float)
-                .double_value(&[]);
+            stats.pg_loss += share * pg_loss.double_value(&[]);
+            stats.v_loss += share * v_loss.double_value(&[]);
+            stats.entropy += share * entropy_loss.double_value(&[]);
+            stats.approx_kl += share
+                * ((&ratio - 1.0) - &log_ratio)
+                    .mean(Kind::Float)
+                    .double_value(&[]);
+            stats.clip_fraction += share
+                * (&ratio - 1.0)
+                    .abs()
+                    .gt(c.clip_epsilon)
+                    .to_kind(Kind::Float)
+                    .mean(Kind::Float)
+                    .double_value(&[]);
         });
+    }
+
+    /// Samples per micro-batch of a minibatch of `batch` (`None`: one pass).
+    fn micro_batch_rows(&self, batch: usize) -> Option<usize> {
+        self.config
+            .micro_batch_rows(batch, self.dims.num_uavs * self.dims.num_users)
+    }
+
+    /// V of every row of `obs` without gradients, in slices of a micro-batch when the update's
+    /// minibatches of `batch` have them (the whole rollout at once would hold T × M × K × d
+    /// floats in the entity network).
+    fn values(&self, obs: &Tensor, batch: usize) -> Tensor {
+        tch::no_grad(|| match self.micro_batch_rows(batch) {
+            None => self.nets.value(obs),
+            Some(rows) => {
+                let parts: Vec<Tensor> = obs
+                    .split(rows as i64, 0)
+                    .iter()
+                    .map(|part| self.nets.value(part))
+                    .collect();
+                Tensor::cat(&parts, 0)
+            }
+        })
     }
 }
 
@@ -445,9 +498,18 @@ fn view_observations(observations: &Observations, d: i64) -> Tensor {
 }
 
 impl<'r> UpdateBatch<'r> {
+    /// The `len` rows from `start` (a micro-batch) of every tensor, as views.
+    fn narrow(&self, start: i64, len: i64) -> UpdateBatch<'r> {
+        self.map_rows(|t| t.narrow(0, start, len))
+    }
+
     /// The rows `index` (a minibatch) of every tensor.
     fn rows(&self, index: &Tensor) -> UpdateBatch<'r> {
-        let pick = |t: &Tensor| t.index_select(0, index);
+        self.map_rows(|t| t.index_select(0, index))
+    }
+
+    /// `pick` applied to every tensor (each's first dimension is the transitions).
+    fn map_rows(&self, pick: impl Fn(&Tensor) -> Tensor) -> UpdateBatch<'r> {
         UpdateBatch {
             obs: pick(&self.obs),
             assignments: pick(&self.assignments),

@@ -294,3 +294,114 @@ fn hppo_and_exploration_train_the_entity_network_and_it_flies_another_size() {
         envs.step(&s.actions).unwrap();
     }
 }
+
+/// Micro-batches (`micro_batch_pairs`, issue 41): each slice of a minibatch adds its share of
+/// the minibatch's losses to the gradient, so the update is the one-pass update up to the
+/// order of float sums, for either ratio (MAHPPO-AM's per UAV, HPPO's joint) and either
+/// network, with an uneven last slice; a micro-batch that holds the whole minibatch is the one
+/// pass bit for bit. Adam's ε is made large so that its step is proportional to the gradient
+/// (at the default ε its first step is ±lr whatever the gradient's size, which would hide a
+/// wrong share).
+#[test]
+fn micro_batches_give_the_one_pass_update_up_to_the_order_of_sums() {
+    use mahppo::config::Algo;
+    tch::set_num_threads(1);
+    let env = family(3, true);
+    let pairs = env.num_uavs * env.num_users;
+    let per_uav = MahppoConfig {
+        actor_trunk: vec![32],
+        branch_width: 8,
+        critic_hidden: vec![32],
+        ..MahppoConfig::default()
+    };
+    for (name, base) in [
+        ("entity, MAHPPO-AM", entity()),
+        (
+            "entity, HPPO",
+            MahppoConfig {
+                algo: Algo::Hppo,
+                ..entity()
+            },
+        ),
+        ("per-UAV, MAHPPO-AM", per_uav),
+    ] {
+        let base = MahppoConfig {
+            buffer_size: 64,
+            minibatch_size: 32,
+            reuse: 1,
+            learning_rate: 1e-2,
+            adam_eps: 1.0,
+            ..base
+        };
+        let rollout = {
+            let agent = Agent::new(&env, base.clone()).unwrap();
+            let mut envs = VecEnv::new(&env, 2, 7).unwrap();
+            collect(
+                &agent,
+                &mut envs,
+                32,
+                &mut Xoshiro256PlusPlus::seed_from_u64(8),
+            )
+        };
+        let update = |micro_batch_pairs| {
+            let config = MahppoConfig {
+                micro_batch_pairs,
+                ..base.clone()
+            };
+            let mut agent = Agent::new(&env, config).unwrap();
+            let start = agent.export_weights();
+            let stats = agent.update(&rollout);
+            let moved: Vec<f32> = agent
+                .export_weights()
+                .iter()
+                .zip(&start)
+                .map(|(after, before)| after - before)
+                .collect();
+            (moved, stats)
+        };
+        let (whole, whole_stats) = update(0);
+        // Slices of 32 samples hold the minibatch: the same pass.
+        let (held, held_stats) = update(32 * pairs);
+        assert_eq!(held, whole, "{name}");
+        assert_eq!(held_stats, whole_stats, "{name}");
+        // Slices of 5 samples: 32 = 6 × 5 + 2.
+        let (micro, micro_stats) = update(5 * pairs + 3);
+        let largest = whole.iter().fold(0f32, |a, d| a.max(d.abs()));
+        assert!(
+            largest > 1e-4,
+            "{name}: the update moves the weights ({largest})"
+        );
+        let off = micro
+            .iter()
+            .zip(&whole)
+            .fold(0f32, |a, (m, w)| a.max((m - w).abs()));
+        assert!(off <= 1e-4 * largest, "{name}: {off} of {largest}");
+        let sliced = MahppoConfig {
+            micro_batch_pairs: 5 * pairs + 3,
+            ..base.clone()
+        };
+        assert_eq!(sliced.micro_batch_rows(32, pairs), Some(5));
+        for (what, a, b) in [
+            ("pg_loss", micro_stats.pg_loss, whole_stats.pg_loss),
+            ("v_loss", micro_stats.v_loss, whole_stats.v_loss),
+            ("entropy", micro_stats.entropy, whole_stats.entropy),
+            ("approx_kl", micro_stats.approx_kl, whole_stats.approx_kl),
+            (
+                "clip_fraction",
+                micro_stats.clip_fraction,
+                whole_stats.clip_fraction,
+            ),
+            (
+                "explained_variance",
+                micro_stats.explained_variance,
+                whole_stats.explained_variance,
+            ),
+        ] {
+            // pg_loss is a mean of terms of order 1 that nearly cancel: an absolute floor.
+            assert!(
+                (a - b).abs() <= 1e-5 * b.abs() + 1e-6,
+                "{name}: {what} {a} against {b}"
+            );
+        }
+    }
+}

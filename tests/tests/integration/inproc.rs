@@ -368,7 +368,8 @@ fn three_updates_then_resume_then_three_more_equals_six_uninterrupted() {
 
 /// A size-free policy (`network = "entity"`) trained at M3 K9 resumes at M4 K12: the same
 /// weights go on learning in the larger swarm (a fine-tune from fresh episodes), and the run's
-/// config.toml is the new scenario's.
+/// config.toml is the new scenario's. The resume also sets micro-batches (they slice the same
+/// update, so a resume may), and the learner's updates run in them.
 #[test]
 fn a_size_free_policy_resumes_at_another_swarm_size() {
     use mahppo::config::{AssignmentHead, BranchInput, Network};
@@ -388,11 +389,15 @@ fn a_size_free_policy_resumes_at_another_swarm_size() {
     bigger.env.num_users = 12;
     bigger.env.uav_start = swarm_env::UavStart::Grid;
     bigger.env.uav_initial_positions_m = Vec::new();
+    bigger.mahppo.micro_batch_pairs = 5 * 4 * 12;
+    let (batch, _) = bigger.mahppo.minibatch_plan(bigger.mahppo.buffer_size);
+    assert_eq!(bigger.mahppo.micro_batch_rows(batch, 4 * 12), Some(5));
     let (second, records) = run(&bigger, &out, Some(&out));
     assert_eq!((second.exit, second.updates), (Exit::Finished, 6));
     assert_eq!(records.first().map(|r| r.row.update), Some(4));
     let written = RunConfig::from_file(&out.join("config.toml")).unwrap();
     assert_eq!((written.env.num_uavs, written.env.num_users), (4, 12));
+    assert_eq!(written.mahppo.micro_batch_pairs, 48 * 5);
     let resumed = final_weights(&bigger, &second.checkpoint);
     assert_eq!(resumed.len(), after_three.len(), "one layout at both sizes");
     assert_ne!(
