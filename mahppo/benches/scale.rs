@@ -22,7 +22,9 @@
 //! it is compute-bound on its 2 threads, towards 1 where it is serial).
 //! `deploy/scale-cost.sh` runs this bench and writes docs/results/scale/cost.json from it.
 //!
-//! `SWARMRL_SCALE_CASES=entity/m64,fast/m3` limits the cases (by `config/scenario`).
+//! `SWARMRL_SCALE_CASES=entity/m64,fast/m3` limits the cases (by `config/scenario`);
+//! `SWARMRL_SCALE_CONFIGS=name=FILE,...` measures these learning configurations instead of the
+//! three (a FILE relative to `deploy/`, or absolute), e.g. an A/B of one option.
 
 use std::time::{Duration, Instant};
 
@@ -48,6 +50,26 @@ const SCENARIOS: [&str; 5] = ["m3", "m10", "m30", "m64", "dense"];
 
 /// Envs per actor in every case: what the learner's actors step (run.envs_per_actor · 2).
 const ENVS: usize = 8;
+
+/// The learning configurations to measure: `SWARMRL_SCALE_CONFIGS` if set, else [`CONFIGS`].
+fn configs() -> Vec<(String, String)> {
+    match std::env::var("SWARMRL_SCALE_CONFIGS") {
+        Ok(list) => {
+            list.split(',')
+                .map(|entry| {
+                    let (name, file) = entry.trim().split_once('=').unwrap_or_else(|| {
+                        panic!("SWARMRL_SCALE_CONFIGS: {entry:?} is not name=FILE")
+                    });
+                    (name.to_owned(), file.to_owned())
+                })
+                .collect()
+        }
+        Err(_) => CONFIGS
+            .iter()
+            .map(|&(name, file)| (name.to_owned(), file.to_owned()))
+            .collect(),
+    }
+}
 
 fn read(config: &str, scenario: &str) -> run_config::RunConfig {
     let files = [
@@ -184,13 +206,13 @@ fn scale(c: &mut Criterion) {
     mahppo::runtime::configure(2);
     let cap = max_sampled_update();
     let mut record = serde_json::Map::new();
-    for (config_name, file) in CONFIGS {
+    for (config_name, file) in configs() {
         for scenario in SCENARIOS {
             let name = format!("{config_name}/{scenario}");
             if !selected(&name) {
                 continue;
             }
-            let mut config = read(file, scenario);
+            let mut config = read(&file, scenario);
             if !measuring() {
                 // The smoke run: one minibatch step on one minibatch, the code paths only.
                 config.mahppo.buffer_size = config.mahppo.minibatch_size.max(ENVS);
@@ -235,7 +257,7 @@ fn scale(c: &mut Criterion) {
             record.insert(
                 name.clone(),
                 serde_json::json!({
-                    "config": file,
+                    "config": &file,
                     "scenario": scenario,
                     "num_uavs": env.num_uavs,
                     "num_users": env.num_users,
@@ -247,6 +269,10 @@ fn scale(c: &mut Criterion) {
                     "buffer_size": config.mahppo.buffer_size,
                     "minibatch_steps": config.mahppo.reuse * config.mahppo.buffer_size
                         / config.mahppo.minibatch_size,
+                    "micro_batch_rows": config.mahppo.micro_batch_rows(
+                        config.mahppo.minibatch_size,
+                        env.num_uavs * env.num_users,
+                    ),
                     "update_s_once": once.as_secs_f64(),
                     "update_cores_busy": cores_busy,
                     "samples": if sampled { 10 } else { 1 },
