@@ -2,7 +2,7 @@
 # Cost at scale (issue 41, part 4): runs the criterion bench mahppo/benches/scale.rs (the paper's
 # networks, fast.toml and entity.toml at every scenario of deploy/scale/: env, act and update
 # speed, parameters, memory) and writes docs/results/scale/cost.json and cost.svg from it
-# (deploy/scale_cost.py). Run it on an idle machine (about 17 minutes on 2 cores; 23 with the m64 training below), since its
+# (deploy/scale_cost.py). Run it on an idle machine (about 15 minutes on 2 cores; 20 with the m64 training below), since its
 # figures are times. Arguments go to the bench (e.g. a criterion filter).
 #   SWARMRL_SCALE_CASES=entity/m64,fast/m3   only these cases (config/scenario)
 #   SWARMRL_SCALE_MAX_UPDATE_S=3             updates slower than this are timed once, not sampled

@@ -173,10 +173,12 @@ def markdown(summary):
         "computing). Peak RSS: the bench process's, while the case built its agent, collected",
         "its buffer and updated. Steal: the share of the machine's CPU time the hypervisor gave",
         "to others while the case ran (/proc/stat); a case's times are slower by about it.",
+        "Slices: the samples of a minibatch's micro-batches (`mahppo.micro_batch_pairs`; — for",
+        "one pass).",
         "",
         "| config | scale | M·K | parameters | env slots/s | agent-steps/s | act slots/s "
-        "| update (s) | cores busy | peak RSS (GiB) | steal |",
-        "|---|---|---|---|---|---|---|---|---|---|---|",
+        "| update (s) | slices | cores busy | peak RSS (GiB) | steal |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for config in CONFIGS:
         for scenario in SCENARIOS:
@@ -187,10 +189,12 @@ def markdown(summary):
             rss = r["peak_rss_bytes"] / 2**30 if r.get("peak_rss_bytes") else float("nan")
             stolen = r.get("cpu_steal_fraction")
             steal = "?" if stolen is None else f"{100 * stolen:.0f}%"
+            rows = r.get("micro_batch_rows")
+            slices = "—" if rows is None else str(rows)
             lines.append(
                 f"| {config} | {scenario} | {r['pairs']} | {r['parameters']:,} "
                 f"| {r['env_slots_per_s']:,.0f} | {r['agent_steps_per_s']:,.0f} "
-                f"| {r['act_slots_per_s']:,.0f} | {r['update_s']:.3g}{star} "
+                f"| {r['act_slots_per_s']:,.0f} | {r['update_s']:.3g}{star} | {slices} "
                 f"| {r['update_cores_busy']:.2f} | {rss:.2f} | {steal} |")
     lines += ["", "Slope of log(update) against log(M·K) from m10 to m64:"]
     for config, slope_value in summary["slope_m10_m64"].items():

@@ -778,6 +778,29 @@ mod tests {
         }
     }
 
+    /// deploy/entity.toml's micro-batches: every scenario up to dense in one pass (so its
+    /// published runs, at m3, m10 and dense, are the same update bit for bit), m30 and m64 in
+    /// slices of at most 2^19 UAV–GU pairs.
+    #[test]
+    fn entity_toml_slices_its_updates_only_beyond_dense() {
+        let entity = Path::new(env!("CARGO_MANIFEST_DIR")).join("../deploy/entity.toml");
+        for (name, rows) in [
+            ("m3", None),
+            ("m10", None),
+            ("dense", None),
+            ("m30", Some(194)),
+            ("m64", Some(42)),
+        ] {
+            let c = RunConfig::from_files(&[entity.clone(), scale_file(name)]).unwrap();
+            let (batch, _) = c.mahppo.minibatch_plan(c.mahppo.buffer_size);
+            let pairs = c.env.num_uavs * c.env.num_users;
+            assert_eq!(c.mahppo.micro_batch_rows(batch, pairs), rows, "{name}");
+            if let Some(rows) = rows {
+                assert!(rows * pairs <= 1 << 19, "{name}");
+            }
+        }
+    }
+
     #[test]
     fn config_files_layer_in_order_over_each_other() {
         let deploy = Path::new(env!("CARGO_MANIFEST_DIR")).join("../deploy");
