@@ -260,6 +260,11 @@ def build(work: Path, n: int, seed: int, args: argparse.Namespace) -> dict:
             a, b = trainers[name]["eval"][key]["mean"], trainers["swarmrl fast.toml"]["eval"][key]["mean"]
             if better(a, b) == a and a != b:
                 lines.append(f"  * TorchRL wins on {key}: {a:.3f} against swarmrl's {b:.3f}.")
+        for key, label in (("env_steps_per_s", "env steps/s"),
+                           ("update_samples_per_s", "update samples/s")):
+            a, b = trainers[name]["curve"][key], trainers["swarmrl fast.toml"]["curve"][key]
+            if a > b:
+                lines.append(f"  * TorchRL wins on {label}: {a:.0f} against swarmrl's {b:.0f}.")
 
     page_svg = svg({k: t["curve"] for k, t in trainers.items() if t["chosen"]}, bar, args.minutes)
     text = [

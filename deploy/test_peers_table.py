@@ -101,6 +101,10 @@ class PeersTable(unittest.TestCase):
         # Energy 5.0 kJ against swarmrl's 6.0: TorchRL's win is stated; its return is not one.
         self.assertIn("TorchRL wins on energy_kj: 5.000 against swarmrl's 6.000", md)
         self.assertNotIn("wins on return", md)
+        # Throughput: TorchRL's 40000 update samples/s against swarmrl's 6000 (its samples/s
+        # column) is a win the page states; its 150 env steps/s against 1000 is not.
+        self.assertIn("TorchRL wins on update samples/s: 40000 against swarmrl's 6000.", md)
+        self.assertNotIn("wins on env steps/s", md)
         # The TorchRL interval is computed from its std: 1.96 · 2 / √10.
         self.assertIn("20.00 ± 1.24", md)
         self.assertIn("AMD EPYC, family 26 model 2", md)
