@@ -15,6 +15,7 @@ import argparse
 import csv
 import json
 import math
+import tomllib
 from pathlib import Path
 
 HEURISTICS = ("heuristic-loiter", "heuristic-fair-0.7")
@@ -54,14 +55,24 @@ def curve_of_swarmrl(metrics: Path) -> dict:
               if r["eval_return"] not in ("", "NaN")]
     last = rows[-1]
     gather = sum(float(r["gather_s"]) for r in rows)
-    samples = [float(r["samples_per_s"]) for r in rows]
+    # Update samples/s in TorchRL's unit (the example's log): agent-steps trained on per second
+    # of update, each update's minibatch steps × minibatch × M over its update_s (the run's
+    # metrics.csv samples_per_s is the slots gathered per second, another figure).
+    config = tomllib.loads((metrics.parent / "config.toml").read_text())
+    mahppo, m = config["mahppo"], config["env"]["num_uavs"]
+    rates, before = [], 0
+    for r in rows:
+        transitions, before = int(r["env_steps"]) - before, int(r["env_steps"])
+        batch = min(mahppo["minibatch_size"], transitions)
+        steps = mahppo["reuse"] * transitions // batch
+        rates.append(steps * batch * m / float(r["update_s"]))
     return {
         "points": points,
         "train_s": float(last["train_s"]),
         "episodes": int(float(last["episodes"])),
         # env_steps counts from the run's start.
         "env_steps_per_s": float(last["env_steps"]) / gather if gather else float("nan"),
-        "update_samples_per_s": sum(samples) / len(samples),
+        "update_samples_per_s": sum(rates) / len(rates),
     }
 
 
@@ -303,7 +314,9 @@ def build(work: Path, n: int, seed: int, args: argparse.Namespace) -> dict:
         "chosen on the 64-episode evaluation during training may be below another "
         "configuration on the 500 episodes, and the page shows both. `peers.sh` keeps every "
         "finished step, so its rows may come from more than one invocation of it on the same "
-        "machine. The energies are per episode, at the returns of their rows.",
+        "machine. The energies are per episode, at the returns of their rows. Env steps/s: env "
+        "slots collected per second of collection; update samples/s: agent-steps trained on "
+        "per second of update (minibatch passes × samples × M, every epoch counted).",
         "",
         "![return during training against training time](peers.svg)",
         "",

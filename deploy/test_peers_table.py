@@ -53,7 +53,8 @@ class PeersTable(unittest.TestCase):
             header = ["update", "env_steps", "episodes", "samples_per_s", "gather_s", "update_s",
                       "train_s", "eval_return"]
             (work / "fast-s0").mkdir(parents=True)
-            (work / "fast-s0/config.toml").write_text("[mahppo]\n")
+            (work / "fast-s0/config.toml").write_text(
+                "[env]\nnum_uavs = 3\n\n[mahppo]\nminibatch_size = 500\nreuse = 4\n")
             write_csv(work / "fast-s0/metrics.csv", header, [
                 [1, 1000, 10, 5000, 1.0, 0.5, 60, 17.0],
                 [2, 2000, 20, 7000, 1.0, 0.5, 90, "NaN"],
@@ -101,15 +102,17 @@ class PeersTable(unittest.TestCase):
         # Energy 5.0 kJ against swarmrl's 6.0: TorchRL's win is stated; its return is not one.
         self.assertIn("TorchRL wins on energy_kj: 5.000 against swarmrl's 6.000", md)
         self.assertNotIn("wins on return", md)
-        # Throughput: TorchRL's 40000 update samples/s against swarmrl's 6000 (its samples/s
-        # column) is a win the page states; its 150 env steps/s against 1000 is not.
-        self.assertIn("TorchRL wins on update samples/s: 40000 against swarmrl's 6000.", md)
+        # Throughput: swarmrl's update trains 4 × 1000 transitions × 3 UAVs in 0.5 s, 24000
+        # agent-steps/s (not metrics.csv's samples_per_s, the slots gathered per second):
+        # TorchRL's 40000 is a win the page states; its 150 env steps/s against 1000 is not.
+        self.assertEqual(t["swarmrl fast.toml"]["curve"]["update_samples_per_s"], 24000.0)
+        self.assertIn("TorchRL wins on update samples/s: 40000 against swarmrl's 24000.", md)
         self.assertNotIn("wins on env steps/s", md)
         # The TorchRL interval is computed from its std: 1.96 · 2 / √10.
         self.assertIn("20.00 ± 1.24", md)
         self.assertIn("AMD EPYC, family 26 model 2", md)
-        # swarmrl's env steps/s: 4000 steps over 4 s of gathering.
-        self.assertIn("| 1000 | 6000 |", md)
+        # swarmrl's env steps/s: 4000 steps over 4 s of gathering; its update samples/s above.
+        self.assertIn("| 1000 | 24000 |", md)
 
 
 if __name__ == "__main__":
