@@ -131,6 +131,8 @@ def evaluate(
     c = resolve_config(config, **overrides)
     m, n = c["num_uavs"], c["num_subcarriers"]
     agents = [f"uav_{i}" for i in range(m)]
+    # A dict action's arrays, filled every slot (the Rust side copies them at once).
+    joint = (np.empty((m, n), np.int64), np.empty((m, n)), *(np.empty(m) for _ in range(3)))
 
     def arrays(observation: np.ndarray):
         out = act(observation)
@@ -138,7 +140,6 @@ def evaluate(
             missing = [a for a in agents if a not in out]
             if missing:
                 raise ValueError(f"the policy's action dict lacks agents {missing}")
-            joint = (np.empty((m, n), np.int64), np.empty((m, n)), *(np.empty(m) for _ in range(3)))
             _fill_joint_action(out, agents, joint)
             return joint
         if not isinstance(out, (tuple, list)) or len(out) != 5:
