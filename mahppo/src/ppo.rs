@@ -321,9 +321,8 @@ impl Agent {
         match self.micro_batch_rows(batch as usize) {
             None => self.surrogate_step(mb, &mb_adv, None, stats),
             Some(rows) => {
-                let rows = rows as i64;
-                for start in (0..batch).step_by(rows as usize) {
-                    let len = rows.min(batch - start);
+                for start in (0..batch).step_by(rows) {
+                    let len = (rows as i64).min(batch - start);
                     let part = mb.narrow(start, len);
                     let share = len as f64 / batch as f64;
                     self.surrogate_step(&part, &mb_adv.narrow(0, start, len), Some(share), stats);
