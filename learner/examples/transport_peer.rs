@@ -83,7 +83,7 @@ fn fragment(info: FragmentInfo) -> Fragment {
     f.batch.transitions.assignments = (0..rows * 9).map(|i| (i % 10) as u16).collect();
     f.batch.transitions.continuous = vec![0.5; rows * 21];
     f.batch.transitions.log_probs = vec![-1.0; rows * 3];
-    f.batch.transitions.masks = vec![0; rows * 9];
+    f.batch.transitions.start_masks = vec![0; rows];
     f.batch.transitions.rewards = vec![0.1; rows];
     f.batch.transitions.dones = vec![0; rows];
     f.batch.next_observations = vec![0.5; 2 * 37];

@@ -164,7 +164,7 @@ mod tests {
         t.assignments = vec![2; rows];
         t.continuous = vec![0.0; rows * DIMS.continuous_len()];
         t.log_probs = vec![-1.0; rows];
-        t.masks = vec![0; rows];
+        t.start_masks = vec![0; rows];
         t.rewards = (0..rows).map(|r| r as f32).collect();
         t.dones = vec![0; rows];
         f.batch.next_observations = (0..envs)

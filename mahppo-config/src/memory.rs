@@ -25,6 +25,20 @@ pub struct NetworkShape {
     pub transition_bytes: usize,
 }
 
+impl NetworkShape {
+    /// Bytes the update adds to each transition in its own tensors: the observation extras'
+    /// M·K distances (f32), which a transition does not store (`trajectory::distances`) and
+    /// the update rebuilds; 0 without the extras.
+    fn rebuilt_bytes(&self) -> f64 {
+        let (m, k) = (self.num_uavs, self.num_users);
+        if self.observation_len == 3 * k + 6 * m + 1 + m * k {
+            (m * k) as f64 * F32
+        } else {
+            0.0
+        }
+    }
+}
+
 /// Bytes per f32.
 const F32: f64 = 4.0;
 /// Copies of every parameter the learner holds: weights, gradient, Adam's two moments, the
@@ -33,6 +47,9 @@ const PARAMETER_COPIES: f64 = 7.0;
 /// Copies of the buffer during an update: the fragments as received, the update's tensors
 /// (observations, actions, old log-probs, values, advantages, returns) and a minibatch gather.
 const BUFFER_COPIES: f64 = 3.0;
+/// Copies of the rebuilt distances during an update: the whole observations and a minibatch
+/// gather.
+const REBUILT_COPIES: f64 = 2.0;
 /// Activations kept per unit and sample in a minibatch's forward and backward pass
 /// (pre-activation, activation, their gradients).
 const ACTIVATION_COPIES: f64 = 4.0;
@@ -140,6 +157,7 @@ pub fn estimate(config: &MahppoConfig, shape: &NetworkShape) -> MemoryEstimate {
         parameters,
         parameter_bytes: parameters * F32 * PARAMETER_COPIES,
         buffer_bytes: buffer * shape.transition_bytes as f64 * BUFFER_COPIES
+            + buffer * shape.rebuilt_bytes() * REBUILT_COPIES
             + buffer * widest * F32 * 2.0,
         activation_bytes: minibatch * units * F32 * ACTIVATION_COPIES,
     }
@@ -184,6 +202,7 @@ fn estimate_entity(config: &MahppoConfig, shape: &NetworkShape) -> MemoryEstimat
         // The critic's no-gradient pass over the whole buffer keeps about two layers of
         // (UAV, GU) pairs alive.
         buffer_bytes: buffer * shape.transition_bytes as f64 * BUFFER_COPIES
+            + buffer * shape.rebuilt_bytes() * REBUILT_COPIES
             + buffer * m * k * d * F32 * 2.0,
         activation_bytes: minibatch * units * F32 * ACTIVATION_COPIES,
     }

@@ -62,8 +62,9 @@ pub struct Demonstrations {
     pub observations: Vec<f32>,
     /// `[T, M, N]` choices, K = idle.
     pub assignments: Vec<i64>,
-    /// `[T, M, N, W]` taken-GU bitsets before each choice.
-    pub masks: Vec<u64>,
+    /// `[T, W]` taken-GU bitsets before each slot's first choice (the later ones follow from
+    /// the choices, eq. 33: [`allowed_mask`]).
+    pub start_masks: Vec<u64>,
     /// `[T, M, N + 1]` power shares p_n / p_max and the unspent share, each at least
     /// [`MIN_SHARE`] and renormalised to sum 1.
     pub power_shares: Vec<f32>,
@@ -98,7 +99,7 @@ impl Demonstrations {
     pub fn extend(&mut self, other: &Demonstrations) {
         self.observations.extend_from_slice(&other.observations);
         self.assignments.extend_from_slice(&other.assignments);
-        self.masks.extend_from_slice(&other.masks);
+        self.start_masks.extend_from_slice(&other.start_masks);
         self.power_shares.extend_from_slice(&other.power_shares);
         self.speed.extend_from_slice(&other.speed);
         self.azimuth_rad.extend_from_slice(&other.azimuth_rad);
@@ -134,7 +135,7 @@ pub fn record(
     let map = ContinuousMap::new(env, config);
     let mut demos = Demonstrations::default();
     let mut action = JointAction::idle(env);
-    let mut mask = AssignmentMask::new(k);
+    let start_mask = AssignmentMask::new(k);
     let mut total_return = 0.0;
     for episode in first_episode..first_episode + episodes as u64 {
         let seed = episode_seed(config.seed, episode);
@@ -145,13 +146,12 @@ pub fn record(
             let obs = sim.observation();
             demos.observations.extend(obs.iter().map(|&x| x as f32));
             reference.act(obs, &mut action);
-            mask.clear();
+            // Nothing is held back at a slot's start here; the environment checks the
+            // reference's choices against eq. 33 in `step`.
+            demos.start_masks.extend_from_slice(start_mask.taken_bits());
             for (m, uav) in action.uavs.iter().enumerate() {
                 for &option in &uav.assignment {
-                    demos.masks.extend_from_slice(mask.taken_bits());
                     demos.assignments.push(option.unwrap_or(k) as i64);
-                    // The environment checks the action again in `step`.
-                    let _ = mask.choose(option);
                 }
                 label_continuous(&mut demos, &map, &layout, m, uav);
             }
@@ -374,7 +374,7 @@ impl Targets {
         let t_len = demos.len() as i64;
         let shares = (demos.power_shares.len() as i64) / (t_len * m);
         let assignments = Tensor::from_slice(&demos.assignments).view([t_len, m, n]);
-        let allowed = allowed_mask(&demos.masks, &layout);
+        let allowed = allowed_mask(&demos.start_masks, &demos.assignments, &layout);
         Self {
             obs: Tensor::from_slice(&demos.observations).view([t_len, d]),
             assignments,

@@ -5,7 +5,9 @@
 //! and draws everything in plain Rust: the mask changes which options are allowed, not the
 //! logits, so the nine sequential masked categorical draws need no libtorch calls. Evaluation
 //! recomputes the same log-probabilities in libtorch (with gradients) from the stored choices,
-//! raw samples and masks; the two agree to 1e-5.
+//! raw samples and each slot's starting mask; the two agree to 1e-5. The mask before every
+//! later choice follows from that start and the choices before it (eq. 33), so a transition
+//! stores W words for the slot, not M × N × W ([`allowed_mask`] replays them).
 //!
 //! The log-probability of a continuous action is that of its raw Gaussian sample; the squash
 //! into the physical range ([`crate::continuous`]) is part of how the environment reads the
@@ -37,8 +39,9 @@ pub struct Sampled {
     pub continuous: Vec<f32>,
     /// `[B, M]` log-prob of each agent's whole action.
     pub log_probs: Vec<f32>,
-    /// `[B, M, N, W]` taken-GU bitsets before each choice.
-    pub masks: Vec<u64>,
+    /// `[B, W]` taken-GU bitsets before each slot's first choice: the GUs the fairness
+    /// hold-back masks out, zero without it.
+    pub start_masks: Vec<u64>,
 }
 
 /// How raw samples become physical actions (the continuous parametrisation) and which GUs the
@@ -84,7 +87,7 @@ pub fn sample<R: Rng + ?Sized>(
         assignments: Vec::with_capacity(b * m_uavs * n_sub),
         continuous: Vec::with_capacity(b * m_uavs * c_len),
         log_probs: Vec::with_capacity(b * m_uavs),
-        masks: Vec::with_capacity(b * m_uavs * n_sub * words),
+        start_masks: Vec::with_capacity(b * words),
     };
     let rows = ObservationRows::of(obs, layout, bounds);
     let mut mask = AssignmentMask::new(k);
@@ -94,6 +97,7 @@ pub fn sample<R: Rng + ?Sized>(
         if let (Some(margin), Some(o)) = (bounds.hold_back_margin, rows.row(row)) {
             hold_back(o, &rows.layout, margin, &mut mask);
         }
+        out.start_masks.extend_from_slice(mask.taken_bits());
         let mut joint = JointAction {
             uavs: Vec::with_capacity(m_uavs),
         };
@@ -164,7 +168,7 @@ impl Heads {
 }
 
 /// Chooses agent `agent`'s (a row's UAV's) subcarrier assignments in index order under the
-/// sequential mask, recording the masks and choices in `out`; returns their log-probability.
+/// sequential mask, recording the choices in `out`; returns their log-probability.
 #[allow(clippy::too_many_arguments)]
 fn choose_assignment<R: Rng + ?Sized>(
     heads: &Heads,
@@ -179,7 +183,6 @@ fn choose_assignment<R: Rng + ?Sized>(
     let k = options - 1;
     let mut log_prob = 0.0f64;
     for n in 0..n_sub {
-        out.masks.extend_from_slice(mask.taken_bits());
         let base = (agent * n_sub + n) * options;
         let (choice, lp) = choose_option(
             &heads.logits[base..base + options],
@@ -331,17 +334,41 @@ fn sample_gaussians<R: Rng + ?Sized>(
     }
 }
 
-/// Expands taken-GU bitsets `[B, M, N, W]` into the allowed-options mask `[B, M, N, K + 1]`
-/// (idle always allowed, as at sampling).
-pub fn allowed_mask(masks: &[u64], layout: &ActionLayout) -> Tensor {
+/// The allowed-options mask `[B, M, N, K + 1]` of stored slots (idle always allowed, as at
+/// sampling): each slot's starting bitset `start_masks` `[B, W]` with every GU chosen before
+/// a head (`assignments` `[B, M, N]`, in (m, n) order, K = idle) masked out, as the sequential
+/// mask of eq. 33 did when the choices were sampled.
+pub fn allowed_mask<A: Copy + Into<i64>>(
+    start_masks: &[u64],
+    assignments: &[A],
+    layout: &ActionLayout,
+) -> Tensor {
     let k = layout.num_users as usize;
     let words = AssignmentMask::words_for(k);
-    let heads = masks.len() / words;
-    let mut allowed = Vec::with_capacity(heads * (k + 1));
-    for h in 0..heads {
-        let bits = &masks[h * words..(h + 1) * words];
-        allowed.extend((0..k).map(|u| bits[u / 64] & (1 << (u % 64)) == 0));
-        allowed.push(true);
+    let heads = (layout.num_uavs * layout.num_subcarriers) as usize;
+    let rows = start_masks.len() / words;
+    assert_eq!(
+        assignments.len(),
+        rows * heads,
+        "one choice per head of each slot"
+    );
+    let mut allowed = Vec::with_capacity(rows * heads * (k + 1));
+    let mut taken = vec![0u64; words];
+    for (start, choices) in start_masks
+        .chunks_exact(words)
+        .zip(assignments.chunks_exact(heads))
+    {
+        taken.copy_from_slice(start);
+        for &choice in choices {
+            allowed.extend((0..k).map(|u| taken[u / 64] & (1 << (u % 64)) == 0));
+            allowed.push(true);
+            let choice: i64 = choice.into();
+            if let Ok(u) = usize::try_from(choice) {
+                if u < k {
+                    taken[u / 64] |= 1 << (u % 64);
+                }
+            }
+        }
     }
     Tensor::from_slice(&allowed).view([
         -1,

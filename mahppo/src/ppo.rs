@@ -17,6 +17,7 @@ use crate::config::{Algo, CriticTarget, Init, MahppoConfig, MahppoConfigError};
 use crate::network::Networks;
 use crate::policy::{self, allowed_mask, ActionBounds, Sampled};
 use crate::weights::{self, LayoutError, WeightsLayout};
+use trajectory::distances::{self, Expander};
 pub use trajectory::Rollout;
 use trajectory::{Batch, Dims, EpisodeRecord, Observations, ALIGNMENT_BYTES};
 
@@ -80,6 +81,8 @@ pub struct Agent {
     nets: Networks,
     pub(crate) adam: Adam,
     bounds: ActionBounds,
+    /// Rebuilds the observations the update reads from what transitions store.
+    expander: Expander,
     pub(crate) updates: u64,
     /// Minibatch shuffling.
     pub(crate) rng: Xoshiro256PlusPlus,
@@ -116,6 +119,7 @@ impl Agent {
         Ok(Self {
             rng: Xoshiro256PlusPlus::seed_from_u64(config.seed ^ 0x9e37_79b9_7f4a_7c15),
             bounds: ActionBounds::new(env, &config),
+            expander: Expander::of(env),
             config,
             dims,
             vs,
@@ -209,14 +213,29 @@ impl Agent {
 
     /// The whole rollout as tensors for the minibatches, with GAE advantages and critic
     /// targets from V of every observation and of every segment's next observation. The
-    /// observations are the rollout's own memory ([`view_observations`]), the other columns
-    /// copies.
+    /// observations are the rollout's own memory ([`view_observations`]), or with the
+    /// observation extras the whole observations rebuilt from it ([`trajectory::distances`]);
+    /// the other columns copies.
     fn update_batch<'r>(&self, rollout: &'r Rollout) -> UpdateBatch<'r> {
         let l = self.nets.layout;
         let t_len = rollout.len() as i64;
         let t = &rollout.transitions;
-        let obs = view_observations(&t.observations, l.observation_len);
-        let next = Tensor::from_slice(&rollout.next_observations).view([-1, l.observation_len]);
+        let (obs, next) = if self.expander.expands() {
+            // libtorch's copies start at the alignment the view would have had.
+            let whole = |stored: &[f32], positions: &[f64]| {
+                Tensor::from_slice(&self.expander.expand(stored, positions))
+                    .view([-1, l.observation_len])
+            };
+            (
+                whole(&t.observations, &t.positions),
+                whole(&rollout.next_observations, &rollout.next_positions),
+            )
+        } else {
+            (
+                view_observations(&t.observations, l.observation_len),
+                Tensor::from_slice(&rollout.next_observations).view([-1, l.observation_len]),
+            )
+        };
         let (batch, _) = self.config.minibatch_plan(rollout.len());
         let (values, next_values) = (self.values(&obs, batch), self.values(&next, batch));
         let to_f64 = |t: Tensor| -> Vec<f64> {
@@ -242,7 +261,7 @@ impl Agent {
                 l.num_uavs,
                 l.continuous_len(),
             ]),
-            allowed: allowed_mask(&t.masks, &l),
+            allowed: allowed_mask(&t.start_masks, &t.assignments, &l),
             log_probs_old: Tensor::from_slice(&t.log_probs).view([t_len, l.num_uavs]),
             advantages: f32s(&adv),
             explained_variance: explained_variance(&values, &targets),
@@ -623,23 +642,38 @@ pub fn collect_batch(
     batch: &mut Batch,
 ) -> Result<(), swarm_env::vec_env::VecStepError> {
     let num_envs = envs.num_envs();
+    let dims = *agent.dims();
     batch.clear(num_envs);
+    // With the observation extras the batch stores each observation without its distances
+    // (and the positions they follow from), so the policy acts on a copy of the whole ones;
+    // otherwise on the batch's rows, each observation copied once from the env.
+    let mut whole = Vec::with_capacity(if dims.has_distances() {
+        num_envs * dims.observation_len
+    } else {
+        0
+    });
     for _ in 0..steps {
-        // Each env's observation is copied once, from the env into the batch, and the policy
-        // acts on the batch's rows.
         let t = &mut batch.transitions;
         let start = t.observations.len();
-        for e in 0..num_envs {
-            t.observations
-                .extend(envs.observation(e).iter().map(|&x| x as f32));
+        whole.clear();
+        for env in envs.envs() {
+            distances::store(env, &dims, &mut t.observations, &mut t.positions);
+            if dims.has_distances() {
+                whole.extend(env.observation().iter().map(|&x| x as f32));
+            }
         }
-        let sampled = agent.act_f32(&t.observations[start..], false, rng);
+        let acting = if dims.has_distances() {
+            &whole[..]
+        } else {
+            &t.observations[start..]
+        };
+        let sampled = agent.act_f32(acting, false, rng);
         let step = envs.step(&sampled.actions)?;
         let t = &mut batch.transitions;
         t.assignments.extend_from_slice(&sampled.assignments);
         t.continuous.extend_from_slice(&sampled.continuous);
         t.log_probs.extend_from_slice(&sampled.log_probs);
-        t.masks.extend_from_slice(&sampled.masks);
+        t.start_masks.extend_from_slice(&sampled.start_masks);
         t.rewards.extend(step.rewards.iter().map(|&r| r as f32));
         t.dones.extend(step.dones.iter().map(|&d| u8::from(d)));
         batch
@@ -650,10 +684,13 @@ pub fn collect_batch(
                 metrics: f.metrics,
             }));
     }
-    for e in 0..num_envs {
-        batch
-            .next_observations
-            .extend(envs.observation(e).iter().map(|&x| x as f32));
+    for env in envs.envs() {
+        distances::store(
+            env,
+            &dims,
+            &mut batch.next_observations,
+            &mut batch.next_positions,
+        );
     }
     Ok(())
 }

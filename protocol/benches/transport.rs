@@ -57,7 +57,8 @@ fn fragment() -> Fragment {
     f.batch.transitions.assignments = (0..rows * 9).map(|i| (i % 10) as u16).collect();
     f.batch.transitions.continuous = vec![0.3; rows * 21];
     f.batch.transitions.log_probs = vec![-2.0; rows * 3];
-    f.batch.transitions.masks = vec![0b1_0110; rows * 9];
+    // Each row's nine choices are nine of the ten options (K = 9 is idle): none is held back.
+    f.batch.transitions.start_masks = vec![0; rows];
     f.batch.transitions.rewards = vec![0.05; rows];
     f.batch.transitions.dones = vec![0; rows];
     f.batch.next_observations = vec![0.5; 4 * 37];

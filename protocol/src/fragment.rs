@@ -9,19 +9,25 @@
 //! | actor id, E, S, D, M, N, K, C, W, episodes | u32 | 10 |
 //! | learner epoch, policy version, sequence, config hash, process nonce, shard-state bytes | u64 | 6 |
 //! | env ids | u32 | E |
-//! | observations (at decision time) | f32 | rows × D |
+//! | observations (at decision time), stored: all but the extras' distances | f32 | rows × D′ |
+//! | positions the distances follow from: UAVs' (x, y, h), GUs' (x, y), m | f64 | rows × P |
 //! | assignment choices, K = idle | u16 | rows × M × N |
 //! | raw continuous samples (pre-squash) | f32 | rows × M × C |
 //! | per-agent log-prob of the whole action | f32 | rows × M |
-//! | masks: taken-GU bitsets before each (m, n) choice | u64 | rows × M × N × W |
+//! | start masks: taken-GU bitset before the slot's first choice | u64 | rows × W |
 //! | rewards | f32 | rows |
 //! | dones | u8 | rows |
-//! | observations after the last step (next observations) | f32 | E × D |
+//! | observations after the last step (next observations), stored | f32 | E × D′ |
+//! | their positions | f64 | E × P |
 //! | finished episodes | [`EpisodeRecord`] | episodes |
 //! | the actor's shard state after these steps (opaque; see [`Fragment::shard_state`]) | u8 | shard-state bytes |
 //!
 //! D = observation length, M agents (UAVs), N subcarriers, K GUs, C continuous values per
-//! agent, W = ⌈K / 64⌉ mask words.
+//! agent, W = ⌈K / 64⌉ mask words. With the observation extras D′ = D − M·K and P = 3M + 2K
+//! (the learner recomputes the M·K distances, `trajectory::distances`), otherwise D′ = D and
+//! P = 0: every column grows linearly in M + K. The mask before each later (m, n) choice is
+//! the start mask with the choices before it taken (eq. 33); a fragment whose choices take a
+//! GU twice, or one its start mask holds, is refused.
 
 use trajectory::EpisodeMetrics;
 pub use trajectory::EpisodeRecord;
@@ -29,7 +35,7 @@ use trajectory::{Batch, ColumnLengthError, ColumnLens, Dims, Observations, Trans
 
 use crate::error::DecodeError;
 use crate::message::checksum_or;
-use crate::wire::{all_finite_f32, copy_f32s, PayloadWriter, Reader, Scan};
+use crate::wire::{all_finite_f32, all_finite_f64, copy_f32s, PayloadWriter, Reader, Scan};
 
 /// The largest shard state a fragment may carry (a shard of E envs needs a few KiB per env).
 pub const MAX_SHARD_STATE_LEN: usize = 64 << 20;
@@ -168,13 +174,15 @@ impl Fragment {
         }
         let t = &self.batch.transitions;
         w.put_f32s(&t.observations);
+        w.put_f64s(&t.positions);
         w.put_u16s(&t.assignments);
         w.put_f32s(&t.continuous);
         w.put_f32s(&t.log_probs);
-        w.put_u64s(&t.masks);
+        w.put_u64s(&t.start_masks);
         w.put_f32s(&t.rewards);
         w.put_bytes(&t.dones);
         w.put_f32s(&self.batch.next_observations);
+        w.put_f64s(&self.batch.next_positions);
         for e in &self.batch.episodes {
             encode_episode(e, w);
         }
@@ -205,13 +213,15 @@ pub struct FragmentView<'a> {
     num_episodes: usize,
     env_ids: &'a [u8],
     observations: &'a [u8],
+    positions: &'a [u8],
     assignments: &'a [u8],
     continuous: &'a [u8],
     log_probs: &'a [u8],
-    masks: &'a [u8],
+    start_masks: &'a [u8],
     rewards: &'a [u8],
     dones: &'a [u8],
     next_observations: &'a [u8],
+    next_positions: &'a [u8],
     episodes: &'a [u8],
     shard_state: &'a [u8],
 }
@@ -328,13 +338,15 @@ impl<'a> FragmentView<'a> {
             num_episodes,
             env_ids: take(shape.num_envs * 4)?,
             observations: take(c.observations * 4)?,
+            positions: take(c.positions * 8)?,
             assignments: take(c.assignments * 2)?,
             continuous: take(c.continuous * 4)?,
             log_probs: take(c.log_probs * 4)?,
-            masks: take(c.masks * 8)?,
+            start_masks: take(c.start_masks * 8)?,
             rewards: take(c.rewards * 4)?,
             dones: take(c.dones)?,
-            next_observations: take(shape.num_envs * dims.observation_len * 4)?,
+            next_observations: take(shape.num_envs * dims.stored_observation_len() * 4)?,
+            next_positions: take(shape.num_envs * dims.positions_len() * 8)?,
             episodes: take(num_episodes * EPISODE_RECORD_LEN)?,
             shard_state: take(shard_state_len)?,
         })
@@ -357,6 +369,9 @@ impl<'a> FragmentView<'a> {
         if let Some(e) = floats(scan, self.observations, "observations") {
             note(e);
         }
+        if !scan.check(self.positions, 8, all_finite_f64) {
+            note(finite("positions"));
+        }
         let k = self.shape.dims.num_users as u32;
         let choices_ok = |b: &[u8]| {
             b.chunks_exact(2)
@@ -374,7 +389,7 @@ impl<'a> FragmentView<'a> {
         if let Some(e) = floats(scan, self.log_probs, "log_probs") {
             note(e);
         }
-        // Mask bits at or above K would name GUs that do not exist.
+        // Start-mask bits at or above K would name GUs that do not exist.
         let words = self.shape.dims.mask_words();
         let tail_bits = k % 64;
         let mut word_index = 0usize;
@@ -392,9 +407,9 @@ impl<'a> FragmentView<'a> {
             }
             ok
         };
-        if !scan.check(self.masks, 8, masks_ok) {
+        if !scan.check(self.start_masks, 8, masks_ok) {
             note(DecodeError::OutOfRange {
-                column: "masks",
+                column: "start_masks",
                 detail: format!("bits at or above K = {k} set"),
             });
         }
@@ -410,8 +425,14 @@ impl<'a> FragmentView<'a> {
         if let Some(e) = floats(scan, self.next_observations, "next_observations") {
             note(e);
         }
+        if !scan.check(self.next_positions, 8, all_finite_f64) {
+            note(finite("next_positions"));
+        }
         scan.skip(self.episodes);
         scan.skip(self.shard_state);
+        if let Some(e) = self.check_eq33() {
+            note(e);
+        }
         for e in 0..self.num_episodes {
             let m = self.episode(e).metrics;
             if m.reals().iter().any(|v| !v.is_finite()) {
@@ -419,6 +440,46 @@ impl<'a> FragmentView<'a> {
             }
         }
         error
+    }
+
+    /// The first row whose choices break eq. 33 (a GU taken twice in the slot, or one its
+    /// start mask already holds), as an error; none if every row keeps it. Choices above K
+    /// are left to the range check.
+    fn check_eq33(&self) -> Option<DecodeError> {
+        let dims = &self.shape.dims;
+        let (words, heads, k) = (dims.mask_words(), dims.heads(), dims.num_users);
+        if words == 0 || heads == 0 {
+            return None;
+        }
+        let mut taken = vec![0u64; words];
+        let rows = self
+            .start_masks
+            .chunks_exact(8 * words)
+            .zip(self.assignments.chunks_exact(2 * heads));
+        for (row, (start, choices)) in rows.enumerate() {
+            for (t, w) in taken.iter_mut().zip(start.chunks_exact(8)) {
+                *t = u64::from_le_bytes(w.try_into().expect("8 bytes"));
+            }
+            for (head, c) in choices.chunks_exact(2).enumerate() {
+                let u = usize::from(u16::from_le_bytes([c[0], c[1]]));
+                if u >= k {
+                    continue;
+                }
+                let bit = 1u64 << (u % 64);
+                if taken[u / 64] & bit != 0 {
+                    let (m, n) = (head / dims.num_subcarriers, head % dims.num_subcarriers);
+                    return Some(DecodeError::OutOfRange {
+                        column: "assignments",
+                        detail: format!(
+                            "row {row}: UAV {m}, subcarrier {n} chooses GU {u}, already taken in \
+                             its slot (eq. 33)"
+                        ),
+                    });
+                }
+                taken[u / 64] |= bit;
+            }
+        }
+        None
     }
 
     /// The shard state it carries (empty if none; see [`Fragment::shard_state`]).
@@ -437,7 +498,7 @@ impl<'a> FragmentView<'a> {
         read_episode(&mut Reader::new(bytes)).expect("record length checked in parse")
     }
 
-    /// Copies the rows × D observations into `out`.
+    /// Copies the rows of stored observations into `out`.
     pub fn copy_observations(&self, out: &mut [f32]) {
         copy_f32s(self.observations, out);
     }
@@ -448,6 +509,12 @@ impl<'a> FragmentView<'a> {
             let mut v = vec![0.0f32; bytes.len() / 4];
             copy_f32s(bytes, &mut v);
             v
+        };
+        let f64_col = |bytes: &[u8]| -> Vec<f64> {
+            bytes
+                .chunks_exact(8)
+                .map(|c| f64::from_le_bytes(c.try_into().expect("8")))
+                .collect()
         };
         let mut observations = Observations::zeros(self.observations.len() / 4);
         copy_f32s(self.observations, &mut observations);
@@ -460,8 +527,9 @@ impl<'a> FragmentView<'a> {
                 .collect(),
             continuous: f32_col(self.continuous),
             log_probs: f32_col(self.log_probs),
-            masks: self
-                .masks
+            positions: f64_col(self.positions),
+            start_masks: self
+                .start_masks
                 .chunks_exact(8)
                 .map(|c| u64::from_le_bytes(c.try_into().expect("8")))
                 .collect(),
@@ -480,6 +548,7 @@ impl<'a> FragmentView<'a> {
                 num_envs: self.shape.num_envs,
                 transitions,
                 next_observations: f32_col(self.next_observations),
+                next_positions: f64_col(self.next_positions),
                 episodes: (0..self.num_episodes).map(|i| self.episode(i)).collect(),
             },
             shard_state: self.shard_state.to_vec(),

@@ -11,7 +11,7 @@ pub const MAGIC: u32 = u32::from_le_bytes(*b"SWRL");
 
 /// Version of the wire format. Bump it on every change of a layout in this crate; peers of
 /// another version are rejected by [`crate::decode`].
-pub const PROTOCOL_VERSION: u16 = 4;
+pub const PROTOCOL_VERSION: u16 = 5;
 
 /// What a message carries.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]

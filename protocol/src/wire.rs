@@ -104,7 +104,12 @@ impl<'a> PayloadWriter<'a> {
         self.put_numbers(values, u64::to_le_bytes);
     }
 
-    /// Appends plain numbers (only `f32`, `u16`, `u64` are passed: no padding, every byte
+    /// Appends a column of `f64`.
+    pub fn put_f64s(&mut self, values: &[f64]) {
+        self.put_numbers(values, f64::to_le_bytes);
+    }
+
+    /// Appends plain numbers (only `f32`, `f64`, `u16`, `u64` are passed: no padding, every byte
     /// initialised) as little-endian: their bytes as they are on a little-endian host.
     fn put_numbers<T: Copy, const N: usize>(&mut self, values: &[T], to_le: fn(T) -> [u8; N]) {
         if cfg!(target_endian = "little") {
@@ -231,6 +236,14 @@ pub fn all_finite_f32(bytes: &[u8]) -> bool {
         bad |= v.wrapping_sub(1) >> 31;
     }
     bad == 0 && !bad_unaligned(head) && !bad_unaligned(tail)
+}
+
+/// Whether every little-endian `f64` of `bytes` (length a multiple of 8) is finite.
+pub fn all_finite_f64(bytes: &[u8]) -> bool {
+    const EXP: u64 = 0x7ff0_0000_0000_0000;
+    bytes
+        .chunks_exact(8)
+        .all(|c| u64::from_le_bytes(c.try_into().expect("8 bytes")) & EXP != EXP)
 }
 
 /// Bytes checked per step of a fused checksum-and-validate pass: small enough to stay in L1

@@ -889,7 +889,7 @@ mod tests {
         let steps: Vec<usize> = scenarios.iter().map(|(_, c)| c.fragment_steps()).collect();
         // m3 m10 m30 m64 dense, then the same with fast.toml's extras, then the largest; what
         // docs/architecture.md quotes.
-        assert_eq!(steps, [64, 64, 56, 13, 64, 64, 64, 12, 1, 29, 1]);
+        assert_eq!(steps, [64, 64, 64, 24, 64, 64, 64, 39, 2, 56, 1]);
         assert_eq!(scenarios[0].1.fragment_steps(), 64);
         assert_eq!(scenarios[0].1.fragment_buffer_bytes(), 1 << 20);
         let big = &scenarios[10].1;

@@ -709,6 +709,18 @@ impl SwarmEnv {
         &self.uav_positions_m
     }
 
+    /// Appends every UAV's (x, y, h) then every GU's (x, y), in metres: what the extras'
+    /// distances of [`Self::observation`] are computed from, stored with a transition in
+    /// their place (`trajectory::distances`).
+    pub fn extend_positions_m(&self, out: &mut Vec<f64>) {
+        for p in &self.uav_positions_m {
+            out.extend_from_slice(&[p.x, p.y, p.z]);
+        }
+        for w in &self.user_positions_m {
+            out.extend_from_slice(w);
+        }
+    }
+
     /// UAV realised velocities of the last slot (m/s).
     pub fn uav_velocities_mps(&self) -> &[Vector3<f64>] {
         &self.uav_velocities_mps

@@ -143,7 +143,7 @@ pub fn observation_bounds(config: &Config) -> (Vec<f64>, Vec<f64>) {
     }
     set(layout.time(), (0.0, 1.0));
     if layout.extras {
-        let inv_diagonal = 1.0 / config.area_x_m.hypot(config.area_y_m);
+        let inv_diagonal = inverse_diagonal(config);
         let farthest_m = Vector3::new(config.area_x_m, config.area_y_m, config.h_max_m).norm();
         for k in 0..layout.num_users {
             set(layout.served_share(k), (0.0, 1.0));
@@ -201,13 +201,27 @@ fn write_extras(
     for (k, &r) in state.cumulative_rates.iter().enumerate() {
         out[layout.served_share(k)] = if max_rate > 0.0 { r / max_rate } else { 0.0 };
     }
-    let inv_diagonal = 1.0 / config.area_x_m.hypot(config.area_y_m);
+    let inv_diagonal = inverse_diagonal(config);
     for (m, q) in state.uav_positions_m.iter().enumerate() {
         for (k, w) in state.user_positions_m.iter().enumerate() {
-            let distance_m = Vector3::new(q.x - w[0], q.y - w[1], q.z).norm();
-            out[layout.distance(m, k)] = distance_m * inv_diagonal;
+            out[layout.distance(m, k)] = distance_entry([q.x, q.y, q.z], *w, inv_diagonal);
         }
     }
+}
+
+/// 1 / the area's diagonal (1/m): what the extras' distances are divided by.
+pub fn inverse_diagonal(config: &Config) -> f64 {
+    1.0 / config.area_x_m.hypot(config.area_y_m)
+}
+
+/// The extras' entry for the distance of a UAV at `uav_m` (x, y, h) to a GU at `user_m`
+/// (x, y, on the ground), over the diagonal. One function for the environment and for the
+/// learner, which recomputes the entries from stored positions instead of receiving them
+/// (`trajectory::distances`), so both round the same way.
+#[inline]
+pub fn distance_entry(uav_m: [f64; 3], user_m: [f64; 2], inverse_diagonal: f64) -> f64 {
+    let distance_m = Vector3::new(uav_m[0] - user_m[0], uav_m[1] - user_m[1], uav_m[2]).norm();
+    distance_m * inverse_diagonal
 }
 
 /// Reads GU k's position (m) back from an observation.

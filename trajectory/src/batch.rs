@@ -16,15 +16,19 @@ pub struct EpisodeRecord {
 }
 
 /// `num_envs` envs stepped the same number of slots S: `transitions` holds S × E rows, step
-/// major (row s·E + e); `next_observations` the E observations after the last step.
+/// major (row s·E + e); `next_observations` the E observations after the last step, stored as
+/// the rows are (with `next_positions`, [`crate::distances`]).
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct Batch {
     /// E, the envs stepped together.
     pub num_envs: usize,
     /// S × E transitions, row s·E + e.
     pub transitions: Transitions,
-    /// E × D observations after the last step, whose values bootstrap GAE.
+    /// E × the stored observation length: the observations after the last step, whose values
+    /// bootstrap GAE.
     pub next_observations: Vec<f32>,
+    /// E × P positions of those observations (empty without the observation extras).
+    pub next_positions: Vec<f64>,
     /// Episodes that finished during the S steps.
     pub episodes: Vec<EpisodeRecord>,
 }
@@ -35,7 +39,8 @@ impl Batch {
         Self {
             num_envs,
             transitions: Transitions::with_capacity(dims, num_envs * steps),
-            next_observations: Vec::with_capacity(num_envs * dims.observation_len),
+            next_observations: Vec::with_capacity(num_envs * dims.stored_observation_len()),
+            next_positions: Vec::with_capacity(num_envs * dims.positions_len()),
             episodes: Vec::new(),
         }
     }
@@ -53,26 +58,47 @@ impl Batch {
         self.num_envs = num_envs;
         self.transitions.clear();
         self.next_observations.clear();
+        self.next_positions.clear();
         self.episodes.clear();
     }
 
     /// Checks that it holds exactly `steps` steps of every env, and E next observations.
     pub fn check(&self, dims: &Dims, steps: usize) -> Result<(), ColumnLengthError> {
         self.transitions.check(dims, steps * self.num_envs)?;
-        let expected = self.num_envs * dims.observation_len;
-        if self.next_observations.len() != expected {
-            return Err(ColumnLengthError {
-                column: "next_observations",
-                expected,
-                actual: self.next_observations.len(),
-            });
+        let columns = [
+            (
+                "next_observations",
+                dims.stored_observation_len(),
+                self.next_observations.len(),
+            ),
+            (
+                "next_positions",
+                dims.positions_len(),
+                self.next_positions.len(),
+            ),
+        ];
+        for (column, width, actual) in columns {
+            let expected = self.num_envs * width;
+            if actual != expected {
+                return Err(ColumnLengthError {
+                    column,
+                    expected,
+                    actual,
+                });
+            }
         }
         Ok(())
     }
 
-    /// The observation of env `env` after the last step.
+    /// The stored observation of env `env` after the last step.
     pub fn next_observation(&self, env: usize, dims: &Dims) -> &[f32] {
-        let d = dims.observation_len;
+        let d = dims.stored_observation_len();
         &self.next_observations[env * d..(env + 1) * d]
+    }
+
+    /// The positions of env `env`'s observation after the last step.
+    pub fn next_positions(&self, env: usize, dims: &Dims) -> &[f64] {
+        let p = dims.positions_len();
+        &self.next_positions[env * p..(env + 1) * p]
     }
 }

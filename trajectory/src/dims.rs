@@ -9,7 +9,8 @@ pub struct Dims {
     pub num_subcarriers: usize,
     /// K, ground users; assignment choice K means idle.
     pub num_users: usize,
-    /// D, observation length (2K + 6M + 1, SPEC §6).
+    /// D, observation length (2K + 6M + 1, SPEC §6; with the observation extras
+    /// 3K + 6M + 1 + M·K).
     pub observation_len: usize,
 }
 
@@ -44,6 +45,34 @@ impl Dims {
     pub fn mask_words(&self) -> usize {
         self.num_users.div_ceil(64)
     }
+
+    /// Whether the observation has the extras' layout (D = 3K + 6M + 1 + M·K: the served
+    /// shares, then the M·K UAV–GU distances last).
+    pub fn has_distances(&self) -> bool {
+        let (m, k) = (self.num_uavs, self.num_users);
+        self.observation_len == 3 * k + 6 * m + 1 + m * k
+    }
+
+    /// The values of an observation a transition stores (f32): all of it but the M·K
+    /// distances, which are recomputed from [`Dims::positions_len`] f64 positions
+    /// ([`crate::distances`]), so that a transition grows linearly in M + K.
+    pub fn stored_observation_len(&self) -> usize {
+        if self.has_distances() {
+            self.observation_len - self.num_uavs * self.num_users
+        } else {
+            self.observation_len
+        }
+    }
+
+    /// P, the f64 positions stored beside an observation with distances: every UAV's
+    /// (x, y, h) then every GU's (x, y), in metres (3M + 2K); 0 without distances.
+    pub fn positions_len(&self) -> usize {
+        if self.has_distances() {
+            3 * self.num_uavs + 2 * self.num_users
+        } else {
+            0
+        }
+    }
 }
 
 #[cfg(test)]
@@ -62,5 +91,29 @@ mod tests {
             ..d
         };
         assert_eq!(wide.mask_words(), 3);
+        assert!(!d.has_distances());
+        assert_eq!((d.stored_observation_len(), d.positions_len()), (37, 0));
+    }
+
+    #[test]
+    fn with_the_extras_a_transition_stores_positions_instead_of_the_distances() {
+        let mut config = swarm_env::Config::default();
+        config.observation_extras = true;
+        let d = Dims::of(&config);
+        assert_eq!(d.observation_len, 37 + 9 + 27);
+        assert!(d.has_distances());
+        assert_eq!(d.stored_observation_len(), 37 + 9);
+        assert_eq!(d.positions_len(), 3 * 3 + 2 * 9);
+        // Linear in M + K: at 64 UAVs and 192 GUs, 961 f32 and 576 f64 instead of 13,249 f32.
+        let big = Dims {
+            num_uavs: 64,
+            num_users: 192,
+            observation_len: 3 * 192 + 6 * 64 + 1 + 64 * 192,
+            ..d
+        };
+        assert_eq!(
+            (big.stored_observation_len(), big.positions_len()),
+            (961, 576)
+        );
     }
 }

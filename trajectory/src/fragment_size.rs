@@ -44,18 +44,23 @@ impl FragmentShape {
     pub fn payload_len(&self, episodes: usize, shard_state: usize) -> Option<usize> {
         let rows = self.num_steps.checked_mul(self.num_envs)?;
         let c = ColumnLens::of(&self.dims, rows)?;
-        let next_observations = self.num_envs.checked_mul(self.dims.observation_len)?;
+        let next_observations = self
+            .num_envs
+            .checked_mul(self.dims.stored_observation_len())?;
+        let next_positions = self.num_envs.checked_mul(self.dims.positions_len())?;
         let bytes = [
             FRAGMENT_META_LEN,
             self.num_envs.checked_mul(4)?,
             c.observations.checked_mul(4)?,
+            c.positions.checked_mul(8)?,
             c.assignments.checked_mul(2)?,
             c.continuous.checked_mul(4)?,
             c.log_probs.checked_mul(4)?,
-            c.masks.checked_mul(8)?,
+            c.start_masks.checked_mul(8)?,
             c.rewards.checked_mul(4)?,
             c.dones,
             next_observations.checked_mul(4)?,
+            next_positions.checked_mul(8)?,
             episodes.checked_mul(EPISODE_RECORD_LEN)?,
             shard_state,
         ];

@@ -4,7 +4,7 @@
 //!
 //! * [`Dims`] — M, N, K, the observation length D and the continuous width C of a scenario.
 //! * [`Transitions`] — rows of transitions in eight columns: observations, assignments,
-//!   continuous (raw samples), log-probs, masks, rewards, dones (the next observations, after
+//!   continuous (raw samples), log-probs, start masks, rewards, dones (the next observations, after
 //!   a run of steps, live beside them in a [`Batch`] or a [`Rollout`]). Every crate uses
 //!   these names. The observations are an [`Observations`] column: a `[f32]` aligned like a
 //!   libtorch tensor, so that the update views a rollout's observations instead of copying them.
@@ -13,12 +13,16 @@
 //!   protocol fragment carries.
 //! * [`Rollout`] — one update's M̄ transitions in segments (one env's consecutive steps,
 //!   joined across batches), built from a round's batches with each row copied once.
+//! * [`distances`] — with the observation extras, what a transition stores of an observation
+//!   (all but the M·K distances, and the positions they follow from) and how the update
+//!   rebuilds the whole one.
 //! * [`FragmentShape`] — how many bytes a batch takes as a protocol fragment, so a run
 //!   configuration is sized below the protocol.
 #![deny(missing_docs)]
 
 mod batch;
 mod dims;
+pub mod distances;
 pub mod fragment_size;
 mod observations;
 mod rollout;

@@ -14,8 +14,10 @@ pub struct Rollout {
     pub transitions: Transitions,
     /// Each segment's rows in `transitions`.
     pub segments: Vec<Range<usize>>,
-    /// One observation (D values) per segment: the one after its last step.
+    /// One stored observation per segment: the one after its last step.
     pub next_observations: Vec<f32>,
+    /// Its positions, one row per segment (empty without the observation extras).
+    pub next_positions: Vec<f64>,
 }
 
 impl Rollout {
@@ -26,7 +28,13 @@ impl Rollout {
             transitions: Transitions::default(),
             segments: Vec::new(),
             next_observations: Vec::new(),
+            next_positions: Vec::new(),
         }
+    }
+
+    /// Its dimensions.
+    pub fn dims(&self) -> &Dims {
+        &self.dims
     }
 
     /// Rows held.
@@ -39,24 +47,28 @@ impl Rollout {
         self.transitions.is_empty()
     }
 
-    /// Segment `i`'s next observation.
+    /// Segment `i`'s next stored observation.
     pub fn next_observation(&self, i: usize) -> &[f32] {
-        let d = self.dims.observation_len;
+        let d = self.dims.stored_observation_len();
         &self.next_observations[i * d..(i + 1) * d]
     }
 
     /// Appends the first `steps` rows of `transitions` (one env's consecutive steps) as a
-    /// segment followed by `next_observation`. Panics if they do not fit the dimensions (the
-    /// caller built them from the same scenario).
+    /// segment followed by `next_observation` (stored, with its `next_positions`). Panics if
+    /// they do not fit the dimensions (the caller built them from the same scenario).
     pub fn push_segment(
         &mut self,
         transitions: &Transitions,
         steps: usize,
         next_observation: &[f32],
+        next_positions: &[f64],
     ) {
         assert_eq!(
-            next_observation.len(),
-            self.dims.observation_len,
+            (next_observation.len(), next_positions.len()),
+            (
+                self.dims.stored_observation_len(),
+                self.dims.positions_len()
+            ),
             "a segment's next observation"
         );
         let start = self.len();
@@ -64,6 +76,7 @@ impl Rollout {
             .extend_rows(transitions, 0..steps, &self.dims);
         self.segments.push(start..start + steps);
         self.next_observations.extend_from_slice(next_observation);
+        self.next_positions.extend_from_slice(next_positions);
     }
 
     /// The rollout of the first `target` rows (M̄) of `runs`, copying each row once. A run is
@@ -79,6 +92,7 @@ impl Rollout {
             transitions: Transitions::with_capacity(&dims, total.min(target)),
             segments: Vec::new(),
             next_observations: Vec::new(),
+            next_positions: Vec::new(),
         };
         let mut taken = Vec::new();
         for run in runs {
@@ -108,6 +122,8 @@ impl Rollout {
                     self.segments.push(start..self.len());
                     self.next_observations
                         .extend_from_slice(batch.transitions.observation(row, &dims));
+                    self.next_positions
+                        .extend_from_slice(batch.transitions.positions(row, &dims));
                     return;
                 }
                 self.transitions.push_row(&batch.transitions, row, &dims);
@@ -118,6 +134,8 @@ impl Rollout {
         let last = run.last().expect("a run holds a batch");
         self.next_observations
             .extend_from_slice(last.next_observation(env, &dims));
+        self.next_positions
+            .extend_from_slice(last.next_positions(env, &dims));
     }
 }
 
@@ -148,7 +166,7 @@ mod tests {
         t.assignments = vec![2; rows];
         t.continuous = vec![0.0; rows * DIMS.continuous_len()];
         t.log_probs = vec![-1.0; rows];
-        t.masks = vec![0; rows];
+        t.start_masks = vec![0; rows];
         t.rewards = (0..rows).map(|r| r as f32).collect();
         t.dones = vec![0; rows];
         b.next_observations = (0..envs)
@@ -199,7 +217,7 @@ mod tests {
     fn push_segment_is_the_same_table() {
         let b = batch(1, 3, 0.0);
         let mut r = Rollout::new(DIMS);
-        r.push_segment(&b.transitions, 2, &[7.0]);
+        r.push_segment(&b.transitions, 2, &[7.0], &[]);
         assert_eq!(r.segments.len(), 1);
         assert_eq!(r.segments[0], 0..2);
         assert_eq!(r.transitions.observations, [0.0, 10.0]);

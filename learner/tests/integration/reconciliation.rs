@@ -59,7 +59,7 @@ fn fragment(actor_id: u32, nonce: u64, learner_epoch: u64, sequence: u64) -> Fra
     f.batch.transitions.assignments = vec![0];
     f.batch.transitions.continuous = vec![0.0; 5];
     f.batch.transitions.log_probs = vec![0.0];
-    f.batch.transitions.masks = vec![1];
+    f.batch.transitions.start_masks = vec![0];
     f.batch.transitions.rewards = vec![1.0];
     f.batch.transitions.dones = vec![0];
     f.batch.next_observations = vec![0.5; 2];

@@ -126,8 +126,15 @@ fn weights_from_three_uavs_fly_thirty_under_eq_33_with_exact_log_probs() {
         let assign: Vec<i64> = s.assignments.iter().map(|&a| i64::from(a)).collect();
         let assign = Tensor::from_slice(&assign).view([b, l.num_uavs, l.num_subcarriers]);
         let raw = Tensor::from_slice(&s.continuous).view([b, l.num_uavs, l.continuous_len()]);
-        let (logp, _, value) =
-            tch::no_grad(|| evaluate(agent.nets(), &t, &assign, &raw, &allowed_mask(&s.masks, &l)));
+        let (logp, _, value) = tch::no_grad(|| {
+            evaluate(
+                agent.nets(),
+                &t,
+                &assign,
+                &raw,
+                &allowed_mask(&s.start_masks, &s.assignments, &l),
+            )
+        });
         let logp: Vec<f32> = Vec::try_from(logp.view(-1)).unwrap();
         for (x, y) in s.log_probs.iter().zip(&logp) {
             assert!((x - y).abs() <= 1e-5 * y.abs().max(1.0), "{x} vs {y}");

@@ -18,15 +18,16 @@ fn push(rollout: &mut Rollout, rewards: &[f32], dones: &[u8], bootstrap_obs: f32
     let steps = rewards.len();
     let t = Transitions {
         observations: Observations::zeros(steps),
+        positions: vec![],
         assignments: vec![2; steps],
         continuous: vec![0.0; steps * DIMS.continuous_len()],
         log_probs: vec![0.0; steps],
-        masks: vec![0; steps],
+        start_masks: vec![0; steps],
         rewards: rewards.to_vec(),
         dones: dones.to_vec(),
     };
     t.check(&DIMS, steps).unwrap();
-    rollout.push_segment(&t, steps, &[bootstrap_obs]);
+    rollout.push_segment(&t, steps, &[bootstrap_obs], &[]);
 }
 
 fn close(got: &[f64], expected: &[f64]) -> bool {

@@ -45,6 +45,11 @@ fn demonstrations_are_the_reference_policys_slots() {
     let mut action = JointAction::idle(&env);
     let mut mask = AssignmentMask::new(k);
     let words = AssignmentMask::words_for(k);
+    let layout = mahppo::network::ActionLayout::of(&trajectory::Dims::of(&env));
+    let allowed: Vec<bool> = Vec::try_from(
+        mahppo::policy::allowed_mask(&demos.start_masks, &demos.assignments, &layout).view(-1),
+    )
+    .unwrap();
     let mut episode_returns = 0.0;
     for episode in 0..2 {
         let seed = episode_seed(cfg.seed, episode as u64);
@@ -58,15 +63,19 @@ fn demonstrations_are_the_reference_policys_slots() {
             assert!(obs.iter().zip(recorded).all(|(&a, &b)| a as f32 == b));
             loiter.act(&obs, &mut action);
             mask.clear();
+            // Nothing is held back at the slot's start.
+            assert_eq!(
+                &demos.start_masks[row * words..(row + 1) * words],
+                mask.taken_bits()
+            );
             for (u, uav) in action.uavs.iter().enumerate() {
                 for (s, &option) in uav.assignment.iter().enumerate() {
                     let head = (row * m + u) * n + s;
                     assert_eq!(demos.assignments[head], option.unwrap_or(k) as i64);
-                    // The bitset before each choice is the GUs chosen before it (eq. 33).
-                    assert_eq!(
-                        &demos.masks[head * words..(head + 1) * words],
-                        mask.taken_bits()
-                    );
+                    // The mask the update replays before each choice is the GUs chosen
+                    // before it (eq. 33).
+                    let options = &allowed[head * (k + 1)..(head + 1) * (k + 1)];
+                    assert!((0..k).all(|g| options[g] == mask.is_available(g)) && options[k]);
                     mask.choose(option).unwrap();
                 }
                 // Equal power p_max / N on each subcarrier; the unused share gets the floor.

@@ -95,7 +95,7 @@ fn sampling_and_evaluation_log_probs_agree() {
         )
         .view([64, l.num_uavs, l.num_subcarriers]);
         let raw = Tensor::from_slice(&s.continuous).view([64, l.num_uavs, l.continuous_len()]);
-        let allowed = allowed_mask(&s.masks, &l);
+        let allowed = allowed_mask(&s.start_masks, &s.assignments, &l);
         let (logp, entropy, value) =
             tch::no_grad(|| evaluate(agent.nets(), &t_obs, &assign, &raw, &allowed));
         let logp: Vec<f32> = Vec::try_from(logp.view(-1)).unwrap();
@@ -124,14 +124,15 @@ fn masked_options_carry_no_probability_and_no_entropy() {
     let agent = Agent::new(&config, MahppoConfig::default()).unwrap();
     let l = agent.nets().layout;
     let obs = Tensor::zeros([1, l.observation_len], (Kind::Float, tch::Device::Cpu));
-    // Every GU taken: only idle is allowed on every head.
-    let all_taken = vec![(1u64 << 9) - 1; 9];
-    let allowed = allowed_mask(&all_taken, &l);
+    // Every GU taken from the slot's start: only idle is allowed on every head.
+    let all_taken = vec![(1u64 << 9) - 1];
+    let idle = [9u16; 9];
+    let allowed = allowed_mask(&all_taken, &idle, &l);
     let assign = Tensor::full([1, 3, 3], 9, (Kind::Int64, tch::Device::Cpu));
     let raw = Tensor::zeros([1, 3, l.continuous_len()], (Kind::Float, tch::Device::Cpu));
     let (with_mask, entropy_masked, _) =
         tch::no_grad(|| evaluate(agent.nets(), &obs, &assign, &raw, &allowed));
-    let free = allowed_mask(&[0u64; 9], &l);
+    let free = allowed_mask(&[0u64], &idle, &l);
     let (without, entropy_free, _) =
         tch::no_grad(|| evaluate(agent.nets(), &obs, &assign, &raw, &free));
     // Idle is certain under the full mask, so the discrete part adds 0 to the log-prob and the
@@ -716,7 +717,7 @@ fn evaluated_log_probs(agent: &Agent, obs: &[f64], s: &Sampled) -> Vec<f32> {
     let assign: Vec<i64> = s.assignments.iter().map(|&a| i64::from(a)).collect();
     let assign = Tensor::from_slice(&assign).view([64, l.num_uavs, l.num_subcarriers]);
     let raw = Tensor::from_slice(&s.continuous).view([64, l.num_uavs, l.continuous_len()]);
-    let allowed = allowed_mask(&s.masks, &l);
+    let allowed = allowed_mask(&s.start_masks, &s.assignments, &l);
     let (logp, _, _) = tch::no_grad(|| evaluate(agent.nets(), &t_obs, &assign, &raw, &allowed));
     Vec::try_from(logp.view(-1)).unwrap()
 }
@@ -820,6 +821,9 @@ fn hold_back_masks_the_gus_served_most_and_log_probs_stay_exact() {
         let words = AssignmentMask::words_for(k);
         let heads = config.num_uavs * config.num_subcarriers;
         let mut mask = AssignmentMask::new(k);
+        let l = agent.nets().layout;
+        let allowed: Vec<bool> =
+            Vec::try_from(allowed_mask(&s.start_masks, &s.assignments, &l).view(-1)).unwrap();
         for (r, a) in s.actions.iter().enumerate() {
             validate(a, &config, &mut mask).unwrap_or_else(|e| panic!("{name}: {e}"));
             let held = held(&obs[r * d..(r + 1) * d], margin);
@@ -831,10 +835,25 @@ fn hold_back_masks_the_gus_served_most_and_log_probs_stay_exact() {
                     "{name}: row {r} serves held GU {g}"
                 );
             }
-            // The first head's stored mask is exactly the held-back set.
-            let first = &s.masks[r * heads * words..r * heads * words + words];
+            // The stored start mask is exactly the held-back set.
+            let first = &s.start_masks[r * words..(r + 1) * words];
             for (g, &h) in held.iter().enumerate() {
                 assert_eq!(first[g / 64] & (1 << (g % 64)) != 0, h, "{name}: row {r}");
+            }
+            // The update's mask before every head is the held-back set with the GUs chosen
+            // before that head taken (eq. 33): replayed here through the environment's mask.
+            let mut replay = AssignmentMask::new(k);
+            for g in (0..k).filter(|&g| held[g]) {
+                replay.choose(Some(g)).unwrap();
+            }
+            for head in 0..heads {
+                let row = &allowed[((r * heads + head) * (k + 1))..][..k + 1];
+                for (g, &open) in row[..k].iter().enumerate() {
+                    assert_eq!(open, replay.is_available(g), "{name}: row {r} head {head}");
+                }
+                assert!(row[k], "idle is always allowed");
+                let choice = usize::from(s.assignments[r * heads + head]);
+                replay.choose((choice < k).then_some(choice)).unwrap();
             }
         }
         let logp = evaluated_log_probs(&agent, &obs, &s);
@@ -857,7 +876,7 @@ fn hold_back_masks_the_gus_served_most_and_log_probs_stay_exact() {
         none.act(&obs, false, &mut r2),
     );
     assert_eq!(a.actions, b.actions);
-    assert_eq!(a.masks, b.masks);
+    assert_eq!(a.start_masks, b.start_masks);
 
     // It reads the served shares, so it needs them; the margin is a number ≥ 0.
     let e = Agent::new(&Config::default(), hold(0.1)).unwrap_err();

@@ -11,14 +11,17 @@ use trajectory::{EpisodeMetrics, Interventions};
 const HASH: u64 = 0xabcdef;
 
 fn fragment() -> Fragment {
-    // K = 70 users, so masks have two words and the tail-bit check is exercised.
+    // K = 70 users, so masks have two words and the tail-bit check is exercised; the
+    // observation extras' length, so positions travel instead of the 140 distances.
     let (num_envs, num_steps) = (3, 4);
     let dims = Dims {
         num_uavs: 2,
         num_subcarriers: 3,
         num_users: 70,
-        observation_len: 6,
+        observation_len: 3 * 70 + 6 * 2 + 1 + 2 * 70,
     };
+    let (stored, p_len) = (dims.stored_observation_len(), dims.positions_len());
+    assert_eq!((stored, p_len), (223, 146));
     let info = FragmentInfo {
         actor_id: 9,
         learner_epoch: 0x1234_5678_9abc,
@@ -30,16 +33,27 @@ fn fragment() -> Fragment {
     let rows = num_envs * num_steps;
     let mut f = Fragment::with_capacity(info, dims, num_envs, num_steps);
     f.env_ids = vec![0, 1, 2];
-    f.batch.transitions.observations = (0..rows * 6).map(|i| (i as f32).sin()).collect();
+    f.batch.transitions.observations = (0..rows * stored).map(|i| (i as f32).sin()).collect();
+    f.batch.transitions.positions = (0..rows * p_len).map(|i| i as f64 * 3.5).collect();
+    // Row r chooses GUs 6r .. 6r + 5 (mod 71; 70 is idle): distinct, as eq. 33 wants.
     f.batch.transitions.assignments = (0..rows * 6).map(|i| (i % 71) as u16).collect();
     f.batch.transitions.continuous = (0..rows * 2 * 7).map(|i| i as f32 * -0.25).collect();
     f.batch.transitions.log_probs = (0..rows * 2).map(|i| -(i as f32) / 3.0).collect();
-    f.batch.transitions.masks = (0..rows * 6 * 2)
-        .map(|i| if i % 2 == 0 { u64::MAX } else { 0b11_1111 })
+    // Row r holds back every 7th GU from r (both words) that it does not choose.
+    f.batch.transitions.start_masks = (0..rows)
+        .flat_map(|r| {
+            let chosen: Vec<usize> = (0..6).map(|h| (6 * r + h) % 71).collect();
+            let mut words = [0u64; 2];
+            for g in (r % 7..70).step_by(7).filter(|g| !chosen.contains(g)) {
+                words[g / 64] |= 1 << (g % 64);
+            }
+            words
+        })
         .collect();
     f.batch.transitions.rewards = (0..rows).map(|i| i as f32 * 0.01).collect();
     f.batch.transitions.dones = (0..rows).map(|i| u8::from(i % 5 == 4)).collect();
-    f.batch.next_observations = vec![0.5; 3 * 6];
+    f.batch.next_observations = vec![0.5; 3 * stored];
+    f.batch.next_positions = vec![750.0; 3 * p_len];
     f.batch.episodes = vec![EpisodeRecord {
         env_id: 2,
         episode: 3,
@@ -238,8 +252,32 @@ fn every_corruption_is_rejected_with_its_reason() {
     check(&h2, &p2, RejectReason::Value);
     let (h2, p2) = edit(&|g| g.batch.transitions.dones[0] = 2);
     check(&h2, &p2, RejectReason::Value);
-    let (h2, p2) = edit(&|g| g.batch.transitions.masks[1] = 1 << 6);
+    let (h2, p2) = edit(&|g| g.batch.transitions.start_masks[1] = 1 << 6);
     check(&h2, &p2, RejectReason::Value);
+    let (h2, p2) = edit(&|g| g.batch.transitions.positions[4] = f64::NAN);
+    check(&h2, &p2, RejectReason::Value);
+    let (h2, p2) = edit(&|g| g.batch.next_positions[2] = f64::INFINITY);
+    check(&h2, &p2, RejectReason::Value);
+    // Eq. 33: a GU chosen twice in a slot (row 1's second choice repeats its first, GU 6),
+    // or one its start mask holds (row 2 chooses GU 12; bit 12 set).
+    let (h2, p2) = edit(&|g| g.batch.transitions.assignments[7] = 6);
+    let e = check(&h2, &p2, RejectReason::Value);
+    assert!(
+        e.to_string()
+            .contains("row 1: UAV 0, subcarrier 1 chooses GU 6")
+            && e.to_string().contains("eq. 33"),
+        "{e}"
+    );
+    let (h2, p2) = edit(&|g| g.batch.transitions.start_masks[4] |= 1 << 12);
+    let e = check(&h2, &p2, RejectReason::Value);
+    assert!(
+        e.to_string()
+            .contains("row 2: UAV 0, subcarrier 0 chooses GU 12"),
+        "{e}"
+    );
+    // Idle (K = 70) may be chosen on every head of a slot.
+    let (h2, p2) = edit(&|g| g.batch.transitions.assignments[6 * 11..6 * 12].fill(70));
+    assert!(decode(&h2, &p2, HASH).is_ok());
     let (h2, p2) = edit(&|g| g.batch.episodes[0].metrics.energy_kj = f64::NAN);
     check(&h2, &p2, RejectReason::Value);
     let (h2, p2) = edit(&|g| g.info.config_hash = HASH + 1);
@@ -304,7 +342,7 @@ fn every_corruption_is_rejected_with_its_reason() {
     reseal(&mut garbage, &cp);
     check(&garbage, &cp, RejectReason::Length);
 
-    assert_eq!(counts.total(), 26, "every case above was counted");
+    assert_eq!(counts.total(), 30, "every case above was counted");
     assert_eq!(counts.get(RejectReason::Checksum), 1);
     assert!(counts.to_string().contains("value="), "{counts}");
 }

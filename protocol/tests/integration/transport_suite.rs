@@ -421,7 +421,8 @@ fn sample_fragment(actor_id: u32, sequence: u64) -> Fragment {
     f.batch.transitions.assignments = (0..rows * 4).map(|i| (i % 5) as u16).collect();
     f.batch.transitions.continuous = (0..rows * 12).map(|i| -(i as f32)).collect();
     f.batch.transitions.log_probs = (0..rows * 2).map(|i| -0.1 * i as f32).collect();
-    f.batch.transitions.masks = (0..rows * 4).map(|i| (i % 16) as u64).collect();
+    // Each row's four choices are four of the five options (K = 4 is idle): nothing held back.
+    f.batch.transitions.start_masks = vec![0; rows];
     f.batch.transitions.rewards = (0..rows).map(|i| i as f32).collect();
     f.batch.transitions.dones = (0..rows).map(|i| u8::from(i == rows - 1)).collect();
     f.batch.next_observations = vec![0.25; 10];
