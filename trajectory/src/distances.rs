@@ -82,7 +82,8 @@ impl Expander {
 
     /// [`Expander::expand_into`] into a new column.
     pub fn expand(&self, stored: &[f32], positions: &[f64]) -> Observations {
-        let rows = stored.len() / self.dims.stored_observation_len().max(1);
+        // Never 0: every observation holds t/T.
+        let rows = stored.len() / self.dims.stored_observation_len();
         let mut out = Observations::with_capacity(rows * self.dims.observation_len);
         self.expand_into(stored, positions, &mut out);
         out

@@ -3,10 +3,11 @@
 //! need no libtorch.
 //!
 //! * [`Dims`] — M, N, K, the observation length D and the continuous width C of a scenario.
-//! * [`Transitions`] — rows of transitions in eight columns: observations, assignments,
-//!   continuous (raw samples), log-probs, start masks, rewards, dones (the next observations, after
-//!   a run of steps, live beside them in a [`Batch`] or a [`Rollout`]). Every crate uses
-//!   these names. The observations are an [`Observations`] column: a `[f32]` aligned like a
+//! * [`Transitions`] — rows of transitions in eight columns: observations, positions (with
+//!   the observation extras), assignments, continuous (raw samples), log-probs, start masks,
+//!   rewards, dones (the next observations, after a run of steps, live beside them in a
+//!   [`Batch`] or a [`Rollout`]). Every crate uses these names; every column grows linearly
+//!   in M + K. The observations are an [`Observations`] column: a `[f32]` aligned like a
 //!   libtorch tensor, so that the update views a rollout's observations instead of copying them.
 //! * [`Batch`] — E envs stepped S times together (rows step-major, row s·E + e), the observation
 //!   after the last step of each env and the episodes that finished: what an actor fills and a
