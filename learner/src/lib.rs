@@ -42,11 +42,17 @@ use std::path::PathBuf;
 #[global_allocator]
 static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
 
-/// How long mimalloc keeps freed memory before returning it to the system (ms), instead of
-/// its default 1000 ms: at m64 the learner's largest process peaked at 7.0 GiB with 100 ms
-/// against 7.9–8.0 GiB at 1000 (the goal is 8 GiB), its updates no slower
-/// (docs/results/scale/purge-delay.json, one run each).
-pub const ALLOCATOR_PURGE_DELAY_MS: i64 = 100;
+/// How long mimalloc keeps freed memory before returning it to the system (ms): 1000,
+/// mimalloc's own default, set explicitly so that the bench (which does not set it) measures
+/// the learner's allocator. Since the update runs in micro-batches at scale
+/// (`mahppo.micro_batch_pairs`) it allocates and frees the same slices' tensors again and
+/// again, and memory given back too soon is faulted in and zeroed by the kernel anew: at m64
+/// under entity.toml the updates took 84–90 s at 100 ms (the setting before, chosen for memory
+/// when one pass held 7 GiB), 64–67 s at 1000, 62–66 s at 10,000 and 54–63 s in two runs never
+/// purging (the largest process 1.0, 1.03, 1.01 and 1.12–1.22 GiB); the last three differ by
+/// this machine's run-to-run spread, so the default wins on bounded memory. At the paper's size
+/// no difference (docs/results/scale/purge-delay.json, `after_micro_batches`).
+pub const ALLOCATOR_PURGE_DELAY_MS: i64 = 1000;
 
 /// mimalloc.h's `mi_option_purge_delay` (v3; libmimalloc-sys does not export it).
 const MI_OPTION_PURGE_DELAY: std::ffi::c_int = 15;
@@ -156,6 +162,7 @@ mod allocator_tests {
         // mimalloc's: whether `p` is in memory it manages.
         fn mi_is_in_heap_region(p: *const c_void) -> bool;
         fn mi_option_get(option: std::ffi::c_int) -> std::ffi::c_long;
+        fn mi_option_set(option: std::ffi::c_int, value: std::ffi::c_long);
     }
 
     #[test]
@@ -169,6 +176,12 @@ mod allocator_tests {
                 before, 1000,
                 "mimalloc v3's default purge delay (ms): the option's index is right"
             );
+        }
+        if set.is_none() {
+            // The learner's value is mimalloc's default: set another first, so that the check
+            // below sees configure_allocator set it.
+            // SAFETY: sets one option; this test alone touches it.
+            unsafe { mi_option_set(super::MI_OPTION_PURGE_DELAY, 7) };
         }
         super::configure_allocator();
         let after = unsafe { mi_option_get(super::MI_OPTION_PURGE_DELAY) };
