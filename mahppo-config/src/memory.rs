@@ -23,20 +23,9 @@ pub struct NetworkShape {
     /// Bytes one stored transition takes in the learner's buffer (observation, actions,
     /// log-probs, mask, reward, done, as they arrive in fragments).
     pub transition_bytes: usize,
-}
-
-impl NetworkShape {
-    /// Bytes the update adds to each transition in its own tensors: the observation extras'
-    /// M·K distances (f32), which a transition does not store (`trajectory::distances`) and
-    /// the update rebuilds; 0 without the extras.
-    fn rebuilt_bytes(&self) -> f64 {
-        let (m, k) = (self.num_uavs, self.num_users);
-        if self.observation_len == 3 * k + 6 * m + 1 + m * k {
-            (m * k) as f64 * F32
-        } else {
-            0.0
-        }
-    }
+    /// Values of an observation the update rebuilds beyond what a transition stores (the
+    /// observation extras' M·K distances, `trajectory::distances`; 0 without the extras).
+    pub rebuilt_values: usize,
 }
 
 /// Bytes per f32.
@@ -157,7 +146,7 @@ pub fn estimate(config: &MahppoConfig, shape: &NetworkShape) -> MemoryEstimate {
         parameters,
         parameter_bytes: parameters * F32 * PARAMETER_COPIES,
         buffer_bytes: buffer * shape.transition_bytes as f64 * BUFFER_COPIES
-            + buffer * shape.rebuilt_bytes() * REBUILT_COPIES
+            + buffer * shape.rebuilt_values as f64 * F32 * REBUILT_COPIES
             + buffer * widest * F32 * 2.0,
         activation_bytes: minibatch * units * F32 * ACTIVATION_COPIES,
     }
@@ -202,7 +191,7 @@ fn estimate_entity(config: &MahppoConfig, shape: &NetworkShape) -> MemoryEstimat
         // The critic's no-gradient pass over the whole buffer keeps about two layers of
         // (UAV, GU) pairs alive.
         buffer_bytes: buffer * shape.transition_bytes as f64 * BUFFER_COPIES
-            + buffer * shape.rebuilt_bytes() * REBUILT_COPIES
+            + buffer * shape.rebuilt_values as f64 * F32 * REBUILT_COPIES
             + buffer * m * k * d * F32 * 2.0,
         activation_bytes: minibatch * units * F32 * ACTIVATION_COPIES,
     }
@@ -244,6 +233,7 @@ mod tests {
         num_subcarriers: 2,
         num_users: 6,
         transition_bytes: 340,
+        rebuilt_values: 0,
     };
 
     #[test]

@@ -352,21 +352,20 @@ pub fn allowed_mask<A: Copy + Into<i64>>(
         rows * heads,
         "one choice per head of each slot"
     );
-    let mut allowed = Vec::with_capacity(rows * heads * (k + 1));
-    let mut taken = vec![0u64; words];
+    let mut allowed = vec![false; rows * heads * (k + 1)];
+    let mut mask = AssignmentMask::new(k);
+    let mut options = allowed.chunks_exact_mut(k + 1);
     for (start, choices) in start_masks
         .chunks_exact(words)
         .zip(assignments.chunks_exact(heads))
     {
-        taken.copy_from_slice(start);
-        for &choice in choices {
-            allowed.extend((0..k).map(|u| taken[u / 64] & (1 << (u % 64)) == 0));
-            allowed.push(true);
+        mask.set_taken_bits(start);
+        for (&choice, out) in choices.iter().zip(&mut options) {
+            mask.write_allowed(out);
             let choice: i64 = choice.into();
-            if let Ok(u) = usize::try_from(choice) {
-                if u < k {
-                    taken[u / 64] |= 1 << (u % 64);
-                }
+            if let Some(user) = usize::try_from(choice).ok().filter(|&u| u < k) {
+                // A GU already taken stays taken (the update then gives it no probability).
+                let _ = mask.choose(Some(user));
             }
         }
     }

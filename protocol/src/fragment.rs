@@ -31,7 +31,10 @@
 
 use trajectory::EpisodeMetrics;
 pub use trajectory::EpisodeRecord;
-use trajectory::{Batch, ColumnLengthError, ColumnLens, Dims, Observations, Transitions};
+use trajectory::{
+    AssignmentMask, Batch, ColumnLengthError, ColumnLens, Dims, MaskError, Observations,
+    Transitions,
+};
 
 use crate::error::DecodeError;
 use crate::message::checksum_or;
@@ -256,6 +259,24 @@ fn check_derived_counts(
     Ok(())
 }
 
+/// A column of f32: checksum and finiteness in one pass.
+fn f32_column(scan: &mut Scan, bytes: &[u8], column: &'static str) -> Option<DecodeError> {
+    (!scan.check(bytes, 4, all_finite_f32)).then_some(DecodeError::NonFinite { column })
+}
+
+/// A column of f64: checksum and finiteness in one pass.
+fn f64_column(scan: &mut Scan, bytes: &[u8], column: &'static str) -> Option<DecodeError> {
+    (!scan.check(bytes, 8, all_finite_f64)).then_some(DecodeError::NonFinite { column })
+}
+
+/// The done flags: each 0 or 1.
+fn scan_dones(scan: &mut Scan, bytes: &[u8]) -> Option<DecodeError> {
+    (!scan.check(bytes, 1, |b| b.iter().all(|&d| d <= 1))).then(|| DecodeError::OutOfRange {
+        column: "dones",
+        detail: "a flag other than 0 or 1".into(),
+    })
+}
+
 fn truncated(_: crate::wire::Truncated) -> DecodeError {
     DecodeError::Truncated { what: "fragment" }
 }
@@ -355,41 +376,47 @@ impl<'a> FragmentView<'a> {
     /// Feeds every byte, in payload order, to `scan` and checks the values on the way; returns
     /// the first value error.
     fn scan(&self, meta: &[u8], scan: &mut Scan) -> Option<DecodeError> {
-        let mut error: Option<DecodeError> = None;
-        let mut note = |e: DecodeError| {
-            error.get_or_insert(e);
-        };
         scan.skip(meta);
         scan.skip(self.env_ids);
-        let finite = |column: &'static str| DecodeError::NonFinite { column };
-        // A float column: checksum and finiteness in one pass.
-        let floats = |scan: &mut Scan, bytes: &[u8], column| {
-            (!scan.check(bytes, 4, all_finite_f32)).then(|| finite(column))
-        };
-        if let Some(e) = floats(scan, self.observations, "observations") {
-            note(e);
-        }
-        if !scan.check(self.positions, 8, all_finite_f64) {
-            note(finite("positions"));
-        }
+        // Every check runs (the checksum needs every byte); the first error is the one kept.
+        let column_errors = [
+            f32_column(scan, self.observations, "observations"),
+            f64_column(scan, self.positions, "positions"),
+            self.scan_choices(scan),
+            f32_column(scan, self.continuous, "continuous"),
+            f32_column(scan, self.log_probs, "log_probs"),
+            self.scan_start_masks(scan),
+            f32_column(scan, self.rewards, "rewards"),
+            scan_dones(scan, self.dones),
+            f32_column(scan, self.next_observations, "next_observations"),
+            f64_column(scan, self.next_positions, "next_positions"),
+        ];
+        scan.skip(self.episodes);
+        scan.skip(self.shard_state);
+        column_errors
+            .into_iter()
+            .flatten()
+            .chain(self.check_eq33())
+            .chain(self.episodes_error())
+            .next()
+    }
+
+    /// The assignment column: every choice at most K (K = idle).
+    fn scan_choices(&self, scan: &mut Scan) -> Option<DecodeError> {
         let k = self.shape.dims.num_users as u32;
         let choices_ok = |b: &[u8]| {
             b.chunks_exact(2)
                 .all(|c| u32::from(u16::from_le_bytes([c[0], c[1]])) <= k)
         };
-        if !scan.check(self.assignments, 2, choices_ok) {
-            note(DecodeError::OutOfRange {
-                column: "assignments",
-                detail: format!("a choice above K = {k} (K = idle)"),
-            });
-        }
-        if let Some(e) = floats(scan, self.continuous, "continuous") {
-            note(e);
-        }
-        if let Some(e) = floats(scan, self.log_probs, "log_probs") {
-            note(e);
-        }
-        // Start-mask bits at or above K would name GUs that do not exist.
+        (!scan.check(self.assignments, 2, choices_ok)).then(|| DecodeError::OutOfRange {
+            column: "assignments",
+            detail: format!("a choice above K = {k} (K = idle)"),
+        })
+    }
+
+    /// The start masks: no bit at or above K (it would name a GU that does not exist).
+    fn scan_start_masks(&self, scan: &mut Scan) -> Option<DecodeError> {
+        let k = self.shape.dims.num_users as u32;
         let words = self.shape.dims.mask_words();
         let tail_bits = k % 64;
         let mut word_index = 0usize;
@@ -407,39 +434,23 @@ impl<'a> FragmentView<'a> {
             }
             ok
         };
-        if !scan.check(self.start_masks, 8, masks_ok) {
-            note(DecodeError::OutOfRange {
-                column: "start_masks",
-                detail: format!("bits at or above K = {k} set"),
-            });
-        }
-        if let Some(e) = floats(scan, self.rewards, "rewards") {
-            note(e);
-        }
-        if !scan.check(self.dones, 1, |b| b.iter().all(|&d| d <= 1)) {
-            note(DecodeError::OutOfRange {
-                column: "dones",
-                detail: "a flag other than 0 or 1".into(),
-            });
-        }
-        if let Some(e) = floats(scan, self.next_observations, "next_observations") {
-            note(e);
-        }
-        if !scan.check(self.next_positions, 8, all_finite_f64) {
-            note(finite("next_positions"));
-        }
-        scan.skip(self.episodes);
-        scan.skip(self.shard_state);
-        if let Some(e) = self.check_eq33() {
-            note(e);
-        }
-        for e in 0..self.num_episodes {
-            let m = self.episode(e).metrics;
-            if m.reals().iter().any(|v| !v.is_finite()) {
-                note(finite("episodes"));
-            }
-        }
-        error
+        (!scan.check(self.start_masks, 8, masks_ok)).then(|| DecodeError::OutOfRange {
+            column: "start_masks",
+            detail: format!("bits at or above K = {k} set"),
+        })
+    }
+
+    /// A finished episode whose metrics are not all finite, as an error.
+    fn episodes_error(&self) -> Option<DecodeError> {
+        (0..self.num_episodes)
+            .any(|e| {
+                self.episode(e)
+                    .metrics
+                    .reals()
+                    .iter()
+                    .any(|v| !v.is_finite())
+            })
+            .then_some(DecodeError::NonFinite { column: "episodes" })
     }
 
     /// The first row whose choices break eq. 33 (a GU taken twice in the slot, or one its
@@ -447,36 +458,35 @@ impl<'a> FragmentView<'a> {
     /// are left to the range check.
     fn check_eq33(&self) -> Option<DecodeError> {
         let dims = &self.shape.dims;
-        let (words, heads, k) = (dims.mask_words(), dims.heads(), dims.num_users);
+        let (words, heads) = (dims.mask_words(), dims.heads());
         if words == 0 || heads == 0 {
             return None;
         }
-        let mut taken = vec![0u64; words];
+        let mut mask = AssignmentMask::new(dims.num_users);
+        let mut start = vec![0u64; words];
         let rows = self
             .start_masks
             .chunks_exact(8 * words)
             .zip(self.assignments.chunks_exact(2 * heads));
-        for (row, (start, choices)) in rows.enumerate() {
-            for (t, w) in taken.iter_mut().zip(start.chunks_exact(8)) {
-                *t = u64::from_le_bytes(w.try_into().expect("8 bytes"));
+        for (row, (start_bytes, choices)) in rows.enumerate() {
+            for (word, bytes) in start.iter_mut().zip(start_bytes.chunks_exact(8)) {
+                *word = u64::from_le_bytes(bytes.try_into().expect("8 bytes"));
             }
+            mask.set_taken_bits(&start);
             for (head, c) in choices.chunks_exact(2).enumerate() {
-                let u = usize::from(u16::from_le_bytes([c[0], c[1]]));
-                if u >= k {
-                    continue;
-                }
-                let bit = 1u64 << (u % 64);
-                if taken[u / 64] & bit != 0 {
+                let user = usize::from(u16::from_le_bytes([c[0], c[1]]));
+                // Idle (K) and choices above it are no GU: `choose` answers NoSuchUser and
+                // leaves the mask, and the range check reports those above K.
+                if let Err(MaskError::AlreadyTaken { user }) = mask.choose(Some(user)) {
                     let (m, n) = (head / dims.num_subcarriers, head % dims.num_subcarriers);
                     return Some(DecodeError::OutOfRange {
                         column: "assignments",
                         detail: format!(
-                            "row {row}: UAV {m}, subcarrier {n} chooses GU {u}, already taken in \
-                             its slot (eq. 33)"
+                            "row {row}: UAV {m}, subcarrier {n} chooses GU {user}, already taken \
+                             in its slot (eq. 33)"
                         ),
                     });
                 }
-                taken[u / 64] |= bit;
             }
         }
         None

@@ -503,6 +503,7 @@ impl RunConfig {
             num_subcarriers: dims.num_subcarriers,
             num_users: dims.num_users,
             transition_bytes: one_row,
+            rebuilt_values: dims.observation_len - dims.stored_observation_len(),
         };
         mahppo_config::memory::estimate(&self.mahppo, &shape)
     }

@@ -117,6 +117,12 @@ impl AssignmentMask {
     pub fn taken_bits(&self) -> &[u64] {
         &self.taken
     }
+
+    /// Takes exactly the GUs of a stored bitset ([`Self::taken_bits`] of a mask over as many
+    /// GUs): replaying a stored slot from its start. Panics on another word count.
+    pub fn set_taken_bits(&mut self, bits: &[u64]) {
+        self.taken.copy_from_slice(bits);
+    }
 }
 
 /// Checks a whole slot's assignment (row-major M × N, `None` = idle) against eq. 17e–f by

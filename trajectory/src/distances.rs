@@ -60,23 +60,18 @@ impl Expander {
             out.extend_from_slice(stored);
             return;
         }
-        let (m_uavs, k_users) = (d.num_uavs, d.num_users);
-        let mut row = Vec::with_capacity(d.observation_len);
+        let k_users = d.num_users;
         for (head, p) in stored
             .chunks_exact(s_len)
             .zip(positions.chunks_exact(p_len))
         {
-            row.clear();
-            row.extend_from_slice(head);
-            let (uavs, users) = p.split_at(3 * m_uavs);
-            for q in uavs.chunks_exact(3) {
-                for w in users.chunks_exact(2).take(k_users) {
-                    let entry =
-                        distance_entry([q[0], q[1], q[2]], [w[0], w[1]], self.inverse_diagonal);
-                    row.push(entry as f32);
-                }
-            }
-            out.extend_from_slice(&row);
+            out.extend_from_slice(head);
+            let (uavs, users) = p.split_at(3 * d.num_uavs);
+            out.extend(uavs.chunks_exact(3).flat_map(|q| {
+                users.chunks_exact(2).take(k_users).map(move |w| {
+                    distance_entry([q[0], q[1], q[2]], [w[0], w[1]], self.inverse_diagonal) as f32
+                })
+            }));
         }
     }
 

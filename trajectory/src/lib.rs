@@ -34,6 +34,9 @@ pub use dims::Dims;
 pub use fragment_size::FragmentShape;
 pub use observations::{Observations, ALIGNMENT_BYTES};
 pub use rollout::Rollout;
+/// The sequential mask of eq. 33 the start masks are bitsets of (re-exported, so the protocol
+/// replays a stored slot's choices without depending on the environment).
+pub use swarm_env::mask::{AssignmentMask, MaskError};
 /// An episode's metrics as the environment reports them (re-exported, so the protocol
 /// carries them without depending on the environment).
 pub use swarm_env::{EpisodeMetrics, Interventions};

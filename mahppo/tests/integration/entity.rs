@@ -78,6 +78,7 @@ fn the_parameters_are_the_same_at_every_swarm_size_and_load_anywhere() {
             num_subcarriers: dims.num_subcarriers,
             num_users: dims.num_users,
             transition_bytes: 0,
+            rebuilt_values: 0,
         };
         let estimate = mahppo::config::memory::estimate(&entity(), &shape);
         assert_eq!(estimate.parameters, agent.weights_layout().len() as f64);
